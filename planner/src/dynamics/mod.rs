@@ -1,0 +1,98 @@
+//! Robot dynamics: a discrete-time step `x_{k+1} = f(x_k, u_k)` (eq. `dyna`) with exact
+//! Jacobians, usable alone (the coordinator integrates the true motion with the same types).
+//!
+//! Every model stores the position first: `x[0..pos_dim()]` is the position used by the
+//! collision cost, the selection schemes and the safety metrics.
+
+mod double_integrator;
+mod quadrotor;
+
+pub use double_integrator::DoubleIntegrator;
+pub use quadrotor::{Quadrotor, QuadrotorParams};
+
+use nalgebra::DMatrix;
+
+/// A discrete-time robot model.
+///
+/// Controls are always *deviations from the model's equilibrium input*, so that the zero
+/// control is "no acceleration" for the double integrator and "hover" for the quadrotor,
+/// and the control cost `u'Ru` of eq. `costex` penalises effort away from equilibrium.
+pub trait Dynamics {
+    /// State dimension `n`.
+    fn state_dim(&self) -> usize;
+    /// Control dimension `m`.
+    fn control_dim(&self) -> usize;
+    /// Number of position coordinates (2 or 3); the position is `x[0..pos_dim]`.
+    fn pos_dim(&self) -> usize;
+    /// Time step `dt` of one discrete step, seconds.
+    fn dt(&self) -> f64;
+    /// Whether the Jacobians are constant (the solver then computes them once).
+    fn is_linear(&self) -> bool;
+    /// One discrete step: writes `f(x, u)` into `x_next`.
+    ///
+    /// Slices must have lengths `n`, `m`, `n`; implementations may panic otherwise
+    /// (callers validate once at their boundary, not on every step of the hot path).
+    fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]);
+    /// Exact Jacobians `a = df/dx` (`n x n`) and `b = df/du` (`n x m`) at `(x, u)`.
+    fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>);
+    /// World-frame linear velocity (length `pos_dim`), written into `out`.
+    fn velocity(&self, x: &[f64], out: &mut [f64]);
+    /// World-frame linear acceleration produced by control `u` at state `x` (length `pos_dim`);
+    /// the `a^i` of the CBF second derivative `hddot` (Sec. IV-D).
+    fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]);
+    /// The documented safe fallback control at `x` (length `m`): brake to rest for the double
+    /// integrator, hover for the quadrotor.
+    fn fallback_control(&self, x: &[f64], out: &mut [f64]);
+}
+
+/// The dynamics models a scenario can choose, dispatched by `match` (no trait objects on
+/// the hot path, and `Copy`-cheap to hand to a solver).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Model {
+    /// 2-D double integrator.
+    DoubleIntegrator(DoubleIntegrator),
+    /// 12-state quadrotor.
+    Quadrotor(Quadrotor),
+}
+
+macro_rules! delegate {
+    ($self:ident, $m:ident ( $($arg:expr),* )) => {
+        match $self {
+            Model::DoubleIntegrator(d) => d.$m($($arg),*),
+            Model::Quadrotor(q) => q.$m($($arg),*),
+        }
+    };
+}
+
+impl Dynamics for Model {
+    fn state_dim(&self) -> usize {
+        delegate!(self, state_dim())
+    }
+    fn control_dim(&self) -> usize {
+        delegate!(self, control_dim())
+    }
+    fn pos_dim(&self) -> usize {
+        delegate!(self, pos_dim())
+    }
+    fn dt(&self) -> f64 {
+        delegate!(self, dt())
+    }
+    fn is_linear(&self) -> bool {
+        delegate!(self, is_linear())
+    }
+    fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
+        delegate!(self, step(x, u, x_next))
+    }
+    fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
+        delegate!(self, jacobians(x, u, a, b))
+    }
+    fn velocity(&self, x: &[f64], out: &mut [f64]) {
+        delegate!(self, velocity(x, out))
+    }
+    fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
+        delegate!(self, acceleration(x, u, out))
+    }
+    fn fallback_control(&self, x: &[f64], out: &mut [f64]) {
+        delegate!(self, fallback_control(x, out))
+    }
+}

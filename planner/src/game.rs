@@ -1,0 +1,200 @@
+//! The game: player costs (eq. `costex`) and shared parameters.
+//!
+//! Player `i`'s cost over horizon `T` (states `x_1..x_T`, controls `u_0..u_{T-1}`):
+//!
+//! ```text
+//! J_i = sum_{k=1}^{T-1} [(x_k^i - x_f^i)' Q_i (x_k^i - x_f^i)] + (x_T^i - x_f^i)' Qf_i (x_T^i - x_f^i)
+//!     + sum_{k=0}^{T-1} u_k^i' R_i u_k^i
+//!     + sum_{k=1}^{T} sum_{j != i} mu/2 max(0, R - ||p_k^i - p_k^j||)^2
+//! ```
+//!
+//! `Q`, `Qf` and `R` are diagonal (given as vectors); `Qf` is the terminal term.
+
+use crate::dynamics::Dynamics;
+use crate::error::{PlannerError, check_finite, check_len};
+
+/// One player's objective: goal state and diagonal weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlayerCost {
+    /// Goal state `x_f` (length `n`).
+    pub goal: Vec<f64>,
+    /// Diagonal of the stage state weight `Q` (length `n`, non-negative).
+    pub q: Vec<f64>,
+    /// Diagonal of the terminal state weight `Qf` (length `n`, non-negative).
+    pub qf: Vec<f64>,
+    /// Diagonal of the control weight `R` (length `m`, positive).
+    pub r: Vec<f64>,
+}
+
+impl PlayerCost {
+    /// Checks the lengths against `(n, m)`, finiteness and signs.
+    pub fn validate(&self, n: usize, m: usize) -> Result<(), PlannerError> {
+        check_len("PlayerCost::goal", n, self.goal.len())?;
+        check_len("PlayerCost::q", n, self.q.len())?;
+        check_len("PlayerCost::qf", n, self.qf.len())?;
+        check_len("PlayerCost::r", m, self.r.len())?;
+        check_finite("PlayerCost::goal", &self.goal)?;
+        for (what, v, strict) in [
+            ("PlayerCost::q", &self.q, false),
+            ("PlayerCost::qf", &self.qf, false),
+            ("PlayerCost::r", &self.r, true),
+        ] {
+            check_finite(what, v)?;
+            if v.iter().any(|&w| w < 0.0 || (strict && w == 0.0)) {
+                return Err(PlannerError::InvalidParameter {
+                    what,
+                    reason: if strict { "weights must be > 0".into() } else { "weights must be >= 0".into() },
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Parameters shared by all players of a game.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GameParams {
+    /// Collision weight `mu` of eq. `costex` (>= 0).
+    pub mu: f64,
+    /// Repulsion radius `R` of eq. `costex` (> 0), metres.
+    pub radius: f64,
+    /// Optional hard control bounds `(lower, upper)`, each of length `m`
+    /// (handled by the augmented Lagrangian). `None` by default.
+    pub control_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// Optional hard minimum separation `r_min`: `||p_i - p_j|| >= r_min` at every step
+    /// (augmented Lagrangian). `None` (off) by default.
+    pub min_separation: Option<f64>,
+}
+
+impl GameParams {
+    /// Soft collision avoidance only: weight `mu`, radius `radius`, no hard constraints.
+    pub fn new(mu: f64, radius: f64) -> Self {
+        Self { mu, radius, control_bounds: None, min_separation: None }
+    }
+
+    /// Checks signs, finiteness and bound lengths against `m`.
+    pub fn validate(&self, m: usize) -> Result<(), PlannerError> {
+        if !(self.mu.is_finite() && self.mu >= 0.0) {
+            return Err(PlannerError::InvalidParameter { what: "GameParams::mu", reason: format!("must be finite and >= 0, got {}", self.mu) });
+        }
+        if !(self.radius.is_finite() && self.radius > 0.0) {
+            return Err(PlannerError::InvalidParameter { what: "GameParams::radius", reason: format!("must be finite and > 0, got {}", self.radius) });
+        }
+        if let Some((lo, hi)) = &self.control_bounds {
+            check_len("GameParams::control_bounds.lower", m, lo.len())?;
+            check_len("GameParams::control_bounds.upper", m, hi.len())?;
+            if lo.iter().zip(hi).any(|(l, h)| l.is_nan() || h.is_nan() || l > h) {
+                return Err(PlannerError::InvalidParameter { what: "GameParams::control_bounds", reason: "need lower <= upper".into() });
+            }
+        }
+        if let Some(r) = self.min_separation {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(PlannerError::InvalidParameter { what: "GameParams::min_separation", reason: format!("must be finite and > 0, got {r}") });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Pairwise collision penalty `mu/2 max(0, R - ||d||)^2` of eq. `costex`.
+pub fn collision_penalty(mu: f64, radius: f64, d: &[f64]) -> f64 {
+    let r = norm(d);
+    if r >= radius { 0.0 } else { 0.5 * mu * (radius - r) * (radius - r) }
+}
+
+/// Smallest distance used in derivatives of the collision penalty, to keep them finite when
+/// two robots coincide exactly.
+pub const MIN_DIST: f64 = 1e-9;
+
+/// Gradient (length `dim`) and Hessian (`dim x dim`, row-major) of the collision penalty with
+/// respect to the relative position `d = p_i - p_j`. Returns `false` (and writes zeros) when
+/// the pair is outside the radius, so callers can skip the pair.
+pub fn collision_derivatives(mu: f64, radius: f64, d: &[f64], grad: &mut [f64], hess: &mut [f64]) -> bool {
+    let dim = d.len();
+    let r = norm(d);
+    if r >= radius || mu == 0.0 {
+        grad[..dim].fill(0.0);
+        hess[..dim * dim].fill(0.0);
+        return false;
+    }
+    let r = r.max(MIN_DIST);
+    let gap = radius - r;
+    // phi = mu/2 (R - r)^2; grad = -mu (R - r) d/r;
+    // hess = mu [ d d'/r^2 - (R - r)/r (I - d d'/r^2) ].
+    for a in 0..dim {
+        grad[a] = -mu * gap * d[a] / r;
+        for b in 0..dim {
+            let dd = d[a] * d[b] / (r * r);
+            let eye = if a == b { 1.0 } else { 0.0 };
+            hess[a * dim + b] = mu * (dd - gap / r * (eye - dd));
+        }
+    }
+    true
+}
+
+/// Euclidean norm.
+pub fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Player `i`'s cost `J_i` (eq. `costex` summed over the horizon) for a joint trajectory.
+///
+/// `states` has layout `[(j * (T + 1) + k) * n + s]`, `controls` `[(j * T + k) * m + c]`.
+pub fn player_cost<D: Dynamics>(
+    dynamics: &D,
+    params: &GameParams,
+    costs: &[PlayerCost],
+    i: usize,
+    horizon: usize,
+    states: &[f64],
+    controls: &[f64],
+) -> f64 {
+    let n = dynamics.state_dim();
+    let m = dynamics.control_dim();
+    let pd = dynamics.pos_dim();
+    let t = horizon;
+    let np = costs.len();
+    let c = &costs[i];
+    let mut total = 0.0;
+    let mut d = [0.0; 3];
+    for k in 1..=t {
+        let x = &states[(i * (t + 1) + k) * n..][..n];
+        let w = if k == t { &c.qf } else { &c.q };
+        for s in 0..n {
+            let e = x[s] - c.goal[s];
+            total += w[s] * e * e;
+        }
+        for j in 0..np {
+            if j == i {
+                continue;
+            }
+            let y = &states[(j * (t + 1) + k) * n..][..n];
+            for a in 0..pd {
+                d[a] = x[a] - y[a];
+            }
+            total += collision_penalty(params.mu, params.radius, &d[..pd]);
+        }
+    }
+    for k in 0..t {
+        let u = &controls[(i * t + k) * m..][..m];
+        for a in 0..m {
+            total += c.r[a] * u[a] * u[a];
+        }
+    }
+    total
+}
+
+/// Rolls out every player's trajectory from `x0` (layout `[j * n + s]`) under `controls`.
+pub fn rollout<D: Dynamics>(dynamics: &D, n_players: usize, horizon: usize, x0: &[f64], controls: &[f64], states: &mut [f64]) {
+    let n = dynamics.state_dim();
+    let m = dynamics.control_dim();
+    let t = horizon;
+    for j in 0..n_players {
+        let base = j * (t + 1) * n;
+        states[base..base + n].copy_from_slice(&x0[j * n..(j + 1) * n]);
+        for k in 0..t {
+            let (done, rest) = states[base + k * n..].split_at_mut(n);
+            dynamics.step(done, &controls[(j * t + k) * m..][..m], &mut rest[..n]);
+        }
+    }
+}

@@ -1,0 +1,32 @@
+//! # planner — the planning mathematics of localgames
+//!
+//! Everything one robot needs to plan, and nothing about processes or IPC:
+//!
+//! - [`dynamics`]: the [`Dynamics`] trait (discrete step + exact Jacobians), the exactly
+//!   discretized 2-D double integrator and the 12-state quadrotor of the paper (Sec. V-B).
+//! - [`game`]: the player cost of eq. `costex`
+//!   `(x-x_f)'Q(x-x_f) + u'Ru + sum_j mu/2 max(0, R - ||p_i - p_j||)^2`
+//!   and the open-loop generalized Nash equilibrium problem (eq. `gnep`).
+//! - [`solver`]: an ALGAMES-style solver: the stacked first-order conditions of all players,
+//!   Newton's method with a backtracking line search on the residual norm, an augmented
+//!   Lagrangian outer loop for inequality constraints, and a time-banded (Riccati-like)
+//!   elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
+//! - [`selection`]: the player-selection schemes of Sec. IV (nearest neighbour, cost evolution
+//!   eq. `costevo`, Jacobian and Hessian of eq. `colcos`, BF and CBF) plus the full game.
+//!
+//! Conventions used throughout: player 0 of a game is the ego robot; controls of a game are
+//! stored player-major, `u[(i * T + k) * m + c]` for player `i`, step `k in 0..T`; states are
+//! stored `x[(i * (T + 1) + k) * n + s]` with `k = 0` the initial state.
+
+pub mod dynamics;
+pub mod error;
+pub mod game;
+pub mod linalg;
+pub mod selection;
+pub mod solver;
+
+pub use dynamics::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams};
+pub use error::PlannerError;
+pub use game::{GameParams, PlayerCost};
+pub use selection::{Method, Observation, SelectionParams};
+pub use solver::{Settings, SolveReport, SolveStatus, Solver};
