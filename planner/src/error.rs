@@ -33,11 +33,19 @@ pub enum PlannerError {
 }
 
 /// Checks `got == expected`, naming the argument otherwise.
-pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), PlannerError> {
+pub(crate) fn check_len(
+    what: &'static str,
+    expected: usize,
+    got: usize,
+) -> Result<(), PlannerError> {
     if expected == got {
         Ok(())
     } else {
-        Err(PlannerError::Dimension { what, expected, got })
+        Err(PlannerError::Dimension {
+            what,
+            expected,
+            got,
+        })
     }
 }
 

@@ -9,6 +9,14 @@
 //! ```
 //!
 //! `Q`, `Qf` and `R` are diagonal (given as vectors); `Qf` is the terminal term.
+//!
+//! ## Smoothing at contact
+//! `max(0, R - ||d||)^2` has a cone at `d = 0`: its gradient jumps by `2 mu R` there, so the
+//! stacked first-order conditions are discontinuous and Newton's method stalls whenever an
+//! iterate passes two robots through each other. We therefore use the smoothed distance
+//! `r_eps = sqrt(||d||^2 + eps^2)` with `eps = SMOOTHING * R` in the penalty. This changes the
+//! cost by at most `mu R eps` near contact and moves the activation radius by a relative
+//! `SMOOTHING^2 / 2` (about 0.1 %).
 
 use crate::dynamics::Dynamics;
 use crate::error::{PlannerError, check_finite, check_len};
@@ -43,7 +51,11 @@ impl PlayerCost {
             if v.iter().any(|&w| w < 0.0 || (strict && w == 0.0)) {
                 return Err(PlannerError::InvalidParameter {
                     what,
-                    reason: if strict { "weights must be > 0".into() } else { "weights must be >= 0".into() },
+                    reason: if strict {
+                        "weights must be > 0".into()
+                    } else {
+                        "weights must be >= 0".into()
+                    },
                 });
             }
         }
@@ -69,57 +81,96 @@ pub struct GameParams {
 impl GameParams {
     /// Soft collision avoidance only: weight `mu`, radius `radius`, no hard constraints.
     pub fn new(mu: f64, radius: f64) -> Self {
-        Self { mu, radius, control_bounds: None, min_separation: None }
+        Self {
+            mu,
+            radius,
+            control_bounds: None,
+            min_separation: None,
+        }
     }
 
     /// Checks signs, finiteness and bound lengths against `m`.
     pub fn validate(&self, m: usize) -> Result<(), PlannerError> {
         if !(self.mu.is_finite() && self.mu >= 0.0) {
-            return Err(PlannerError::InvalidParameter { what: "GameParams::mu", reason: format!("must be finite and >= 0, got {}", self.mu) });
+            return Err(PlannerError::InvalidParameter {
+                what: "GameParams::mu",
+                reason: format!("must be finite and >= 0, got {}", self.mu),
+            });
         }
         if !(self.radius.is_finite() && self.radius > 0.0) {
-            return Err(PlannerError::InvalidParameter { what: "GameParams::radius", reason: format!("must be finite and > 0, got {}", self.radius) });
+            return Err(PlannerError::InvalidParameter {
+                what: "GameParams::radius",
+                reason: format!("must be finite and > 0, got {}", self.radius),
+            });
         }
         if let Some((lo, hi)) = &self.control_bounds {
             check_len("GameParams::control_bounds.lower", m, lo.len())?;
             check_len("GameParams::control_bounds.upper", m, hi.len())?;
-            if lo.iter().zip(hi).any(|(l, h)| l.is_nan() || h.is_nan() || l > h) {
-                return Err(PlannerError::InvalidParameter { what: "GameParams::control_bounds", reason: "need lower <= upper".into() });
+            if lo
+                .iter()
+                .zip(hi)
+                .any(|(l, h)| l.is_nan() || h.is_nan() || l > h)
+            {
+                return Err(PlannerError::InvalidParameter {
+                    what: "GameParams::control_bounds",
+                    reason: "need lower <= upper".into(),
+                });
             }
         }
-        if let Some(r) = self.min_separation {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(PlannerError::InvalidParameter { what: "GameParams::min_separation", reason: format!("must be finite and > 0, got {r}") });
-            }
+        if let Some(r) = self.min_separation
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(PlannerError::InvalidParameter {
+                what: "GameParams::min_separation",
+                reason: format!("must be finite and > 0, got {r}"),
+            });
         }
         Ok(())
     }
 }
 
-/// Pairwise collision penalty `mu/2 max(0, R - ||d||)^2` of eq. `costex`.
-pub fn collision_penalty(mu: f64, radius: f64, d: &[f64]) -> f64 {
-    let r = norm(d);
-    if r >= radius { 0.0 } else { 0.5 * mu * (radius - r) * (radius - r) }
+/// Relative smoothing `eps / R` of the distance in the collision penalty (see module docs).
+pub const SMOOTHING: f64 = 0.05;
+
+/// Smallest distance used in derivatives of the hard separation constraint.
+pub const MIN_DIST: f64 = 1e-9;
+
+/// Smoothed distance `sqrt(||d||^2 + eps^2)`, `eps = SMOOTHING * radius`.
+fn smoothed_norm(radius: f64, d: &[f64]) -> f64 {
+    let eps = SMOOTHING * radius;
+    (d.iter().map(|x| x * x).sum::<f64>() + eps * eps).sqrt()
 }
 
-/// Smallest distance used in derivatives of the collision penalty, to keep them finite when
-/// two robots coincide exactly.
-pub const MIN_DIST: f64 = 1e-9;
+/// Pairwise collision penalty `mu/2 max(0, R - ||d||)^2` of eq. `costex` (with the smoothed
+/// distance of the module docs).
+pub fn collision_penalty(mu: f64, radius: f64, d: &[f64]) -> f64 {
+    let r = smoothed_norm(radius, d);
+    if r >= radius {
+        0.0
+    } else {
+        0.5 * mu * (radius - r) * (radius - r)
+    }
+}
 
 /// Gradient (length `dim`) and Hessian (`dim x dim`, row-major) of the collision penalty with
 /// respect to the relative position `d = p_i - p_j`. Returns `false` (and writes zeros) when
 /// the pair is outside the radius, so callers can skip the pair.
-pub fn collision_derivatives(mu: f64, radius: f64, d: &[f64], grad: &mut [f64], hess: &mut [f64]) -> bool {
+pub fn collision_derivatives(
+    mu: f64,
+    radius: f64,
+    d: &[f64],
+    grad: &mut [f64],
+    hess: &mut [f64],
+) -> bool {
     let dim = d.len();
-    let r = norm(d);
+    let r = smoothed_norm(radius, d);
     if r >= radius || mu == 0.0 {
         grad[..dim].fill(0.0);
         hess[..dim * dim].fill(0.0);
         return false;
     }
-    let r = r.max(MIN_DIST);
     let gap = radius - r;
-    // phi = mu/2 (R - r)^2; grad = -mu (R - r) d/r;
+    // phi = mu/2 (R - r)^2 with r = sqrt(|d|^2 + eps^2): grad = -mu (R - r) d/r;
     // hess = mu [ d d'/r^2 - (R - r)/r (I - d d'/r^2) ].
     for a in 0..dim {
         grad[a] = -mu * gap * d[a] / r;
@@ -185,7 +236,14 @@ pub fn player_cost<D: Dynamics>(
 }
 
 /// Rolls out every player's trajectory from `x0` (layout `[j * n + s]`) under `controls`.
-pub fn rollout<D: Dynamics>(dynamics: &D, n_players: usize, horizon: usize, x0: &[f64], controls: &[f64], states: &mut [f64]) {
+pub fn rollout<D: Dynamics>(
+    dynamics: &D,
+    n_players: usize,
+    horizon: usize,
+    x0: &[f64],
+    controls: &[f64],
+    states: &mut [f64],
+) {
     let n = dynamics.state_dim();
     let m = dynamics.control_dim();
     let t = horizon;

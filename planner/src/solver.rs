@@ -1,9 +1,63 @@
-//! ALGAMES-style open-loop generalized Nash equilibrium solver. (implementation in progress)
+//! ALGAMES-style solver for the open-loop generalized Nash equilibrium problem (eq. `gnep`).
+//!
+//! ## The stacked first-order conditions
+//! Robots have their own dynamics, so player `i`'s trajectory depends only on its own controls
+//! and the states can be eliminated by the dynamics (shooting). With the costate
+//! `lambda_{i,k} = dJ_i/dx_k^i` of player `i` with respect to its *own* state,
+//!
+//! ```text
+//! lambda_{i,T} = grad_{x^i} l_{i,T}(x_T)
+//! lambda_{i,k} = grad_{x^i} l_{i,k}(x_k) + A_{i,k}' lambda_{i,k+1}        k = T-1 .. 1
+//! G_{i,k}      = 2 R_i u_{i,k} + B_{i,k}' lambda_{i,k+1} (+ AL terms)     k = 0 .. T-1
+//! ```
+//!
+//! and the equilibrium is a root of `G = [G_1; ...; G_N]` (player `i` differentiates only
+//! with respect to its own controls; the other players' controls enter through the
+//! collision term of eq. `costex`).
+//!
+//! ## The Newton step, time-banded
+//! Linearizing `G` (Gauss-Newton in the dynamics: second derivatives of `f` are dropped, which
+//! is exact for the double integrator) gives a linear two-point boundary-value problem in
+//! `(dx, du, dlambda)` whose joint costate `dlambda = [dlambda_1; ...; dlambda_N]` has the size
+//! of the joint state. The ansatz `dlambda_k = P_k dx_k + s_k` eliminates it backward in time:
+//!
+//! ```text
+//! P_T = M_T,  s_T = 0
+//! Z_k = I + S_k P_{k+1},      S_k = B_k Rhat_k^{-1} B_k'  (block diagonal)
+//! v_k = B_k Rhat_k^{-1} (B_k' s_{k+1} + G_k)
+//! K_k = Z_k^{-1} A_k,   w_k = Z_k^{-1} v_k
+//! P_k = M_k + A_k' P_{k+1} K_k,   s_k = A_k' (s_{k+1} - P_{k+1} w_k)
+//! ```
+//!
+//! where row block `i` of `M_k` is the Hessian of player `i`'s stage cost with respect to
+//! (its own state, every state). A forward pass `dx_{k+1} = K_k dx_k - w_k`,
+//! `du_k = -Rhat_k^{-1} (B_k' (P_{k+1} dx_{k+1} + s_{k+1}) + G_k)` then gives the Newton
+//! direction in `O(T (N n)^3)` instead of `O((N m T)^3)` for the dense system.
+//!
+//! A backtracking line search on `||G||_2` accepts the step; when it fails the regularization
+//! added to `Rhat` grows (Levenberg style).
+//!
+//! ## The potential
+//! With the costs of eq. `costex` (own tracking and control terms, plus a pairwise penalty
+//! that is the same for both robots of a pair) the game is an exact potential game:
+//! `Phi = sum_i [tracking_i + control_i] + sum_{i<j} sum_k mu/2 max(0, R - ||p_i - p_j||)^2`
+//! satisfies `dPhi/du^i = dJ_i/du^i`, so `G = grad Phi` and every local minimizer of `Phi` is a
+//! Nash equilibrium. The line search therefore also accepts a step that satisfies the Armijo
+//! condition on `Phi`. This matters when the Newton direction is Gauss-Newton in the dynamics
+//! (the quadrotor): far from the solution such a direction need not decrease `||G||`, but with
+//! enough regularization it always decreases `Phi`. Hard constraints (control bounds, minimum
+//! separation) enter every involved player's cost through an augmented Lagrangian
+//! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)`, with the usual outer updates
+//! `nu <- max(0, nu + rho c)`, `rho <- growth * rho`.
 
 use crate::dynamics::Dynamics;
-use crate::error::PlannerError;
-use crate::game::{GameParams, PlayerCost};
-use std::time::Duration;
+use crate::error::{PlannerError, check_finite, check_len};
+use crate::game::{
+    GameParams, MIN_DIST, PlayerCost, collision_derivatives, collision_penalty, rollout,
+};
+use crate::linalg::{lu_factor, lu_solve, lu_solve_vec};
+use nalgebra::{DMatrix, DVector};
+use std::time::{Duration, Instant};
 
 /// Solver settings. Every field has a documented default ([`Settings::default`]).
 #[derive(Debug, Clone, PartialEq)]
@@ -28,7 +82,7 @@ pub struct Settings {
     pub line_search_beta: f64,
     /// Sufficient-decrease constant on the residual norm. Default `1e-4`.
     pub line_search_c: f64,
-    /// Backtracking steps before the regularization is raised. Default `12`.
+    /// Backtracking steps before the regularization is raised. Default `20`.
     pub line_search_max_steps: usize,
     /// Initial regularization added to the control Hessian blocks. Default `1e-8`.
     pub regularization_initial: f64,
@@ -50,7 +104,7 @@ impl Default for Settings {
             penalty_max: 1e8,
             line_search_beta: 0.5,
             line_search_c: 1e-4,
-            line_search_max_steps: 12,
+            line_search_max_steps: 20,
             regularization_initial: 1e-8,
             regularization_max: 1e4,
             time_budget: None,
@@ -98,35 +152,358 @@ pub struct Problem<'a> {
     /// Shared parameters (collision weight, radius, hard constraints).
     pub params: &'a GameParams,
     /// Optional per-player flag: a fixed player's controls are held at their given values
-    /// (used for best responses). `None`: everyone optimizes.
+    /// and its first-order conditions are dropped (used for best responses). `None`: everyone
+    /// optimizes.
     pub fixed: Option<&'a [bool]>,
 }
 
+/// Primal point with everything derived from it.
+#[derive(Debug, Clone)]
+struct Point {
+    u: Vec<f64>,
+    x: Vec<f64>,
+    /// Jacobians per (player, step); a single entry when the dynamics are linear.
+    a: Vec<DMatrix<f64>>,
+    b: Vec<DMatrix<f64>>,
+    lam: Vec<f64>,
+    g: Vec<f64>,
+    norm2: f64,
+    norm_inf: f64,
+    /// The game's potential `Phi` (see the module docs), including augmented-Lagrangian terms.
+    potential: f64,
+}
+
+/// Augmented-Lagrangian state.
+#[derive(Debug, Clone)]
+struct Multipliers {
+    /// Control bounds: `[(i*T + k)*m + c]` for the upper and lower bound.
+    upper: Vec<f64>,
+    lower: Vec<f64>,
+    /// Minimum separation: `[(k - 1) * pairs + pair]` for `k in 1..=T`.
+    sep: Vec<f64>,
+    rho: f64,
+}
+
 /// A reusable solver for games of `n_players` players, horizon `horizon`, one dynamics model.
+///
+/// All buffers are allocated in [`Solver::new`]; [`Solver::solve`] does not allocate.
 #[derive(Debug, Clone)]
 pub struct Solver<D: Dynamics> {
     dynamics: D,
     settings: Settings,
     n_players: usize,
     horizon: usize,
+    n: usize,
+    m: usize,
+    cur: Point,
+    trial: Point,
+    al: Multipliers,
+    /// Per-player state-gradient of the stage cost, `[(i*(T+1) + k)*n + s]`.
+    stage_grad: Vec<f64>,
+    /// Row block `i` of `M_k`, `k in 0..=T` (index 0 unused).
+    hess: Vec<DMatrix<f64>>,
+    /// Control-Hessian diagonal `[(i*T + k)*m + c]` (before regularization).
+    rhat: Vec<f64>,
+    p: Vec<DMatrix<f64>>,
+    s: Vec<DVector<f64>>,
+    k_gain: Vec<DMatrix<f64>>,
+    w: Vec<DVector<f64>>,
+    z: DMatrix<f64>,
+    sblk: Vec<DMatrix<f64>>,
+    tmp: DMatrix<f64>,
+    vtmp: DVector<f64>,
+    vtmp2: DVector<f64>,
+    dx: DVector<f64>,
+    dlam: DVector<f64>,
+    piv: Vec<usize>,
+    du: Vec<f64>,
+    fixed: Vec<bool>,
 }
 
 impl<D: Dynamics> Solver<D> {
     /// Allocates the workspace for `n_players` players and horizon `horizon`.
-    pub fn new(dynamics: D, n_players: usize, horizon: usize, settings: Settings) -> Result<Self, PlannerError> {
-        Ok(Self { dynamics, settings, n_players, horizon })
+    pub fn new(
+        dynamics: D,
+        n_players: usize,
+        horizon: usize,
+        settings: Settings,
+    ) -> Result<Self, PlannerError> {
+        if n_players == 0 {
+            return Err(PlannerError::InvalidParameter {
+                what: "n_players",
+                reason: "need at least one player".into(),
+            });
+        }
+        if horizon == 0 {
+            return Err(PlannerError::InvalidParameter {
+                what: "horizon",
+                reason: "must be >= 1".into(),
+            });
+        }
+        let dt = dynamics.dt();
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(PlannerError::InvalidParameter {
+                what: "dt",
+                reason: format!("must be finite and > 0, got {dt}"),
+            });
+        }
+        validate_settings(&settings)?;
+        let n = dynamics.state_dim();
+        let m = dynamics.control_dim();
+        let t = horizon;
+        let nn = n * n_players;
+        let n_jac = if dynamics.is_linear() {
+            1
+        } else {
+            n_players * t
+        };
+        let point = Point {
+            u: vec![0.0; n_players * t * m],
+            x: vec![0.0; n_players * (t + 1) * n],
+            a: vec![DMatrix::zeros(n, n); n_jac],
+            b: vec![DMatrix::zeros(n, m); n_jac],
+            lam: vec![0.0; n_players * (t + 1) * n],
+            g: vec![0.0; n_players * t * m],
+            norm2: 0.0,
+            norm_inf: 0.0,
+            potential: 0.0,
+        };
+        let pairs = n_players * (n_players - 1) / 2;
+        let mut solver = Self {
+            settings,
+            n_players,
+            horizon,
+            n,
+            m,
+            cur: point.clone(),
+            trial: point,
+            al: Multipliers {
+                upper: vec![0.0; n_players * t * m],
+                lower: vec![0.0; n_players * t * m],
+                sep: vec![0.0; t * pairs],
+                rho: 0.0,
+            },
+            stage_grad: vec![0.0; n_players * (t + 1) * n],
+            hess: vec![DMatrix::zeros(nn, nn); t + 1],
+            rhat: vec![0.0; n_players * t * m],
+            p: vec![DMatrix::zeros(nn, nn); t + 1],
+            s: vec![DVector::zeros(nn); t + 1],
+            k_gain: vec![DMatrix::zeros(nn, nn); t],
+            w: vec![DVector::zeros(nn); t],
+            z: DMatrix::zeros(nn, nn),
+            sblk: vec![DMatrix::zeros(n, n); n_players],
+            tmp: DMatrix::zeros(nn, nn),
+            vtmp: DVector::zeros(nn),
+            vtmp2: DVector::zeros(nn),
+            dx: DVector::zeros(nn),
+            dlam: DVector::zeros(nn),
+            piv: vec![0; nn],
+            du: vec![0.0; n_players * t * m],
+            fixed: vec![false; n_players],
+            dynamics,
+        };
+        if solver.dynamics.is_linear() {
+            let (x, u) = (vec![0.0; n], vec![0.0; m]);
+            solver
+                .dynamics
+                .jacobians(&x, &u, &mut solver.cur.a[0], &mut solver.cur.b[0]);
+            solver.trial.a[0].copy_from(&solver.cur.a[0]);
+            solver.trial.b[0].copy_from(&solver.cur.b[0]);
+        }
+        Ok(solver)
     }
 
     /// Solves the game in place: `controls` (layout `[(i * T + k) * m + c]`) is the warm start
-    /// on entry and the equilibrium (or best point found) on return.
-    pub fn solve(&mut self, problem: &Problem<'_>, controls: &mut [f64]) -> Result<SolveReport, PlannerError> {
-        let _ = (problem, controls);
-        todo!()
+    /// on entry and the equilibrium (or the best point found) on return.
+    ///
+    /// Non-convergence is reported in [`SolveReport::status`]; `Err` only for invalid input.
+    pub fn solve(
+        &mut self,
+        problem: &Problem<'_>,
+        controls: &mut [f64],
+    ) -> Result<SolveReport, PlannerError> {
+        let started = Instant::now();
+        self.validate(problem, controls)?;
+        match problem.fixed {
+            Some(f) => self.fixed.copy_from_slice(f),
+            None => self.fixed.fill(false),
+        }
+        let constrained =
+            problem.params.control_bounds.is_some() || problem.params.min_separation.is_some();
+        self.al.upper.fill(0.0);
+        self.al.lower.fill(0.0);
+        self.al.sep.fill(0.0);
+        self.al.rho = if constrained {
+            self.settings.penalty_initial
+        } else {
+            0.0
+        };
+
+        self.cur.u.copy_from_slice(controls);
+        evaluate(
+            &self.dynamics,
+            problem,
+            &self.fixed,
+            &self.al,
+            self.horizon,
+            &mut self.cur,
+            &mut self.stage_grad,
+        );
+
+        let mut iterations = 0;
+        let mut outer = 0;
+        let mut reg = self.settings.regularization_initial;
+        let max_outer = if constrained {
+            self.settings.max_outer_iterations.max(1)
+        } else {
+            1
+        };
+        let mut status = SolveStatus::MaxIterations;
+        'outer: while outer < max_outer {
+            outer += 1;
+            let mut inner = 0;
+            loop {
+                if self.cur.norm_inf <= self.settings.tolerance {
+                    break;
+                }
+                if let Some(budget) = self.settings.time_budget
+                    && started.elapsed() >= budget
+                {
+                    status = SolveStatus::OutOfTime;
+                    break 'outer;
+                }
+                if inner >= self.settings.max_newton_iterations {
+                    status = SolveStatus::MaxIterations;
+                    break 'outer;
+                }
+                inner += 1;
+                iterations += 1;
+                match self.newton_step(problem, &mut reg) {
+                    StepOutcome::Accepted => {}
+                    StepOutcome::Stalled => {
+                        status = SolveStatus::LineSearchStalled;
+                        break 'outer;
+                    }
+                }
+            }
+            let violation = self.violation(problem);
+            if !constrained || violation <= self.settings.constraint_tolerance {
+                status = SolveStatus::Converged;
+                break;
+            }
+            if outer >= max_outer {
+                status = SolveStatus::MaxIterations;
+                break;
+            }
+            self.update_multipliers(problem);
+            evaluate(
+                &self.dynamics,
+                problem,
+                &self.fixed,
+                &self.al,
+                self.horizon,
+                &mut self.cur,
+                &mut self.stage_grad,
+            );
+        }
+        controls.copy_from_slice(&self.cur.u);
+        Ok(SolveReport {
+            status,
+            iterations,
+            outer_iterations: outer,
+            residual: self.cur.norm_inf,
+            constraint_violation: if constrained {
+                self.violation(problem)
+            } else {
+                0.0
+            },
+            elapsed: started.elapsed(),
+        })
+    }
+
+    /// Evaluates the stacked first-order conditions `G` (layout of the controls) at `controls`
+    /// without solving, and returns `||G||_inf`. Hard constraints are not included (their
+    /// multipliers are zero outside a solve). Used to check a solution independently.
+    pub fn first_order_conditions(
+        &mut self,
+        problem: &Problem<'_>,
+        controls: &[f64],
+        out: &mut [f64],
+    ) -> Result<f64, PlannerError> {
+        self.validate(problem, controls)?;
+        check_len("out", controls.len(), out.len())?;
+        match problem.fixed {
+            Some(f) => self.fixed.copy_from_slice(f),
+            None => self.fixed.fill(false),
+        }
+        let al = Multipliers {
+            upper: Vec::new(),
+            lower: Vec::new(),
+            sep: Vec::new(),
+            rho: 0.0,
+        };
+        let unconstrained = GameParams {
+            control_bounds: None,
+            min_separation: None,
+            ..problem.params.clone()
+        };
+        let p = Problem {
+            params: &unconstrained,
+            ..*problem
+        };
+        self.trial.u.copy_from_slice(controls);
+        evaluate(
+            &self.dynamics,
+            &p,
+            &self.fixed,
+            &al,
+            self.horizon,
+            &mut self.trial,
+            &mut self.stage_grad,
+        );
+        out.copy_from_slice(&self.trial.g);
+        Ok(self.trial.norm_inf)
+    }
+
+    /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:
+    /// the solution of `J_G du = -G` computed by the time-banded elimination. Exposed so the
+    /// elimination can be checked against a dense solve with a finite-difference Jacobian.
+    /// Returns `false` when a stage matrix was singular.
+    pub fn newton_direction(
+        &mut self,
+        problem: &Problem<'_>,
+        controls: &[f64],
+        out: &mut [f64],
+    ) -> Result<bool, PlannerError> {
+        let mut g = vec![0.0; controls.len()];
+        self.first_order_conditions(problem, controls, &mut g)?;
+        let unconstrained = GameParams {
+            control_bounds: None,
+            min_separation: None,
+            ..problem.params.clone()
+        };
+        let p = Problem {
+            params: &unconstrained,
+            ..*problem
+        };
+        self.al.rho = 0.0;
+        std::mem::swap(&mut self.cur, &mut self.trial);
+        self.build_hessians(&p);
+        let ok = self.direction(&p, 0.0);
+        std::mem::swap(&mut self.cur, &mut self.trial);
+        out.copy_from_slice(&self.du);
+        Ok(ok)
+    }
+
+    /// Infinity norm of the stacked first-order conditions of the last evaluated point
+    /// (including augmented-Lagrangian terms when constraints are active).
+    pub fn residual(&self) -> f64 {
+        self.cur.norm_inf
     }
 
     /// Joint state trajectory of the last solve, layout `[(i * (T + 1) + k) * n + s]`.
     pub fn states(&self) -> &[f64] {
-        todo!()
+        &self.cur.x
     }
 
     /// Dynamics model.
@@ -149,6 +526,518 @@ impl<D: Dynamics> Solver<D> {
     pub fn horizon(&self) -> usize {
         self.horizon
     }
+
+    fn validate(&self, problem: &Problem<'_>, controls: &[f64]) -> Result<(), PlannerError> {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        validate_settings(&self.settings)?;
+        check_len("Problem::x0", np * n, problem.x0.len())?;
+        check_finite("Problem::x0", problem.x0)?;
+        check_len("Problem::costs", np, problem.costs.len())?;
+        check_len("controls", np * t * m, controls.len())?;
+        check_finite("controls", controls)?;
+        for c in problem.costs {
+            c.validate(n, m)?;
+        }
+        problem.params.validate(m)?;
+        if let Some(f) = problem.fixed {
+            check_len("Problem::fixed", np, f.len())?;
+        }
+        Ok(())
+    }
+
+    fn violation(&self, problem: &Problem<'_>) -> f64 {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let pd = self.dynamics.pos_dim();
+        let mut worst = 0.0_f64;
+        if let Some((lo, hi)) = &problem.params.control_bounds {
+            for i in 0..np {
+                for k in 0..t {
+                    for c in 0..m {
+                        let u = self.cur.u[(i * t + k) * m + c];
+                        worst = worst.max(u - hi[c]).max(lo[c] - u);
+                    }
+                }
+            }
+        }
+        if let Some(rmin) = problem.params.min_separation {
+            for k in 1..=t {
+                for i in 0..np {
+                    for j in i + 1..np {
+                        let d = dist(&self.cur.x, i, j, k, t, n, pd);
+                        worst = worst.max(rmin - d);
+                    }
+                }
+            }
+        }
+        worst
+    }
+
+    fn update_multipliers(&mut self, problem: &Problem<'_>) {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let pd = self.dynamics.pos_dim();
+        let rho = self.al.rho;
+        if let Some((lo, hi)) = &problem.params.control_bounds {
+            for i in 0..np {
+                for k in 0..t {
+                    for c in 0..m {
+                        let idx = (i * t + k) * m + c;
+                        let u = self.cur.u[idx];
+                        self.al.upper[idx] = (self.al.upper[idx] + rho * (u - hi[c])).max(0.0);
+                        self.al.lower[idx] = (self.al.lower[idx] + rho * (lo[c] - u)).max(0.0);
+                    }
+                }
+            }
+        }
+        if let Some(rmin) = problem.params.min_separation {
+            let pairs = np * (np - 1) / 2;
+            for k in 1..=t {
+                let mut pair = 0;
+                for i in 0..np {
+                    for j in i + 1..np {
+                        let d = dist(&self.cur.x, i, j, k, t, n, pd);
+                        let c = rmin * rmin - d * d;
+                        let idx = (k - 1) * pairs + pair;
+                        self.al.sep[idx] = (self.al.sep[idx] + rho * c).max(0.0);
+                        pair += 1;
+                    }
+                }
+            }
+        }
+        self.al.rho = (rho * self.settings.penalty_growth).min(self.settings.penalty_max);
+    }
+
+    /// One regularized Newton step with backtracking; raises `reg` until a step is accepted.
+    fn newton_step(&mut self, problem: &Problem<'_>, reg: &mut f64) -> StepOutcome {
+        let s = &self.settings;
+        let (beta, c, max_ls, reg_max, reg_init) = (
+            s.line_search_beta,
+            s.line_search_c,
+            s.line_search_max_steps,
+            s.regularization_max,
+            s.regularization_initial,
+        );
+        self.build_hessians(problem);
+        loop {
+            if self.direction(problem, *reg) {
+                let base = self.cur.norm2;
+                let slope: f64 = self.cur.g.iter().zip(&self.du).map(|(g, d)| g * d).sum();
+                let mut alpha = 1.0;
+                for _ in 0..max_ls {
+                    for (tu, (u, du)) in
+                        self.trial.u.iter_mut().zip(self.cur.u.iter().zip(&self.du))
+                    {
+                        *tu = u + alpha * du;
+                    }
+                    evaluate(
+                        &self.dynamics,
+                        problem,
+                        &self.fixed,
+                        &self.al,
+                        self.horizon,
+                        &mut self.trial,
+                        &mut self.stage_grad,
+                    );
+                    let residual_ok = self.trial.norm2 <= (1.0 - c * alpha) * base;
+                    let potential_ok = slope < 0.0
+                        && self.trial.potential <= self.cur.potential + c * alpha * slope;
+                    if self.trial.norm2.is_finite() && (residual_ok || potential_ok) {
+                        std::mem::swap(&mut self.cur, &mut self.trial);
+                        *reg = (*reg * 0.1).max(reg_init);
+                        return StepOutcome::Accepted;
+                    }
+                    alpha *= beta;
+                }
+            }
+            if *reg >= reg_max {
+                // Leave `cur` (and its derived quantities) as the best point found.
+                evaluate(
+                    &self.dynamics,
+                    problem,
+                    &self.fixed,
+                    &self.al,
+                    self.horizon,
+                    &mut self.cur,
+                    &mut self.stage_grad,
+                );
+                return StepOutcome::Stalled;
+            }
+            *reg = (*reg * 100.0).max(1e-6).min(reg_max);
+        }
+    }
+
+    /// Builds `M_k` (row block `i`: Hessian of player `i`'s stage cost w.r.t. its own state and
+    /// every state) and the control Hessian diagonal at the current point.
+    fn build_hessians(&mut self, problem: &Problem<'_>) {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let pd = self.dynamics.pos_dim();
+        let params = problem.params;
+        let rho = self.al.rho;
+        let mut dvec = [0.0; 3];
+        let mut grad = [0.0; 3];
+        let mut h = [0.0; 9];
+        let pairs = np * (np - 1) / 2;
+        for k in 1..=t {
+            let mk = &mut self.hess[k];
+            mk.fill(0.0);
+            for i in 0..np {
+                let w = if k == t {
+                    &problem.costs[i].qf
+                } else {
+                    &problem.costs[i].q
+                };
+                for sidx in 0..n {
+                    mk[(i * n + sidx, i * n + sidx)] = 2.0 * w[sidx];
+                }
+            }
+            let mut pair = 0;
+            for i in 0..np {
+                for j in i + 1..np {
+                    let xi = &self.cur.x[(i * (t + 1) + k) * n..][..n];
+                    let xj = &self.cur.x[(j * (t + 1) + k) * n..][..n];
+                    for a in 0..pd {
+                        dvec[a] = xi[a] - xj[a];
+                    }
+                    let mut active = collision_derivatives(
+                        params.mu,
+                        params.radius,
+                        &dvec[..pd],
+                        &mut grad,
+                        &mut h,
+                    );
+                    if let Some(rmin) = params.min_separation {
+                        // psi(c), c = rmin^2 - |d|^2: hess = psi'' grad_c grad_c' + psi' hess_c,
+                        // grad_c = -2 d, hess_c = -2 I.
+                        let d2: f64 = dvec[..pd].iter().map(|v| v * v).sum();
+                        let cval = rmin * rmin - d2;
+                        let nu = self.al.sep[(k - 1) * pairs + pair];
+                        let lin = nu + rho * cval;
+                        if lin > 0.0 {
+                            if !active {
+                                h.fill(0.0);
+                                active = true;
+                            }
+                            for a in 0..pd {
+                                for b in 0..pd {
+                                    h[a * pd + b] += rho * 4.0 * dvec[a] * dvec[b];
+                                }
+                                h[a * pd + a] -= 2.0 * lin;
+                            }
+                        }
+                    }
+                    pair += 1;
+                    if !active {
+                        continue;
+                    }
+                    // Player i: d = p_i - p_j; player j sees -d, same Hessian (phi is even).
+                    for a in 0..pd {
+                        for b in 0..pd {
+                            let v = h[a * pd + b];
+                            mk[(i * n + a, i * n + b)] += v;
+                            mk[(i * n + a, j * n + b)] -= v;
+                            mk[(j * n + a, j * n + b)] += v;
+                            mk[(j * n + a, i * n + b)] -= v;
+                        }
+                    }
+                }
+            }
+        }
+        for i in 0..np {
+            let r = &problem.costs[i].r;
+            for k in 0..t {
+                for cidx in 0..m {
+                    let idx = (i * t + k) * m + cidx;
+                    let mut hh = 2.0 * r[cidx];
+                    if let Some((lo, hi)) = &params.control_bounds {
+                        let u = self.cur.u[idx];
+                        if self.al.upper[idx] + rho * (u - hi[cidx]) > 0.0 {
+                            hh += rho;
+                        }
+                        if self.al.lower[idx] + rho * (lo[cidx] - u) > 0.0 {
+                            hh += rho;
+                        }
+                    }
+                    self.rhat[idx] = hh;
+                }
+            }
+        }
+    }
+
+    /// Computes the Newton direction into `self.du` by the backward Riccati-like elimination
+    /// and a forward pass. Returns `false` when a stage matrix is singular.
+    fn direction(&mut self, _problem: &Problem<'_>, reg: f64) -> bool {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let nn = n * np;
+        let linear = self.dynamics.is_linear();
+        let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
+        let rinv = |hh: f64, fixed: bool| if fixed { 0.0 } else { 1.0 / (hh + reg) };
+
+        self.p[t].copy_from(&self.hess[t]);
+        self.s[t].fill(0.0);
+        for k in (0..t).rev() {
+            // S_i = B_i Rhat_i^{-1} B_i' and v_i = B_i Rhat_i^{-1} (B_i' s_{k+1,i} + G_{i,k}).
+            for i in 0..np {
+                let b = &self.cur.b[jac(i, k)];
+                let sb = &mut self.sblk[i];
+                sb.fill(0.0);
+                let s_next = self.s[k + 1].rows(i * n, n);
+                let mut v = self.vtmp.rows_mut(i * n, n);
+                v.fill(0.0);
+                for cidx in 0..m {
+                    let idx = (i * t + k) * m + cidx;
+                    let ri = rinv(self.rhat[idx], self.fixed[i]);
+                    let col = b.column(cidx);
+                    sb.ger(ri, &col, &col, 1.0);
+                    let coef = ri * (col.dot(&s_next) + self.cur.g[idx]);
+                    v.axpy(coef, &col, 1.0);
+                }
+            }
+            // Z = I + S P_{k+1} (row block i: S_i P_{k+1}[rows i]).
+            for i in 0..np {
+                let mut zi = self.z.rows_mut(i * n, n);
+                zi.gemm(1.0, &self.sblk[i], &self.p[k + 1].rows(i * n, n), 0.0);
+            }
+            for d in 0..nn {
+                self.z[(d, d)] += 1.0;
+            }
+            if lu_factor(&mut self.z, &mut self.piv).is_err() {
+                return false;
+            }
+            // K = Z^{-1} A (A block diagonal), w = Z^{-1} v.
+            let kk = &mut self.k_gain[k];
+            kk.fill(0.0);
+            for i in 0..np {
+                kk.view_mut((i * n, i * n), (n, n))
+                    .copy_from(&self.cur.a[jac(i, k)]);
+            }
+            lu_solve(&self.z, &self.piv, kk);
+            self.w[k].copy_from(&self.vtmp);
+            lu_solve_vec(&self.z, &self.piv, &mut self.w[k]);
+            if k == 0 {
+                break;
+            }
+            // P_k = M_k + A' P_{k+1} K ; s_k = A' (s_{k+1} - P_{k+1} w).
+            self.tmp.gemm(1.0, &self.p[k + 1], &self.k_gain[k], 0.0);
+            self.vtmp2.copy_from(&self.s[k + 1]);
+            self.vtmp2.gemv(-1.0, &self.p[k + 1], &self.w[k], 1.0);
+            let pk = &mut self.p[k];
+            pk.copy_from(&self.hess[k]);
+            for i in 0..np {
+                let a = &self.cur.a[jac(i, k)];
+                let mut rows = pk.rows_mut(i * n, n);
+                rows.gemm_tr(1.0, a, &self.tmp.rows(i * n, n), 1.0);
+                let mut srow = self.s[k].rows_mut(i * n, n);
+                srow.gemv_tr(1.0, a, &self.vtmp2.rows(i * n, n), 0.0);
+            }
+        }
+        // Forward pass.
+        self.dx.fill(0.0);
+        for k in 0..t {
+            self.vtmp.copy_from(&self.w[k]);
+            self.vtmp.gemv(1.0, &self.k_gain[k], &self.dx, -1.0);
+            std::mem::swap(&mut self.dx, &mut self.vtmp);
+            self.dlam.copy_from(&self.s[k + 1]);
+            self.dlam.gemv(1.0, &self.p[k + 1], &self.dx, 1.0);
+            for i in 0..np {
+                let b = &self.cur.b[jac(i, k)];
+                let dl = self.dlam.rows(i * n, n);
+                for cidx in 0..m {
+                    let idx = (i * t + k) * m + cidx;
+                    let ri = rinv(self.rhat[idx], self.fixed[i]);
+                    self.du[idx] = -ri * (b.column(cidx).dot(&dl) + self.cur.g[idx]);
+                }
+            }
+        }
+        self.du.iter().all(|v| v.is_finite())
+    }
+}
+
+enum StepOutcome {
+    Accepted,
+    Stalled,
+}
+
+fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
+    let bad = |what: &'static str, reason: &str| {
+        Err(PlannerError::InvalidParameter {
+            what,
+            reason: reason.into(),
+        })
+    };
+    if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
+        return bad("Settings::tolerance", "must be finite and > 0");
+    }
+    if !(s.line_search_beta > 0.0 && s.line_search_beta < 1.0) {
+        return bad("Settings::line_search_beta", "must be in (0, 1)");
+    }
+    if !(s.line_search_c >= 0.0 && s.line_search_c < 1.0) {
+        return bad("Settings::line_search_c", "must be in [0, 1)");
+    }
+    if !(s.regularization_initial > 0.0 && s.regularization_max >= s.regularization_initial) {
+        return bad("Settings::regularization_*", "need 0 < initial <= max");
+    }
+    if !(s.penalty_initial > 0.0 && s.penalty_growth >= 1.0 && s.penalty_max >= s.penalty_initial) {
+        return bad(
+            "Settings::penalty_*",
+            "need initial > 0, growth >= 1, max >= initial",
+        );
+    }
+    Ok(())
+}
+
+fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, pd: usize) -> f64 {
+    let xi = &x[(i * (t + 1) + k) * n..][..pd];
+    let xj = &x[(j * (t + 1) + k) * n..][..pd];
+    xi.iter()
+        .zip(xj)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+        .max(0.0)
+}
+
+/// Rolls out `pt.u`, evaluates Jacobians (nonlinear dynamics), costates and the stacked
+/// first-order conditions `G` with their norms.
+fn evaluate<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    fixed: &[bool],
+    al: &Multipliers,
+    t: usize,
+    pt: &mut Point,
+    stage_grad: &mut [f64],
+) {
+    let n = dynamics.state_dim();
+    let m = dynamics.control_dim();
+    let pd = dynamics.pos_dim();
+    let np = problem.costs.len();
+    let params = problem.params;
+    rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
+    if !dynamics.is_linear() {
+        for i in 0..np {
+            for k in 0..t {
+                let x = &pt.x[(i * (t + 1) + k) * n..][..n];
+                let u = &pt.u[(i * t + k) * m..][..m];
+                dynamics.jacobians(x, u, &mut pt.a[i * t + k], &mut pt.b[i * t + k]);
+            }
+        }
+    }
+    // Stage-cost gradients with respect to each player's own state, and the potential.
+    let pairs = np * (np.max(1) - 1) / 2;
+    let mut potential = 0.0;
+    let mut dvec = [0.0; 3];
+    let mut grad = [0.0; 3];
+    let mut h = [0.0; 9];
+    for k in 1..=t {
+        for i in 0..np {
+            let c = &problem.costs[i];
+            let w = if k == t { &c.qf } else { &c.q };
+            let base = (i * (t + 1) + k) * n;
+            for s in 0..n {
+                let e = pt.x[base + s] - c.goal[s];
+                stage_grad[base + s] = 2.0 * w[s] * e;
+                potential += w[s] * e * e;
+            }
+        }
+        let mut pair = 0;
+        for i in 0..np {
+            for j in i + 1..np {
+                let bi = (i * (t + 1) + k) * n;
+                let bj = (j * (t + 1) + k) * n;
+                for a in 0..pd {
+                    dvec[a] = pt.x[bi + a] - pt.x[bj + a];
+                }
+                potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
+                if collision_derivatives(params.mu, params.radius, &dvec[..pd], &mut grad, &mut h) {
+                    for a in 0..pd {
+                        stage_grad[bi + a] += grad[a];
+                        stage_grad[bj + a] -= grad[a];
+                    }
+                }
+                if let Some(rmin) = params.min_separation {
+                    let d2: f64 = dvec[..pd]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>()
+                        .max(MIN_DIST * MIN_DIST);
+                    let nu = al.sep[(k - 1) * pairs + pair];
+                    let lin = nu + al.rho * (rmin * rmin - d2);
+                    potential += al_penalty(nu, lin, al.rho);
+                    if lin > 0.0 {
+                        for a in 0..pd {
+                            stage_grad[bi + a] += -2.0 * lin * dvec[a];
+                            stage_grad[bj + a] -= -2.0 * lin * dvec[a];
+                        }
+                    }
+                }
+                pair += 1;
+            }
+        }
+    }
+    // Costates and first-order conditions.
+    let linear = dynamics.is_linear();
+    let mut norm2 = 0.0;
+    let mut norm_inf = 0.0_f64;
+    for i in 0..np {
+        let lb = |k: usize| (i * (t + 1) + k) * n;
+        pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
+        for k in (1..t).rev() {
+            let a = &pt.a[if linear { 0 } else { i * t + k }];
+            for r in 0..n {
+                let mut v = stage_grad[lb(k) + r];
+                for q in 0..n {
+                    v += a[(q, r)] * pt.lam[lb(k + 1) + q];
+                }
+                pt.lam[lb(k) + r] = v;
+            }
+        }
+        let cost = &problem.costs[i];
+        for k in 0..t {
+            let b = &pt.b[if linear { 0 } else { i * t + k }];
+            for c in 0..m {
+                let idx = (i * t + k) * m + c;
+                if fixed[i] {
+                    pt.g[idx] = 0.0;
+                    continue;
+                }
+                let u = pt.u[idx];
+                potential += cost.r[c] * u * u;
+                if let Some((lo, hi)) = &params.control_bounds {
+                    potential +=
+                        al_penalty(al.upper[idx], al.upper[idx] + al.rho * (u - hi[c]), al.rho);
+                    potential +=
+                        al_penalty(al.lower[idx], al.lower[idx] + al.rho * (lo[c] - u), al.rho);
+                }
+                let mut g = 2.0 * cost.r[c] * u;
+                for q in 0..n {
+                    g += b[(q, c)] * pt.lam[lb(k + 1) + q];
+                }
+                if let Some((lo, hi)) = &params.control_bounds {
+                    g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
+                    g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);
+                }
+                pt.g[idx] = g;
+                norm2 += g * g;
+                norm_inf = norm_inf.max(g.abs());
+            }
+        }
+    }
+    pt.norm2 = norm2.sqrt();
+    pt.potential = potential;
+    pt.norm_inf = if norm2.is_finite() {
+        norm_inf
+    } else {
+        f64::INFINITY
+    };
+}
+
+/// Augmented-Lagrangian term `psi = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` given
+/// `lin = nu + rho c`.
+fn al_penalty(nu: f64, lin: f64, rho: f64) -> f64 {
+    if rho <= 0.0 {
+        return 0.0;
+    }
+    let l = lin.max(0.0);
+    (l * l - nu * nu) / (2.0 * rho)
 }
 
 /// Shifts a warm start by one step in place: `u_k <- u_{k+1}`, the last step repeats.
