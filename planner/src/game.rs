@@ -155,12 +155,17 @@ pub fn collision_penalty(mu: f64, radius: f64, d: &[f64]) -> f64 {
 /// Gradient (length `dim`) and Hessian (`dim x dim`, row-major) of the collision penalty with
 /// respect to the relative position `d = p_i - p_j`. Returns `false` (and writes zeros) when
 /// the pair is outside the radius, so callers can skip the pair.
+///
+/// With `exact = false` the Hessian is the Gauss-Newton one, `mu d d' / r^2`: the penalty is
+/// `mu/2 rho^2` with `rho = R - r`, and dropping `rho`'s own curvature leaves a positive
+/// semidefinite matrix (the exact one has eigenvalues down to `-mu R / eps` near contact).
 pub fn collision_derivatives(
     mu: f64,
     radius: f64,
     d: &[f64],
     grad: &mut [f64],
     hess: &mut [f64],
+    exact: bool,
 ) -> bool {
     let dim = d.len();
     let r = smoothed_norm(radius, d);
@@ -177,7 +182,11 @@ pub fn collision_derivatives(
         for b in 0..dim {
             let dd = d[a] * d[b] / (r * r);
             let eye = if a == b { 1.0 } else { 0.0 };
-            hess[a * dim + b] = mu * (dd - gap / r * (eye - dd));
+            hess[a * dim + b] = if exact {
+                mu * (dd - gap / r * (eye - dd))
+            } else {
+                mu * dd
+            };
         }
     }
     true

@@ -34,18 +34,20 @@
 //! `du_k = -Rhat_k^{-1} (B_k' (P_{k+1} dx_{k+1} + s_{k+1}) + G_k)` then gives the Newton
 //! direction in `O(T (N n)^3)` instead of `O((N m T)^3)` for the dense system.
 //!
-//! A backtracking line search on `||G||_2` accepts the step; when it fails the regularization
-//! added to `Rhat` grows (Levenberg style).
+//! A backtracking line search accepts the step; when it fails the regularization added to
+//! `Rhat` grows (Levenberg style). The merit is selectable ([`Merit`]): the residual norm
+//! `||G||_2`, or the game's potential (default, below).
 //!
 //! ## The potential
 //! With the costs of eq. `costex` (own tracking and control terms, plus a pairwise penalty
 //! that is the same for both robots of a pair) the game is an exact potential game:
 //! `Phi = sum_i [tracking_i + control_i] + sum_{i<j} sum_k mu/2 max(0, R - ||p_i - p_j||)^2`
 //! satisfies `dPhi/du^i = dJ_i/du^i`, so `G = grad Phi` and every local minimizer of `Phi` is a
-//! Nash equilibrium. The line search therefore also accepts a step that satisfies the Armijo
-//! condition on `Phi`. This matters when the Newton direction is Gauss-Newton in the dynamics
-//! (the quadrotor): far from the solution such a direction need not decrease `||G||`, but with
-//! enough regularization it always decreases `Phi`. Hard constraints (control bounds, minimum
+//! Nash equilibrium (a local minimizer is also a *local* Nash equilibrium in the strict sense:
+//! a unilateral deviation changes `J_i` exactly as it changes `Phi`). With the potential as
+//! merit, the exact Newton direction is used where it descends `Phi` and regularized toward
+//! gradient play where it does not, which makes cold starts of the quadrotor converge, where
+//! the residual merit alternates between growing `Phi` and growing `||G||`. Hard constraints (control bounds, minimum
 //! separation) enter every involved player's cost through an augmented Lagrangian
 //! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)`, with the usual outer updates
 //! `nu <- max(0, nu + rho c)`, `rho <- growth * rho`.
@@ -90,6 +92,12 @@ pub struct Settings {
     pub regularization_max: f64,
     /// Optional wall-clock budget for one solve; `None` (default) means no budget.
     pub time_budget: Option<Duration>,
+    /// Line-search merit function. Default [`Merit::Potential`].
+    pub merit: Merit,
+    /// Include the second derivatives of nonlinear dynamics (exact Newton, quadratic local
+    /// convergence) instead of Gauss-Newton in the dynamics. Default `true`; no effect for
+    /// linear dynamics.
+    pub exact_newton: bool,
 }
 
 impl Default for Settings {
@@ -108,8 +116,23 @@ impl Default for Settings {
             regularization_initial: 1e-8,
             regularization_max: 1e4,
             time_budget: None,
+            exact_newton: true,
+            merit: Merit::Potential,
         }
     }
+}
+
+/// The function the backtracking line search must decrease.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Merit {
+    /// The norm of the stacked first-order conditions `||G||_2` (ALGAMES' choice; valid for
+    /// any game, but it can stall where the Newton matrix is indefinite).
+    Residual,
+    /// The game's potential `Phi` (exact for the costs of eq. `costex`, see the module docs):
+    /// Armijo on `Phi`, and directions that do not descend it are regularized until they do,
+    /// so every accepted step makes progress toward a local minimizer of `Phi`, which is a
+    /// Nash equilibrium.
+    Potential,
 }
 
 /// How a solve ended.
@@ -218,6 +241,25 @@ pub struct Solver<D: Dynamics> {
     piv: Vec<usize>,
     du: Vec<f64>,
     fixed: Vec<bool>,
+    /// Whether the second derivatives of the dynamics enter the Newton matrix.
+    second_order: bool,
+    /// Whether the last accepted step was a full step (`alpha = 1`).
+    full_step: bool,
+    /// Hessian blocks of `lambda_{i,k+1}' f(x_k^i, u_k^i)` per (player, step).
+    lxx: Vec<DMatrix<f64>>,
+    lxu: Vec<DMatrix<f64>>,
+    luu: Vec<DMatrix<f64>>,
+    /// `Rtilde^{-1}` per (player, step).
+    rinv: Vec<DMatrix<f64>>,
+    /// Per-player stage scratch: `Atilde`, second-order state correction.
+    atil: Vec<DMatrix<f64>>,
+    corr: Vec<DMatrix<f64>>,
+    mtmp: DMatrix<f64>,
+    piv_m: Vec<usize>,
+    bm: DMatrix<f64>,
+    lm: DMatrix<f64>,
+    mvec: DVector<f64>,
+    evec: DVector<f64>,
 }
 
 impl<D: Dynamics> Solver<D> {
@@ -252,11 +294,8 @@ impl<D: Dynamics> Solver<D> {
         let m = dynamics.control_dim();
         let t = horizon;
         let nn = n * n_players;
-        let n_jac = if dynamics.is_linear() {
-            1
-        } else {
-            n_players * t
-        };
+        let linear = dynamics.is_linear();
+        let n_jac = if linear { 1 } else { n_players * t };
         let point = Point {
             u: vec![0.0; n_players * t * m],
             x: vec![0.0; n_players * (t + 1) * n],
@@ -300,6 +339,20 @@ impl<D: Dynamics> Solver<D> {
             piv: vec![0; nn],
             du: vec![0.0; n_players * t * m],
             fixed: vec![false; n_players],
+            second_order: false,
+            full_step: false,
+            lxx: vec![DMatrix::zeros(n, n); if linear { 0 } else { n_players * t }],
+            lxu: vec![DMatrix::zeros(n, m); if linear { 0 } else { n_players * t }],
+            luu: vec![DMatrix::zeros(m, m); if linear { 0 } else { n_players * t }],
+            rinv: vec![DMatrix::zeros(m, m); n_players * t],
+            atil: vec![DMatrix::zeros(n, n); n_players],
+            corr: vec![DMatrix::zeros(n, n); n_players],
+            mtmp: DMatrix::zeros(m, m),
+            piv_m: vec![0; m],
+            bm: DMatrix::zeros(n, m),
+            lm: DMatrix::zeros(n, m),
+            mvec: DVector::zeros(m),
+            evec: DVector::zeros(nn),
             dynamics,
         };
         if solver.dynamics.is_linear() {
@@ -340,6 +393,7 @@ impl<D: Dynamics> Solver<D> {
         };
 
         self.cur.u.copy_from_slice(controls);
+        self.full_step = false;
         evaluate(
             &self.dynamics,
             problem,
@@ -466,7 +520,8 @@ impl<D: Dynamics> Solver<D> {
     }
 
     /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:
-    /// the solution of `J_G du = -G` computed by the time-banded elimination. Exposed so the
+    /// the solution of `J_G du = -G` computed by the time-banded elimination (exact Newton if
+    /// [`Settings::exact_newton`], else Gauss-Newton). Exposed so the
     /// elimination can be checked against a dense solve with a finite-difference Jacobian.
     /// Returns `false` when a stage matrix was singular.
     pub fn newton_direction(
@@ -488,8 +543,10 @@ impl<D: Dynamics> Solver<D> {
         };
         self.al.rho = 0.0;
         std::mem::swap(&mut self.cur, &mut self.trial);
+        // The exact phase (when enabled in the settings), as near a solution.
+        self.full_step = true;
         self.build_hessians(&p);
-        let ok = self.direction(&p, 0.0);
+        let ok = self.direction(0.0);
         std::mem::swap(&mut self.cur, &mut self.trial);
         out.copy_from_slice(&self.du);
         Ok(ok)
@@ -609,20 +666,29 @@ impl<D: Dynamics> Solver<D> {
     /// One regularized Newton step with backtracking; raises `reg` until a step is accepted.
     fn newton_step(&mut self, problem: &Problem<'_>, reg: &mut f64) -> StepOutcome {
         let s = &self.settings;
-        let (beta, c, max_ls, reg_max, reg_init) = (
+        let (beta, c, max_ls, reg_max, reg_init, merit) = (
             s.line_search_beta,
             s.line_search_c,
             s.line_search_max_steps,
             s.regularization_max,
             s.regularization_initial,
+            s.merit,
         );
         self.build_hessians(problem);
         loop {
-            if self.direction(problem, *reg) {
+            if self.direction(*reg) {
                 let base = self.cur.norm2;
                 let slope: f64 = self.cur.g.iter().zip(&self.du).map(|(g, d)| g * d).sum();
+                // A direction that does not descend the potential is regularized further.
+                let descent = merit == Merit::Residual || slope < 0.0;
+                if !descent && self.full_step {
+                    // Leave the exact phase rather than regularizing an indefinite matrix.
+                    self.full_step = false;
+                    self.build_hessians(problem);
+                    continue;
+                }
                 let mut alpha = 1.0;
-                for _ in 0..max_ls {
+                for _ in 0..if descent { max_ls } else { 0 } {
                     for (tu, (u, du)) in
                         self.trial.u.iter_mut().zip(self.cur.u.iter().zip(&self.du))
                     {
@@ -637,10 +703,14 @@ impl<D: Dynamics> Solver<D> {
                         &mut self.trial,
                         &mut self.stage_grad,
                     );
-                    let residual_ok = self.trial.norm2 <= (1.0 - c * alpha) * base;
-                    let potential_ok = slope < 0.0
-                        && self.trial.potential <= self.cur.potential + c * alpha * slope;
-                    if self.trial.norm2.is_finite() && (residual_ok || potential_ok) {
+                    let ok = match merit {
+                        Merit::Residual => self.trial.norm2 <= (1.0 - c * alpha) * base,
+                        Merit::Potential => {
+                            self.trial.potential <= self.cur.potential + c * alpha * slope
+                        }
+                    };
+                    if self.trial.norm2.is_finite() && ok {
+                        self.full_step = alpha == 1.0;
                         std::mem::swap(&mut self.cur, &mut self.trial);
                         *reg = (*reg * 0.1).max(reg_init);
                         return StepOutcome::Accepted;
@@ -669,6 +739,31 @@ impl<D: Dynamics> Solver<D> {
     /// every state) and the control Hessian diagonal at the current point.
     fn build_hessians(&mut self, problem: &Problem<'_>) {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        // Exact Newton only inside its region of attraction, recognised by a full step having
+        // been accepted; elsewhere Gauss-Newton (no curvature of the dynamics, convexified
+        // collision and separation terms), whose matrix is positive definite, so its direction
+        // always descends the potential. Far from the solution the exact matrix is indefinite
+        // (curvature down to -mu R / eps near contact) and its steps are short.
+        let exact = self.settings.exact_newton && self.full_step;
+        self.second_order = exact && !self.dynamics.is_linear();
+        if self.second_order {
+            for i in (0..np).filter(|&i| !self.fixed[i]) {
+                for k in 0..t {
+                    let ik = i * t + k;
+                    let x = &self.cur.x[(i * (t + 1) + k) * n..][..n];
+                    let u = &self.cur.u[ik * m..][..m];
+                    let lam = &self.cur.lam[(i * (t + 1) + k + 1) * n..][..n];
+                    self.dynamics.lagrangian_hessian(
+                        x,
+                        u,
+                        lam,
+                        &mut self.lxx[ik],
+                        &mut self.lxu[ik],
+                        &mut self.luu[ik],
+                    );
+                }
+            }
+        }
         let pd = self.dynamics.pos_dim();
         let params = problem.params;
         let rho = self.al.rho;
@@ -703,6 +798,7 @@ impl<D: Dynamics> Solver<D> {
                         &dvec[..pd],
                         &mut grad,
                         &mut h,
+                        exact,
                     );
                     if let Some(rmin) = params.min_separation {
                         // psi(c), c = rmin^2 - |d|^2: hess = psi'' grad_c grad_c' + psi' hess_c,
@@ -764,31 +860,73 @@ impl<D: Dynamics> Solver<D> {
 
     /// Computes the Newton direction into `self.du` by the backward Riccati-like elimination
     /// and a forward pass. Returns `false` when a stage matrix is singular.
-    fn direction(&mut self, _problem: &Problem<'_>, reg: f64) -> bool {
+    fn direction(&mut self, reg: f64) -> bool {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
         let nn = n * np;
         let linear = self.dynamics.is_linear();
+        let second = self.second_order;
         let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
-        let rinv = |hh: f64, fixed: bool| if fixed { 0.0 } else { 1.0 / (hh + reg) };
 
         self.p[t].copy_from(&self.hess[t]);
         self.s[t].fill(0.0);
         for k in (0..t).rev() {
-            // S_i = B_i Rhat_i^{-1} B_i' and v_i = B_i Rhat_i^{-1} (B_i' s_{k+1,i} + G_{i,k}).
             for i in 0..np {
+                let ik = i * t + k;
+                // Rtilde^{-1} = (diag(Rhat) + L_uu + reg I)^{-1}; zero for a fixed player.
+                let ri = &mut self.rinv[ik];
+                if self.fixed[i] {
+                    ri.fill(0.0);
+                } else {
+                    if second {
+                        self.mtmp.copy_from(&self.luu[ik]);
+                    } else {
+                        self.mtmp.fill(0.0);
+                    }
+                    for c in 0..m {
+                        self.mtmp[(c, c)] += self.rhat[ik * m + c] + reg;
+                    }
+                    if lu_factor(&mut self.mtmp, &mut self.piv_m).is_err() {
+                        return false;
+                    }
+                    ri.fill_with_identity();
+                    lu_solve(&self.mtmp, &self.piv_m, ri);
+                }
                 let b = &self.cur.b[jac(i, k)];
+                // bm = B Rtilde^{-1}; S_i = bm B'; v_i = bm (B' s_i + G_i).
+                self.bm.gemm(1.0, b, ri, 0.0);
                 let sb = &mut self.sblk[i];
                 sb.fill(0.0);
+                for c in 0..m {
+                    sb.ger(1.0, &self.bm.column(c), &b.column(c), 1.0);
+                }
                 let s_next = self.s[k + 1].rows(i * n, n);
-                let mut v = self.vtmp.rows_mut(i * n, n);
-                v.fill(0.0);
-                for cidx in 0..m {
-                    let idx = (i * t + k) * m + cidx;
-                    let ri = rinv(self.rhat[idx], self.fixed[i]);
-                    let col = b.column(cidx);
-                    sb.ger(ri, &col, &col, 1.0);
-                    let coef = ri * (col.dot(&s_next) + self.cur.g[idx]);
-                    v.axpy(coef, &col, 1.0);
+                for c in 0..m {
+                    self.mvec[c] = b.column(c).dot(&s_next) + self.cur.g[ik * m + c];
+                }
+                self.vtmp
+                    .rows_mut(i * n, n)
+                    .gemv(1.0, &self.bm, &self.mvec, 0.0);
+                // Atilde = A - bm L_ux; correction L_xx - L_xu Rtilde^{-1} L_ux;
+                // e = -L_xu Rtilde^{-1} G.
+                let at = &mut self.atil[i];
+                at.copy_from(&self.cur.a[jac(i, k)]);
+                if second {
+                    let lxu = &self.lxu[ik];
+                    for c in 0..m {
+                        at.ger(-1.0, &self.bm.column(c), &lxu.column(c), 1.0);
+                    }
+                    self.lm.gemm(1.0, lxu, ri, 0.0);
+                    let cb = &mut self.corr[i];
+                    cb.copy_from(&self.lxx[ik]);
+                    for c in 0..m {
+                        cb.ger(-1.0, &self.lm.column(c), &lxu.column(c), 1.0);
+                    }
+                    for c in 0..m {
+                        self.mvec[c] = self.cur.g[ik * m + c];
+                    }
+                    self.evec
+                        .rows_mut(i * n, n)
+                        .gemv(-1.0, &self.lm, &self.mvec, 0.0);
                 }
             }
             // Z = I + S P_{k+1} (row block i: S_i P_{k+1}[rows i]).
@@ -802,12 +940,11 @@ impl<D: Dynamics> Solver<D> {
             if lu_factor(&mut self.z, &mut self.piv).is_err() {
                 return false;
             }
-            // K = Z^{-1} A (A block diagonal), w = Z^{-1} v.
+            // K = Z^{-1} Atilde (block diagonal), w = Z^{-1} v.
             let kk = &mut self.k_gain[k];
             kk.fill(0.0);
             for i in 0..np {
-                kk.view_mut((i * n, i * n), (n, n))
-                    .copy_from(&self.cur.a[jac(i, k)]);
+                kk.view_mut((i * n, i * n), (n, n)).copy_from(&self.atil[i]);
             }
             lu_solve(&self.z, &self.piv, kk);
             self.w[k].copy_from(&self.vtmp);
@@ -815,37 +952,53 @@ impl<D: Dynamics> Solver<D> {
             if k == 0 {
                 break;
             }
-            // P_k = M_k + A' P_{k+1} K ; s_k = A' (s_{k+1} - P_{k+1} w).
+            // P_k = M_k + corr + Atilde' P_{k+1} K ; s_k = Atilde' (s_{k+1} - P_{k+1} w) + e.
             self.tmp.gemm(1.0, &self.p[k + 1], &self.k_gain[k], 0.0);
             self.vtmp2.copy_from(&self.s[k + 1]);
             self.vtmp2.gemv(-1.0, &self.p[k + 1], &self.w[k], 1.0);
             let pk = &mut self.p[k];
             pk.copy_from(&self.hess[k]);
             for i in 0..np {
-                let a = &self.cur.a[jac(i, k)];
+                let at = &self.atil[i];
                 let mut rows = pk.rows_mut(i * n, n);
-                rows.gemm_tr(1.0, a, &self.tmp.rows(i * n, n), 1.0);
+                rows.gemm_tr(1.0, at, &self.tmp.rows(i * n, n), 1.0);
                 let mut srow = self.s[k].rows_mut(i * n, n);
-                srow.gemv_tr(1.0, a, &self.vtmp2.rows(i * n, n), 0.0);
+                srow.gemv_tr(1.0, at, &self.vtmp2.rows(i * n, n), 0.0);
+                if second {
+                    let mut blk = pk.view_mut((i * n, i * n), (n, n));
+                    blk += &self.corr[i];
+                    srow += self.evec.rows(i * n, n);
+                }
             }
         }
-        // Forward pass.
+        // Forward pass: dx_{k+1} = K dx_k - w; du = -Rtilde^{-1} (L_ux dx_k + B' dlam_{k+1} + G).
         self.dx.fill(0.0);
         for k in 0..t {
             self.vtmp.copy_from(&self.w[k]);
             self.vtmp.gemv(1.0, &self.k_gain[k], &self.dx, -1.0);
-            std::mem::swap(&mut self.dx, &mut self.vtmp);
+            // vtmp = dx_{k+1}, dx = dx_k (swapped below).
             self.dlam.copy_from(&self.s[k + 1]);
-            self.dlam.gemv(1.0, &self.p[k + 1], &self.dx, 1.0);
+            self.dlam.gemv(1.0, &self.p[k + 1], &self.vtmp, 1.0);
             for i in 0..np {
+                let ik = i * t + k;
                 let b = &self.cur.b[jac(i, k)];
                 let dl = self.dlam.rows(i * n, n);
-                for cidx in 0..m {
-                    let idx = (i * t + k) * m + cidx;
-                    let ri = rinv(self.rhat[idx], self.fixed[i]);
-                    self.du[idx] = -ri * (b.column(cidx).dot(&dl) + self.cur.g[idx]);
+                for c in 0..m {
+                    let mut v = b.column(c).dot(&dl) + self.cur.g[ik * m + c];
+                    if second {
+                        v += self.lxu[ik].column(c).dot(&self.dx.rows(i * n, n));
+                    }
+                    self.mvec[c] = v;
+                }
+                for c in 0..m {
+                    let mut du = 0.0;
+                    for q in 0..m {
+                        du -= self.rinv[ik][(c, q)] * self.mvec[q];
+                    }
+                    self.du[ik * m + c] = du;
                 }
             }
+            std::mem::swap(&mut self.dx, &mut self.vtmp);
         }
         self.du.iter().all(|v| v.is_finite())
     }
@@ -947,7 +1100,14 @@ fn evaluate<D: Dynamics>(
                     dvec[a] = pt.x[bi + a] - pt.x[bj + a];
                 }
                 potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
-                if collision_derivatives(params.mu, params.radius, &dvec[..pd], &mut grad, &mut h) {
+                if collision_derivatives(
+                    params.mu,
+                    params.radius,
+                    &dvec[..pd],
+                    &mut grad,
+                    &mut h,
+                    false,
+                ) {
                     for a in 0..pd {
                         stage_grad[bi + a] += grad[a];
                         stage_grad[bj + a] -= grad[a];

@@ -689,3 +689,54 @@ fn quadrotor_game_converges_to_a_nash_equilibrium() {
         }
     }
 }
+
+#[test]
+fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
+    let t = 6;
+    let dynamics = planner::Quadrotor::new(0.1);
+    let (x0, costs, params) = quad_crossing();
+    let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let u: Vec<f64> = (0..2 * t * 4)
+        .map(|_| rng.random_range(-0.2..0.2))
+        .collect();
+    let problem = Problem {
+        x0: &x0,
+        costs: &costs,
+        params: &params,
+        fixed: None,
+    };
+    let dim = u.len();
+    let mut g = vec![0.0; dim];
+    solver.first_order_conditions(&problem, &u, &mut g).unwrap();
+    let mut jac = DMatrix::zeros(dim, dim);
+    let (mut gp, mut gm) = (vec![0.0; dim], vec![0.0; dim]);
+    for c in 0..dim {
+        let h = 1e-6;
+        let mut up = u.clone();
+        up[c] += h;
+        solver
+            .first_order_conditions(&problem, &up, &mut gp)
+            .unwrap();
+        up[c] -= 2.0 * h;
+        solver
+            .first_order_conditions(&problem, &up, &mut gm)
+            .unwrap();
+        for r in 0..dim {
+            jac[(r, c)] = (gp[r] - gm[r]) / (2.0 * h);
+        }
+    }
+    let mut du = vec![0.0; dim];
+    assert!(solver.newton_direction(&problem, &u, &mut du).unwrap());
+    let lhs = &jac * DVector::from_column_slice(&du);
+    let err = lhs
+        .iter()
+        .zip(&g)
+        .map(|(a, b)| (a + b).abs())
+        .fold(0.0, f64::max);
+    let scale = g.iter().fold(0.0_f64, |s, v| s.max(v.abs()));
+    assert!(
+        err <= 1e-4 * scale.max(1.0),
+        "J du + G = {err} (|G| = {scale})"
+    );
+}

@@ -35,6 +35,24 @@ pub trait Dynamics {
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]);
     /// Exact Jacobians `a = df/dx` (`n x n`) and `b = df/du` (`n x m`) at `(x, u)`.
     fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>);
+    /// Second derivatives of `lambda' f(x, u)` for a fixed vector `lambda` (length `n`):
+    /// `hxx` (`n x n`), `hxu` (`n x m`) and `huu` (`m x m`). They turn the solver's Gauss-Newton
+    /// step into an exact Newton step. The default writes zeros, which is exact for models
+    /// whose step is affine in `(x, u)` (the double integrator).
+    fn lagrangian_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        hxx: &mut DMatrix<f64>,
+        hxu: &mut DMatrix<f64>,
+        huu: &mut DMatrix<f64>,
+    ) {
+        let _ = (x, u, lambda);
+        hxx.fill(0.0);
+        hxu.fill(0.0);
+        huu.fill(0.0);
+    }
     /// World-frame linear velocity (length `pos_dim`), written into `out`.
     fn velocity(&self, x: &[f64], out: &mut [f64]);
     /// World-frame linear acceleration produced by control `u` at state `x` (length `pos_dim`);
@@ -85,6 +103,17 @@ impl Dynamics for Model {
     }
     fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
         delegate!(self, jacobians(x, u, a, b))
+    }
+    fn lagrangian_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        hxx: &mut DMatrix<f64>,
+        hxu: &mut DMatrix<f64>,
+        huu: &mut DMatrix<f64>,
+    ) {
+        delegate!(self, lagrangian_hessian(x, u, lambda, hxx, hxu, huu))
     }
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         delegate!(self, velocity(x, out))

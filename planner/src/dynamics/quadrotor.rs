@@ -56,7 +56,7 @@
 
 use super::Dynamics;
 use nalgebra::DMatrix;
-use num_dual::{DualNum, DualSVec64};
+use num_dual::{Dual2SVec64, DualNum, DualSVec64};
 
 /// State dimension.
 const N: usize = 12;
@@ -290,6 +290,53 @@ impl Dynamics for Quadrotor {
             }
             for c in 0..M {
                 b[(r, c)] = dir(control_direction(c));
+            }
+        }
+    }
+    /// Exact Hessian of `lambda' f(x, u)` by second-order vector duals over the same 10
+    /// directions as the Jacobians: the step is affine in position and velocity, so every
+    /// second derivative involving them is zero.
+    fn lagrangian_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        hxx: &mut DMatrix<f64>,
+        hxu: &mut DMatrix<f64>,
+        huu: &mut DMatrix<f64>,
+    ) {
+        type Jet2 = Dual2SVec64<NDIR>;
+        let xd: [Jet2; N] = std::array::from_fn(|s| match state_direction(s) {
+            Some(d) => Jet2::from_re(x[s]).derivative(d),
+            None => Jet2::from_re(x[s]),
+        });
+        let ud: [Jet2; M] =
+            std::array::from_fn(|c| Jet2::from_re(u[c]).derivative(control_direction(c)));
+        let next = rk4(&self.params, self.dt, &xd, &ud);
+        let mut l = Jet2::from_re(0.0);
+        for (r, v) in next.iter().enumerate() {
+            l += *v * lambda[r];
+        }
+        hxx.fill(0.0);
+        hxu.fill(0.0);
+        huu.fill(0.0);
+        let Some(h) = l.v2.0 else { return };
+        for r in 0..N {
+            let Some(dr) = state_direction(r) else {
+                continue;
+            };
+            for c in 0..N {
+                if let Some(dc) = state_direction(c) {
+                    hxx[(r, c)] = h[(dr, dc)];
+                }
+            }
+            for c in 0..M {
+                hxu[(r, c)] = h[(dr, control_direction(c))];
+            }
+        }
+        for r in 0..M {
+            for c in 0..M {
+                huu[(r, c)] = h[(control_direction(r), control_direction(c))];
             }
         }
     }
