@@ -94,9 +94,12 @@ pub struct Settings {
     pub time_budget: Option<Duration>,
     /// Line-search merit function. Default [`Merit::Potential`].
     pub merit: Merit,
-    /// Include the second derivatives of nonlinear dynamics (exact Newton, quadratic local
-    /// convergence) instead of Gauss-Newton in the dynamics. Default `true`; no effect for
-    /// linear dynamics.
+    /// Near the solution (after a full step was accepted), include the second derivatives of
+    /// nonlinear dynamics, making the step exact Newton (quadratic local convergence) instead
+    /// of Gauss-Newton in the dynamics. Default `false`: for the quadrotor one such Hessian
+    /// costs about 56 us per (player, step) against 2.6 us for the Jacobians (measured on the
+    /// 2-core development machine), more than the iterations it saves at planning tolerances.
+    /// No effect for linear dynamics.
     pub exact_newton: bool,
 }
 
@@ -116,7 +119,7 @@ impl Default for Settings {
             regularization_initial: 1e-8,
             regularization_max: 1e4,
             time_budget: None,
-            exact_newton: true,
+            exact_newton: false,
             merit: Merit::Potential,
         }
     }
@@ -521,7 +524,7 @@ impl<D: Dynamics> Solver<D> {
 
     /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:
     /// the solution of `J_G du = -G` computed by the time-banded elimination (exact Newton if
-    /// [`Settings::exact_newton`], else Gauss-Newton). Exposed so the
+    /// [`Settings::exact_newton`] or the dynamics are linear, else Gauss-Newton in the dynamics). Exposed so the
     /// elimination can be checked against a dense solve with a finite-difference Jacobian.
     /// Returns `false` when a stage matrix was singular.
     pub fn newton_direction(
@@ -706,7 +709,11 @@ impl<D: Dynamics> Solver<D> {
                     let ok = match merit {
                         Merit::Residual => self.trial.norm2 <= (1.0 - c * alpha) * base,
                         Merit::Potential => {
+                            // Near convergence the predicted decrease of Phi drops below its
+                            // rounding error; the residual then decides.
+                            let roundoff = slope.abs() <= 1e-10 * self.cur.potential.abs().max(1.0);
                             self.trial.potential <= self.cur.potential + c * alpha * slope
+                                || (roundoff && self.trial.norm2 <= (1.0 - c * alpha) * base)
                         }
                     };
                     if self.trial.norm2.is_finite() && ok {
@@ -739,13 +746,14 @@ impl<D: Dynamics> Solver<D> {
     /// every state) and the control Hessian diagonal at the current point.
     fn build_hessians(&mut self, problem: &Problem<'_>) {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
-        // Exact Newton only inside its region of attraction, recognised by a full step having
-        // been accepted; elsewhere Gauss-Newton (no curvature of the dynamics, convexified
+        // Exact Newton (exact collision Hessian, and the dynamics' curvature when enabled) only
+        // inside its region of attraction, recognised by a full step having been accepted;
+        // elsewhere Gauss-Newton (no curvature of the dynamics, convexified
         // collision and separation terms), whose matrix is positive definite, so its direction
         // always descends the potential. Far from the solution the exact matrix is indefinite
         // (curvature down to -mu R / eps near contact) and its steps are short.
-        let exact = self.settings.exact_newton && self.full_step;
-        self.second_order = exact && !self.dynamics.is_linear();
+        let exact = self.full_step;
+        self.second_order = exact && self.settings.exact_newton && !self.dynamics.is_linear();
         if self.second_order {
             for i in (0..np).filter(|&i| !self.fixed[i]) {
                 for k in 0..t {

@@ -695,7 +695,11 @@ fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
     let t = 6;
     let dynamics = planner::Quadrotor::new(0.1);
     let (x0, costs, params) = quad_crossing();
-    let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
+    let settings = Settings {
+        exact_newton: true,
+        ..Settings::default()
+    };
+    let mut solver = Solver::new(dynamics, 2, t, settings).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(21);
     let u: Vec<f64> = (0..2 * t * 4)
         .map(|_| rng.random_range(-0.2..0.2))
