@@ -16,23 +16,28 @@
 //! collision term of eq. `costex`).
 //!
 //! ## The Newton step, time-banded
-//! Linearizing `G` (Gauss-Newton in the dynamics: second derivatives of `f` are dropped, which
-//! is exact for the double integrator) gives a linear two-point boundary-value problem in
-//! `(dx, du, dlambda)` whose joint costate `dlambda = [dlambda_1; ...; dlambda_N]` has the size
-//! of the joint state. The ansatz `dlambda_k = P_k dx_k + s_k` eliminates it backward in time:
+//! Because the game is a potential game (below), the Jacobian of `G` is the Hessian of the
+//! potential `Phi`, and the Newton step is the solution of a joint linear-quadratic
+//! problem over the joint state (`N n`) and joint control (`N m`):
 //!
 //! ```text
-//! P_T = M_T,  s_T = 0
-//! Z_k = I + S_k P_{k+1},      S_k = B_k Rhat_k^{-1} B_k'  (block diagonal)
-//! v_k = B_k Rhat_k^{-1} (B_k' s_{k+1} + G_k)
-//! K_k = Z_k^{-1} A_k,   w_k = Z_k^{-1} v_k
-//! P_k = M_k + A_k' P_{k+1} K_k,   s_k = A_k' (s_{k+1} - P_{k+1} w_k)
+//! minimize  sum_k [ G_k' du_k + 1/2 du_k' Rtilde_k du_k + du_k' L_ux dx_k ] + sum_k 1/2 dx_k' M_k dx_k
+//! s.t.      dx_{k+1} = A_k dx_k + B_k du_k,  dx_0 = 0
 //! ```
 //!
-//! where row block `i` of `M_k` is the Hessian of player `i`'s stage cost with respect to
-//! (its own state, every state). A forward pass `dx_{k+1} = K_k dx_k - w_k`,
-//! `du_k = -Rhat_k^{-1} (B_k' (P_{k+1} dx_{k+1} + s_{k+1}) + G_k)` then gives the Newton
-//! direction in `O(T (N n)^3)` instead of `O((N m T)^3)` for the dense system.
+//! where `M_k` is the joint-state Hessian of the stage potential (tracking + collision),
+//! `Rtilde = 2R (+ AL terms)` and, when the curvature of the dynamics is included, `L` the
+//! Hessian of `lambda' f`. A backward Riccati recursion (`A`, `B` block diagonal per robot)
+//!
+//! ```text
+//! Quu = Rtilde + B'PB,  Qux = L_ux + B'PA,  qu = G + B's
+//! K = -Quu^{-1} Qux,    d = -Quu^{-1} qu
+//! P <- M + L_xx + A'PA + Qux' K,   s <- A's + Qux' d
+//! ```
+//!
+//! and a forward pass `du_k = K_k dx_k + d_k` give the step in `O(T (N n)^2 (N n + N m))`
+//! instead of `O((N m T)^3)` for the dense system. A test checks it against a dense solve with
+//! a finite-difference Jacobian of `G`.
 //!
 //! A backtracking line search accepts the step; when it fails the regularization added to
 //! `Rhat` grows (Levenberg style). The merit is selectable ([`Merit`]): the residual norm
@@ -191,6 +196,10 @@ struct Point {
     /// Jacobians per (player, step); a single entry when the dynamics are linear.
     a: Vec<DMatrix<f64>>,
     b: Vec<DMatrix<f64>>,
+    /// Their transposes (the Newton step multiplies by them; nalgebra's transposed products
+    /// are much slower than plain ones).
+    at: Vec<DMatrix<f64>>,
+    bt: Vec<DMatrix<f64>>,
     lam: Vec<f64>,
     g: Vec<f64>,
     norm2: f64,
@@ -230,18 +239,23 @@ pub struct Solver<D: Dynamics> {
     hess: Vec<DMatrix<f64>>,
     /// Control-Hessian diagonal `[(i*T + k)*m + c]` (before regularization).
     rhat: Vec<f64>,
+    /// Value-function Hessian `P_k` and gradient `s_k` of the backward pass, `k in 0..=T`.
     p: Vec<DMatrix<f64>>,
     s: Vec<DVector<f64>>,
-    k_gain: Vec<DMatrix<f64>>,
-    w: Vec<DVector<f64>>,
-    z: DMatrix<f64>,
-    sblk: Vec<DMatrix<f64>>,
-    tmp: DMatrix<f64>,
-    vtmp: DVector<f64>,
-    vtmp2: DVector<f64>,
+    /// Feedback `K_k` (`Nm x Nn`) and feedforward `d_k` (`Nm`) of the Newton step.
+    kff: Vec<DMatrix<f64>>,
+    dff: Vec<DVector<f64>>,
+    /// Stage scratch: `P B`, `P A`, `Quu`, `Qux`, `qu`.
+    pb: DMatrix<f64>,
+    pa: DMatrix<f64>,
+    quu: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    quxt: DMatrix<f64>,
+    qu: DVector<f64>,
+    piv_u: Vec<usize>,
     dx: DVector<f64>,
-    dlam: DVector<f64>,
-    piv: Vec<usize>,
+    dx_next: DVector<f64>,
+    duk: DVector<f64>,
     du: Vec<f64>,
     fixed: Vec<bool>,
     /// Whether the second derivatives of the dynamics enter the Newton matrix.
@@ -252,17 +266,6 @@ pub struct Solver<D: Dynamics> {
     lxx: Vec<DMatrix<f64>>,
     lxu: Vec<DMatrix<f64>>,
     luu: Vec<DMatrix<f64>>,
-    /// `Rtilde^{-1}` per (player, step).
-    rinv: Vec<DMatrix<f64>>,
-    /// Per-player stage scratch: `Atilde`, second-order state correction.
-    atil: Vec<DMatrix<f64>>,
-    corr: Vec<DMatrix<f64>>,
-    mtmp: DMatrix<f64>,
-    piv_m: Vec<usize>,
-    bm: DMatrix<f64>,
-    lm: DMatrix<f64>,
-    mvec: DVector<f64>,
-    evec: DVector<f64>,
 }
 
 impl<D: Dynamics> Solver<D> {
@@ -297,6 +300,7 @@ impl<D: Dynamics> Solver<D> {
         let m = dynamics.control_dim();
         let t = horizon;
         let nn = n * n_players;
+        let nm = m * n_players;
         let linear = dynamics.is_linear();
         let n_jac = if linear { 1 } else { n_players * t };
         let point = Point {
@@ -304,6 +308,8 @@ impl<D: Dynamics> Solver<D> {
             x: vec![0.0; n_players * (t + 1) * n],
             a: vec![DMatrix::zeros(n, n); n_jac],
             b: vec![DMatrix::zeros(n, m); n_jac],
+            at: vec![DMatrix::zeros(n, n); n_jac],
+            bt: vec![DMatrix::zeros(m, n); n_jac],
             lam: vec![0.0; n_players * (t + 1) * n],
             g: vec![0.0; n_players * t * m],
             norm2: 0.0,
@@ -330,16 +336,18 @@ impl<D: Dynamics> Solver<D> {
             rhat: vec![0.0; n_players * t * m],
             p: vec![DMatrix::zeros(nn, nn); t + 1],
             s: vec![DVector::zeros(nn); t + 1],
-            k_gain: vec![DMatrix::zeros(nn, nn); t],
-            w: vec![DVector::zeros(nn); t],
-            z: DMatrix::zeros(nn, nn),
-            sblk: vec![DMatrix::zeros(n, n); n_players],
-            tmp: DMatrix::zeros(nn, nn),
-            vtmp: DVector::zeros(nn),
-            vtmp2: DVector::zeros(nn),
+            kff: vec![DMatrix::zeros(nm, nn); t],
+            dff: vec![DVector::zeros(nm); t],
+            pb: DMatrix::zeros(nn, nm),
+            pa: DMatrix::zeros(nn, nn),
+            quu: DMatrix::zeros(nm, nm),
+            qux: DMatrix::zeros(nm, nn),
+            quxt: DMatrix::zeros(nn, nm),
+            qu: DVector::zeros(nm),
+            piv_u: vec![0; nm],
             dx: DVector::zeros(nn),
-            dlam: DVector::zeros(nn),
-            piv: vec![0; nn],
+            dx_next: DVector::zeros(nn),
+            duk: DVector::zeros(nm),
             du: vec![0.0; n_players * t * m],
             fixed: vec![false; n_players],
             second_order: false,
@@ -347,15 +355,6 @@ impl<D: Dynamics> Solver<D> {
             lxx: vec![DMatrix::zeros(n, n); if linear { 0 } else { n_players * t }],
             lxu: vec![DMatrix::zeros(n, m); if linear { 0 } else { n_players * t }],
             luu: vec![DMatrix::zeros(m, m); if linear { 0 } else { n_players * t }],
-            rinv: vec![DMatrix::zeros(m, m); n_players * t],
-            atil: vec![DMatrix::zeros(n, n); n_players],
-            corr: vec![DMatrix::zeros(n, n); n_players],
-            mtmp: DMatrix::zeros(m, m),
-            piv_m: vec![0; m],
-            bm: DMatrix::zeros(n, m),
-            lm: DMatrix::zeros(n, m),
-            mvec: DVector::zeros(m),
-            evec: DVector::zeros(nn),
             dynamics,
         };
         if solver.dynamics.is_linear() {
@@ -363,8 +362,9 @@ impl<D: Dynamics> Solver<D> {
             solver
                 .dynamics
                 .jacobians(&x, &u, &mut solver.cur.a[0], &mut solver.cur.b[0]);
-            solver.trial.a[0].copy_from(&solver.cur.a[0]);
-            solver.trial.b[0].copy_from(&solver.cur.b[0]);
+            solver.cur.a[0].transpose_to(&mut solver.cur.at[0]);
+            solver.cur.b[0].transpose_to(&mut solver.cur.bt[0]);
+            solver.trial = solver.cur.clone();
         }
         Ok(solver)
     }
@@ -870,7 +870,6 @@ impl<D: Dynamics> Solver<D> {
     /// and a forward pass. Returns `false` when a stage matrix is singular.
     fn direction(&mut self, reg: f64) -> bool {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
-        let nn = n * np;
         let linear = self.dynamics.is_linear();
         let second = self.second_order;
         let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
@@ -878,135 +877,113 @@ impl<D: Dynamics> Solver<D> {
         self.p[t].copy_from(&self.hess[t]);
         self.s[t].fill(0.0);
         for k in (0..t).rev() {
+            let (pk1, sk1) = (&self.p[k + 1], &self.s[k + 1]);
+            // PB = P blkdiag(B), PA = P blkdiag(A): column block j only meets robot j.
+            for j in 0..np {
+                let pj = pk1.columns(j * n, n);
+                self.pb
+                    .columns_mut(j * m, m)
+                    .gemm(1.0, &pj, &self.cur.b[jac(j, k)], 0.0);
+                self.pa
+                    .columns_mut(j * n, n)
+                    .gemm(1.0, &pj, &self.cur.a[jac(j, k)], 0.0);
+            }
+            // Quu = blkdiag(Rtilde) + B'PB, Qux = blkdiag(L_ux) + B'PA, qu = G + B's.
             for i in 0..np {
-                let ik = i * t + k;
-                // Rtilde^{-1} = (diag(Rhat) + L_uu + reg I)^{-1}; zero for a fixed player.
-                let ri = &mut self.rinv[ik];
-                if self.fixed[i] {
-                    ri.fill(0.0);
-                } else {
-                    if second {
-                        self.mtmp.copy_from(&self.luu[ik]);
-                    } else {
-                        self.mtmp.fill(0.0);
-                    }
-                    for c in 0..m {
-                        self.mtmp[(c, c)] += self.rhat[ik * m + c] + reg;
-                    }
-                    if lu_factor(&mut self.mtmp, &mut self.piv_m).is_err() {
-                        return false;
-                    }
-                    ri.fill_with_identity();
-                    lu_solve(&self.mtmp, &self.piv_m, ri);
-                }
                 let b = &self.cur.b[jac(i, k)];
-                // bm = B Rtilde^{-1}; S_i = bm B'; v_i = bm (B' s_i + G_i).
-                self.bm.gemm(1.0, b, ri, 0.0);
-                let sb = &mut self.sblk[i];
-                sb.fill(0.0);
-                for c in 0..m {
-                    sb.ger(1.0, &self.bm.column(c), &b.column(c), 1.0);
-                }
-                let s_next = self.s[k + 1].rows(i * n, n);
-                for c in 0..m {
-                    self.mvec[c] = b.column(c).dot(&s_next) + self.cur.g[ik * m + c];
-                }
-                self.vtmp
+                let (at, bt) = (&self.cur.at[jac(i, k)], &self.cur.bt[jac(i, k)]);
+                self.quu
+                    .rows_mut(i * m, m)
+                    .gemm(1.0, bt, &self.pb.rows(i * n, n), 0.0);
+                self.qux
+                    .rows_mut(i * m, m)
+                    .gemm(1.0, bt, &self.pa.rows(i * n, n), 0.0);
+                // Qux' = A'PB (P is symmetric), kept separately so the products below are
+                // plain (fast) matrix products.
+                self.quxt
                     .rows_mut(i * n, n)
-                    .gemv(1.0, &self.bm, &self.mvec, 0.0);
-                // Atilde = A - bm L_ux; correction L_xx - L_xu Rtilde^{-1} L_ux;
-                // e = -L_xu Rtilde^{-1} G.
-                let at = &mut self.atil[i];
-                at.copy_from(&self.cur.a[jac(i, k)]);
+                    .gemm(1.0, at, &self.pb.rows(i * n, n), 0.0);
+                let ik = i * t + k;
+                for c in 0..m {
+                    self.quu[(i * m + c, i * m + c)] += self.rhat[ik * m + c] + reg;
+                    self.qu[i * m + c] =
+                        self.cur.g[ik * m + c] + b.column(c).dot(&sk1.rows(i * n, n));
+                }
                 if second {
-                    let lxu = &self.lxu[ik];
-                    for c in 0..m {
-                        at.ger(-1.0, &self.bm.column(c), &lxu.column(c), 1.0);
-                    }
-                    self.lm.gemm(1.0, lxu, ri, 0.0);
-                    let cb = &mut self.corr[i];
-                    cb.copy_from(&self.lxx[ik]);
-                    for c in 0..m {
-                        cb.ger(-1.0, &self.lm.column(c), &lxu.column(c), 1.0);
-                    }
-                    for c in 0..m {
-                        self.mvec[c] = self.cur.g[ik * m + c];
-                    }
-                    self.evec
-                        .rows_mut(i * n, n)
-                        .gemv(-1.0, &self.lm, &self.mvec, 0.0);
+                    let mut blk = self.quu.view_mut((i * m, i * m), (m, m));
+                    blk += &self.luu[ik];
+                    let mut blk = self.qux.view_mut((i * m, i * n), (m, n));
+                    blk += self.lxu[ik].transpose();
+                    let mut blk = self.quxt.view_mut((i * n, i * m), (n, m));
+                    blk += &self.lxu[ik];
                 }
             }
-            // Z = I + S P_{k+1} (row block i: S_i P_{k+1}[rows i]).
-            for i in 0..np {
-                let mut zi = self.z.rows_mut(i * n, n);
-                zi.gemm(1.0, &self.sblk[i], &self.p[k + 1].rows(i * n, n), 0.0);
+            // A fixed player's controls do not move: its rows of the step are zero.
+            for i in (0..np).filter(|&i| self.fixed[i]) {
+                self.quu.rows_mut(i * m, m).fill(0.0);
+                self.quu.columns_mut(i * m, m).fill(0.0);
+                self.qux.rows_mut(i * m, m).fill(0.0);
+                self.quxt.columns_mut(i * m, m).fill(0.0);
+                for c in 0..m {
+                    self.quu[(i * m + c, i * m + c)] = 1.0;
+                    self.qu[i * m + c] = 0.0;
+                }
             }
-            for d in 0..nn {
-                self.z[(d, d)] += 1.0;
-            }
-            if lu_factor(&mut self.z, &mut self.piv).is_err() {
+            if lu_factor(&mut self.quu, &mut self.piv_u).is_err() {
                 return false;
             }
-            // K = Z^{-1} Atilde (block diagonal), w = Z^{-1} v.
-            let kk = &mut self.k_gain[k];
-            kk.fill(0.0);
-            for i in 0..np {
-                kk.view_mut((i * n, i * n), (n, n)).copy_from(&self.atil[i]);
-            }
-            lu_solve(&self.z, &self.piv, kk);
-            self.w[k].copy_from(&self.vtmp);
-            lu_solve_vec(&self.z, &self.piv, &mut self.w[k]);
+            // K = -Quu^{-1} Qux, d = -Quu^{-1} qu.
+            let kk = &mut self.kff[k];
+            kk.copy_from(&self.qux);
+            lu_solve(&self.quu, &self.piv_u, kk);
+            *kk *= -1.0;
+            let dd = &mut self.dff[k];
+            dd.copy_from(&self.qu);
+            lu_solve_vec(&self.quu, &self.piv_u, dd);
+            *dd *= -1.0;
             if k == 0 {
                 break;
             }
-            // P_k = M_k + corr + Atilde' P_{k+1} K ; s_k = Atilde' (s_{k+1} - P_{k+1} w) + e.
-            self.tmp.gemm(1.0, &self.p[k + 1], &self.k_gain[k], 0.0);
-            self.vtmp2.copy_from(&self.s[k + 1]);
-            self.vtmp2.gemv(-1.0, &self.p[k + 1], &self.w[k], 1.0);
+            // P_k = M_k + blkdiag(L_xx) + A'PA + Qux' K ; s_k = A's + Qux' d.
             let pk = &mut self.p[k];
             pk.copy_from(&self.hess[k]);
+            pk.gemm(1.0, &self.quxt, &self.kff[k], 1.0);
+            let (shead, stail) = self.s.split_at_mut(k + 1);
+            let sk = &mut shead[k];
+            sk.gemv(1.0, &self.quxt, &self.dff[k], 0.0);
             for i in 0..np {
-                let at = &self.atil[i];
-                let mut rows = pk.rows_mut(i * n, n);
-                rows.gemm_tr(1.0, at, &self.tmp.rows(i * n, n), 1.0);
-                let mut srow = self.s[k].rows_mut(i * n, n);
-                srow.gemv_tr(1.0, at, &self.vtmp2.rows(i * n, n), 0.0);
+                let at = &self.cur.at[jac(i, k)];
+                pk.rows_mut(i * n, n)
+                    .gemm(1.0, at, &self.pa.rows(i * n, n), 1.0);
+                sk.rows_mut(i * n, n)
+                    .gemv(1.0, at, &stail[0].rows(i * n, n), 1.0);
                 if second {
                     let mut blk = pk.view_mut((i * n, i * n), (n, n));
-                    blk += &self.corr[i];
-                    srow += self.evec.rows(i * n, n);
+                    blk += &self.lxx[i * t + k];
+                }
+            }
+            // Keep P exactly symmetric, as the Hessian of a value function is.
+            for r in 0..pk.nrows() {
+                for c in r + 1..pk.ncols() {
+                    let v = 0.5 * (pk[(r, c)] + pk[(c, r)]);
+                    pk[(r, c)] = v;
+                    pk[(c, r)] = v;
                 }
             }
         }
-        // Forward pass: dx_{k+1} = K dx_k - w; du = -Rtilde^{-1} (L_ux dx_k + B' dlam_{k+1} + G).
+        // Forward pass: du_k = K_k dx_k + d_k, dx_{k+1} = A dx_k + B du_k.
         self.dx.fill(0.0);
         for k in 0..t {
-            self.vtmp.copy_from(&self.w[k]);
-            self.vtmp.gemv(1.0, &self.k_gain[k], &self.dx, -1.0);
-            // vtmp = dx_{k+1}, dx = dx_k (swapped below).
-            self.dlam.copy_from(&self.s[k + 1]);
-            self.dlam.gemv(1.0, &self.p[k + 1], &self.vtmp, 1.0);
+            self.duk.copy_from(&self.dff[k]);
+            self.duk.gemv(1.0, &self.kff[k], &self.dx, 1.0);
             for i in 0..np {
                 let ik = i * t + k;
-                let b = &self.cur.b[jac(i, k)];
-                let dl = self.dlam.rows(i * n, n);
-                for c in 0..m {
-                    let mut v = b.column(c).dot(&dl) + self.cur.g[ik * m + c];
-                    if second {
-                        v += self.lxu[ik].column(c).dot(&self.dx.rows(i * n, n));
-                    }
-                    self.mvec[c] = v;
-                }
-                for c in 0..m {
-                    let mut du = 0.0;
-                    for q in 0..m {
-                        du -= self.rinv[ik][(c, q)] * self.mvec[q];
-                    }
-                    self.du[ik * m + c] = du;
-                }
+                self.du[ik * m..(ik + 1) * m].copy_from_slice(self.duk.rows(i * m, m).as_slice());
+                let mut xn = self.dx_next.rows_mut(i * n, n);
+                xn.gemv(1.0, &self.cur.a[jac(i, k)], &self.dx.rows(i * n, n), 0.0);
+                xn.gemv(1.0, &self.cur.b[jac(i, k)], &self.duk.rows(i * m, m), 1.0);
             }
-            std::mem::swap(&mut self.dx, &mut self.vtmp);
+            std::mem::swap(&mut self.dx, &mut self.dx_next);
         }
         self.du.iter().all(|v| v.is_finite())
     }
@@ -1078,7 +1055,10 @@ fn evaluate<D: Dynamics>(
             for k in 0..t {
                 let x = &pt.x[(i * (t + 1) + k) * n..][..n];
                 let u = &pt.u[(i * t + k) * m..][..m];
-                dynamics.jacobians(x, u, &mut pt.a[i * t + k], &mut pt.b[i * t + k]);
+                let ik = i * t + k;
+                dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
+                pt.a[ik].transpose_to(&mut pt.at[ik]);
+                pt.b[ik].transpose_to(&mut pt.bt[ik]);
             }
         }
     }
