@@ -1,1 +1,288 @@
-//! p
+//! # agent — one localgames robot process
+//!
+//! Started by the coordinator (`agent --run-id R --robot I --scenario RUN_DIR/scenario.toml
+//! --protocol V --parent-pid P`). Each tick it reads the true states from the coordinator's
+//! [`TickState`](messages::TickState), collects the neighbours' broadcasts of the previous
+//! tick, selects `p` players with the scenario's method among the robots within the
+//! communication radius, solves its local `(p+1)`-player game warm-started, and publishes
+//! its own [`Broadcast`](messages::Broadcast) and then the first control of its equilibrium
+//! trajectory with its solve statistics and phase timings
+//! ([`ControlMsg`](messages::ControlMsg)). The protocol and its determinism rule are
+//! documented in the `messages` crate.
+//!
+//! Robustness: the agent asks the kernel for `SIGTERM` when its parent dies
+//! (`PR_SET_PDEATHSIG`), handles SIGINT/SIGTERM by leaving its loop and dropping its ports
+//! cleanly, and exits when its parent pid changes.
+
+pub mod ipc;
+pub mod planning;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail, ensure};
+use clap::Parser;
+use messages::{
+    Broadcast, ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, PROTOCOL_VERSION, PhaseTimings,
+    RunId, TickState,
+};
+use scenario::Scenario;
+
+use crate::ipc::{AgentPorts, Wake};
+use crate::planning::{LocalPlanner, TickInput};
+
+/// How long an agent waits for a broadcast that the protocol says is already there.
+const BROADCAST_GRACE: Duration = Duration::from_millis(50);
+
+/// Command line of the agent (normally written by the coordinator).
+#[derive(Debug, Clone, Parser)]
+#[command(
+    name = "agent",
+    version,
+    about = "One localgames robot (started by `coordinator run`)."
+)]
+pub struct Args {
+    /// Run id chosen by the coordinator (selects the run's iceoryx2 services).
+    #[arg(long)]
+    pub run_id: String,
+    /// This robot's id, `0..N`.
+    #[arg(long)]
+    pub robot: u32,
+    /// The resolved scenario written by the coordinator into the run directory.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Protocol version the coordinator speaks; must equal this agent's.
+    #[arg(long)]
+    pub protocol: u32,
+    /// The coordinator's pid: the agent exits when its parent is no longer this process.
+    #[arg(long)]
+    pub parent_pid: Option<u32>,
+}
+
+/// How the agent ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// The coordinator sent the stop command.
+    Stopped,
+    /// SIGINT or SIGTERM.
+    Terminated,
+    /// The coordinator process is gone.
+    ParentGone,
+}
+
+/// Sets `PR_SET_PDEATHSIG` to SIGTERM (Linux), then checks the parent is still `parent`.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn set_parent_death_signal(parent: u32) -> Result<()> {
+    // SAFETY: prctl(PR_SET_PDEATHSIG, signal) only sets an attribute of the calling process;
+    // no pointers are passed.
+    let rc = unsafe {
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGTERM as libc::c_ulong,
+            0,
+            0,
+            0,
+        )
+    };
+    if rc != 0 {
+        return Err(std::io::Error::last_os_error()).context("prctl(PR_SET_PDEATHSIG)");
+    }
+    // The parent may have died before the prctl call took effect.
+    ensure!(
+        std::os::unix::process::parent_id() == parent,
+        "the coordinator (pid {parent}) is already gone"
+    );
+    Ok(())
+}
+
+#[cfg(not(target_os = "linux"))]
+fn set_parent_death_signal(_parent: u32) -> Result<()> {
+    Ok(())
+}
+
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// Runs one agent until the coordinator stops it.
+pub fn run(args: &Args) -> Result<Exit> {
+    if let Some(parent) = args.parent_pid {
+        set_parent_death_signal(parent)?;
+    }
+    ensure!(
+        args.protocol == PROTOCOL_VERSION,
+        "protocol version mismatch: the coordinator speaks v{}, this agent v{PROTOCOL_VERSION} (rebuild both binaries)",
+        args.protocol
+    );
+    let run_id = RunId::new(&args.run_id).context("--run-id")?;
+    let scenario = Scenario::load(&args.scenario)?.resolve();
+    let n_robots = scenario.n_robots();
+    let me = args.robot as usize;
+    ensure!(
+        me < n_robots,
+        "--robot {me} is out of range: the scenario has {n_robots} robots"
+    );
+    let (n, m) = (scenario.state_dim(), scenario.control_dim());
+    let horizon = scenario.planning.horizon;
+    ensure!(
+        n_robots <= MAX_ROBOTS && m <= MAX_CONTROL && horizon <= MAX_HORIZON,
+        "scenario exceeds the wire limits"
+    );
+    let mut planner = LocalPlanner::new(&scenario, me).context("setting up the planner")?;
+
+    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid)?;
+    ports.send_ready()?;
+    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
+
+    let mut tick_state = Box::new(TickState::zeroed());
+    let mut slots: Vec<Option<Box<Broadcast>>> = vec![None; 2 * n_robots];
+    let mut states = vec![0.0; n_robots * n];
+    let mut prev_states = vec![0.0; n_robots * n];
+    let mut last_controls = vec![0.0; n_robots * m];
+    let mut plan_buf = vec![0.0; n_robots * horizon * m];
+    let mut plan_ok = vec![false; n_robots];
+    let mut last_tick: Option<u64> = None;
+    let mut idle_since = Instant::now();
+    let goal = planner.goal().to_vec();
+
+    loop {
+        match ports.wait_tick(last_tick, &mut tick_state)? {
+            Wake::Tick => {}
+            Wake::Stop => return Ok(Exit::Stopped),
+            Wake::Terminated => return Ok(Exit::Terminated),
+            Wake::ParentGone => return Ok(Exit::ParentGone),
+        }
+        let received = Instant::now();
+        let wait_tick_ns = nanos(received - idle_since);
+        let ts = &*tick_state;
+        if ts.n_robots as usize != n_robots
+            || ts.state_dim as usize != n
+            || ts.control_dim as usize != m
+        {
+            bail!(
+                "tick {} has {} robots, n = {}, m = {}; the scenario says {n_robots}, {n}, {m}",
+                ts.tick,
+                ts.n_robots,
+                ts.state_dim,
+                ts.control_dim
+            );
+        }
+        let k = ts.tick;
+        let have_prev = last_tick.is_some_and(|t| t + 1 == k);
+        std::mem::swap(&mut states, &mut prev_states);
+        for j in 0..n_robots {
+            states[j * n..(j + 1) * n].copy_from_slice(&ts.states[j][..n]);
+            last_controls[j * m..(j + 1) * m].copy_from_slice(&ts.last_controls[j][..m]);
+        }
+
+        // Neighbours' broadcasts of tick k-1, only from robots whose control was accepted.
+        let reported = |j: usize| j != me && k > 0 && ts.reported[j] == 1;
+        let missing =
+            ports.collect_broadcasts(&mut slots, k.wrapping_sub(1), reported, BROADCAST_GRACE)?;
+        if missing > 0 {
+            tracing::warn!(
+                tick = k,
+                missing,
+                "broadcasts of the previous tick missing (protocol violation?)"
+            );
+        }
+        for j in 0..n_robots {
+            plan_ok[j] = false;
+            if let Some(b) = AgentPorts::broadcast_of(&slots, j, k.wrapping_sub(1))
+                .filter(|b| reported(j) && b.plan_len as usize == horizon)
+            {
+                for s in 0..horizon {
+                    plan_buf[(j * horizon + s) * m..(j * horizon + s + 1) * m]
+                        .copy_from_slice(&b.plan[s][..m]);
+                }
+                plan_ok[j] = true;
+            }
+        }
+        let plans: Vec<Option<&[f64]>> = (0..n_robots)
+            .map(|j| plan_ok[j].then(|| &plan_buf[j * horizon * m..(j + 1) * horizon * m]))
+            .collect();
+        let wait_neighbours_ns = nanos(received.elapsed());
+
+        let out = planner.plan(&TickInput {
+            tick: k,
+            states: &states,
+            last_controls: &last_controls,
+            prev_states: have_prev.then_some(&prev_states[..]),
+            plans: &plans,
+        })?;
+        let latency_ns = nanos(received.elapsed());
+
+        // Broadcast first, control second: the determinism rule of the protocol.
+        let publish_start = Instant::now();
+        let mut b = Broadcast::zeroed();
+        b.robot = args.robot;
+        b.tick = k;
+        b.state_dim = n as u32;
+        b.control_dim = m as u32;
+        b.plan_len = horizon as u32;
+        b.state[..n].copy_from_slice(&states[me * n..(me + 1) * n]);
+        b.goal[..n].copy_from_slice(&goal);
+        b.control[..m].copy_from_slice(&out.control);
+        for (s, step) in planner.own_plan().chunks_exact(m).enumerate() {
+            b.plan[s][..m].copy_from_slice(step);
+        }
+        ports.send_broadcast(&b)?;
+
+        let mut c = ControlMsg::zeroed();
+        c.robot = args.robot;
+        c.tick = k;
+        c.status = out.status as u32;
+        c.iterations = out.iterations;
+        c.residual = out.residual;
+        c.control[..m].copy_from_slice(&out.control);
+        c.n_selected = out.selected.len() as u32;
+        for (i, &(id, score)) in out.selected.iter().enumerate() {
+            c.selected[i] = id;
+            c.scores[i] = score;
+        }
+        c.n_candidates = out.candidates;
+        c.n_warm_started = out.warm_started;
+        c.latency_ns = latency_ns;
+        c.timings = PhaseTimings {
+            wait_tick_ns,
+            wait_neighbours_ns,
+            selection_ns: out.selection_ns,
+            build_ns: out.build_ns,
+            solve_ns: out.solve_ns,
+            publish_ns: nanos(publish_start.elapsed()),
+        };
+        ports.send_control(&c)?;
+        idle_since = Instant::now();
+        last_tick = Some(k);
+    }
+}
+
+/// The agent's `main`: parses the command line, sets up logging, runs, maps the exit.
+pub fn main_entry() -> std::process::ExitCode {
+    let args = Args::parse();
+    init_logging();
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    match run(&args) {
+        Ok(Exit::Stopped) | Ok(Exit::Terminated) => std::process::ExitCode::SUCCESS,
+        Ok(Exit::ParentGone) => {
+            eprintln!("agent {}: the coordinator is gone, exiting", args.robot);
+            std::process::ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("agent {}: error: {e:#}", args.robot);
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("LOCALGAMES_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+}

@@ -1,1 +1,537 @@
-//! placeholder
+//! # messages — the localgames wire protocol
+//!
+//! The fixed-size, `#[repr(C)]` payloads exchanged over iceoryx2 shared memory between the
+//! `coordinator` and the `agent` processes, the protocol version, and the one place where
+//! every service name and the per-run iceoryx2 configuration are built
+//! ([`service_name`], [`iceoryx_config`]). No serialization happens on the hot path: the
+//! payloads derive iceoryx2's [`ZeroCopySend`] and are written into shared memory as they
+//! are. Every payload carries [`PROTOCOL_VERSION`]; the type names registered with iceoryx2
+//! contain it too, so a binary of another protocol version cannot even open the services.
+//!
+//! ## Services (all names built by [`service_name`])
+//!
+//! | topic | pattern | publishers → subscribers | payload |
+//! |---|---|---|---|
+//! | [`Topic::Tick`] | publish-subscribe + event | coordinator → N agents | [`TickState`] |
+//! | [`Topic::Control`] | publish-subscribe + event | N agents → coordinator | [`ControlMsg`] |
+//! | [`Topic::Broadcast`] | publish-subscribe | N agents → N agents | [`Broadcast`] |
+//!
+//! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
+//! keeps messaging patterns apart). Names look like `localgames/v1/<run-id>/tick`, and the
+//! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
+//! never see each other's traffic and a run's shared-memory files can be found (and removed)
+//! by prefix.
+//!
+//! ## Lockstep tick protocol
+//!
+//! 1. **Startup.** The coordinator creates every service (sized for the run's N robots),
+//!    then spawns the agents. Each agent opens the services, creates all its ports and sends
+//!    one [`ControlMsg`] of kind [`ControlKind::Ready`]; the coordinator waits for N of them.
+//! 2. **Tick `k`.** The coordinator publishes a [`TickState`] (command
+//!    [`TickCommand::Tick`]) holding every robot's true state at tick `k`, the control applied
+//!    to every robot over tick `k-1`, and a flag per robot saying whether its tick-`k-1`
+//!    control was accepted (`reported`), and notifies the tick event.
+//! 3. Each agent reads the newest [`TickState`], drains the [`Broadcast`] subscriber, selects
+//!    its `p` players among the robots within its communication radius (positions and last
+//!    controls come from the [`TickState`], the previous positions from the previous
+//!    [`TickState`]), builds and solves its local game, then publishes **first** its own
+//!    [`Broadcast`] for tick `k` (state, goal, applied control, planned control trajectory)
+//!    and **then** its [`ControlMsg`] for tick `k`, and notifies the control event.
+//! 4. The coordinator collects the N controls of tick `k` (event driven, with a deadline;
+//!    a message of an older tick is discarded, never applied to a later tick), integrates
+//!    the true dynamics, logs, and continues with tick `k+1`. At the end it publishes a
+//!    [`TickState`] with command [`TickCommand::Stop`] and the agents exit.
+//!
+//! ## Determinism
+//!
+//! An agent uses for tick `k` exactly: the [`TickState`] of tick `k`, the [`TickState`] of
+//! tick `k-1` (for previous positions), and the [`Broadcast`]s **of tick `k-1`** of those
+//! robots whose tick-`k-1` control the coordinator accepted (`reported[j] == 1`); those
+//! broadcasts only seed the warm start of the neighbours' controls. This set is fixed by
+//! causality, not by timing: iceoryx2 delivers a sample into every subscriber's queue inside
+//! `send()`, an agent sends its broadcast before its control, and the coordinator publishes
+//! tick `k` only after it has received the accepted controls of tick `k-1`. So when an agent
+//! sees `TickState` `k`, all broadcasts it is allowed to use are already in its queue, and
+//! a lockstep run with the same seed reproduces the same log byte for byte.
+
+use core::fmt;
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
+use thiserror::Error;
+
+/// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
+pub const PROTOCOL_VERSION: u32 = 1;
+/// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
+pub const MAX_ROBOTS: usize = 128;
+/// Largest state dimension (the quadrotor has 12).
+pub const MAX_STATE: usize = 12;
+/// Largest control dimension (the quadrotor has 4).
+pub const MAX_CONTROL: usize = 4;
+/// Largest planning horizon `T` whose control trajectory fits into a [`Broadcast`].
+pub const MAX_HORIZON: usize = 40;
+/// Longest run id accepted by [`RunId::new`].
+pub const MAX_RUN_ID_LEN: usize = 32;
+
+/// Errors of this crate.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum MessagesError {
+    /// A run id was empty, too long or contained characters other than `[a-z0-9-]`.
+    #[error("invalid run id {id:?}: {reason}")]
+    InvalidRunId {
+        /// The rejected id.
+        id: String,
+        /// Why.
+        reason: &'static str,
+    },
+    /// iceoryx2 rejected a name built from a valid run id (should not happen).
+    #[error("iceoryx2 rejected the name {name:?}: {reason}")]
+    InvalidName {
+        /// The rejected name.
+        name: String,
+        /// iceoryx2's error, formatted.
+        reason: String,
+    },
+}
+
+/// The id of one run: lower-case ASCII letters, digits and `-`, at most [`MAX_RUN_ID_LEN`]
+/// characters. It makes every service name and shared-memory file of a run unique.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunId(String);
+
+impl RunId {
+    /// Validates `id`.
+    pub fn new(id: &str) -> Result<Self, MessagesError> {
+        let bad = |reason| MessagesError::InvalidRunId {
+            id: id.to_owned(),
+            reason,
+        };
+        if id.is_empty() {
+            return Err(bad("must not be empty"));
+        }
+        if id.len() > MAX_RUN_ID_LEN {
+            return Err(bad("longer than 32 characters"));
+        }
+        if !id
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+        {
+            return Err(bad("only a-z, 0-9 and '-' are allowed"));
+        }
+        Ok(Self(id.to_owned()))
+    }
+
+    /// A fresh id for this process: its pid and the current time (`<pid>-<nanos>` in hex),
+    /// unique on one machine.
+    pub fn generate() -> Self {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        static COUNTER: AtomicU32 = AtomicU32::new(0);
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        let count = COUNTER.fetch_add(1, Ordering::Relaxed);
+        // pid (<= 8 hex) + '-' + 12 hex of nanoseconds + counter: well below 32 characters.
+        Self(format!(
+            "{:x}-{:012x}{:x}",
+            std::process::id(),
+            nanos & 0xffff_ffff_ffff,
+            count
+        ))
+    }
+
+    /// The id as a string.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// The topics of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// Coordinator → agents: [`TickState`] (publish-subscribe) and its wake-up event.
+    Tick,
+    /// Agents → coordinator: [`ControlMsg`] (publish-subscribe) and its wake-up event.
+    Control,
+    /// Agents → agents: [`Broadcast`] (publish-subscribe).
+    Broadcast,
+}
+
+impl Topic {
+    /// The last component of the service name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Topic::Tick => "tick",
+            Topic::Control => "control",
+            Topic::Broadcast => "broadcast",
+        }
+    }
+}
+
+/// The service-name string of `topic` in run `run`: `localgames/v<PROTOCOL_VERSION>/<run>/<topic>`.
+pub fn service_name_string(run: &RunId, topic: Topic) -> String {
+    format!(
+        "localgames/v{PROTOCOL_VERSION}/{}/{}",
+        run.as_str(),
+        topic.as_str()
+    )
+}
+
+/// The iceoryx2 service name of `topic` in run `run` (see [`service_name_string`]). This is
+/// the only function that builds service names.
+pub fn service_name(run: &RunId, topic: Topic) -> Result<ServiceName, MessagesError> {
+    let name = service_name_string(run, topic);
+    ServiceName::new(&name).map_err(|e| MessagesError::InvalidName {
+        name,
+        reason: format!("{e:?}"),
+    })
+}
+
+/// The iceoryx2 file prefix of run `run`: `lg_<run>_`. Every shared-memory segment of the run
+/// is `/dev/shm/<prefix>...`, every other file under the iceoryx2 root path starts with it.
+pub fn iceoryx_prefix(run: &RunId) -> String {
+    format!("lg_{}_", run.as_str())
+}
+
+/// The iceoryx2 configuration of run `run`: [`Config::default`] (no configuration files are
+/// read) with the per-run file prefix [`iceoryx_prefix`].
+pub fn iceoryx_config(run: &RunId) -> Result<Config, MessagesError> {
+    let prefix = iceoryx_prefix(run);
+    let mut cfg = Config::default();
+    cfg.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|e| MessagesError::InvalidName {
+            name: prefix.clone(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok(cfg)
+}
+
+/// What a [`TickState`] asks the agents to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum TickCommand {
+    /// Plan tick [`TickState::tick`].
+    Tick = 0,
+    /// The run is over: exit.
+    Stop = 1,
+}
+
+impl TickCommand {
+    /// Decodes a wire value.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Tick),
+            1 => Some(Self::Stop),
+            _ => None,
+        }
+    }
+}
+
+/// Coordinator → agents, once per tick: the true state of every robot.
+///
+/// Robot `j`'s state is `states[j][..state_dim]`; its control applied over the previous
+/// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v1.TickState")]
+pub struct TickState {
+    /// [`PROTOCOL_VERSION`].
+    pub protocol: u32,
+    /// A [`TickCommand`] code.
+    pub command: u32,
+    /// Tick number `k` (0-based).
+    pub tick: u64,
+    /// Number of robots `N` of the run.
+    pub n_robots: u32,
+    /// State dimension `n`.
+    pub state_dim: u32,
+    /// Control dimension `m`.
+    pub control_dim: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// `reported[j] == 1` when the coordinator accepted robot `j`'s control for tick `k-1`
+    /// (so its [`Broadcast`] of tick `k-1` exists and may be used). All zero at tick 0.
+    pub reported: [u8; MAX_ROBOTS],
+    /// True states at tick `k`.
+    pub states: [[f64; MAX_STATE]; MAX_ROBOTS],
+    /// Controls applied over tick `k-1`.
+    pub last_controls: [[f64; MAX_CONTROL]; MAX_ROBOTS],
+}
+
+impl TickState {
+    /// An all-zero tick-0 message of the current protocol version.
+    pub fn zeroed() -> Self {
+        Self {
+            protocol: PROTOCOL_VERSION,
+            command: TickCommand::Tick as u32,
+            tick: 0,
+            n_robots: 0,
+            state_dim: 0,
+            control_dim: 0,
+            reserved: 0,
+            reported: [0; MAX_ROBOTS],
+            states: [[0.0; MAX_STATE]; MAX_ROBOTS],
+            last_controls: [[0.0; MAX_CONTROL]; MAX_ROBOTS],
+        }
+    }
+
+    /// The decoded command, `None` for an unknown code.
+    pub fn command(&self) -> Option<TickCommand> {
+        TickCommand::from_code(self.command)
+    }
+}
+
+/// Agent → agents, once per tick after solving: what the neighbours need.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v1.Broadcast")]
+pub struct Broadcast {
+    /// [`PROTOCOL_VERSION`].
+    pub protocol: u32,
+    /// Sending robot's id.
+    pub robot: u32,
+    /// Tick the broadcast belongs to.
+    pub tick: u64,
+    /// State dimension `n`.
+    pub state_dim: u32,
+    /// Control dimension `m`.
+    pub control_dim: u32,
+    /// Number of valid steps in [`Broadcast::plan`] (the horizon `T`, 0 when there is no plan).
+    pub plan_len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The sender's true state at this tick (as received from the coordinator).
+    pub state: [f64; MAX_STATE],
+    /// The sender's goal state.
+    pub goal: [f64; MAX_STATE],
+    /// The control the sender asked to apply over this tick (its plan's first step).
+    pub control: [f64; MAX_CONTROL],
+    /// The sender's planned control trajectory `u_k..u_{k+T-1}`, step-major.
+    pub plan: [[f64; MAX_CONTROL]; MAX_HORIZON],
+}
+
+impl Broadcast {
+    /// An all-zero broadcast of the current protocol version.
+    pub fn zeroed() -> Self {
+        Self {
+            protocol: PROTOCOL_VERSION,
+            robot: 0,
+            tick: 0,
+            state_dim: 0,
+            control_dim: 0,
+            plan_len: 0,
+            reserved: 0,
+            state: [0.0; MAX_STATE],
+            goal: [0.0; MAX_STATE],
+            control: [0.0; MAX_CONTROL],
+            plan: [[0.0; MAX_CONTROL]; MAX_HORIZON],
+        }
+    }
+}
+
+/// What a [`ControlMsg`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ControlKind {
+    /// The agent has created all its ports and waits for tick 0.
+    Ready = 0,
+    /// A control for [`ControlMsg::tick`].
+    Control = 1,
+}
+
+impl ControlKind {
+    /// Decodes a wire value.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Ready),
+            1 => Some(Self::Control),
+            _ => None,
+        }
+    }
+}
+
+/// How the control of a [`ControlMsg`] was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum ControlStatus {
+    /// The local game converged.
+    Converged = 0,
+    /// Iteration cap reached; the (finite) best point was applied.
+    MaxIterations = 1,
+    /// Time budget exhausted; the (finite) best point was applied.
+    OutOfTime = 2,
+    /// The line search stalled; the (finite) best point was applied.
+    LineSearchStalled = 3,
+    /// The solver failed or returned non-finite values: the model's safe fallback control
+    /// (brake / hover) was applied.
+    Fallback = 4,
+    /// No game was solved: the `none` method's PD controller toward the goal.
+    NoGame = 5,
+}
+
+impl ControlStatus {
+    /// Decodes a wire value.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Some(match code {
+            0 => Self::Converged,
+            1 => Self::MaxIterations,
+            2 => Self::OutOfTime,
+            3 => Self::LineSearchStalled,
+            4 => Self::Fallback,
+            5 => Self::NoGame,
+            _ => return None,
+        })
+    }
+}
+
+/// Wall-clock durations (nanoseconds, `std::time::Instant`) of the phases of one agent tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v1.PhaseTimings")]
+pub struct PhaseTimings {
+    /// Idle: from sending the previous control until this tick's [`TickState`] was read.
+    pub wait_tick_ns: u64,
+    /// Draining (and, if needed, briefly waiting for) the neighbours' broadcasts.
+    pub wait_neighbours_ns: u64,
+    /// Player selection.
+    pub selection_ns: u64,
+    /// Building the local game (initial states, costs, warm start).
+    pub build_ns: u64,
+    /// The game solve (or the PD law for method `none`).
+    pub solve_ns: u64,
+    /// Publishing this tick's [`Broadcast`] (the control message follows immediately).
+    pub publish_ns: u64,
+}
+
+/// Agent → coordinator, once per tick: the control to apply and how it was obtained.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v1.ControlMsg")]
+pub struct ControlMsg {
+    /// [`PROTOCOL_VERSION`].
+    pub protocol: u32,
+    /// A [`ControlKind`] code.
+    pub kind: u32,
+    /// Sending robot's id.
+    pub robot: u32,
+    /// A [`ControlStatus`] code.
+    pub status: u32,
+    /// Tick the control belongs to; the coordinator discards a control of any other tick.
+    pub tick: u64,
+    /// Newton iterations of the solve.
+    pub iterations: u32,
+    /// Number of valid entries in [`ControlMsg::selected`] / [`ControlMsg::scores`].
+    pub n_selected: u32,
+    /// Robots within the communication radius (the selection's candidates).
+    pub n_candidates: u32,
+    /// Selected players whose warm start came from their broadcast plan.
+    pub n_warm_started: u32,
+    /// Infinity norm of the first-order conditions at the returned point (0 for `none`).
+    pub residual: f64,
+    /// Control to apply over this tick (`control_dim` valid entries).
+    pub control: [f64; MAX_CONTROL],
+    /// Ids of the selected players, most significant first.
+    pub selected: [u32; MAX_ROBOTS],
+    /// The selection score of each selected player.
+    pub scores: [f64; MAX_ROBOTS],
+    /// From reading the [`TickState`] until the control was ready (before publishing), ns.
+    pub latency_ns: u64,
+    /// Phase breakdown of this tick.
+    pub timings: PhaseTimings,
+}
+
+impl ControlMsg {
+    /// An all-zero message of the current protocol version.
+    pub fn zeroed() -> Self {
+        Self {
+            protocol: PROTOCOL_VERSION,
+            kind: ControlKind::Control as u32,
+            robot: 0,
+            status: ControlStatus::Fallback as u32,
+            tick: 0,
+            iterations: 0,
+            n_selected: 0,
+            n_candidates: 0,
+            n_warm_started: 0,
+            residual: 0.0,
+            control: [0.0; MAX_CONTROL],
+            selected: [0; MAX_ROBOTS],
+            scores: [0.0; MAX_ROBOTS],
+            latency_ns: 0,
+            timings: PhaseTimings::default(),
+        }
+    }
+
+    /// The decoded kind, `None` for an unknown code.
+    pub fn kind(&self) -> Option<ControlKind> {
+        ControlKind::from_code(self.kind)
+    }
+
+    /// The decoded status, `None` for an unknown code.
+    pub fn status(&self) -> Option<ControlStatus> {
+        ControlStatus::from_code(self.status)
+    }
+
+    /// The valid part of [`ControlMsg::selected`].
+    pub fn selected_ids(&self) -> &[u32] {
+        &self.selected[..(self.n_selected as usize).min(MAX_ROBOTS)]
+    }
+
+    /// The valid part of [`ControlMsg::scores`].
+    pub fn selected_scores(&self) -> &[f64] {
+        &self.scores[..(self.n_selected as usize).min(MAX_ROBOTS)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_validated() {
+        assert!(RunId::new("abc-123").is_ok());
+        assert!(RunId::new("").is_err());
+        assert!(RunId::new("ABC").is_err());
+        assert!(RunId::new("a/b").is_err());
+        assert!(RunId::new(&"a".repeat(33)).is_err());
+        let generated = RunId::generate();
+        assert!(RunId::new(generated.as_str()).is_ok(), "{generated}");
+        assert_ne!(RunId::generate(), RunId::generate());
+    }
+
+    #[test]
+    fn names_contain_run_and_version() -> Result<(), MessagesError> {
+        let run = RunId::new("r1")?;
+        assert_eq!(
+            service_name_string(&run, Topic::Tick),
+            "localgames/v1/r1/tick"
+        );
+        service_name(&run, Topic::Broadcast)?;
+        let cfg = iceoryx_config(&run)?;
+        assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
+        Ok(())
+    }
+
+    #[test]
+    fn codes_round_trip() {
+        for s in [
+            ControlStatus::Converged,
+            ControlStatus::MaxIterations,
+            ControlStatus::OutOfTime,
+            ControlStatus::LineSearchStalled,
+            ControlStatus::Fallback,
+            ControlStatus::NoGame,
+        ] {
+            assert_eq!(ControlStatus::from_code(s as u32), Some(s));
+        }
+        assert_eq!(ControlStatus::from_code(99), None);
+        assert_eq!(TickCommand::from_code(1), Some(TickCommand::Stop));
+        assert_eq!(ControlKind::from_code(1), Some(ControlKind::Control));
+    }
+}

@@ -1,0 +1,270 @@
+//! The agent's iceoryx2 ports. All of them live on the agent's one thread (`ipc::Service`
+//! ports are `!Send`).
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use messages::{
+    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
+    iceoryx_config, service_name,
+};
+
+/// Longest single event wait; between waits the agent checks for signals and for its parent.
+const WAIT_SLICE: Duration = Duration::from_millis(200);
+
+/// Why [`AgentPorts::wait_tick`] returned without a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// A new tick is in the buffer.
+    Tick,
+    /// The coordinator asked to stop.
+    Stop,
+    /// SIGINT/SIGTERM (e.g. the parent-death signal).
+    Terminated,
+    /// The parent process is gone.
+    ParentGone,
+}
+
+/// The ports of one agent.
+pub struct AgentPorts {
+    node: Node<ipc::Service>,
+    tick_sub: Subscriber<ipc::Service, TickState, ()>,
+    tick_listener: Listener<ipc::Service>,
+    control_pub: Publisher<ipc::Service, ControlMsg, ()>,
+    control_notifier: Notifier<ipc::Service>,
+    bcast_pub: Publisher<ipc::Service, Broadcast, ()>,
+    bcast_sub: Subscriber<ipc::Service, Broadcast, ()>,
+    robot: u32,
+    parent_pid: Option<u32>,
+}
+
+impl std::fmt::Debug for AgentPorts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AgentPorts")
+            .field("robot", &self.robot)
+            .finish_non_exhaustive()
+    }
+}
+
+impl AgentPorts {
+    /// Opens the run's services (created by the coordinator) and creates all ports.
+    pub fn open(run: &RunId, robot: u32, parent_pid: Option<u32>) -> Result<Self> {
+        let cfg = iceoryx_config(run)?;
+        let node_name = NodeName::new(&format!("agent-{robot}")).context("node name")?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&cfg)
+            .create::<ipc::Service>()
+            .context("creating the iceoryx2 node")?;
+        // Installs iceoryx2's SIGINT/SIGTERM capture now, so that a termination request
+        // (e.g. the parent-death signal) is seen by `wait_tick` instead of killing the process
+        // with its shared-memory resources still registered.
+        let _ = node.wait(Duration::ZERO);
+
+        let name = |t| service_name(run, t);
+        let open_err = |t: Topic| {
+            format!(
+                "opening service {} (is the coordinator of run {run} running?)",
+                t.as_str()
+            )
+        };
+        let tick = node
+            .service_builder(&name(Topic::Tick)?)
+            .publish_subscribe::<TickState>()
+            .open()
+            .with_context(|| open_err(Topic::Tick))?;
+        let tick_event = node
+            .service_builder(&name(Topic::Tick)?)
+            .event()
+            .open()
+            .with_context(|| open_err(Topic::Tick))?;
+        let control = node
+            .service_builder(&name(Topic::Control)?)
+            .publish_subscribe::<ControlMsg>()
+            .open()
+            .with_context(|| open_err(Topic::Control))?;
+        let control_event = node
+            .service_builder(&name(Topic::Control)?)
+            .event()
+            .open()
+            .with_context(|| open_err(Topic::Control))?;
+        let bcast = node
+            .service_builder(&name(Topic::Broadcast)?)
+            .publish_subscribe::<Broadcast>()
+            .open()
+            .with_context(|| open_err(Topic::Broadcast))?;
+
+        Ok(Self {
+            tick_sub: tick
+                .subscriber_builder()
+                .create()
+                .context("tick subscriber")?,
+            tick_listener: tick_event
+                .listener_builder()
+                .create()
+                .context("tick listener")?,
+            control_pub: control
+                .publisher_builder()
+                .create()
+                .context("control publisher")?,
+            control_notifier: control_event
+                .notifier_builder()
+                .create()
+                .context("control notifier")?,
+            bcast_pub: bcast
+                .publisher_builder()
+                .create()
+                .context("broadcast publisher")?,
+            bcast_sub: bcast
+                .subscriber_builder()
+                .create()
+                .context("broadcast subscriber")?,
+            node,
+            robot,
+            parent_pid,
+        })
+    }
+
+    /// Announces that every port exists.
+    pub fn send_ready(&self) -> Result<()> {
+        let mut msg = ControlMsg::zeroed();
+        msg.kind = ControlKind::Ready as u32;
+        msg.robot = self.robot;
+        msg.tick = u64::MAX;
+        self.send_control(&msg)
+    }
+
+    /// Publishes a control message and wakes the coordinator.
+    pub fn send_control(&self, msg: &ControlMsg) -> Result<()> {
+        self.control_pub
+            .send_copy(*msg)
+            .context("publishing the control")?;
+        self.control_notifier
+            .notify()
+            .context("notifying the coordinator")?;
+        Ok(())
+    }
+
+    /// Publishes this agent's broadcast.
+    pub fn send_broadcast(&self, msg: &Broadcast) -> Result<()> {
+        self.bcast_pub
+            .send_copy(*msg)
+            .context("publishing the broadcast")?;
+        Ok(())
+    }
+
+    /// Moves every pending broadcast into `slots`: two slots per robot, indexed by tick
+    /// parity (`slots[2 * robot + tick % 2]`). While an agent handles tick `k` only
+    /// broadcasts of ticks `k-1` and `k` can be in flight (tick `k+1` is not published before
+    /// this agent's control of tick `k`), so the broadcast of `k-1` is never overwritten by
+    /// a fast neighbour's broadcast of `k`.
+    pub fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
+        while let Some(sample) = self.bcast_sub.receive().context("receiving broadcasts")? {
+            let idx = 2 * sample.robot as usize + (sample.tick % 2) as usize;
+            if sample.protocol != PROTOCOL_VERSION || idx >= slots.len() {
+                continue;
+            }
+            match &mut slots[idx] {
+                Some(b) if b.tick >= sample.tick => {}
+                Some(b) => **b = *sample,
+                slot @ None => *slot = Some(Box::new(*sample)),
+            }
+        }
+        Ok(())
+    }
+
+    /// The broadcast of robot `robot` for tick `tick`, if it is in `slots`.
+    pub fn broadcast_of(
+        slots: &[Option<Box<Broadcast>>],
+        robot: usize,
+        tick: u64,
+    ) -> Option<&Broadcast> {
+        slots
+            .get(2 * robot + (tick % 2) as usize)?
+            .as_deref()
+            .filter(|b| b.tick == tick)
+    }
+
+    /// Whether SIGINT/SIGTERM arrived (checked without sleeping).
+    fn terminated(&self) -> bool {
+        matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
+        )
+    }
+
+    fn parent_gone(&self) -> bool {
+        self.parent_pid
+            .is_some_and(|p| std::os::unix::process::parent_id() != p)
+    }
+
+    /// Waits (event driven) until a [`TickState`] newer than `after` (or a stop command) is
+    /// in `buf`. Only the newest pending tick is kept.
+    pub fn wait_tick(&self, after: Option<u64>, buf: &mut TickState) -> Result<Wake> {
+        let mut have_new = false;
+        loop {
+            while let Some(sample) = self.tick_sub.receive().context("receiving the tick")? {
+                if sample.protocol != PROTOCOL_VERSION {
+                    bail!(
+                        "protocol version mismatch: coordinator sent v{}, this agent speaks v{PROTOCOL_VERSION}",
+                        sample.protocol
+                    );
+                }
+                match sample.command() {
+                    Some(TickCommand::Stop) => return Ok(Wake::Stop),
+                    Some(TickCommand::Tick) => {
+                        if after.is_none_or(|t| sample.tick > t)
+                            && (!have_new || sample.tick > buf.tick)
+                        {
+                            *buf = *sample;
+                            have_new = true;
+                        }
+                    }
+                    None => bail!("unknown tick command {}", sample.command),
+                }
+            }
+            if have_new {
+                return Ok(Wake::Tick);
+            }
+            match self.tick_listener.timed_wait(|_| {}, WAIT_SLICE) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => bail!("waiting for the tick event: {e:?}"),
+            }
+            if self.terminated() {
+                return Ok(Wake::Terminated);
+            }
+            if self.parent_gone() {
+                return Ok(Wake::ParentGone);
+            }
+        }
+    }
+
+    /// Drains broadcasts until every robot `j` with `expected(j)` has one of tick `tick`, or
+    /// `grace` has passed (by the protocol they are already there; the grace period only
+    /// guards against a protocol violation). Returns the number still missing.
+    pub fn collect_broadcasts(
+        &self,
+        slots: &mut [Option<Box<Broadcast>>],
+        tick: u64,
+        expected: impl Fn(usize) -> bool,
+        grace: Duration,
+    ) -> Result<usize> {
+        let start = Instant::now();
+        loop {
+            self.drain_broadcasts(slots)?;
+            let missing = (0..slots.len() / 2)
+                .filter(|&j| expected(j) && Self::broadcast_of(slots, j, tick).is_none())
+                .count();
+            if missing == 0 || start.elapsed() >= grace {
+                return Ok(missing);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+}

@@ -1,0 +1,402 @@
+//! One robot's receding-horizon planning step, free of IPC: selection of `p` players among
+//! the robots within the communication radius, the local `(p+1)`-player game with warm start,
+//! the solve, and the fallbacks. [`LocalPlanner::plan`] is deterministic: the same inputs give
+//! the same outputs bit for bit.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use messages::ControlStatus;
+use planner::selection::{Observation, Ranked, select};
+use planner::solver::{Problem, shift_controls};
+use planner::{
+    Dynamics, GameParams, Method, Model, PlannerError, PlayerCost, SelectionParams, Settings,
+    SolveStatus, Solver,
+};
+use scenario::{PlanMethod, Scenario};
+
+/// Position gain of the `none` method's PD law (1/s^2).
+pub const PD_KP: f64 = 1.0;
+/// Velocity gain of the `none` method's PD law (1/s): critically damped with [`PD_KP`].
+pub const PD_KD: f64 = 2.0;
+/// Acceleration limit of the PD law, m/s^2.
+pub const PD_MAX_ACCEL: f64 = 2.0;
+
+/// Everything the agent knows at tick `k` (slices of all `N` robots, row-major).
+#[derive(Debug, Clone, Copy)]
+pub struct TickInput<'a> {
+    /// Tick `k`.
+    pub tick: u64,
+    /// True states at tick `k`, `N * n`.
+    pub states: &'a [f64],
+    /// Controls applied over tick `k-1`, `N * m`.
+    pub last_controls: &'a [f64],
+    /// True states at tick `k-1`, if this agent saw that tick.
+    pub prev_states: Option<&'a [f64]>,
+    /// Robot `j`'s planned controls from tick `k-1` (`T * m`), if usable (see the
+    /// determinism rule in the `messages` crate).
+    pub plans: &'a [Option<&'a [f64]>],
+}
+
+/// The result of one planning step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickOutput {
+    /// Control to apply (length `m`).
+    pub control: Vec<f64>,
+    /// How it was obtained.
+    pub status: ControlStatus,
+    /// Newton iterations.
+    pub iterations: u32,
+    /// Residual at the returned point.
+    pub residual: f64,
+    /// Selected players (id, score), most significant first.
+    pub selected: Vec<(u32, f64)>,
+    /// Robots within the communication radius.
+    pub candidates: u32,
+    /// Selected players whose warm start came from their broadcast plan.
+    pub warm_started: u32,
+    /// Selection time, ns.
+    pub selection_ns: u64,
+    /// Game-building time, ns.
+    pub build_ns: u64,
+    /// Solve time, ns.
+    pub solve_ns: u64,
+}
+
+/// The planning state of one robot, kept across ticks.
+#[derive(Debug)]
+pub struct LocalPlanner {
+    me: usize,
+    n_robots: usize,
+    model: Model,
+    n: usize,
+    m: usize,
+    pd: usize,
+    horizon: usize,
+    method: PlanMethod,
+    players: usize,
+    comm_radius: Option<f64>,
+    costs: Vec<PlayerCost>,
+    params: GameParams,
+    selection: SelectionParams,
+    settings: Settings,
+    /// One solver per game size (re-used; created on first need).
+    solvers: BTreeMap<usize, Solver<Model>>,
+    /// Own planned controls from the last tick, `T * m`.
+    own_plan: Vec<f64>,
+    ranked: Vec<Ranked>,
+    x0: Vec<f64>,
+    controls: Vec<f64>,
+    game_costs: Vec<PlayerCost>,
+}
+
+fn nanos(since: Instant) -> u64 {
+    u64::try_from(since.elapsed().as_nanos()).unwrap_or(u64::MAX)
+}
+
+impl LocalPlanner {
+    /// A planner for robot `me` of the (resolved) scenario.
+    pub fn new(scenario: &Scenario, me: usize) -> Result<Self, PlannerError> {
+        let n_robots = scenario.n_robots();
+        if me >= n_robots {
+            return Err(PlannerError::InvalidParameter {
+                what: "robot id",
+                reason: format!("{me} is not below the number of robots {n_robots}"),
+            });
+        }
+        let model = scenario.model();
+        let costs: Vec<PlayerCost> = (0..n_robots).map(|i| scenario.player_cost(i)).collect();
+        let params = scenario.game_params();
+        params.validate(model.control_dim())?;
+        for c in &costs {
+            c.validate(model.state_dim(), model.control_dim())?;
+        }
+        let horizon = scenario.planning.horizon;
+        let m = model.control_dim();
+        Ok(Self {
+            me,
+            n_robots,
+            n: model.state_dim(),
+            m,
+            pd: model.pos_dim(),
+            model,
+            horizon,
+            method: scenario.planning.method,
+            players: scenario.planning.players,
+            comm_radius: scenario.planning.comm_radius,
+            costs,
+            params,
+            selection: scenario.selection_params(),
+            settings: scenario.solver_settings(),
+            solvers: BTreeMap::new(),
+            own_plan: vec![0.0; horizon * m],
+            ranked: Vec::new(),
+            x0: Vec::new(),
+            controls: Vec::new(),
+            game_costs: Vec::new(),
+        })
+    }
+
+    /// Own planned control trajectory after the last [`LocalPlanner::plan`] (`T * m`).
+    pub fn own_plan(&self) -> &[f64] {
+        &self.own_plan
+    }
+
+    /// Horizon `T`.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Own goal state.
+    pub fn goal(&self) -> &[f64] {
+        &self.costs[self.me].goal
+    }
+
+    fn state<'a>(&self, all: &'a [f64], j: usize) -> &'a [f64] {
+        &all[j * self.n..(j + 1) * self.n]
+    }
+
+    fn in_range(&self, states: &[f64], j: usize) -> bool {
+        let Some(r) = self.comm_radius else {
+            return true;
+        };
+        let a = self.state(states, self.me);
+        let b = self.state(states, j);
+        let d2: f64 = (0..self.pd).map(|c| (a[c] - b[c]).powi(2)).sum();
+        d2.sqrt() <= r
+    }
+
+    /// One planning step. Returns an error only for inputs of the wrong size.
+    pub fn plan(&mut self, input: &TickInput<'_>) -> Result<TickOutput, PlannerError> {
+        let (n, m, t, nr) = (self.n, self.m, self.horizon, self.n_robots);
+        if input.states.len() != nr * n
+            || input.last_controls.len() != nr * m
+            || input.plans.len() != nr
+        {
+            return Err(PlannerError::Dimension {
+                what: "TickInput",
+                expected: nr * n,
+                got: input.states.len(),
+            });
+        }
+        let x_me = self.state(input.states, self.me).to_vec();
+
+        let method = match self.method {
+            PlanMethod::None => return Ok(self.pd_control(&x_me)),
+            PlanMethod::Game(method) => method,
+        };
+
+        // --- Selection among the robots within the communication radius.
+        let start = Instant::now();
+        let obs = |j: usize| Observation {
+            id: j as u32,
+            state: &input.states[j * n..(j + 1) * n],
+            prev_state: input.prev_states.map(|p| &p[j * n..(j + 1) * n]),
+            control: &input.last_controls[j * m..(j + 1) * m],
+        };
+        let others: Vec<Observation<'_>> = (0..nr)
+            .filter(|&j| j != self.me && self.in_range(input.states, j))
+            .map(obs)
+            .collect();
+        let candidates = others.len() as u32;
+        let p = if method == Method::FullGame {
+            others.len()
+        } else {
+            self.players.min(others.len())
+        };
+        self.ranked.clear();
+        if p > 0 {
+            select(
+                method,
+                &self.model,
+                &self.selection,
+                &obs(self.me),
+                &others,
+                p,
+                &mut self.ranked,
+            )?;
+        }
+        self.ranked.truncate(p);
+        let selected: Vec<(u32, f64)> = self.ranked.iter().map(|r| (r.id, r.score)).collect();
+        let selection_ns = nanos(start);
+
+        // --- Build the game: ego first, then the selected players in ranking order.
+        let start = Instant::now();
+        let np = 1 + selected.len();
+        let ids: Vec<usize> = std::iter::once(self.me)
+            .chain(selected.iter().map(|&(id, _)| id as usize))
+            .collect();
+        self.x0.clear();
+        self.game_costs.clear();
+        for &j in &ids {
+            self.x0.extend_from_slice(self.state(input.states, j));
+            self.game_costs.push(self.costs[j].clone());
+        }
+        self.controls.clear();
+        self.controls.resize(np * t * m, 0.0);
+        // Own warm start: last plan shifted by one step.
+        shift_controls(&mut self.own_plan, 1, t, m);
+        self.controls[..t * m].copy_from_slice(&self.own_plan);
+        // Neighbours: their broadcast plan of tick k-1, shifted by one step; zeros otherwise.
+        let mut warm_started = 0;
+        for (slot, &j) in ids.iter().enumerate().skip(1) {
+            if let Some(plan) = input.plans[j].filter(|p| p.len() == t * m) {
+                let block = &mut self.controls[slot * t * m..(slot + 1) * t * m];
+                block.copy_from_slice(plan);
+                shift_controls(block, 1, t, m);
+                warm_started += 1;
+            }
+        }
+        if !self.solvers.contains_key(&np) {
+            let solver = Solver::new(self.model.clone(), np, t, self.settings.clone())?;
+            self.solvers.insert(np, solver);
+        }
+        let build_ns = nanos(start);
+
+        // --- Solve.
+        let start = Instant::now();
+        let problem = Problem {
+            x0: &self.x0,
+            costs: &self.game_costs,
+            params: &self.params,
+            fixed: None,
+        };
+        let result = match self.solvers.get_mut(&np) {
+            Some(solver) => solver.solve(&problem, &mut self.controls),
+            None => Err(PlannerError::InvalidParameter {
+                what: "solver cache",
+                reason: "missing".into(),
+            }),
+        };
+        let solve_ns = nanos(start);
+
+        let finite = self.controls.iter().all(|v| v.is_finite());
+        let mut out = TickOutput {
+            control: vec![0.0; m],
+            status: ControlStatus::Fallback,
+            iterations: 0,
+            residual: f64::NAN,
+            selected,
+            candidates,
+            warm_started,
+            selection_ns,
+            build_ns,
+            solve_ns,
+        };
+        match result {
+            Ok(report) => {
+                out.iterations = u32::try_from(report.iterations).unwrap_or(u32::MAX);
+                out.residual = report.residual;
+                if finite {
+                    out.status = match report.status {
+                        SolveStatus::Converged => ControlStatus::Converged,
+                        SolveStatus::MaxIterations => ControlStatus::MaxIterations,
+                        SolveStatus::OutOfTime => ControlStatus::OutOfTime,
+                        SolveStatus::LineSearchStalled => ControlStatus::LineSearchStalled,
+                    };
+                    out.control.copy_from_slice(&self.controls[..m]);
+                    self.own_plan.copy_from_slice(&self.controls[..t * m]);
+                    return Ok(out);
+                }
+                tracing::warn!(
+                    tick = input.tick,
+                    "solver returned non-finite controls; fallback control"
+                );
+            }
+            Err(e) => {
+                tracing::warn!(tick = input.tick, error = %e, "solver failed; fallback control")
+            }
+        }
+        self.model.fallback_control(&x_me, &mut out.control);
+        self.own_plan.fill(0.0);
+        Ok(out)
+    }
+
+    /// The `none` method: PD toward the goal for the double integrator, hover (the model's
+    /// fallback) for the quadrotor. No game, no selection.
+    fn pd_control(&mut self, x: &[f64]) -> TickOutput {
+        let start = Instant::now();
+        let mut u = vec![0.0; self.m];
+        match self.model {
+            Model::DoubleIntegrator(_) => {
+                let goal = &self.costs[self.me].goal;
+                for a in 0..2 {
+                    u[a] = PD_KP * (goal[a] - x[a]) - PD_KD * x[2 + a];
+                }
+                let norm = (u[0] * u[0] + u[1] * u[1]).sqrt();
+                if norm > PD_MAX_ACCEL {
+                    for v in &mut u {
+                        *v *= PD_MAX_ACCEL / norm;
+                    }
+                }
+            }
+            Model::Quadrotor(_) => self.model.fallback_control(x, &mut u),
+        }
+        // The plan is the PD control held over the horizon (a warm start for nobody).
+        for k in 0..self.horizon {
+            self.own_plan[k * self.m..(k + 1) * self.m].copy_from_slice(&u);
+        }
+        TickOutput {
+            control: u,
+            status: ControlStatus::NoGame,
+            iterations: 0,
+            residual: 0.0,
+            selected: Vec::new(),
+            candidates: 0,
+            warm_started: 0,
+            selection_ns: 0,
+            build_ns: 0,
+            solve_ns: nanos(start),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn scenario(method: &str) -> Result<Scenario, Box<dyn std::error::Error>> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3.toml");
+        let mut s = Scenario::load(&path)?;
+        s.apply(&scenario::Overrides {
+            method: Some(method.parse()?),
+            ..Default::default()
+        })?;
+        s.planning.horizon = 10;
+        Ok(s.resolve())
+    }
+
+    fn start_states(s: &Scenario) -> Vec<f64> {
+        (0..s.n_robots()).flat_map(|i| s.start_state(i)).collect()
+    }
+
+    #[test]
+    fn pd_moves_toward_the_goal() -> Result<(), Box<dyn std::error::Error>> {
+        let s = scenario("none")?;
+        let mut lp = LocalPlanner::new(&s, 0)?;
+        let states = start_states(&s);
+        let controls = vec![0.0; s.n_robots() * 2];
+        let plans = vec![None; s.n_robots()];
+        let out = lp.plan(&TickInput {
+            tick: 0,
+            states: &states,
+            last_controls: &controls,
+            prev_states: None,
+            plans: &plans,
+        })?;
+        assert_eq!(out.status, ControlStatus::NoGame);
+        let goal = s.goal_state(0);
+        let dir = [goal[0] - states[0], goal[1] - states[1]];
+        assert!(out.control[0] * dir[0] + out.control[1] * dir[1] >= 0.0);
+        assert!(out.selected.is_empty());
+        Ok(())
+    }
+
+    #[test]
+    fn rejects_bad_robot_id() -> Result<(), Box<dyn std::error::Error>> {
+        let s = scenario("none")?;
+        assert!(LocalPlanner::new(&s, 9).is_err());
+        Ok(())
+    }
+}

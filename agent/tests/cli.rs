@@ -1,0 +1,113 @@
+//! The agent's command line: clear errors and a non-zero exit for bad arguments. (Having an
+//! integration test also makes `cargo test` build the `agent` binary, which the multi-process
+//! tests in `tests/` run.)
+
+use std::process::Command;
+
+fn agent() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_agent"))
+}
+
+fn scenario() -> String {
+    format!("{}/../scenarios/grid3x3.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn missing_arguments_are_a_usage_error() -> std::io::Result<()> {
+    let out = agent().output()?;
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--run-id") && err.contains("Usage"), "{err}");
+    Ok(())
+}
+
+#[test]
+fn protocol_mismatch_is_refused() -> std::io::Result<()> {
+    let out = agent()
+        .args([
+            "--run-id",
+            "cli-test",
+            "--robot",
+            "0",
+            "--scenario",
+            &scenario(),
+            "--protocol",
+            "999",
+        ])
+        .output()?;
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("protocol version mismatch"), "{err}");
+    Ok(())
+}
+
+#[test]
+fn bad_run_id_robot_and_scenario_are_named() -> std::io::Result<()> {
+    let proto = messages::PROTOCOL_VERSION.to_string();
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &[
+                "--run-id",
+                "Bad/Id",
+                "--robot",
+                "0",
+                "--scenario",
+                &scenario(),
+            ],
+            "invalid run id",
+        ),
+        (
+            &[
+                "--run-id",
+                "cli-test",
+                "--robot",
+                "9",
+                "--scenario",
+                &scenario(),
+            ],
+            "out of range",
+        ),
+        (
+            &[
+                "--run-id",
+                "cli-test",
+                "--robot",
+                "0",
+                "--scenario",
+                "/nonexistent.toml",
+            ],
+            "cannot read scenario /nonexistent.toml",
+        ),
+    ];
+    for (args, want) in cases {
+        let out = agent().args(args).args(["--protocol", &proto]).output()?;
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+    Ok(())
+}
+
+#[test]
+fn without_a_coordinator_the_services_cannot_be_opened() -> std::io::Result<()> {
+    let run = format!("no-such-run-{}", std::process::id());
+    let out = agent()
+        .args(["--run-id", &run, "--robot", "0", "--scenario", &scenario()])
+        .args(["--protocol", &messages::PROTOCOL_VERSION.to_string()])
+        .env("IOX2_LOG_LEVEL", "Fatal")
+        .output()?;
+    // The agent's node leaves its prefix's global management segment; remove it.
+    let prefix = format!("lg_{run}_");
+    for entry in std::fs::read_dir("/dev/shm")?.flatten() {
+        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            std::fs::remove_file(entry.path())?;
+        }
+    }
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("is the coordinator of run {run} running?")),
+        "{err}"
+    );
+    Ok(())
+}

@@ -1,0 +1,271 @@
+//! The coordinator's iceoryx2 side: it creates every service of the run (sized for N robots),
+//! publishes tick states and collects controls, event driven and with deadlines. All ports
+//! live on the coordinator's main thread.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use messages::{
+    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
+    service_name,
+};
+
+/// Longest single event wait: a safety net against a missed wake-up, and the period at which
+/// signals and child processes are checked while waiting.
+pub const WAIT_SLICE: Duration = Duration::from_millis(100);
+
+/// How a wait for agent messages ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Collected {
+    /// Every expected message arrived.
+    Complete,
+    /// The deadline passed first.
+    Deadline,
+    /// SIGINT/SIGTERM.
+    Interrupted,
+}
+
+/// The coordinator's ports.
+pub struct CoordinatorPorts {
+    tick_pub: Publisher<ipc::Service, TickState, ()>,
+    tick_notifier: Notifier<ipc::Service>,
+    control_sub: Subscriber<ipc::Service, ControlMsg, ()>,
+    control_listener: Listener<ipc::Service>,
+    tick_service: PubSubFactory<ipc::Service, TickState, ()>,
+    control_service: PubSubFactory<ipc::Service, ControlMsg, ()>,
+    bcast_service: PubSubFactory<ipc::Service, Broadcast, ()>,
+    node: Node<ipc::Service>,
+    n_robots: usize,
+    /// Late or stray messages discarded so far.
+    pub discarded: u64,
+    interrupted: bool,
+}
+
+impl std::fmt::Debug for CoordinatorPorts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CoordinatorPorts")
+            .field("n_robots", &self.n_robots)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CoordinatorPorts {
+    /// Creates the node and every service of run `run` for `n` robots (capacities for `n`
+    /// agents plus one spare node/subscriber for tools), and the coordinator's ports.
+    pub fn create(run: &RunId, cfg: &Config, n: usize) -> Result<Self> {
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("coordinator").context("node name")?)
+            .config(cfg)
+            .create::<ipc::Service>()
+            .context("creating the coordinator's iceoryx2 node")?;
+        // Install iceoryx2's SIGINT/SIGTERM capture now so that Ctrl-C ends the run cleanly.
+        let _ = node.wait(Duration::ZERO);
+        let nodes = n + 2;
+        let name = |t| service_name(run, t);
+
+        let tick_service = node
+            .service_builder(&name(Topic::Tick)?)
+            .publish_subscribe::<TickState>()
+            .max_publishers(1)
+            .max_subscribers(n + 1)
+            .max_nodes(nodes)
+            .subscriber_max_buffer_size(2)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .context("creating the tick service")?;
+        let tick_event = node
+            .service_builder(&name(Topic::Tick)?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(n + 1)
+            .max_nodes(nodes)
+            .create()
+            .context("creating the tick event")?;
+        let control_service = node
+            .service_builder(&name(Topic::Control)?)
+            .publish_subscribe::<ControlMsg>()
+            .max_publishers(n)
+            .max_subscribers(2)
+            .max_nodes(nodes)
+            .subscriber_max_buffer_size(4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .context("creating the control service")?;
+        let control_event = node
+            .service_builder(&name(Topic::Control)?)
+            .event()
+            .max_notifiers(n)
+            .max_listeners(2)
+            .max_nodes(nodes)
+            .create()
+            .context("creating the control event")?;
+        let bcast_service = node
+            .service_builder(&name(Topic::Broadcast)?)
+            .publish_subscribe::<Broadcast>()
+            .max_publishers(n)
+            .max_subscribers(n + 1)
+            .max_nodes(nodes)
+            // Ticks k-1 and k can be pending; two more for a late neighbour.
+            .subscriber_max_buffer_size(4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .context("creating the broadcast service")?;
+
+        Ok(Self {
+            tick_pub: tick_service
+                .publisher_builder()
+                .create()
+                .context("tick publisher")?,
+            tick_notifier: tick_event
+                .notifier_builder()
+                .create()
+                .context("tick notifier")?,
+            control_sub: control_service
+                .subscriber_builder()
+                .create()
+                .context("control subscriber")?,
+            control_listener: control_event
+                .listener_builder()
+                .create()
+                .context("control listener")?,
+            tick_service,
+            control_service,
+            bcast_service,
+            node,
+            n_robots: n,
+            discarded: 0,
+            interrupted: false,
+        })
+    }
+
+    /// Whether SIGINT/SIGTERM arrived (latched).
+    pub fn interrupted(&mut self) -> bool {
+        if !self.interrupted
+            && matches!(
+                self.node.wait(Duration::ZERO),
+                Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
+            )
+        {
+            self.interrupted = true;
+        }
+        self.interrupted
+    }
+
+    /// Publishes a tick state and wakes the agents; returns the number of subscribers reached.
+    pub fn publish_tick(&self, ts: &TickState) -> Result<usize> {
+        let reached = self
+            .tick_pub
+            .send_copy(*ts)
+            .context("publishing the tick state")?;
+        self.tick_notifier
+            .notify()
+            .context("notifying the agents")?;
+        Ok(reached)
+    }
+
+    /// Publishes the stop command.
+    pub fn publish_stop(&self, tick: u64) -> Result<()> {
+        let mut ts = Box::new(TickState::zeroed());
+        ts.command = TickCommand::Stop as u32;
+        ts.tick = tick;
+        ts.n_robots = self.n_robots as u32;
+        self.publish_tick(&ts).map(|_| ())
+    }
+
+    /// Removes the resources of dead nodes (e.g. a killed agent) so that the counts of the
+    /// services are right again; returns the number of nodes cleaned up.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
+    /// broadcast subscribers)`.
+    pub fn port_counts(&self) -> (usize, usize, usize, usize) {
+        (
+            self.tick_service.dynamic_config().number_of_subscribers(),
+            self.control_service.dynamic_config().number_of_publishers(),
+            self.bcast_service.dynamic_config().number_of_publishers(),
+            self.bcast_service.dynamic_config().number_of_subscribers(),
+        )
+    }
+
+    /// Waits (event driven) until `accept` has taken every expected message or `deadline`
+    /// passes. `accept` gets every received message and returns whether all expected ones are
+    /// now in. `on_idle` runs whenever a wait slice passed without any event (child checks);
+    /// an error from it aborts the wait.
+    pub fn collect(
+        &mut self,
+        deadline: Instant,
+        mut accept: impl FnMut(&ControlMsg) -> bool,
+        mut on_idle: impl FnMut() -> Result<()>,
+    ) -> Result<Collected> {
+        let mut done = false;
+        loop {
+            while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
+                if sample.protocol != PROTOCOL_VERSION {
+                    bail!(
+                        "protocol version mismatch: agent {} sent v{}, the coordinator speaks v{PROTOCOL_VERSION}",
+                        sample.robot,
+                        sample.protocol
+                    );
+                }
+                done = accept(&sample);
+            }
+            if done {
+                return Ok(Collected::Complete);
+            }
+            if self.interrupted() {
+                return Ok(Collected::Interrupted);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                self.cleanup_dead_nodes();
+                return Ok(Collected::Deadline);
+            }
+            let slice = (deadline - now).min(WAIT_SLICE);
+            match self.control_listener.timed_wait(|_| {}, slice) {
+                Ok(0) => on_idle()?,
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => bail!("waiting for the control event: {e:?}"),
+            }
+        }
+    }
+
+    /// Waits until every robot `0..n` has sent its ready message.
+    pub fn wait_ready(
+        &mut self,
+        deadline: Instant,
+        on_idle: impl FnMut() -> Result<()>,
+    ) -> Result<Collected> {
+        let mut ready = vec![false; self.n_robots];
+        let mut count = 0;
+        let n = self.n_robots;
+        let mut discarded = 0;
+        let r = self.collect(
+            deadline,
+            |msg| {
+                let id = msg.robot as usize;
+                if msg.kind() == Some(ControlKind::Ready) && id < n && !ready[id] {
+                    ready[id] = true;
+                    count += 1;
+                } else {
+                    discarded += 1;
+                }
+                count == n
+            },
+            on_idle,
+        );
+        self.discarded += discarded;
+        r
+    }
+}

@@ -1,0 +1,852 @@
+//! # scenario — the localgames scenario file
+//!
+//! A scenario (`scenarios/*.toml`) describes one experiment: the robots' start and goal
+//! positions (a grid whose goals are a seeded random permutation of the grid positions, or
+//! explicit lists), the dynamics, the cost weights of eq. `costex`, the player selection, the
+//! solver settings and the simulation limits. The same type is used three ways:
+//!
+//! 1. [`Scenario::load`] parses a file (serde + TOML, unknown fields rejected) and
+//!    [validates](Scenario::validate) it, naming the file, the field and the reason of any
+//!    error;
+//! 2. the coordinator applies command-line [`Overrides`] and [resolves](Scenario::resolve)
+//!    it: the goal permutation is drawn from the seed and written as explicit
+//!    [`Robots`] lists;
+//! 3. the resolved scenario is written into the run directory ([`Scenario::to_toml`]) and
+//!    every agent loads that file, so all processes plan with identical parameters.
+//!
+//! Everything that has a default is documented at its field. See `scenarios/grid3x3.toml`
+//! for an annotated example.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use messages::{MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE};
+use planner::{
+    DoubleIntegrator, Dynamics, GameParams, Method, Model, PlayerCost, Quadrotor, SelectionParams,
+    Settings,
+};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Errors of loading or validating a scenario.
+#[derive(Debug, Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("cannot read scenario {}: {source}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML or does not match the scenario format.
+    #[error("cannot parse scenario {}: {message}", file.display())]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A field has an invalid value.
+    #[error("invalid scenario {}: field `{field}`: {reason}", file.display())]
+    Invalid {
+        /// The file (or a description such as `<command line>`).
+        file: PathBuf,
+        /// The field, as a dotted TOML path.
+        field: String,
+        /// Why it is invalid.
+        reason: String,
+    },
+    /// The scenario could not be serialized (should not happen).
+    #[error("cannot serialize scenario: {0}")]
+    Serialize(String),
+}
+
+/// How robots plan: a player-selection method of the local game, or no game at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PlanMethod {
+    /// Local `(p+1)`-player game with this player selection ([`Method`] names:
+    /// `nn`, `ce`, `jacobian`, `hessian`, `bf`, `cbf`, `full`).
+    Game(Method),
+    /// `none`: no game, no selection; a PD controller toward the goal (brake/hover for the
+    /// quadrotor). A baseline and a transport benchmark.
+    None,
+}
+
+impl PlanMethod {
+    /// Canonical name (`none` or the [`Method::name`]).
+    pub fn name(self) -> &'static str {
+        match self {
+            PlanMethod::Game(m) => m.name(),
+            PlanMethod::None => "none",
+        }
+    }
+}
+
+impl fmt::Display for PlanMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for PlanMethod {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().eq_ignore_ascii_case("none") {
+            return Ok(PlanMethod::None);
+        }
+        s.parse::<Method>()
+            .map(PlanMethod::Game)
+            .map_err(|e| format!("{e}, or none"))
+    }
+}
+
+impl TryFrom<String> for PlanMethod {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<PlanMethod> for String {
+    fn from(m: PlanMethod) -> Self {
+        m.name().to_owned()
+    }
+}
+
+impl Serialize for PlanMethod {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for PlanMethod {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// The robot model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Planar double integrator, state `[px, py, vx, vy]`, control `[ax, ay]`.
+    DoubleIntegrator,
+    /// 12-state quadrotor (paper Sec. V-B), control = motor inputs relative to hover.
+    Quadrotor,
+}
+
+/// A scenario file. See the crate documentation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name (`[A-Za-z0-9_-]`), used in the default output directory name.
+    pub name: String,
+    /// Seed of the goal permutation (and of anything random added later). Default `0`.
+    #[serde(default)]
+    pub seed: u64,
+    /// Robots on a grid; goals are a seeded random permutation of the grid positions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<Grid>,
+    /// Explicit start/goal positions. Written by [`Scenario::resolve`]; when given in a file
+    /// together with `[grid]`, the grid is ignored except for the robot count check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robots: Option<Robots>,
+    /// Dynamics model and time step.
+    pub dynamics: DynamicsConfig,
+    /// Cost of eq. `costex`.
+    pub cost: CostConfig,
+    /// Player selection and horizon.
+    #[serde(default)]
+    pub planning: PlanningConfig,
+    /// Game solver settings.
+    #[serde(default)]
+    pub solver: SolverConfig,
+    /// Simulation limits and metrics.
+    #[serde(default)]
+    pub sim: SimConfig,
+}
+
+/// Robots placed on a regular grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// Robots per axis: two entries for the double integrator (`[5, 5]`), three for the
+    /// quadrotor (`[3, 3, 3]`).
+    pub size: Vec<usize>,
+    /// Distance between neighbouring grid points, metres.
+    pub spacing: f64,
+    /// Position of grid point `[0, 0(, 0)]`. Default: the origin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<Vec<f64>>,
+    /// Each start coordinate is moved by a uniform random offset in `[-jitter, jitter]`
+    /// metres, drawn from the seed after the goal permutation (so it never changes the
+    /// goals). Breaks exact symmetry: two robots swapping head-on along a grid line are
+    /// otherwise stuck in a symmetric equilibrium, facing each other at distance `R`.
+    /// Default `0.0`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub jitter: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// Explicit start and goal positions, one entry (of `pos_dim` numbers) per robot. Robots
+/// start at rest (hover) and their goal state is rest (hover) at the goal position.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robots {
+    /// Start positions.
+    pub start: Vec<Vec<f64>>,
+    /// Goal positions.
+    pub goal: Vec<Vec<f64>>,
+}
+
+/// Dynamics of every robot (the planning model and the true motion).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DynamicsConfig {
+    /// `double_integrator` or `quadrotor`.
+    pub model: ModelKind,
+    /// Planning and control time step, seconds (one tick).
+    pub dt: f64,
+    /// The coordinator integrates the true motion over one tick with `substeps` steps of a
+    /// model with step `dt / substeps` under the same (held) control. Exact for the double
+    /// integrator at any value; refines the quadrotor's RK4. Default `1`.
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+}
+
+fn default_substeps() -> u32 {
+    1
+}
+
+/// The player cost of eq. `costex`, the same for every robot (only the goal differs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostConfig {
+    /// Diagonal of the stage state weight `Q` (length `n`).
+    pub q: Vec<f64>,
+    /// Diagonal of the terminal state weight `Qf` (length `n`).
+    pub qf: Vec<f64>,
+    /// Diagonal of the control weight `R` (length `m`, positive).
+    pub r: Vec<f64>,
+    /// Collision weight `mu`.
+    pub mu: f64,
+    /// Repulsion radius `R`, metres: the collision cost is active below this distance, and
+    /// the safety metric is the minimum pairwise distance divided by it.
+    pub radius: f64,
+}
+
+/// Player selection and the local game.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanningConfig {
+    /// Selection method: `nn`, `ce`, `jacobian`, `hessian`, `bf`, `cbf`, `full` (all other
+    /// robots) or `none` (no game: PD toward the goal). Default `cbf`.
+    #[serde(default = "default_method")]
+    pub method: PlanMethod,
+    /// Number `p` of other players in each local game (the game has `p + 1` players).
+    /// Ignored by `full` and `none`. Default `2`.
+    #[serde(default = "default_players")]
+    pub players: usize,
+    /// Planning horizon `T` in steps (at most 40). Default `20`.
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    /// Class-K gain `kappa` of the BF/CBF selection (paper: 5). Default `5.0`.
+    #[serde(default = "default_kappa")]
+    pub kappa: f64,
+    /// Communication radius, metres: an agent only considers robots whose current position
+    /// is within this distance. Default: unlimited.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comm_radius: Option<f64>,
+}
+
+fn default_method() -> PlanMethod {
+    PlanMethod::Game(Method::ControlBarrierFunction)
+}
+fn default_players() -> usize {
+    2
+}
+fn default_horizon() -> usize {
+    20
+}
+fn default_kappa() -> f64 {
+    5.0
+}
+
+impl Default for PlanningConfig {
+    fn default() -> Self {
+        Self {
+            method: default_method(),
+            players: default_players(),
+            horizon: default_horizon(),
+            kappa: default_kappa(),
+            comm_radius: None,
+        }
+    }
+}
+
+/// Solver settings; every field defaults to [`planner::Settings::default`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverConfig {
+    /// Residual tolerance (planner default `1e-6`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    /// Newton iterations per outer iteration (planner default `30`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_newton_iterations: Option<usize>,
+    /// Augmented-Lagrangian outer iterations (planner default `8`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_outer_iterations: Option<usize>,
+    /// Wall-clock budget per solve, milliseconds. Default: none. **Setting it makes runs
+    /// timing dependent, i.e. not reproducible.**
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_budget_ms: Option<f64>,
+}
+
+/// Simulation limits and metric thresholds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Largest number of ticks (simulated time `max_ticks * dt`). Default `200`.
+    #[serde(default = "default_max_ticks")]
+    pub max_ticks: u64,
+    /// A robot has reached its goal when its position is within this distance of the goal,
+    /// metres. Default `0.1`.
+    #[serde(default = "default_goal_tolerance")]
+    pub goal_tolerance: f64,
+    /// ... and its speed below this, m/s. Default `0.1`.
+    #[serde(default = "default_speed_tolerance")]
+    pub speed_tolerance: f64,
+    /// Two robots collide when their centres are closer than this, metres (the physical
+    /// size; must be below the repulsion radius). Default `0.2`.
+    #[serde(default = "default_collision_radius")]
+    pub collision_radius: f64,
+    /// How long the coordinator waits for all controls of one tick, milliseconds; a robot
+    /// whose control misses it gets its fallback control for that tick, and its late control
+    /// is discarded. Default `10000`.
+    #[serde(default = "default_deadline_ms")]
+    pub deadline_ms: u64,
+}
+
+fn default_max_ticks() -> u64 {
+    200
+}
+fn default_goal_tolerance() -> f64 {
+    0.1
+}
+fn default_speed_tolerance() -> f64 {
+    0.1
+}
+fn default_collision_radius() -> f64 {
+    0.2
+}
+fn default_deadline_ms() -> u64 {
+    10_000
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            max_ticks: default_max_ticks(),
+            goal_tolerance: default_goal_tolerance(),
+            speed_tolerance: default_speed_tolerance(),
+            collision_radius: default_collision_radius(),
+            deadline_ms: default_deadline_ms(),
+        }
+    }
+}
+
+/// Command-line overrides of a scenario (`None`: keep the file's value).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--method`.
+    pub method: Option<PlanMethod>,
+    /// `--players`.
+    pub players: Option<usize>,
+    /// `--seed`.
+    pub seed: Option<u64>,
+    /// `--max-ticks`.
+    pub max_ticks: Option<u64>,
+    /// `--deadline-ms`.
+    pub deadline_ms: Option<u64>,
+}
+
+fn invalid(file: &Path, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        file: file.to_path_buf(),
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+fn check_positive(file: &Path, field: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            file,
+            field,
+            format!("must be a finite number > 0, got {v}"),
+        ))
+    }
+}
+
+fn check_weights(
+    file: &Path,
+    field: &str,
+    v: &[f64],
+    len: usize,
+    strict: bool,
+) -> Result<(), ScenarioError> {
+    if v.len() != len {
+        return Err(invalid(
+            file,
+            field,
+            format!("needs {len} entries for this model, got {}", v.len()),
+        ));
+    }
+    for (i, &w) in v.iter().enumerate() {
+        if !w.is_finite() || w < 0.0 || (strict && w == 0.0) {
+            let need = if strict { "> 0" } else { ">= 0" };
+            return Err(invalid(
+                file,
+                format!("{field}[{i}]"),
+                format!("must be finite and {need}, got {w}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates scenario text; `file` names the source in errors.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        s.validate(file)?;
+        Ok(s)
+    }
+
+    /// The resolved scenario as TOML (explicit robots; parses back to an equal scenario).
+    pub fn to_toml(&self) -> Result<String, ScenarioError> {
+        toml::to_string(self).map_err(|e| ScenarioError::Serialize(e.to_string()))
+    }
+
+    /// The model's state dimension `n`.
+    pub fn state_dim(&self) -> usize {
+        match self.dynamics.model {
+            ModelKind::DoubleIntegrator => 4,
+            ModelKind::Quadrotor => 12,
+        }
+    }
+
+    /// The model's control dimension `m`.
+    pub fn control_dim(&self) -> usize {
+        match self.dynamics.model {
+            ModelKind::DoubleIntegrator => 2,
+            ModelKind::Quadrotor => 4,
+        }
+    }
+
+    /// The model's position dimension.
+    pub fn pos_dim(&self) -> usize {
+        match self.dynamics.model {
+            ModelKind::DoubleIntegrator => 2,
+            ModelKind::Quadrotor => 3,
+        }
+    }
+
+    /// Number of robots `N` (from `[robots]` if present, else from the grid).
+    pub fn n_robots(&self) -> usize {
+        if let Some(r) = &self.robots {
+            r.start.len()
+        } else if let Some(g) = &self.grid {
+            g.size.iter().product()
+        } else {
+            0
+        }
+    }
+
+    /// Checks every field; errors name `file`, the field and the reason.
+    pub fn validate(&self, file: &Path) -> Result<(), ScenarioError> {
+        if self.name.is_empty()
+            || self.name.len() > 64
+            || !self
+                .name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+        {
+            return Err(invalid(
+                file,
+                "name",
+                "must be 1-64 characters of A-Z, a-z, 0-9, '-', '_'",
+            ));
+        }
+        let pd = self.pos_dim();
+        let (n, m) = (self.state_dim(), self.control_dim());
+        debug_assert!(n <= MAX_STATE && m <= MAX_CONTROL);
+
+        // Dynamics.
+        check_positive(file, "dynamics.dt", self.dynamics.dt)?;
+        if !(1..=1000).contains(&self.dynamics.substeps) {
+            return Err(invalid(
+                file,
+                "dynamics.substeps",
+                format!("must be in 1..=1000, got {}", self.dynamics.substeps),
+            ));
+        }
+
+        // Robots.
+        if self.grid.is_none() && self.robots.is_none() {
+            return Err(invalid(
+                file,
+                "grid",
+                "a scenario needs a [grid] or a [robots] section",
+            ));
+        }
+        if let Some(g) = &self.grid {
+            if g.size.len() != pd {
+                return Err(invalid(
+                    file,
+                    "grid.size",
+                    format!(
+                        "needs {pd} entries for the {} model, got {}",
+                        self.model_name(),
+                        g.size.len()
+                    ),
+                ));
+            }
+            if g.size.contains(&0) {
+                return Err(invalid(file, "grid.size", "every entry must be >= 1"));
+            }
+            check_positive(file, "grid.spacing", g.spacing)?;
+            if !(g.jitter.is_finite() && g.jitter >= 0.0 && g.jitter < 0.25 * g.spacing) {
+                return Err(invalid(
+                    file,
+                    "grid.jitter",
+                    format!(
+                        "must be >= 0 and below a quarter of the spacing, got {}",
+                        g.jitter
+                    ),
+                ));
+            }
+            if let Some(o) = &g.origin
+                && (o.len() != pd || o.iter().any(|v| !v.is_finite()))
+            {
+                return Err(invalid(
+                    file,
+                    "grid.origin",
+                    format!("needs {pd} finite numbers"),
+                ));
+            }
+        }
+        let count = self.n_robots();
+        if !(2..=MAX_ROBOTS).contains(&count) {
+            return Err(invalid(
+                file,
+                if self.robots.is_some() {
+                    "robots.start"
+                } else {
+                    "grid.size"
+                },
+                format!("the number of robots must be in 2..={MAX_ROBOTS}, got {count}"),
+            ));
+        }
+        if let Some(r) = &self.robots {
+            if r.goal.len() != r.start.len() {
+                return Err(invalid(
+                    file,
+                    "robots.goal",
+                    format!(
+                        "needs one entry per robot ({}), got {}",
+                        r.start.len(),
+                        r.goal.len()
+                    ),
+                ));
+            }
+            if let Some(g) = &self.grid {
+                let grid_count: usize = g.size.iter().product();
+                if grid_count != count {
+                    return Err(invalid(
+                        file,
+                        "robots.start",
+                        format!("{count} robots but the grid has {grid_count} positions"),
+                    ));
+                }
+            }
+            for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
+                for (i, p) in list.iter().enumerate() {
+                    if p.len() != pd || p.iter().any(|v| !v.is_finite()) {
+                        return Err(invalid(
+                            file,
+                            format!("{field}[{i}]"),
+                            format!("needs {pd} finite coordinates, got {p:?}"),
+                        ));
+                    }
+                }
+            }
+        }
+
+        // Cost.
+        check_weights(file, "cost.q", &self.cost.q, n, false)?;
+        check_weights(file, "cost.qf", &self.cost.qf, n, false)?;
+        check_weights(file, "cost.r", &self.cost.r, m, true)?;
+        if !(self.cost.mu.is_finite() && self.cost.mu >= 0.0) {
+            return Err(invalid(
+                file,
+                "cost.mu",
+                format!("must be finite and >= 0, got {}", self.cost.mu),
+            ));
+        }
+        check_positive(file, "cost.radius", self.cost.radius)?;
+
+        // Planning.
+        let p = &self.planning;
+        if !(1..=MAX_HORIZON).contains(&p.horizon) {
+            return Err(invalid(
+                file,
+                "planning.horizon",
+                format!("must be in 1..={MAX_HORIZON}, got {}", p.horizon),
+            ));
+        }
+        if p.players + 1 > count {
+            return Err(invalid(
+                file,
+                "planning.players",
+                format!(
+                    "p = {} needs at least {} robots, the scenario has {count}",
+                    p.players,
+                    p.players + 1
+                ),
+            ));
+        }
+        check_positive(file, "planning.kappa", p.kappa)?;
+        if let Some(c) = p.comm_radius {
+            check_positive(file, "planning.comm_radius", c)?;
+        }
+
+        // Solver.
+        let s = &self.solver;
+        if let Some(t) = s.tolerance {
+            check_positive(file, "solver.tolerance", t)?;
+        }
+        if s.max_newton_iterations == Some(0) {
+            return Err(invalid(
+                file,
+                "solver.max_newton_iterations",
+                "must be >= 1",
+            ));
+        }
+        if s.max_outer_iterations == Some(0) {
+            return Err(invalid(file, "solver.max_outer_iterations", "must be >= 1"));
+        }
+        if let Some(t) = s.time_budget_ms {
+            check_positive(file, "solver.time_budget_ms", t)?;
+        }
+
+        // Simulation.
+        let sim = &self.sim;
+        if sim.max_ticks == 0 {
+            return Err(invalid(file, "sim.max_ticks", "must be >= 1"));
+        }
+        check_positive(file, "sim.goal_tolerance", sim.goal_tolerance)?;
+        check_positive(file, "sim.speed_tolerance", sim.speed_tolerance)?;
+        check_positive(file, "sim.collision_radius", sim.collision_radius)?;
+        if sim.collision_radius >= self.cost.radius {
+            return Err(invalid(
+                file,
+                "sim.collision_radius",
+                format!(
+                    "must be below the repulsion radius cost.radius = {} (the collision cost must act before a collision), got {}",
+                    self.cost.radius, sim.collision_radius
+                ),
+            ));
+        }
+        if sim.deadline_ms == 0 {
+            return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
+        }
+        Ok(())
+    }
+
+    fn model_name(&self) -> &'static str {
+        match self.dynamics.model {
+            ModelKind::DoubleIntegrator => "double_integrator",
+            ModelKind::Quadrotor => "quadrotor",
+        }
+    }
+
+    /// Applies command-line overrides and re-validates (errors name `<command line>`).
+    pub fn apply(&mut self, o: &Overrides) -> Result<(), ScenarioError> {
+        if let Some(v) = o.method {
+            self.planning.method = v;
+        }
+        if let Some(v) = o.players {
+            self.planning.players = v;
+        }
+        if let Some(v) = o.seed {
+            self.seed = v;
+        }
+        if let Some(v) = o.max_ticks {
+            self.sim.max_ticks = v;
+        }
+        if let Some(v) = o.deadline_ms {
+            self.sim.deadline_ms = v;
+        }
+        self.validate(Path::new("<command line overrides>"))
+    }
+
+    /// The grid positions in robot order (x fastest, then y, then z).
+    pub fn grid_positions(&self) -> Vec<Vec<f64>> {
+        let Some(g) = &self.grid else {
+            return Vec::new();
+        };
+        let pd = g.size.len();
+        let count: usize = g.size.iter().product();
+        let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; pd]);
+        (0..count)
+            .map(|mut idx| {
+                (0..pd)
+                    .map(|a| {
+                        let i = idx % g.size[a];
+                        idx /= g.size[a];
+                        origin[a] + i as f64 * g.spacing
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Fills in `[robots]` when absent: goals are a random permutation of the grid positions
+    /// drawn from `seed` (ChaCha8), starts the grid positions moved by the grid's `jitter`
+    /// (drawn from the same stream, after the permutation). A scenario with explicit robots
+    /// is returned unchanged, so resolving is idempotent.
+    pub fn resolve(mut self) -> Self {
+        if self.robots.is_none() {
+            use rand::{Rng as _, SeedableRng as _};
+            let grid = self.grid_positions();
+            let mut perm: Vec<usize> = (0..grid.len()).collect();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+            rand::seq::SliceRandom::shuffle(perm.as_mut_slice(), &mut rng);
+            let goal = perm.iter().map(|&j| grid[j].clone()).collect();
+            let jitter = self.grid.as_ref().map_or(0.0, |g| g.jitter);
+            let mut start = grid;
+            if jitter > 0.0 {
+                for c in start.iter_mut().flatten() {
+                    *c += rng.random_range(-jitter..=jitter);
+                }
+            }
+            self.robots = Some(Robots { start, goal });
+        }
+        self
+    }
+
+    fn robot_state(&self, pos: Option<&Vec<f64>>) -> Vec<f64> {
+        let mut x = vec![0.0; self.state_dim()];
+        if let Some(p) = pos {
+            for (dst, src) in x.iter_mut().zip(p) {
+                *dst = *src;
+            }
+        }
+        x
+    }
+
+    /// Robot `i`'s start state (at rest at its start position). Needs a resolved scenario.
+    pub fn start_state(&self, i: usize) -> Vec<f64> {
+        self.robot_state(self.robots.as_ref().and_then(|r| r.start.get(i)))
+    }
+
+    /// Robot `i`'s goal state (at rest at its goal position). Needs a resolved scenario.
+    pub fn goal_state(&self, i: usize) -> Vec<f64> {
+        self.robot_state(self.robots.as_ref().and_then(|r| r.goal.get(i)))
+    }
+
+    /// The planning model with step `dt`.
+    pub fn model(&self) -> Model {
+        self.model_with_dt(self.dynamics.dt)
+    }
+
+    /// The model used to integrate the true motion: step `dt / substeps`.
+    pub fn substep_model(&self) -> Model {
+        self.model_with_dt(self.dynamics.dt / f64::from(self.dynamics.substeps))
+    }
+
+    fn model_with_dt(&self, dt: f64) -> Model {
+        match self.dynamics.model {
+            ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
+            ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
+        }
+    }
+
+    /// Robot `i`'s player cost (the scenario's weights, its goal state).
+    pub fn player_cost(&self, i: usize) -> PlayerCost {
+        PlayerCost {
+            goal: self.goal_state(i),
+            q: self.cost.q.clone(),
+            qf: self.cost.qf.clone(),
+            r: self.cost.r.clone(),
+        }
+    }
+
+    /// The shared game parameters (soft collision cost only).
+    pub fn game_params(&self) -> GameParams {
+        GameParams::new(self.cost.mu, self.cost.radius)
+    }
+
+    /// The selection parameters.
+    pub fn selection_params(&self) -> SelectionParams {
+        SelectionParams {
+            mu: self.cost.mu,
+            radius: self.cost.radius,
+            kappa: self.planning.kappa,
+        }
+    }
+
+    /// The solver settings: planner defaults overridden by `[solver]`.
+    pub fn solver_settings(&self) -> Settings {
+        let mut s = Settings::default();
+        if let Some(v) = self.solver.tolerance {
+            s.tolerance = v;
+        }
+        if let Some(v) = self.solver.max_newton_iterations {
+            s.max_newton_iterations = v;
+        }
+        if let Some(v) = self.solver.max_outer_iterations {
+            s.max_outer_iterations = v;
+        }
+        if let Some(v) = self.solver.time_budget_ms {
+            s.time_budget = Some(std::time::Duration::from_secs_f64(v / 1000.0));
+        }
+        s
+    }
+
+    /// Whether robot state `x` counts as at goal `goal` (position and speed tolerances).
+    pub fn at_goal(&self, x: &[f64], goal: &[f64]) -> bool {
+        let model = self.model();
+        let pd = model.pos_dim();
+        let mut v = [0.0; 3];
+        model.velocity(x, &mut v[..pd]);
+        let dist2: f64 = (0..pd).map(|a| (x[a] - goal[a]).powi(2)).sum();
+        let speed2: f64 = v[..pd].iter().map(|c| c * c).sum();
+        dist2.sqrt() <= self.sim.goal_tolerance && speed2.sqrt() <= self.sim.speed_tolerance
+    }
+}
+
+#[cfg(test)]
+mod tests;

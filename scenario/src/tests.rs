@@ -1,0 +1,353 @@
+//! Unit tests of parsing, validation and resolution.
+
+use super::*;
+
+const MINIMAL: &str = r#"
+name = "mini"
+[grid]
+size = [2, 2]
+spacing = 1.0
+[dynamics]
+model = "double_integrator"
+dt = 0.1
+[cost]
+q = [1.0, 1.0, 0.1, 0.1]
+qf = [10.0, 10.0, 1.0, 1.0]
+r = [0.1, 0.1]
+mu = 30.0
+radius = 0.6
+"#;
+
+fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+    Scenario::parse(text, Path::new("test.toml"))
+}
+
+/// The error message of parsing `text`, which must fail.
+fn error_of(text: &str) -> String {
+    match parse(text) {
+        Ok(s) => panic!("expected an error, parsed {s:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn assert_invalid(text: &str, field: &str, reason_part: &str) {
+    match parse(text) {
+        Err(ScenarioError::Invalid {
+            file,
+            field: f,
+            reason,
+        }) => {
+            assert_eq!(file, Path::new("test.toml"));
+            assert_eq!(f, field, "reason: {reason}");
+            assert!(
+                reason.contains(reason_part),
+                "reason {reason:?} lacks {reason_part:?}"
+            );
+        }
+        other => panic!("expected Invalid({field}), got {other:?}"),
+    }
+}
+
+#[test]
+fn minimal_scenario_gets_documented_defaults() -> Result<(), ScenarioError> {
+    let s = parse(MINIMAL)?;
+    assert_eq!(s.seed, 0);
+    assert_eq!(s.dynamics.substeps, 1);
+    assert_eq!(
+        s.planning.method,
+        PlanMethod::Game(Method::ControlBarrierFunction)
+    );
+    assert_eq!(s.planning.players, 2);
+    assert_eq!(s.planning.horizon, 20);
+    assert_eq!(s.planning.kappa, 5.0);
+    assert_eq!(s.planning.comm_radius, None);
+    assert_eq!(s.sim, SimConfig::default());
+    assert_eq!(s.sim.deadline_ms, 10_000);
+    assert_eq!(s.solver_settings(), Settings::default());
+    assert_eq!(s.n_robots(), 4);
+    Ok(())
+}
+
+#[test]
+fn shipped_scenarios_are_valid() -> Result<(), ScenarioError> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    for (file, robots, model) in [
+        ("grid3x3.toml", 9, ModelKind::DoubleIntegrator),
+        ("grid5x5.toml", 25, ModelKind::DoubleIntegrator),
+        ("grid3x3x3.toml", 27, ModelKind::Quadrotor),
+    ] {
+        let s = Scenario::load(&dir.join(file))?;
+        assert_eq!(s.n_robots(), robots, "{file}");
+        assert_eq!(s.dynamics.model, model, "{file}");
+        // Resolving gives a permutation of the grid positions.
+        let r = s.clone().resolve();
+        let robots_section = r
+            .robots
+            .clone()
+            .ok_or_else(|| ScenarioError::Serialize("no robots".into()))?;
+        let mut starts = s.grid_positions();
+        let mut goals = robots_section.goal.clone();
+        let key = |p: &Vec<f64>| {
+            p.iter()
+                .map(|v| (v * 1000.0).round() as i64)
+                .collect::<Vec<_>>()
+        };
+        starts.sort_by_key(key);
+        goals.sort_by_key(key);
+        assert_eq!(
+            starts, goals,
+            "{file}: goals must be a permutation of the starts"
+        );
+    }
+    Ok(())
+}
+
+#[test]
+fn unknown_fields_are_rejected() {
+    let msg = error_of(&format!("{MINIMAL}\nbogus = 1\n"));
+    assert!(msg.contains("test.toml") && msg.contains("bogus"), "{msg}");
+    let msg = error_of(&MINIMAL.replace("spacing = 1.0", "spacing = 1.0\nspcing = 2.0"));
+    assert!(msg.contains("spcing"), "{msg}");
+    let msg = error_of(&format!("{MINIMAL}\n[sim]\nmax_tick = 3\n"));
+    assert!(msg.contains("max_tick"), "{msg}");
+}
+
+#[test]
+fn syntax_and_type_errors_name_the_file() {
+    let msg = error_of("name = ");
+    assert!(msg.contains("cannot parse scenario test.toml"), "{msg}");
+    let msg = error_of(&MINIMAL.replace("dt = 0.1", "dt = \"fast\""));
+    assert!(msg.contains("test.toml") && msg.contains("dt"), "{msg}");
+}
+
+#[test]
+fn unknown_method_is_rejected_with_the_valid_names() {
+    let msg = error_of(&format!("{MINIMAL}\n[planning]\nmethod = \"magic\"\n"));
+    assert!(
+        msg.contains("magic") && msg.contains("cbf") && msg.contains("none"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn methods_parse_including_none() -> Result<(), ScenarioError> {
+    for (name, want) in [
+        ("none", PlanMethod::None),
+        ("nn", PlanMethod::Game(Method::NearestNeighbor)),
+        ("full", PlanMethod::Game(Method::FullGame)),
+        ("bf", PlanMethod::Game(Method::BarrierFunction)),
+    ] {
+        let s = parse(&format!("{MINIMAL}\n[planning]\nmethod = \"{name}\"\n"))?;
+        assert_eq!(s.planning.method, want);
+        assert_eq!(want.name(), name);
+    }
+    Ok(())
+}
+
+#[test]
+fn field_errors_name_field_and_reason() {
+    assert_invalid(
+        &MINIMAL.replace("dt = 0.1", "dt = -0.1"),
+        "dynamics.dt",
+        "> 0",
+    );
+    assert_invalid(
+        &MINIMAL.replace("size = [2, 2]", "size = [2, 2, 2]"),
+        "grid.size",
+        "needs 2 entries",
+    );
+    assert_invalid(
+        &MINIMAL.replace("size = [2, 2]", "size = [1, 1]"),
+        "grid.size",
+        "number of robots",
+    );
+    assert_invalid(
+        &MINIMAL.replace("size = [2, 2]", "size = [20, 20]"),
+        "grid.size",
+        "2..=128",
+    );
+    assert_invalid(
+        &MINIMAL.replace("q = [1.0, 1.0, 0.1, 0.1]", "q = [1.0, 1.0]"),
+        "cost.q",
+        "needs 4 entries",
+    );
+    assert_invalid(
+        &MINIMAL.replace("r = [0.1, 0.1]", "r = [0.1, 0.0]"),
+        "cost.r[1]",
+        "> 0",
+    );
+    assert_invalid(
+        &MINIMAL.replace("mu = 30.0", "mu = -1.0"),
+        "cost.mu",
+        ">= 0",
+    );
+    assert_invalid(
+        &MINIMAL.replace("radius = 0.6", "radius = 0.0"),
+        "cost.radius",
+        "> 0",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\nplayers = 4\n"),
+        "planning.players",
+        "at least 5 robots",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\nhorizon = 41\n"),
+        "planning.horizon",
+        "1..=40",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\ncomm_radius = 0.0\n"),
+        "planning.comm_radius",
+        "> 0",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[sim]\ncollision_radius = 0.6\n"),
+        "sim.collision_radius",
+        "below the repulsion radius",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[sim]\nmax_ticks = 0\n"),
+        "sim.max_ticks",
+        ">= 1",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[sim]\ndeadline_ms = 0\n"),
+        "sim.deadline_ms",
+        ">= 1",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[solver]\nmax_newton_iterations = 0\n"),
+        "solver.max_newton_iterations",
+        ">= 1",
+    );
+    assert_invalid(
+        &MINIMAL.replace("name = \"mini\"", "name = \"a b\""),
+        "name",
+        "characters",
+    );
+    assert_invalid(
+        &MINIMAL.replace("model = \"double_integrator\"", "model = \"quadrotor\""),
+        "grid.size",
+        "needs 3 entries",
+    );
+}
+
+#[test]
+fn explicit_robots_are_checked() -> Result<(), ScenarioError> {
+    let base = MINIMAL.replace("[grid]\nsize = [2, 2]\nspacing = 1.0\n", "");
+    let ok = format!(
+        "{base}\n[robots]\nstart = [[0.0, 0.0], [2.0, 0.0]]\ngoal = [[2.0, 0.0], [0.0, 0.0]]\n"
+    );
+    let mut s = parse(&format!("{ok}\n[planning]\nplayers = 1\n"))?;
+    assert_eq!(s.n_robots(), 2);
+    s = s.resolve();
+    assert_eq!(s.goal_state(0), vec![2.0, 0.0, 0.0, 0.0]);
+    assert_eq!(s.start_state(1), vec![2.0, 0.0, 0.0, 0.0]);
+
+    let bad = format!(
+        "{base}\n[planning]\nplayers = 1\n[robots]\nstart = [[0.0, 0.0], [2.0, 0.0]]\ngoal = [[2.0, 0.0]]\n"
+    );
+    assert_invalid(&bad, "robots.goal", "one entry per robot");
+    let bad = format!(
+        "{base}\n[planning]\nplayers = 1\n[robots]\nstart = [[0.0, 0.0], [2.0]]\ngoal = [[2.0, 0.0], [0.0, 0.0]]\n"
+    );
+    assert_invalid(&bad, "robots.start[1]", "2 finite coordinates");
+    assert_invalid(&base, "grid", "[grid] or a [robots]");
+    Ok(())
+}
+
+#[test]
+fn resolution_is_seeded_and_idempotent() -> Result<(), ScenarioError> {
+    let text = MINIMAL.replace("size = [2, 2]", "size = [3, 3]");
+    let s = parse(&text)?;
+    let a = s.clone().resolve();
+    let b = s.clone().resolve();
+    assert_eq!(a, b, "same seed, same goals");
+    let mut other = s.clone();
+    other.apply(&Overrides {
+        seed: Some(12345),
+        ..Overrides::default()
+    })?;
+    assert_ne!(
+        a.robots,
+        other.resolve().robots,
+        "another seed permutes differently"
+    );
+    assert_eq!(a.clone().resolve(), a, "resolving twice changes nothing");
+    // Jitter moves the starts (deterministically, within bounds) but not the goals.
+    let mut jittered = s.clone();
+    if let Some(g) = &mut jittered.grid {
+        g.jitter = 0.05;
+    }
+    let j = jittered.clone().resolve();
+    let (plain, moved) = (a.robots.clone(), j.robots.clone());
+    let (plain, moved) = (
+        plain.ok_or_else(|| ScenarioError::Serialize("robots".into()))?,
+        moved.ok_or_else(|| ScenarioError::Serialize("robots".into()))?,
+    );
+    assert_eq!(plain.goal, moved.goal);
+    assert_ne!(plain.start, moved.start);
+    for (p, q) in plain.start.iter().zip(&moved.start) {
+        assert!(p.iter().zip(q).all(|(a, b)| (a - b).abs() <= 0.05));
+    }
+    assert_eq!(jittered.resolve(), j);
+    assert_invalid(
+        &text.replace("spacing = 1.0", "spacing = 1.0\njitter = 0.3"),
+        "grid.jitter",
+        "quarter",
+    );
+    // Grid order: x fastest.
+    assert_eq!(s.grid_positions()[1], vec![1.0, 0.0]);
+    assert_eq!(s.grid_positions()[3], vec![0.0, 1.0]);
+    Ok(())
+}
+
+#[test]
+fn resolved_toml_round_trips() -> Result<(), ScenarioError> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    for file in ["grid3x3.toml", "grid5x5.toml", "grid3x3x3.toml"] {
+        let s = Scenario::load(&dir.join(file))?.resolve();
+        let text = s.to_toml()?;
+        let back = Scenario::parse(&text, Path::new("resolved.toml"))?;
+        assert_eq!(back, s, "{file}:\n{text}");
+    }
+    Ok(())
+}
+
+#[test]
+fn overrides_are_validated() -> Result<(), ScenarioError> {
+    let mut s = parse(MINIMAL)?;
+    s.apply(&Overrides {
+        method: Some(PlanMethod::Game(Method::NearestNeighbor)),
+        players: Some(1),
+        seed: Some(9),
+        max_ticks: Some(5),
+        deadline_ms: Some(100),
+    })?;
+    assert_eq!(s.planning.players, 1);
+    assert_eq!(s.seed, 9);
+    assert_eq!(s.sim.max_ticks, 5);
+    assert_eq!(s.sim.deadline_ms, 100);
+    match s.apply(&Overrides {
+        players: Some(7),
+        ..Overrides::default()
+    }) {
+        Err(ScenarioError::Invalid { file, field, .. }) => {
+            assert_eq!(field, "planning.players");
+            assert!(file.to_string_lossy().contains("command line"));
+        }
+        other => panic!("expected an invalid override, got {other:?}"),
+    }
+    Ok(())
+}
+
+#[test]
+fn goal_test_uses_both_tolerances() -> Result<(), ScenarioError> {
+    let s = parse(MINIMAL)?;
+    let goal = [1.0, 1.0, 0.0, 0.0];
+    assert!(s.at_goal(&[1.05, 1.0, 0.0, 0.05], &goal));
+    assert!(!s.at_goal(&[1.2, 1.0, 0.0, 0.0], &goal));
+    assert!(!s.at_goal(&[1.0, 1.0, 0.5, 0.0], &goal));
+    Ok(())
+}
