@@ -2,7 +2,9 @@
 //! 2, 3, 5 and 9 double-integrator players and 2, 3, 5 quadrotor players (T = 20, dt = 0.1).
 //!
 //! Run with `cargo bench -p planner --bench solve`. Robots start on a circle and swap to the
-//! antipodal point, so every game is coupled through the collision term. The warm-started case
+//! antipodal point, so every game is coupled through the collision term. Weights are those of
+//! the shipped scenarios (`scenarios/grid5x5.toml`, `scenarios/grid3x3x3.toml`): `mu = 1000`,
+//! `R = 0.6`. Quadrotor games are run with each [`Curvature`] mode side by side. The warm-started case
 //! is the agent's hot path: apply the first control, shift the plan by one step, re-solve.
 //! The true motion is disturbed every tick (deterministic pseudo-random, 2 cm / 5 cm/s), as
 //! in the real system, where each robot's local game and the true motion differ from what the
@@ -11,7 +13,8 @@
 
 use planner::solver::{Problem, shift_controls};
 use planner::{
-    DoubleIntegrator, Dynamics, GameParams, PlayerCost, Quadrotor, Settings, SolveStatus, Solver,
+    Curvature, DoubleIntegrator, Dynamics, GameParams, PlayerCost, Quadrotor, Settings,
+    SolveStatus, Solver,
 };
 use std::time::Duration;
 
@@ -73,19 +76,25 @@ fn stats(mut samples: Vec<(Duration, usize, bool)>) -> Stats {
     }
 }
 
-fn bench<D: Dynamics + Clone>(label: &str, dynamics: D, np: usize, ticks: usize, cold_reps: usize) {
+fn bench<D: Dynamics + Clone>(
+    label: &str,
+    dynamics: D,
+    np: usize,
+    ticks: usize,
+    cold_reps: usize,
+    settings: Settings,
+) {
     let n = dynamics.state_dim();
     let m = dynamics.control_dim();
     let pd = dynamics.pos_dim();
     let (starts, goals) = circle(np, 1.5);
     let costs = costs_for(n, pd, &goals);
-    let params = GameParams::new(20.0, 0.8);
+    let params = GameParams::new(1000.0, 0.6);
     let mut x0 = vec![0.0; np * n];
     for i in 0..np {
         x0[i * n..i * n + pd].copy_from_slice(&starts[i][..pd]);
     }
-    let mut solver =
-        Solver::new(dynamics.clone(), np, T, Settings::default()).expect("valid solver");
+    let mut solver = Solver::new(dynamics.clone(), np, T, settings).expect("valid solver");
     let mut u = vec![0.0; np * T * m];
 
     // Cold: zero controls from the initial configuration.
@@ -164,15 +173,27 @@ fn main() {
         "planner solve benchmark: T = {T}, dt = {DT}, {ticks} warm ticks, {reps} cold solves per size"
     );
     for np in [2, 3, 5, 9] {
+        let s = Settings::default();
         bench(
             "double-integrator",
             DoubleIntegrator::new(DT),
             np,
             ticks,
             reps,
+            s,
         );
     }
     for np in [2, 3, 5] {
-        bench("quadrotor", Quadrotor::new(DT), np, ticks, reps);
+        for (name, c) in [
+            ("quad/never", Curvature::Never),
+            ("quad/adaptive", Curvature::Adaptive),
+            ("quad/always", Curvature::Always),
+        ] {
+            let settings = Settings {
+                dynamics_curvature: c,
+                ..Settings::default()
+            };
+            bench(name, Quadrotor::new(DT), np, ticks, reps, settings);
+        }
     }
 }

@@ -29,4 +29,4 @@ pub use dynamics::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams
 pub use error::PlannerError;
 pub use game::{GameParams, PlayerCost};
 pub use selection::{Method, Observation, SelectionParams};
-pub use solver::{Merit, Settings, SolveReport, SolveStatus, Solver};
+pub use solver::{Curvature, Merit, Settings, SolveReport, SolveStatus, Solver};

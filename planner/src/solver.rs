@@ -99,13 +99,13 @@ pub struct Settings {
     pub time_budget: Option<Duration>,
     /// Line-search merit function. Default [`Merit::Potential`].
     pub merit: Merit,
-    /// Near the solution (after a full step was accepted), include the second derivatives of
-    /// nonlinear dynamics, making the step exact Newton (quadratic local convergence) instead
-    /// of Gauss-Newton in the dynamics. Default `false`: for the quadrotor one such Hessian
-    /// costs about 56 us per (player, step) against 2.6 us for the Jacobians (measured on the
-    /// 2-core development machine), more than the iterations it saves at planning tolerances.
-    /// No effect for linear dynamics.
-    pub exact_newton: bool,
+    /// When to include the second derivatives of nonlinear dynamics in the Newton matrix
+    /// (near the solution only, see [`Curvature`]). Default [`Curvature::Never`]: in the solve
+    /// benchmark (`cargo bench -p planner --bench solve`, which runs the three modes side by
+    /// side) Gauss-Newton had the lowest median and p99 for 2, 3 and 5 quadrotors, because the
+    /// Hessian of the RK4 step costs more than the iterations it saves. No effect for linear
+    /// dynamics.
+    pub dynamics_curvature: Curvature,
 }
 
 impl Default for Settings {
@@ -124,10 +124,26 @@ impl Default for Settings {
             regularization_initial: 1e-8,
             regularization_max: 1e4,
             time_budget: None,
-            exact_newton: false,
+            dynamics_curvature: Curvature::Never,
             merit: Merit::Potential,
         }
     }
+}
+
+/// When the Newton matrix includes the curvature of nonlinear dynamics (the Hessian of
+/// `lambda' f`). Far from the solution it never does (Gauss-Newton is positive definite there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Curvature {
+    /// Gauss-Newton in the dynamics throughout: linear local convergence.
+    Never,
+    /// Once a full Gauss-Newton step removed less than 75 % of the residual (linear
+    /// convergence observed), switch to exact Newton for the rest of the solve. For the
+    /// quadrotor the Hessian costs about 56 us per (player, step) against 2.6 us for the
+    /// Jacobians (measured on the 2-core development machine), so it pays only when
+    /// Gauss-Newton is slow.
+    Adaptive,
+    /// Exact Newton whenever near the solution: quadratic local convergence.
+    Always,
 }
 
 /// The function the backtracking line search must decrease.
@@ -262,6 +278,8 @@ pub struct Solver<D: Dynamics> {
     second_order: bool,
     /// Whether the last accepted step was a full step (`alpha = 1`).
     full_step: bool,
+    /// Whether Gauss-Newton was seen converging slowly in this solve.
+    slow: bool,
     /// Hessian blocks of `lambda_{i,k+1}' f(x_k^i, u_k^i)` per (player, step).
     lxx: Vec<DMatrix<f64>>,
     lxu: Vec<DMatrix<f64>>,
@@ -352,6 +370,7 @@ impl<D: Dynamics> Solver<D> {
             fixed: vec![false; n_players],
             second_order: false,
             full_step: false,
+            slow: false,
             lxx: vec![DMatrix::zeros(n, n); if linear { 0 } else { n_players * t }],
             lxu: vec![DMatrix::zeros(n, m); if linear { 0 } else { n_players * t }],
             luu: vec![DMatrix::zeros(m, m); if linear { 0 } else { n_players * t }],
@@ -397,6 +416,7 @@ impl<D: Dynamics> Solver<D> {
 
         self.cur.u.copy_from_slice(controls);
         self.full_step = false;
+        self.slow = false;
         evaluate(
             &self.dynamics,
             problem,
@@ -524,7 +544,8 @@ impl<D: Dynamics> Solver<D> {
 
     /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:
     /// the solution of `J_G du = -G` computed by the time-banded elimination (exact Newton if
-    /// [`Settings::exact_newton`] or the dynamics are linear, else Gauss-Newton in the dynamics). Exposed so the
+    /// [`Settings::dynamics_curvature`] is [`Curvature::Always`] or the dynamics are linear, else
+    /// Gauss-Newton in the dynamics). Exposed so the
     /// elimination can be checked against a dense solve with a finite-difference Jacobian.
     /// Returns `false` when a stage matrix was singular.
     pub fn newton_direction(
@@ -718,6 +739,11 @@ impl<D: Dynamics> Solver<D> {
                     };
                     if self.trial.norm2.is_finite() && ok {
                         self.full_step = alpha == 1.0;
+                        // A full step that removed less than three quarters of the residual:
+                        // Gauss-Newton is converging only linearly here.
+                        if self.full_step && self.trial.norm2 > 0.25 * base {
+                            self.slow = true;
+                        }
                         std::mem::swap(&mut self.cur, &mut self.trial);
                         *reg = (*reg * 0.1).max(reg_init);
                         return StepOutcome::Accepted;
@@ -753,7 +779,12 @@ impl<D: Dynamics> Solver<D> {
         // always descends the potential. Far from the solution the exact matrix is indefinite
         // (curvature down to -mu R / eps near contact) and its steps are short.
         let exact = self.full_step;
-        self.second_order = exact && self.settings.exact_newton && !self.dynamics.is_linear();
+        let curvature = match self.settings.dynamics_curvature {
+            Curvature::Never => false,
+            Curvature::Adaptive => self.slow,
+            Curvature::Always => true,
+        };
+        self.second_order = exact && curvature && !self.dynamics.is_linear();
         if self.second_order {
             for i in (0..np).filter(|&i| !self.fixed[i]) {
                 for k in 0..t {

@@ -696,7 +696,7 @@ fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
     let dynamics = planner::Quadrotor::new(0.1);
     let (x0, costs, params) = quad_crossing();
     let settings = Settings {
-        exact_newton: true,
+        dynamics_curvature: planner::Curvature::Always,
         ..Settings::default()
     };
     let mut solver = Solver::new(dynamics, 2, t, settings).unwrap();
