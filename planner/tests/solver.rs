@@ -148,6 +148,11 @@ fn coupled_game_is_a_nash_equilibrium() {
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     assert!(report.residual <= 1e-6);
+    // The residual at the returned point, evaluated independently of the solve.
+    let mut g = vec![0.0; u.len()];
+    let r = solver.first_order_conditions(&problem, &u, &mut g).unwrap();
+    assert!(r <= Settings::default().tolerance, "residual {r} at the returned point");
+    assert_eq!(r, g.iter().fold(0.0_f64, |a, v| a.max(v.abs())));
     let mut states = vec![0.0; np * (t + 1) * 4];
     rollout(&dynamics, np, t, &x0, &u, &mut states);
     let d_min = min_pair_distance(&states, np, t);
