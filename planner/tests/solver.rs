@@ -151,7 +151,10 @@ fn coupled_game_is_a_nash_equilibrium() {
     // The residual at the returned point, evaluated independently of the solve.
     let mut g = vec![0.0; u.len()];
     let r = solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    assert!(r <= Settings::default().tolerance, "residual {r} at the returned point");
+    assert!(
+        r <= Settings::default().tolerance,
+        "residual {r} at the returned point"
+    );
     assert_eq!(r, g.iter().fold(0.0_f64, |a, v| a.max(v.abs())));
     let mut states = vec![0.0; np * (t + 1) * 4];
     rollout(&dynamics, np, t, &x0, &u, &mut states);
