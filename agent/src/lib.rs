@@ -57,6 +57,27 @@ pub struct Args {
     /// The coordinator's pid: the agent exits when its parent is no longer this process.
     #[arg(long)]
     pub parent_pid: Option<u32>,
+    /// Fault injection (tests, `coordinator run --slow-agent`): sleep this long before
+    /// publishing the control of each faulty tick.
+    #[arg(long, hide = true, value_name = "MS")]
+    pub inject_slow_ms: Option<u64>,
+    /// Fault injection (`coordinator run --nan-agent`): replace the solver's output by NaN
+    /// at each faulty tick.
+    #[arg(long, hide = true)]
+    pub inject_nan: bool,
+    /// First faulty tick of the injected faults.
+    #[arg(long, hide = true, value_name = "K", default_value_t = 0)]
+    pub inject_at_tick: u64,
+    /// Number of faulty ticks from `--inject-at-tick` on.
+    #[arg(long, hide = true, value_name = "C", default_value_t = 1)]
+    pub inject_ticks: u64,
+}
+
+impl Args {
+    /// The ticks at which injected faults act.
+    pub fn fault_ticks(&self) -> std::ops::Range<u64> {
+        self.inject_at_tick..self.inject_at_tick.saturating_add(self.inject_ticks)
+    }
 }
 
 /// How the agent ended.
@@ -130,6 +151,9 @@ pub fn run(args: &Args) -> Result<Exit> {
         "scenario exceeds the wire limits"
     );
     let mut planner = LocalPlanner::new(&scenario, me).context("setting up the planner")?;
+    if args.inject_nan {
+        planner.inject_non_finite(args.fault_ticks());
+    }
 
     let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid)?;
     ports.send_ready()?;
@@ -154,6 +178,8 @@ pub fn run(args: &Args) -> Result<Exit> {
             Wake::ParentGone => return Ok(Exit::ParentGone),
         }
         let received = Instant::now();
+        let received_at_ns = messages::clock::monotonic_ns();
+        let cpu_at_receive = messages::clock::thread_cpu_ns();
         let wait_tick_ns = nanos(received - idle_since);
         let ts = &*tick_state;
         if ts.n_robots as usize != n_robots
@@ -212,6 +238,13 @@ pub fn run(args: &Args) -> Result<Exit> {
             plans: &plans,
         })?;
         let latency_ns = nanos(received.elapsed());
+        let compute_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_receive);
+        if let Some(ms) = args.inject_slow_ms
+            && args.fault_ticks().contains(&k)
+        {
+            tracing::warn!(tick = k, ms, "fault injection: slow agent, sleeping");
+            std::thread::sleep(Duration::from_millis(ms));
+        }
 
         // Broadcast first, control second: the determinism rule of the protocol.
         let publish_start = Instant::now();
@@ -251,7 +284,12 @@ pub fn run(args: &Args) -> Result<Exit> {
             build_ns: out.build_ns,
             solve_ns: out.solve_ns,
             publish_ns: nanos(publish_start.elapsed()),
+            solve_cpu_ns: out.solve_cpu_ns,
+            compute_cpu_ns,
+            received_at_ns,
+            sent_at_ns: 0,
         };
+        c.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&c)?;
         idle_since = Instant::now();
         last_tick = Some(k);

@@ -61,6 +61,8 @@ pub struct TickOutput {
     pub build_ns: u64,
     /// Solve time, ns.
     pub solve_ns: u64,
+    /// CPU time of this thread during the solve, ns (excludes time preempted).
+    pub solve_cpu_ns: u64,
 }
 
 /// The planning state of one robot, kept across ticks.
@@ -84,6 +86,14 @@ pub struct LocalPlanner {
     solvers: BTreeMap<usize, Solver<Model>>,
     /// Own planned controls from the last tick, `T * m`.
     own_plan: Vec<f64>,
+    /// Whether `own_plan` holds a plan (an applied solve, or a shifted earlier one).
+    have_plan: bool,
+    /// The joint warm start of the current solve (to judge a non-converged result).
+    warm: Vec<f64>,
+    /// Scratch for the first-order conditions at the warm start.
+    g_scratch: Vec<f64>,
+    /// Fault injection: ticks at which the solver's output is replaced by NaN.
+    nan_ticks: std::ops::Range<u64>,
     ranked: Vec<Ranked>,
     x0: Vec<f64>,
     controls: Vec<f64>,
@@ -130,6 +140,10 @@ impl LocalPlanner {
             settings: scenario.solver_settings(),
             solvers: BTreeMap::new(),
             own_plan: vec![0.0; horizon * m],
+            have_plan: false,
+            warm: Vec::new(),
+            g_scratch: Vec::new(),
+            nan_ticks: 0..0,
             ranked: Vec::new(),
             x0: Vec::new(),
             controls: Vec::new(),
@@ -140,6 +154,12 @@ impl LocalPlanner {
     /// Own planned control trajectory after the last [`LocalPlanner::plan`] (`T * m`).
     pub fn own_plan(&self) -> &[f64] {
         &self.own_plan
+    }
+
+    /// Fault injection (tests): at the ticks in `ticks` the solver's output is replaced by
+    /// NaN, which exercises the fallback of [`judge_solve`].
+    pub fn inject_non_finite(&mut self, ticks: std::ops::Range<u64>) {
+        self.nan_ticks = ticks;
     }
 
     /// Horizon `T`.
@@ -255,22 +275,49 @@ impl LocalPlanner {
 
         // --- Solve.
         let start = Instant::now();
+        let cpu_start = messages::clock::thread_cpu_ns();
+        self.warm.clear();
+        self.warm.extend_from_slice(&self.controls);
         let problem = Problem {
             x0: &self.x0,
             costs: &self.game_costs,
             params: &self.params,
             fixed: None,
         };
-        let result = match self.solvers.get_mut(&np) {
-            Some(solver) => solver.solve(&problem, &mut self.controls),
-            None => Err(PlannerError::InvalidParameter {
+        let Some(solver) = self.solvers.get_mut(&np) else {
+            return Err(PlannerError::InvalidParameter {
                 what: "solver cache",
                 reason: "missing".into(),
-            }),
+            });
+        };
+        let mut result = solver.solve(&problem, &mut self.controls);
+        if self.nan_ticks.contains(&input.tick) {
+            self.controls.fill(f64::NAN);
+            if let Ok(r) = &mut result {
+                r.residual = f64::NAN;
+            }
+        }
+        let finite = self.controls.iter().all(|v| v.is_finite());
+        // The warm start's residual is only needed (and only computed) for a finite result
+        // that did not converge.
+        let verdict = match &result {
+            Ok(report) => {
+                let needs_warm = finite && report.status != SolveStatus::Converged;
+                let warm_residual = if needs_warm {
+                    self.g_scratch.resize(self.warm.len(), 0.0);
+                    solver
+                        .first_order_conditions(&problem, &self.warm, &mut self.g_scratch)
+                        .unwrap_or(f64::INFINITY)
+                } else {
+                    f64::NAN
+                };
+                judge_solve(report.status, report.residual, finite, warm_residual)
+            }
+            Err(e) => Err(format!("solver error: {e}")),
         };
         let solve_ns = nanos(start);
+        let solve_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_start);
 
-        let finite = self.controls.iter().all(|v| v.is_finite());
         let mut out = TickOutput {
             control: vec![0.0; m],
             status: ControlStatus::Fallback,
@@ -282,33 +329,40 @@ impl LocalPlanner {
             selection_ns,
             build_ns,
             solve_ns,
+            solve_cpu_ns,
         };
-        match result {
-            Ok(report) => {
-                out.iterations = u32::try_from(report.iterations).unwrap_or(u32::MAX);
-                out.residual = report.residual;
-                if finite {
-                    out.status = match report.status {
-                        SolveStatus::Converged => ControlStatus::Converged,
-                        SolveStatus::MaxIterations => ControlStatus::MaxIterations,
-                        SolveStatus::OutOfTime => ControlStatus::OutOfTime,
-                        SolveStatus::LineSearchStalled => ControlStatus::LineSearchStalled,
-                    };
-                    out.control.copy_from_slice(&self.controls[..m]);
-                    self.own_plan.copy_from_slice(&self.controls[..t * m]);
-                    return Ok(out);
-                }
-                tracing::warn!(
-                    tick = input.tick,
-                    "solver returned non-finite controls; fallback control"
-                );
+        if let Ok(report) = &result {
+            out.iterations = u32::try_from(report.iterations).unwrap_or(u32::MAX);
+            out.residual = report.residual;
+        }
+        match (verdict, &result) {
+            (Ok(()), Ok(report)) => {
+                out.status = match report.status {
+                    SolveStatus::Converged => ControlStatus::Converged,
+                    SolveStatus::MaxIterations => ControlStatus::MaxIterations,
+                    SolveStatus::OutOfTime => ControlStatus::OutOfTime,
+                    SolveStatus::LineSearchStalled => ControlStatus::LineSearchStalled,
+                };
+                out.control.copy_from_slice(&self.controls[..m]);
+                self.own_plan.copy_from_slice(&self.controls[..t * m]);
+                self.have_plan = true;
             }
-            Err(e) => {
-                tracing::warn!(tick = input.tick, error = %e, "solver failed; fallback control")
+            (verdict, _) => {
+                let reason = verdict.err().unwrap_or_default();
+                if self.have_plan {
+                    // `own_plan` already is the previous plan shifted by one step (the warm
+                    // start); keep it as the plan and apply its first step.
+                    out.status = ControlStatus::ShiftedPlan;
+                    out.control.copy_from_slice(&self.own_plan[..m]);
+                    tracing::warn!(tick = input.tick, %reason, "solve rejected; applying the previous plan shifted by one step");
+                } else {
+                    out.status = ControlStatus::Fallback;
+                    self.model.fallback_control(&x_me, &mut out.control);
+                    self.own_plan.fill(0.0);
+                    tracing::warn!(tick = input.tick, %reason, "solve rejected and no previous plan; braking fallback control");
+                }
             }
         }
-        self.model.fallback_control(&x_me, &mut out.control);
-        self.own_plan.fill(0.0);
         Ok(out)
     }
 
@@ -316,6 +370,7 @@ impl LocalPlanner {
     /// fallback) for the quadrotor. No game, no selection.
     fn pd_control(&mut self, x: &[f64]) -> TickOutput {
         let start = Instant::now();
+        let cpu_start = messages::clock::thread_cpu_ns();
         let mut u = vec![0.0; self.m];
         match self.model {
             Model::DoubleIntegrator(_) => {
@@ -347,8 +402,39 @@ impl LocalPlanner {
             selection_ns: 0,
             build_ns: 0,
             solve_ns: nanos(start),
+            solve_cpu_ns: messages::clock::thread_cpu_ns().saturating_sub(cpu_start),
         }
     }
+}
+
+/// Whether a solve's result may be applied; `Err` gives the reason to reject it.
+///
+/// - non-finite controls or residual: rejected;
+/// - [`SolveStatus::Converged`]: applied;
+/// - any other status (iteration cap, time budget, stalled line search) with a finite
+///   result: applied when its residual is no worse than the warm start's (`warm_residual`,
+///   the residual of the previous plan shifted by one step together with the neighbours'
+///   shifted plans), since the solver then improved on what the agent would fall back to;
+///   rejected otherwise. A non-finite `warm_residual` never rejects a finite result.
+///
+/// A rejected solve makes the agent apply its previous plan shifted by one step
+/// ([`ControlStatus::ShiftedPlan`]), or the brake/hover control when it has no plan yet
+/// ([`ControlStatus::Fallback`]).
+pub fn judge_solve(
+    status: SolveStatus,
+    residual: f64,
+    finite: bool,
+    warm_residual: f64,
+) -> Result<(), String> {
+    if !finite || !residual.is_finite() {
+        return Err("non-finite controls or residual".into());
+    }
+    if status == SolveStatus::Converged || !(residual > warm_residual) {
+        return Ok(());
+    }
+    Err(format!(
+        "{status:?} with residual {residual:.3e}, worse than the warm start's {warm_residual:.3e}"
+    ))
 }
 
 #[cfg(test)]
@@ -397,6 +483,78 @@ mod tests {
     fn rejects_bad_robot_id() -> Result<(), Box<dyn std::error::Error>> {
         let s = scenario("none")?;
         assert!(LocalPlanner::new(&s, 9).is_err());
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod fault_tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn judge_solve_applies_good_results_and_rejects_bad_ones() {
+        use SolveStatus::*;
+        assert!(judge_solve(Converged, 1e-9, true, f64::NAN).is_ok());
+        // Not converged but better than (or as good as) the warm start: applied.
+        assert!(judge_solve(MaxIterations, 1e-3, true, 1e-2).is_ok());
+        assert!(judge_solve(LineSearchStalled, 1e-2, true, 1e-2).is_ok());
+        assert!(judge_solve(OutOfTime, 1e-3, true, f64::NAN).is_ok());
+        // Not converged and worse than the warm start: rejected.
+        let e = judge_solve(LineSearchStalled, 1.0, true, 1e-2).err();
+        assert!(e.is_some_and(|e| e.contains("worse than the warm start")));
+        // Non-finite: always rejected, even "converged".
+        assert!(judge_solve(Converged, f64::NAN, true, 1.0).is_err());
+        assert!(judge_solve(Converged, 1e-9, false, 1.0).is_err());
+        assert!(judge_solve(MaxIterations, f64::INFINITY, true, 1.0).is_err());
+    }
+
+    #[test]
+    fn non_finite_solver_output_falls_back_to_the_shifted_plan()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3.toml");
+        let mut s = Scenario::load(&path)?;
+        s.planning.horizon = 10;
+        let s = s.resolve();
+        let n = s.n_robots();
+        let states: Vec<f64> = (0..n).flat_map(|i| s.start_state(i)).collect();
+        let controls = vec![0.0; n * 2];
+        let plans = vec![None; n];
+        let input = |tick| TickInput {
+            tick,
+            states: &states,
+            last_controls: &controls,
+            prev_states: None,
+            plans: &plans,
+        };
+
+        // No plan yet at tick 0: the braking fallback (at rest: zero).
+        let mut lp = LocalPlanner::new(&s, 0)?;
+        lp.inject_non_finite(0..1);
+        let out = lp.plan(&input(0))?;
+        assert_eq!(out.status, ControlStatus::Fallback);
+        assert_eq!(out.control, vec![0.0, 0.0]);
+
+        // With a plan from tick 0: tick 1 applies that plan's second step.
+        let mut lp = LocalPlanner::new(&s, 0)?;
+        lp.inject_non_finite(1..2);
+        let first = lp.plan(&input(0))?;
+        assert!(matches!(
+            first.status,
+            ControlStatus::Converged | ControlStatus::MaxIterations
+        ));
+        let plan0 = lp.own_plan().to_vec();
+        let out = lp.plan(&input(1))?;
+        assert_eq!(out.status, ControlStatus::ShiftedPlan);
+        assert_eq!(out.control, plan0[2..4].to_vec());
+        assert!(out.control.iter().all(|v| v.is_finite()));
+        let mut shifted = plan0.clone();
+        shift_controls(&mut shifted, 1, 10, 2);
+        assert_eq!(lp.own_plan(), &shifted[..]);
+        // And it keeps running: the next tick solves normally again.
+        let out = lp.plan(&input(2))?;
+        assert!(out.control.iter().all(|v| v.is_finite()));
+        assert_ne!(out.status, ControlStatus::ShiftedPlan);
         Ok(())
     }
 }

@@ -110,6 +110,16 @@ impl Agents {
         self.kill_all()
     }
 
+    /// Sends SIGKILL to robot `robot`'s agent without reaping it (fault injection: the
+    /// death is then noticed like any other, by [`Agents::poll`]). Returns whether a running
+    /// child was signalled.
+    pub fn kill_robot(&mut self, robot: u32) -> bool {
+        self.procs
+            .iter_mut()
+            .find(|p| p.robot == robot && p.status.is_none())
+            .is_some_and(|p| p.child.kill().is_ok())
+    }
+
     /// SIGKILLs and reaps every child still running; returns their robot ids.
     pub fn kill_all(&mut self) -> Vec<u32> {
         let mut killed = Vec::new();

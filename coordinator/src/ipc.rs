@@ -206,10 +206,24 @@ impl CoordinatorPorts {
     pub fn collect(
         &mut self,
         deadline: Instant,
-        mut accept: impl FnMut(&ControlMsg) -> bool,
+        accept: impl FnMut(&ControlMsg) -> bool,
         mut on_idle: impl FnMut() -> Result<()>,
     ) -> Result<Collected> {
+        self.collect_checked(deadline, accept, || on_idle().map(|()| false), WAIT_SLICE)
+    }
+
+    /// Like [`CoordinatorPorts::collect`], but `check` runs at least every `period` while
+    /// waiting (not only after a silent slice) and may itself complete the collection by
+    /// returning `true` (e.g. when it found that an awaited agent died).
+    pub fn collect_checked(
+        &mut self,
+        deadline: Instant,
+        mut accept: impl FnMut(&ControlMsg) -> bool,
+        mut check: impl FnMut() -> Result<bool>,
+        period: Duration,
+    ) -> Result<Collected> {
         let mut done = false;
+        let mut last_check = Instant::now();
         loop {
             while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
                 if sample.protocol != PROTOCOL_VERSION {
@@ -232,11 +246,25 @@ impl CoordinatorPorts {
                 self.cleanup_dead_nodes();
                 return Ok(Collected::Deadline);
             }
-            let slice = (deadline - now).min(WAIT_SLICE);
-            match self.control_listener.timed_wait(|_| {}, slice) {
-                Ok(0) => on_idle()?,
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            let slice = (deadline - now).min(WAIT_SLICE).min(period);
+            let woke = match self.control_listener.timed_wait(|_| {}, slice) {
+                Ok(events) => events,
+                Err(ListenerWaitError::InterruptSignal) => 1,
                 Err(e) => bail!("waiting for the control event: {e:?}"),
+            };
+            if woke == 0 || last_check.elapsed() >= period {
+                last_check = Instant::now();
+                if check()? {
+                    // Drain what arrived meanwhile; `check` says nothing more is awaited.
+                    while let Some(sample) =
+                        self.control_sub.receive().context("receiving controls")?
+                    {
+                        if sample.protocol == PROTOCOL_VERSION {
+                            accept(&sample);
+                        }
+                    }
+                    return Ok(Collected::Complete);
+                }
             }
         }
     }

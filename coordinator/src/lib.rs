@@ -20,10 +20,14 @@
 pub mod children;
 pub mod cleanup;
 pub mod cli;
+pub mod faults;
 pub mod ipc;
 pub mod log;
 pub mod metrics;
+pub mod plot;
+pub mod profile;
 pub mod run;
+pub mod sweep;
 
 pub use run::{RunOptions, RunOutcome, run};
 
@@ -43,6 +47,12 @@ pub fn main_entry() -> ExitCode {
         cli::Command::Run(args) => match run(&args.options()) {
             Ok(outcome) => {
                 print!("{}", outcome.summary.table(&outcome.out_dir));
+                if args.profile
+                    && let Err(e) = profile::print_run_profile(&outcome.out_dir)
+                {
+                    eprintln!("coordinator: error: profile: {e:#}");
+                    return ExitCode::FAILURE;
+                }
                 if outcome.interrupted() {
                     eprintln!("coordinator: interrupted; the log is complete up to the last tick");
                     ExitCode::from(EXIT_INTERRUPTED)
@@ -55,6 +65,20 @@ pub fn main_entry() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        cli::Command::Sweep(args) => exit_of(sweep::main_sweep(&args)),
+        cli::Command::Plot(args) => exit_of(plot::main_plot(&args)),
+        cli::Command::Profile(args) => exit_of(profile::main_profile(&args)),
+        cli::Command::BenchTransport(args) => exit_of(profile::main_bench_transport(&args)),
+    }
+}
+
+fn exit_of(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("coordinator: error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }
 

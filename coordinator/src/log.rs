@@ -35,7 +35,7 @@ pub const LOG_MAGIC: [u8; 8] = *b"LGAMELOG";
 /// Magic bytes of `timings.bin`.
 pub const TIMINGS_MAGIC: [u8; 8] = *b"LGAMETIM";
 /// Version of the log format (bump on any change of the records below).
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// Largest frame accepted by the reader (guards against reading garbage as a length).
 const MAX_FRAME: u32 = 256 << 20;
 
@@ -111,6 +111,12 @@ pub enum AgentStatus {
     NoGame,
     /// No control arrived before the deadline: the coordinator applied the fallback control.
     Missed,
+    /// The agent rejected its solve (error, non-finite, or not converged and worse than the
+    /// warm start) and applied its previous plan shifted by one step.
+    ShiftedPlan,
+    /// The robot's agent process is gone (it died earlier): the coordinator applied the
+    /// fallback control (brake / hover) and keeps publishing the robot's true state.
+    Dead,
 }
 
 impl AgentStatus {
@@ -124,6 +130,8 @@ impl AgentStatus {
             AgentStatus::Fallback => "fallback",
             AgentStatus::NoGame => "no_game",
             AgentStatus::Missed => "missed",
+            AgentStatus::ShiftedPlan => "shifted_plan",
+            AgentStatus::Dead => "dead",
         }
     }
 
@@ -137,6 +145,7 @@ impl AgentStatus {
             C::LineSearchStalled => Self::LineSearchStalled,
             C::Fallback => Self::Fallback,
             C::NoGame => Self::NoGame,
+            C::ShiftedPlan => Self::ShiftedPlan,
         }
     }
 }
@@ -237,6 +246,14 @@ pub struct AgentTiming {
     pub solve_ns: u64,
     /// Publishing the broadcast.
     pub publish_ns: u64,
+    /// Thread CPU time of the solve (excludes preemption).
+    pub solve_cpu_ns: u64,
+    /// Thread CPU time from reading the tick state to the control being ready.
+    pub compute_cpu_ns: u64,
+    /// `CLOCK_MONOTONIC` when the agent had read the tick state.
+    pub received_at_ns: u64,
+    /// `CLOCK_MONOTONIC` right before the agent sent its control.
+    pub sent_at_ns: u64,
 }
 
 impl From<&messages::ControlMsg> for AgentTiming {
@@ -249,6 +266,10 @@ impl From<&messages::ControlMsg> for AgentTiming {
             build_ns: c.timings.build_ns,
             solve_ns: c.timings.solve_ns,
             publish_ns: c.timings.publish_ns,
+            solve_cpu_ns: c.timings.solve_cpu_ns,
+            compute_cpu_ns: c.timings.compute_cpu_ns,
+            received_at_ns: c.timings.received_at_ns,
+            sent_at_ns: c.timings.sent_at_ns,
         }
     }
 }
@@ -260,6 +281,12 @@ pub struct TimingRecord {
     pub tick: u64,
     /// Coordinator: from publishing the tick state until all controls were in (or the deadline).
     pub round_trip_ns: u64,
+    /// Coordinator: `CLOCK_MONOTONIC` right before publishing the tick state (compare with
+    /// [`AgentTiming::received_at_ns`]).
+    pub published_at_ns: u64,
+    /// Realtime mode: how late the tick was published after its wall-clock boundary
+    /// `t0 + k dt` (0 in lockstep).
+    pub start_lag_ns: u64,
     /// Per robot; `None` when its control was missed.
     pub agents: Vec<Option<AgentTiming>>,
 }
@@ -501,6 +528,8 @@ mod tests {
             TimingRecord {
                 tick: k,
                 round_trip_ns: 10,
+                published_at_ns: 0,
+                start_lag_ns: 0,
                 agents: vec![Some(AgentTiming::default()); 9],
             },
         )

@@ -192,6 +192,21 @@ pub struct Summary {
     pub wall_time_s: f64,
     /// Run id (names the iceoryx2 services and files).
     pub run_id: String,
+    /// Faults per kind (`agent_exited`, `deadline_missed`, `solver_fallback`); see
+    /// [`crate::faults`].
+    #[serde(default)]
+    pub fault_counts: BTreeMap<String, u64>,
+    /// The faults in the order they were noticed (at most
+    /// [`crate::faults::MAX_FAULT_RECORDS`]).
+    #[serde(default)]
+    pub faults: Vec<crate::faults::FaultRecord>,
+    /// `--realtime` only (`null` in lockstep): whether the run kept real time, i.e. no
+    /// control missed its deadline and no tick overran its period.
+    #[serde(default)]
+    pub kept_realtime: Option<bool>,
+    /// `--realtime` only: misses, overruns and start lags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<crate::profile::RealtimeSummary>,
 }
 
 /// Counts statuses into a name → count map.
@@ -274,6 +289,57 @@ impl Summary {
             "  tick round trip           median {:.2} ms, max {:.2} ms",
             self.tick_round_trip.median_ms, self.tick_round_trip.max_ms
         );
+        if let Some(rt) = &self.realtime {
+            let _ = writeln!(
+                t,
+                "  realtime                  {} (dt {:.0} ms, deadline {:.0} ms: {} missed controls in {} ticks, {} overruns, start lag p99 {:.2} ms)",
+                if rt.kept_realtime {
+                    "kept real time"
+                } else {
+                    "did NOT keep real time"
+                },
+                rt.period_ms,
+                rt.deadline_ms,
+                rt.missed_controls,
+                rt.ticks_with_misses,
+                rt.overruns,
+                rt.start_lag.p99_ms
+            );
+        }
+        if self.fault_counts.is_empty() {
+            let _ = writeln!(t, "  faults                    none");
+        } else {
+            let counts: Vec<String> = self
+                .fault_counts
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            let _ = writeln!(t, "  faults                    {}", counts.join(", "));
+            for f in self
+                .faults
+                .iter()
+                .filter(|f| f.kind == crate::faults::FaultKind::AgentExited)
+                .chain(
+                    self.faults
+                        .iter()
+                        .filter(|f| f.kind != crate::faults::FaultKind::AgentExited)
+                        .take(5),
+                )
+            {
+                let latency = f
+                    .detection_ms
+                    .map(|ms| format!(", noticed after {ms:.1} ms"))
+                    .unwrap_or_default();
+                let _ = writeln!(
+                    t,
+                    "    {:<23} robot {} at tick {}: {}{latency}",
+                    f.kind.name(),
+                    f.robot,
+                    f.tick,
+                    f.detail
+                );
+            }
+        }
         let _ = writeln!(t, "  wall time                 {:.1} s", self.wall_time_s);
         let _ = writeln!(t, "  output                    {}", out_dir.display());
         t

@@ -15,6 +15,7 @@ use scenario::{Overrides, Scenario};
 
 use crate::children::Agents;
 use crate::cleanup;
+use crate::faults::{FaultInjection, FaultKind, FaultLog, LIVENESS_PERIOD};
 use crate::ipc::{Collected, CoordinatorPorts};
 use crate::log::{
     AgentRecord, AgentStatus, AgentTiming, EndReason, EndRecord, FORMAT_VERSION, LogHeader,
@@ -46,6 +47,10 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Agent executable; default: `agent` beside the coordinator's executable.
     pub agent_bin: Option<PathBuf>,
+    /// Tick on the wall clock at `dt` ([`crate::profile::realtime`]); not reproducible.
+    pub realtime: bool,
+    /// Fault injection (`--kill-agent`, `--slow-agent`, `--nan-agent`); none by default.
+    pub faults: FaultInjection,
 }
 
 /// The result of a finished run.
@@ -99,6 +104,14 @@ struct Session {
     prefix: String,
     root: PathBuf,
     last_tick: u64,
+    /// Injected faults of this run.
+    faults: FaultInjection,
+    /// `live[i]`: robot `i`'s agent process is still running.
+    live: Vec<bool>,
+    /// The faults noticed so far.
+    fault_log: FaultLog,
+    /// When the injected kill was sent (to measure its detection latency).
+    killed_at: Option<(u32, Instant)>,
 }
 
 impl Session {
@@ -163,6 +176,7 @@ struct SimResult {
     latency_all: Latency,
     latency_agent: Vec<Latency>,
     round_trip: Latency,
+    realtime: Option<crate::profile::RealtimeSummary>,
 }
 
 fn integrate(model: &Model, substeps: u32, x: &mut [f64], u: &[f64], scratch: &mut [f64]) {
@@ -192,6 +206,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         "scenario exceeds the wire limits"
     );
     let agent_bin = agent_binary(opts.agent_bin.as_deref())?;
+    opts.faults.validate(n)?;
 
     // Run directory.
     let out_dir = opts
@@ -228,6 +243,10 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         prefix: iceoryx_prefix(&run_id),
         root: cleanup::root_path(&cfg),
         last_tick: 0,
+        faults: opts.faults.clone(),
+        live: vec![true; n],
+        fault_log: FaultLog::default(),
+        killed_at: None,
     };
     session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n)?);
 
@@ -262,7 +281,10 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
             PROTOCOL_VERSION.to_string().into(),
             "--parent-pid".into(),
             parent.clone().into(),
-        ];
+        ]
+        .into_iter()
+        .chain(opts.faults.agent_args(robot))
+        .collect();
         let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
         session.agents.spawn(robot, &agent_bin, &args, &stderr)?;
     }
@@ -309,7 +331,13 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         tracing::warn!(?counts, "unexpected port counts after startup");
     }
 
-    let sim = simulate(&scenario, &mut session, &mut writer, &progress)?;
+    let sim = simulate(
+        &scenario,
+        &mut session,
+        &mut writer,
+        &progress,
+        opts.realtime,
+    )?;
     progress.finish_and_clear();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
     let killed = session.close();
@@ -319,6 +347,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
             "agents did not exit after the stop command and were killed"
         );
     }
+    let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
     let all_statuses = count_statuses(sim.statuses.iter().flatten().copied());
@@ -362,6 +391,10 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
             .collect(),
         wall_time_s: wall.elapsed().as_secs_f64(),
         run_id: run_id.to_string(),
+        kept_realtime: sim.realtime.as_ref().map(|r| r.kept_realtime),
+        realtime: sim.realtime,
+        fault_counts: fault_log.counts,
+        faults: fault_log.records,
     };
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     let summary_path = out_dir.join(SUMMARY_FILE);
@@ -370,12 +403,102 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     Ok(RunOutcome { summary, out_dir })
 }
 
+/// The per-tick deadline of the tick loop: collects the controls of tick `tick` into
+/// `slots` (cleared first) until every live agent's control is in or `deadline` passes
+/// (lockstep: publish time + `sim.deadline_ms`; `--realtime` passes its own deadline).
+/// Only a control message of exactly this tick fills a slot: anything else (a late control
+/// of an earlier tick, a duplicate) is counted as discarded, so a late control is never
+/// applied to a later tick. A robot without a slot afterwards gets the fallback control.
+///
+/// While waiting, the agents are checked for exit at least every [`LIVENESS_PERIOD`]: an agent
+/// that exited is reaped, marked dead in `session.live`, recorded as a fault (with the time
+/// from an injected kill to now) and no longer awaited, and its iceoryx2 resources are
+/// removed (dead-node cleanup), so the run goes on without it.
+fn collect_controls(
+    session: &mut Session,
+    tick: u64,
+    deadline: Instant,
+    slots: &mut [Option<Box<ControlMsg>>],
+) -> Result<Collected> {
+    let n = slots.len();
+    slots.fill(None);
+    let Session {
+        ports,
+        agents,
+        live,
+        fault_log,
+        killed_at,
+        ..
+    } = session;
+    let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
+    let got = std::cell::Cell::new(0usize);
+    let expected = std::cell::Cell::new(live.iter().filter(|&&l| l).count());
+    let slots = std::cell::RefCell::new(slots);
+    let mut discarded = 0;
+    let mut died = false;
+    let result = ports.collect_checked(
+        deadline,
+        |msg| {
+            let id = msg.robot as usize;
+            let mut slots = slots.borrow_mut();
+            if msg.kind() == Some(ControlKind::Control)
+                && msg.tick == tick
+                && id < n
+                && slots[id].is_none()
+            {
+                slots[id] = Some(Box::new(*msg));
+                got.set(got.get() + 1);
+            } else {
+                discarded += 1;
+            }
+            got.get() >= expected.get()
+        },
+        || {
+            for (robot, status) in agents.poll() {
+                let r = robot as usize;
+                if r >= n || !live[r] {
+                    continue;
+                }
+                live[r] = false;
+                died = true;
+                let latency = killed_at
+                    .filter(|&(k, _)| k == robot)
+                    .map(|(_, at)| at.elapsed().as_secs_f64() * 1e3);
+                let stderr = agents
+                    .stderr_path(robot)
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default();
+                fault_log.push(
+                    FaultKind::AgentExited,
+                    robot,
+                    tick,
+                    format!("agent process exited ({status}); brake/hover fallback from now on; its stderr: {stderr}"),
+                    latency,
+                );
+                // A control of this tick that arrived before the exit still counts.
+                if slots.borrow()[r].is_none() {
+                    expected.set(expected.get().saturating_sub(1));
+                }
+            }
+            Ok(got.get() >= expected.get())
+        },
+        LIVENESS_PERIOD,
+    );
+    ports.discarded += discarded;
+    if died {
+        let cleaned = ports.cleanup_dead_nodes();
+        tracing::info!(cleaned, "removed the iceoryx2 resources of dead agents");
+    }
+    result
+}
+
 /// The lockstep tick loop.
 fn simulate(
     sc: &Scenario,
     session: &mut Session,
     writer: &mut LogWriter,
     progress: &ProgressBar,
+    realtime: bool,
 ) -> Result<SimResult> {
     let n = sc.n_robots();
     let (nx, m, pd) = (sc.state_dim(), sc.control_dim(), sc.pos_dim());
@@ -400,6 +523,7 @@ fn simulate(
     let mut ts = Box::new(TickState::zeroed());
     let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
     let mut tick: u64 = 0;
+    let mut clock = realtime.then(|| crate::profile::RealtimeClock::new(sc.dynamics.dt, deadline));
 
     let update_reached =
         |tick: u64, states: &[f64], reached: &mut [bool], first: &mut [Option<u64>]| {
@@ -431,7 +555,28 @@ fn simulate(
             ts.reported[j] = u8::from(reported[j]);
         }
         session.last_tick = tick;
+        // Realtime: publish at the tick's wall-clock boundary, collect until
+        // min(dt, deadline) after it.
+        let (boundary, start_lag_ns) = match &mut clock {
+            Some(c) => {
+                let (b, lag) = c.wait_for_tick(tick);
+                (Some(b), lag)
+            }
+            None => (None, 0),
+        };
+        let published_at_ns = messages::clock::monotonic_ns();
         let sent = Instant::now();
+        let tick_deadline = match (&clock, boundary) {
+            (Some(c), Some(b)) => c.deadline(b, sent + deadline),
+            _ => sent + deadline,
+        };
+        if let Some(robot) = session.faults.kill_agent
+            && tick == session.faults.at_tick
+            && session.agents.kill_robot(robot)
+        {
+            tracing::warn!(robot, tick, "fault injection: SIGKILL sent to the agent");
+            session.killed_at = Some((robot, Instant::now()));
+        }
         let reached_subs = session.ports()?.publish_tick(&ts)?;
         if reached_subs < n {
             tracing::warn!(
@@ -442,38 +587,7 @@ fn simulate(
         }
 
         // Collect the controls of tick k; anything of another tick is discarded.
-        slots.fill(None);
-        let collected = {
-            let Session { ports, agents, .. } = &mut *session;
-            let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
-            let mut got = 0;
-            let mut discarded = 0;
-            let r = ports.collect(
-                sent + deadline,
-                |msg| {
-                    let id = msg.robot as usize;
-                    if msg.kind() == Some(ControlKind::Control)
-                        && msg.tick == tick
-                        && id < n
-                        && slots[id].is_none()
-                    {
-                        slots[id] = Some(Box::new(*msg));
-                        got += 1;
-                    } else {
-                        discarded += 1;
-                    }
-                    got == n
-                },
-                || {
-                    if let Some((robot, status)) = agents.poll().into_iter().next() {
-                        return Err(agent_died(agents, robot, status, "during the run"));
-                    }
-                    Ok(())
-                },
-            );
-            ports.discarded += discarded;
-            r?
-        };
+        let collected = collect_controls(session, tick, tick_deadline, &mut slots)?;
         let rt = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
         round_trip.record(rt);
         let interrupted = collected == Collected::Interrupted;
@@ -494,6 +608,8 @@ fn simulate(
         let mut timing = TimingRecord {
             tick,
             round_trip_ns: rt,
+            published_at_ns,
+            start_lag_ns,
             agents: Vec::with_capacity(n),
         };
         for i in 0..n {
@@ -522,12 +638,25 @@ fn simulate(
                     timing
                         .agents
                         .push(other.as_ref().map(|msg| AgentTiming::from(&**msg)));
+                    let status = if other.is_some() {
+                        AgentStatus::Fallback
+                    } else if session.live[i] {
+                        session.fault_log.push(
+                            FaultKind::DeadlineMissed,
+                            i as u32,
+                            tick,
+                            format!(
+                                "no control within the {} ms deadline; fallback control applied",
+                                sc.sim.deadline_ms
+                            ),
+                            Some(tick_deadline.saturating_duration_since(sent).as_secs_f64() * 1e3),
+                        );
+                        AgentStatus::Missed
+                    } else {
+                        AgentStatus::Dead
+                    };
                     AgentRecord {
-                        status: if other.is_some() {
-                            AgentStatus::Fallback
-                        } else {
-                            AgentStatus::Missed
-                        },
+                        status,
                         iterations: 0,
                         residual: f64::NAN,
                         selected: Vec::new(),
@@ -537,6 +666,15 @@ fn simulate(
                     }
                 }
             };
+            if matches!(rec.status, AgentStatus::ShiftedPlan | AgentStatus::Fallback) {
+                session.fault_log.push(
+                    FaultKind::SolverFallback,
+                    i as u32,
+                    tick,
+                    format!("solve rejected by the agent: {}", rec.status.name()),
+                    None,
+                );
+            }
             reported[i] = slots[i].is_some();
             statuses[i].push(rec.status);
             agent_records.push(rec);
@@ -560,6 +698,9 @@ fn simulate(
                 &controls[i * m..(i + 1) * m],
                 &mut scratch,
             );
+        }
+        if let (Some(c), Some(b)) = (&mut clock, boundary) {
+            c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }
         tick += 1;
         safety.observe(tick, &states);
@@ -590,5 +731,6 @@ fn simulate(
         latency_all,
         latency_agent,
         round_trip,
+        realtime: clock.map(|c| c.summary()),
     })
 }

@@ -17,7 +17,7 @@
 //! | [`Topic::Broadcast`] | publish-subscribe | N agents → N agents | [`Broadcast`] |
 //!
 //! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
-//! keeps messaging patterns apart). Names look like `localgames/v1/<run-id>/tick`, and the
+//! keeps messaging patterns apart). Names look like `localgames/v2/<run-id>/tick`, and the
 //! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
 //! never see each other's traffic and a run's shared-memory files can be found (and removed)
 //! by prefix.
@@ -56,12 +56,14 @@
 
 use core::fmt;
 
+pub mod clock;
+
 use iceoryx2::config::Config;
 use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 /// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
 pub const MAX_ROBOTS: usize = 128;
 /// Largest state dimension (the quadrotor has 12).
@@ -239,7 +241,7 @@ impl TickCommand {
 /// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v1.TickState")]
+#[type_name("localgames.v2.TickState")]
 pub struct TickState {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -290,7 +292,7 @@ impl TickState {
 /// Agent → agents, once per tick after solving: what the neighbours need.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v1.Broadcast")]
+#[type_name("localgames.v2.Broadcast")]
 pub struct Broadcast {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -362,17 +364,24 @@ impl ControlKind {
 pub enum ControlStatus {
     /// The local game converged.
     Converged = 0,
-    /// Iteration cap reached; the (finite) best point was applied.
+    /// Iteration cap reached; the finite best point was applied
+    /// (its residual is no worse than the warm start's).
     MaxIterations = 1,
-    /// Time budget exhausted; the (finite) best point was applied.
+    /// Time budget exhausted; the finite best point was applied
+    /// (its residual is no worse than the warm start's).
     OutOfTime = 2,
-    /// The line search stalled; the (finite) best point was applied.
+    /// The line search stalled; the finite best point was applied
+    /// (its residual is no worse than the warm start's).
     LineSearchStalled = 3,
-    /// The solver failed or returned non-finite values: the model's safe fallback control
-    /// (brake / hover) was applied.
+    /// The solve was rejected (see [`ControlStatus::ShiftedPlan`]) and the agent had no
+    /// previous plan: the model's safe fallback control (brake / hover) was applied.
     Fallback = 4,
     /// No game was solved: the `none` method's PD controller toward the goal.
     NoGame = 5,
+    /// The solve was rejected (error, non-finite values, or not converged with a residual
+    /// worse than the warm start's): the agent's previous plan shifted by one step was
+    /// applied (the brake/hover fallback, [`ControlStatus::Fallback`], when it had none).
+    ShiftedPlan = 6,
 }
 
 impl ControlStatus {
@@ -385,6 +394,7 @@ impl ControlStatus {
             3 => Self::LineSearchStalled,
             4 => Self::Fallback,
             5 => Self::NoGame,
+            6 => Self::ShiftedPlan,
             _ => return None,
         })
     }
@@ -393,7 +403,7 @@ impl ControlStatus {
 /// Wall-clock durations (nanoseconds, `std::time::Instant`) of the phases of one agent tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v1.PhaseTimings")]
+#[type_name("localgames.v2.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
@@ -407,12 +417,23 @@ pub struct PhaseTimings {
     pub solve_ns: u64,
     /// Publishing this tick's [`Broadcast`] (the control message follows immediately).
     pub publish_ns: u64,
+    /// CPU time of the agent's thread during the solve (`CLOCK_THREAD_CPUTIME_ID`): with more
+    /// agents than cores, `solve_ns - solve_cpu_ns` is time spent preempted.
+    pub solve_cpu_ns: u64,
+    /// CPU time of the agent's thread from reading the [`TickState`] until the control was
+    /// ready (broadcast collection, selection, build, solve).
+    pub compute_cpu_ns: u64,
+    /// [`clock::monotonic_ns`] when the agent had read this tick's [`TickState`] (the same
+    /// clock as the coordinator's publish time, so their difference is the wake-up latency).
+    pub received_at_ns: u64,
+    /// [`clock::monotonic_ns`] right before the [`ControlMsg`] was sent.
+    pub sent_at_ns: u64,
 }
 
 /// Agent → coordinator, once per tick: the control to apply and how it was obtained.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v1.ControlMsg")]
+#[type_name("localgames.v2.ControlMsg")]
 pub struct ControlMsg {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -510,7 +531,7 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v1/r1/tick"
+            "localgames/v2/r1/tick"
         );
         service_name(&run, Topic::Broadcast)?;
         let cfg = iceoryx_config(&run)?;
@@ -527,6 +548,7 @@ mod tests {
             ControlStatus::LineSearchStalled,
             ControlStatus::Fallback,
             ControlStatus::NoGame,
+            ControlStatus::ShiftedPlan,
         ] {
             assert_eq!(ControlStatus::from_code(s as u32), Some(s));
         }

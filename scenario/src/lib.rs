@@ -33,12 +33,13 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ScenarioError {
     /// The file could not be read.
-    #[error("cannot read scenario {}: {source}", file.display())]
+    #[error("cannot read scenario {}: {cause}", file.display())]
     Io {
         /// The file.
         file: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (part of the message, deliberately not an error `source`, so that a
+        /// printed error chain does not repeat it).
+        cause: std::io::Error,
     },
     /// The file is not valid TOML or does not match the scenario format.
     #[error("cannot parse scenario {}: {message}", file.display())]
@@ -427,9 +428,9 @@ fn check_weights(
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| ScenarioError::Io {
             file: path.to_path_buf(),
-            source,
+            cause,
         })?;
         Self::parse(&text, path)
     }
@@ -626,6 +627,13 @@ impl Scenario {
                 format!("must be in 1..={MAX_HORIZON}, got {}", p.horizon),
             ));
         }
+        if p.players == 0 {
+            return Err(invalid(
+                file,
+                "planning.players",
+                "p must be >= 1 (method = \"none\" plans without a game)",
+            ));
+        }
         if p.players + 1 > count {
             return Err(invalid(
                 file,
@@ -681,6 +689,78 @@ impl Scenario {
         }
         if sim.deadline_ms == 0 {
             return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
+        }
+        self.validate_positions(file)
+    }
+
+    /// Positions: no two starts (or goals) closer than `sim.collision_radius` (they would
+    /// collide at tick 0 or at their goals), and with both `[grid]` and `[robots]` every
+    /// position inside the grid's bounding box (widened by the jitter).
+    fn validate_positions(&self, file: &Path) -> Result<(), ScenarioError> {
+        let cr = self.sim.collision_radius;
+        if let Some(g) = &self.grid
+            && g.size.iter().any(|&s| s > 1)
+            && g.spacing - 2.0 * g.jitter < cr
+        {
+            return Err(invalid(
+                file,
+                "grid.spacing",
+                format!(
+                    "neighbouring starts would be closer than sim.collision_radius = {cr} (spacing {} minus twice the jitter {})",
+                    g.spacing, g.jitter
+                ),
+            ));
+        }
+        let Some(r) = &self.robots else {
+            return Ok(());
+        };
+        for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
+            for j in 1..list.len() {
+                for i in 0..j {
+                    let d = list[i]
+                        .iter()
+                        .zip(&list[j])
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    if d < cr {
+                        let what = if d == 0.0 {
+                            "duplicate position".to_owned()
+                        } else {
+                            format!("{d:.3} m")
+                        };
+                        return Err(invalid(
+                            file,
+                            format!("{field}[{j}]"),
+                            format!(
+                                "{what}: {:?} is closer than sim.collision_radius = {cr} to {field}[{i}] = {:?}",
+                                list[j], list[i]
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(g) = &self.grid {
+            let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; g.size.len()]);
+            let slack = g.jitter + 1e-9 * (1.0 + g.spacing);
+            for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
+                for (i, p) in list.iter().enumerate() {
+                    for (a, &v) in p.iter().enumerate() {
+                        let lo = origin[a];
+                        let hi = origin[a] + (g.size[a] - 1) as f64 * g.spacing;
+                        if v < lo - slack || v > hi + slack {
+                            return Err(invalid(
+                                file,
+                                format!("{field}[{i}]"),
+                                format!(
+                                    "{p:?} is outside the grid: coordinate {a} must be in [{lo}, {hi}] (grid.origin, grid.size, grid.spacing, grid.jitter)"
+                                ),
+                            ));
+                        }
+                    }
+                }
+            }
         }
         Ok(())
     }

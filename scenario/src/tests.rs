@@ -351,3 +351,120 @@ fn goal_test_uses_both_tolerances() -> Result<(), ScenarioError> {
     assert!(!s.at_goal(&[1.0, 1.0, 0.5, 0.0], &goal));
     Ok(())
 }
+
+/// One case per class of bad input listed in `docs/errors.md`: each is an error that names
+/// the file and the field (or the parser's line and column).
+#[test]
+fn every_documented_bad_input_class_is_rejected() {
+    // Not TOML at all / broken syntax: the parser's position.
+    let msg = error_of("this is not toml");
+    assert!(msg.contains("test.toml") && msg.contains("line 1"), "{msg}");
+    let msg = error_of(&MINIMAL.replace("[cost]", "[cost"));
+    assert!(msg.contains("test.toml") && msg.contains("line"), "{msg}");
+    // Unknown field.
+    let msg = error_of(&MINIMAL.replace("mu = 30.0", "mu = 30.0\nmuu = 1.0"));
+    assert!(msg.contains("unknown field `muu`"), "{msg}");
+    // Missing field.
+    let msg = error_of(&MINIMAL.replace("dt = 0.1\n", ""));
+    assert!(msg.contains("missing field `dt`"), "{msg}");
+    // Wrong type.
+    let msg = error_of(&MINIMAL.replace("spacing = 1.0", "spacing = \"wide\""));
+    assert!(msg.contains("test.toml") && msg.contains("line"), "{msg}");
+    let msg = error_of(&format!("{MINIMAL}\n[planning]\nhorizon = -3\n"));
+    assert!(
+        msg.contains("test.toml") && msg.contains("horizon"),
+        "{msg}"
+    );
+    // dt <= 0, NaN, infinite.
+    for dt in ["0.0", "-0.1", "nan", "inf"] {
+        assert_invalid(
+            &MINIMAL.replace("dt = 0.1", &format!("dt = {dt}")),
+            "dynamics.dt",
+            "> 0",
+        );
+    }
+    // Horizon 0.
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\nhorizon = 0\n"),
+        "planning.horizon",
+        "1..=40",
+    );
+    // p >= N and p < 1.
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\nplayers = 4\n"),
+        "planning.players",
+        "at least 5 robots",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}\n[planning]\nplayers = 0\n"),
+        "planning.players",
+        ">= 1",
+    );
+    // Unknown selection method.
+    let msg = error_of(&format!("{MINIMAL}\n[planning]\nmethod = \"closest\"\n"));
+    assert!(msg.contains("closest") && msg.contains("line"), "{msg}");
+    // Negative weights.
+    assert_invalid(
+        &MINIMAL.replace("q = [1.0, 1.0, 0.1, 0.1]", "q = [1.0, -1.0, 0.1, 0.1]"),
+        "cost.q[1]",
+        ">= 0",
+    );
+    assert_invalid(
+        &MINIMAL.replace(
+            "qf = [10.0, 10.0, 1.0, 1.0]",
+            "qf = [10.0, 10.0, 1.0, -1.0]",
+        ),
+        "cost.qf[3]",
+        ">= 0",
+    );
+    assert_invalid(
+        &MINIMAL.replace("r = [0.1, 0.1]", "r = [-0.1, 0.1]"),
+        "cost.r[0]",
+        "> 0",
+    );
+    // Radius <= 0.
+    assert_invalid(
+        &MINIMAL.replace("radius = 0.6", "radius = -0.6"),
+        "cost.radius",
+        "> 0",
+    );
+    // Grid of zero robots.
+    assert_invalid(
+        &MINIMAL.replace("size = [2, 2]", "size = [0, 2]"),
+        "grid.size",
+        ">= 1",
+    );
+    assert_invalid(
+        &MINIMAL.replace("size = [2, 2]", "size = []"),
+        "grid.size",
+        "needs 2 entries",
+    );
+    // Goals (or starts) outside the grid.
+    let robots = "\n[robots]\nstart = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]\n";
+    let ok = format!("{MINIMAL}{robots}goal = [[1.0, 1.0], [0.0, 1.0], [1.0, 0.0], [0.0, 0.0]]\n");
+    assert!(parse(&ok).is_ok());
+    assert_invalid(
+        &format!("{MINIMAL}{robots}goal = [[1.0, 1.0], [0.0, 1.0], [1.0, 0.0], [5.0, 0.0]]\n"),
+        "robots.goal[3]",
+        "outside the grid",
+    );
+    // Duplicate positions (and positions closer than the collision radius).
+    assert_invalid(
+        &format!("{MINIMAL}{robots}goal = [[1.0, 1.0], [0.0, 1.0], [1.0, 1.0], [0.0, 0.0]]\n"),
+        "robots.goal[2]",
+        "duplicate position",
+    );
+    let close = MINIMAL.replace("[grid]\nsize = [2, 2]\nspacing = 1.0\n", "");
+    assert_invalid(
+        &format!(
+            "{close}\n[robots]\nstart = [[0.0, 0.0], [0.1, 0.0], [3.0, 0.0], [4.0, 0.0]]\ngoal = [[4.0, 0.0], [3.0, 0.0], [0.0, 0.0], [1.0, 0.0]]\n"
+        ),
+        "robots.start[1]",
+        "closer than sim.collision_radius",
+    );
+    assert_invalid(
+        &MINIMAL.replace("spacing = 1.0", "spacing = 0.1"),
+        "grid.spacing",
+        "collision_radius",
+    );
+}

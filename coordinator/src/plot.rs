@@ -1,0 +1,780 @@
+//! `coordinator plot`: figures from saved runs and sweeps (plotters; SVG, PNG and GIF).
+//!
+//! - A **sweep** directory ([`crate::sweep`]): the tables are rebuilt from the run
+//!   directories, and `<scenario>-min-distance.{svg,png}` shows the mean normalized minimum
+//!   distance versus `p`, one line per method (bars: ± one standard error of the mean), the
+//!   full game as a dashed horizontal line when present (the paper's Figs. 2, 4 and 6).
+//! - A **run** directory: `<run>-snapshots.{svg,png}`, four equally spaced snapshots (robots as
+//!   filled circles of diameter `R`, so two circles touch when the repulsion starts to act;
+//!   the last `--trace` ticks as lines; goals as crosses). With `--ego K` robot `K` is blue,
+//!   the players it selected at that tick red and the ignored ones green (the paper's Fig. 3).
+//!   Quadrotor runs are drawn in a 3-D projected view. `<run>-animation.gif` is the whole run.
+//!
+//! Nothing is rerun: everything comes from `summary.json`, `failed.json` and `log.bin`.
+//! Text is rendered with plotters' `ttf` feature, which finds a system sans-serif font through
+//! fontconfig (the DejaVu fonts on this project's machines).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail, ensure};
+use clap::Parser;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::log::RunLog;
+use crate::sweep::{self, ResultRow};
+
+/// Default figure directory inside a run or sweep directory.
+pub const FIGURES_DIR: &str = "figures";
+
+/// `coordinator plot` options.
+#[derive(Debug, Clone, Parser)]
+pub struct PlotArgs {
+    /// A run directory (with log.bin) or a sweep directory (with runs/).
+    pub dir: PathBuf,
+    /// Where to write the figures [default: DIR/figures].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Snapshots from this robot's point of view: ego blue, its selected players red, the
+    /// ignored robots green.
+    #[arg(long)]
+    pub ego: Option<usize>,
+    /// Ticks of trace behind each robot.
+    #[arg(long, default_value_t = 10)]
+    pub trace: usize,
+    /// The four snapshot times in seconds, comma-separated [default: 1/5, 2/5, 3/5, 4/5 of the
+    /// run].
+    #[arg(long)]
+    pub times: Option<String>,
+    /// No animated GIF for a run.
+    #[arg(long)]
+    pub no_animation: bool,
+}
+
+fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e}")
+}
+
+const EGO: RGBColor = RGBColor(20, 80, 220);
+const SELECTED: RGBColor = RGBColor(215, 30, 30);
+const IGNORED: RGBColor = RGBColor(40, 160, 60);
+
+/// Colour of a method's line.
+pub fn method_color(m: &str) -> RGBColor {
+    match m {
+        "nn" => RGBColor(228, 26, 28),
+        "ce" => RGBColor(55, 126, 184),
+        "jacobian" => RGBColor(152, 78, 163),
+        "hessian" => RGBColor(255, 127, 0),
+        "bf" => RGBColor(77, 175, 74),
+        "cbf" => RGBColor(20, 20, 20),
+        "none" => RGBColor(150, 150, 150),
+        _ => RGBColor(120, 80, 40),
+    }
+}
+
+fn method_label(m: &str) -> String {
+    match m {
+        "nn" => "nearest neighbour".into(),
+        "ce" => "cost evolution".into(),
+        "jacobian" => "Jacobian".into(),
+        "hessian" => "Hessian".into(),
+        "bf" => "BF".into(),
+        "cbf" => "CBF".into(),
+        "none" => "no game (PD)".into(),
+        other => other.into(),
+    }
+}
+
+/// `coordinator plot`'s `main`.
+pub fn main_plot(args: &PlotArgs) -> Result<()> {
+    for f in plot(args)? {
+        println!("figure    {}", f.display());
+    }
+    Ok(())
+}
+
+/// Draws the figures of a run or sweep directory; returns the files written.
+pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
+    let dir = &args.dir;
+    let out = args.out.clone().unwrap_or_else(|| dir.join(FIGURES_DIR));
+    if dir.join(crate::log::LOG_FILE).is_file() {
+        plot_run(dir, &out, args)
+    } else if sweep::is_sweep_dir(dir) {
+        let rows = sweep::collect(dir)?;
+        sweep::write_tables(dir, &rows)?;
+        plot_sweep(dir, &out, &rows)
+    } else {
+        bail!(
+            "{} is neither a run directory (log.bin) nor a sweep directory (runs/, sweep.json)",
+            dir.display()
+        )
+    }
+}
+
+/// The sweep figure (mean min distance / R versus p) as SVG and PNG in `out`.
+pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let summary = sweep::aggregate(rows);
+    ensure!(
+        summary.iter().any(|r| r.runs > 0),
+        "{}: no complete run to plot",
+        dir.display()
+    );
+    let name = rows
+        .iter()
+        .find_map(|r| r.summary.as_ref().map(|s| s.scenario.clone()))
+        .unwrap_or_else(|| "sweep".into());
+    let svg = out.join(format!("{name}-min-distance.svg"));
+    let png = out.join(format!("{name}-min-distance.png"));
+    let size = (800, 560);
+    draw_sweep(
+        &SVGBackend::new(&svg, size).into_drawing_area(),
+        &name,
+        &summary,
+    )?;
+    draw_sweep(
+        &BitMapBackend::new(&png, size).into_drawing_area(),
+        &name,
+        &summary,
+    )?;
+    Ok(vec![svg, png])
+}
+
+fn draw_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    summary: &[sweep::SummaryRow],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(de)?;
+    let lines: Vec<&sweep::SummaryRow> = summary
+        .iter()
+        .filter(|r| r.method != "full" && r.runs > 0)
+        .collect();
+    let full: Vec<&sweep::SummaryRow> = summary
+        .iter()
+        .filter(|r| r.method == "full" && r.runs > 0)
+        .collect();
+    let (pmin, pmax) = lines
+        .iter()
+        .map(|r| r.players)
+        .fold((usize::MAX, 0), |(a, b), p| (a.min(p), b.max(p)));
+    let (pmin, pmax) = if pmin > pmax { (1, 4) } else { (pmin, pmax) };
+    let sem = |r: &sweep::SummaryRow| r.min_distance_normalized.1 / (r.runs as f64).sqrt().max(1.0);
+    let ymax = summary
+        .iter()
+        .filter(|r| r.runs > 0)
+        .map(|r| r.min_distance_normalized.0 + sem(r))
+        .fold(1.0f64, f64::max)
+        * 1.05;
+    let runs = summary.iter().map(|r| r.runs).max().unwrap_or(0);
+    let (x0, x1) = (pmin as f64 - 0.3, pmax as f64 + 0.3);
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!("{name}: mean normalized minimum distance ({runs} runs)"),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, 0.0..ymax)
+        .map_err(de)?;
+    chart
+        .configure_mesh()
+        .x_labels(pmax - pmin + 1)
+        .x_label_formatter(&|x| {
+            if (x - x.round()).abs() < 1e-6 {
+                format!("{}", x.round())
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("p (other players in each local game)")
+        .y_desc("min distance / R")
+        .label_style(("sans-serif", 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(de)?;
+    let n_lines = lines
+        .iter()
+        .map(|r| r.method.as_str())
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+        .max(1);
+    let mut methods: Vec<&str> = Vec::new();
+    for r in &lines {
+        if !methods.contains(&r.method.as_str()) {
+            methods.push(&r.method);
+        }
+    }
+    for (i, m) in methods.iter().enumerate() {
+        let color = method_color(m);
+        // Small horizontal offsets keep the error bars of different methods apart.
+        let dx = (i as f64 - (n_lines as f64 - 1.0) / 2.0) * 0.04;
+        let pts: Vec<(f64, f64, f64)> = lines
+            .iter()
+            .filter(|r| r.method == *m)
+            .map(|r| (r.players as f64 + dx, r.min_distance_normalized.0, sem(r)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|&(x, y, _)| (x, y)),
+                color.stroke_width(2),
+            ))
+            .map_err(de)?
+            .label(method_label(m))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|&(x, y, _)| Circle::new((x, y), 4, color.filled())),
+            )
+            .map_err(de)?;
+        chart
+            .draw_series(pts.iter().map(|&(x, y, e)| {
+                ErrorBar::new_vertical(x, y - e, y, y + e, color.stroke_width(1), 6)
+            }))
+            .map_err(de)?;
+    }
+    for r in &full {
+        let y = r.min_distance_normalized.0;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(x0, y), (x1, y)],
+                8,
+                5,
+                BLACK.stroke_width(2),
+            ))
+            .map_err(de)?
+            .label(format!("full game ({} players)", r.players + 1))
+            .legend(|(x, y)| {
+                plotters::element::DashedPathElement::new(
+                    vec![(x, y), (x + 20, y)],
+                    4,
+                    3,
+                    BLACK.stroke_width(2),
+                )
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .draw()
+        .map_err(de)?;
+    root.present().map_err(de)?;
+    Ok(())
+}
+
+/// A run read back for drawing.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    /// Scenario name.
+    pub name: String,
+    /// Method.
+    pub method: String,
+    /// `p`.
+    pub players: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Position dimension (2 or 3).
+    pub dim: usize,
+    /// Tick length, s.
+    pub dt: f64,
+    /// Repulsion radius R, m.
+    pub radius: f64,
+    /// Positions per state index (ticks, then the final state), per robot (z = 0 in 2-D).
+    pub pos: Vec<Vec<[f64; 3]>>,
+    /// Goal positions.
+    pub goals: Vec<[f64; 3]>,
+    /// Selected players per tick, per robot.
+    pub selected: Vec<Vec<Vec<u32>>>,
+    /// Bounding box of all positions and goals.
+    pub lo: [f64; 3],
+    /// Upper corner of the bounding box.
+    pub hi: [f64; 3],
+}
+
+impl RunData {
+    /// Reads `log.bin` of a run directory.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let log = RunLog::read(dir)?;
+        let h = &log.header;
+        let sc = h.scenario().context("the scenario in the log header")?;
+        let (n, nx, pd) = (h.n_robots, h.state_dim, h.pos_dim.min(3));
+        let to_pos = |states: &[f64]| -> Vec<[f64; 3]> {
+            (0..n)
+                .map(|i| {
+                    let mut p = [0.0; 3];
+                    p[..pd].copy_from_slice(&states[i * nx..i * nx + pd]);
+                    p
+                })
+                .collect()
+        };
+        let mut pos: Vec<Vec<[f64; 3]>> = log.ticks.iter().map(|t| to_pos(&t.states)).collect();
+        if let Some(end) = &log.end {
+            pos.push(to_pos(&end.final_states));
+        }
+        ensure!(!pos.is_empty(), "{}: the log has no tick", dir.display());
+        let goals: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let g = sc.goal_state(i);
+                let mut p = [0.0; 3];
+                p[..pd].copy_from_slice(&g[..pd]);
+                p
+            })
+            .collect();
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in pos.iter().flatten().chain(goals.iter()) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        Ok(Self {
+            name: sc.name.clone(),
+            method: sc.planning.method.to_string(),
+            players: sc.planning.players,
+            seed: sc.seed,
+            dim: pd,
+            dt: h.dt,
+            radius: sc.cost.radius,
+            pos,
+            goals,
+            selected: log
+                .ticks
+                .iter()
+                .map(|t| t.agents.iter().map(|a| a.selected.clone()).collect())
+                .collect(),
+            lo,
+            hi,
+        })
+    }
+
+    /// Number of robots.
+    pub fn n(&self) -> usize {
+        self.goals.len()
+    }
+
+    /// The file-name stem `<name>-<method>-p<p>-s<seed>`.
+    pub fn stem(&self) -> String {
+        format!(
+            "{}-{}-p{}-s{}",
+            self.name, self.method, self.players, self.seed
+        )
+    }
+
+    /// The players `ego` selected at state index `k` (the last tick's for the final state).
+    pub fn selected_at(&self, k: usize, ego: usize) -> &[u32] {
+        let k = k.min(self.selected.len().saturating_sub(1));
+        self.selected
+            .get(k)
+            .and_then(|t| t.get(ego))
+            .map_or(&[], Vec::as_slice)
+    }
+
+    fn color(&self, k: usize, j: usize, ego: Option<usize>) -> RGBColor {
+        match ego {
+            Some(e) if e == j => EGO,
+            Some(e) if self.selected_at(k, e).contains(&(j as u32)) => SELECTED,
+            Some(_) => IGNORED,
+            None => {
+                let c = Palette99::pick(j).to_rgba();
+                RGBColor(c.0, c.1, c.2)
+            }
+        }
+    }
+
+    /// A square (cube) view around the bounding box with half a radius of margin.
+    fn view(&self) -> ([f64; 3], f64) {
+        let mut c = [0.0; 3];
+        let mut ext: f64 = 0.0;
+        for a in 0..self.dim {
+            c[a] = 0.5 * (self.lo[a] + self.hi[a]);
+            ext = ext.max(self.hi[a] - self.lo[a]);
+        }
+        (c, 0.5 * ext + self.radius)
+    }
+}
+
+/// Drawing options of one panel.
+struct Panel<'a> {
+    caption: &'a str,
+    ego: Option<usize>,
+    trace: usize,
+    font: u32,
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    d: &RunData,
+    k: usize,
+    o: &Panel,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let k = k.min(d.pos.len() - 1);
+    let (c, half) = d.view();
+    let from = k.saturating_sub(o.trace);
+    if d.dim == 3 {
+        return draw_panel_3d(area, d, k, from, c, half, o);
+    }
+    let mut chart = ChartBuilder::on(area)
+        .caption(o.caption, ("sans-serif", o.font))
+        .margin(6)
+        .x_label_area_size(o.font + 8)
+        .y_label_area_size(o.font + 16)
+        .build_cartesian_2d((c[0] - half)..(c[0] + half), (c[1] - half)..(c[1] + half))
+        .map_err(de)?;
+    chart
+        .configure_mesh()
+        .x_labels(5)
+        .y_labels(5)
+        .label_style(("sans-serif", o.font.saturating_sub(4).max(8)))
+        .max_light_lines(1)
+        .light_line_style(RGBColor(242, 242, 242))
+        .draw()
+        .map_err(de)?;
+    let grey = RGBColor(170, 170, 170);
+    chart
+        .draw_series(
+            d.goals
+                .iter()
+                .map(|g| Cross::new((g[0], g[1]), 4, grey.stroke_width(1))),
+        )
+        .map_err(de)?;
+    for j in 0..d.n() {
+        let color = d.color(k, j, o.ego);
+        chart
+            .draw_series(LineSeries::new(
+                (from..=k).map(|t| (d.pos[t][j][0], d.pos[t][j][1])),
+                color.stroke_width(2),
+            ))
+            .map_err(de)?;
+    }
+    // Circles of diameter R: touching circles mean the repulsion is about to act.
+    let (px0, _) = chart.backend_coord(&(c[0], c[1]));
+    let (px1, _) = chart.backend_coord(&(c[0] + 0.5 * d.radius, c[1]));
+    let r_px = (px1 - px0).abs().max(2);
+    for j in 0..d.n() {
+        let color = d.color(k, j, o.ego);
+        let p = (d.pos[k][j][0], d.pos[k][j][1]);
+        chart
+            .draw_series([
+                Circle::new(p, r_px, color.mix(0.85).filled()),
+                Circle::new(p, r_px, BLACK.mix(0.5).stroke_width(1)),
+            ])
+            .map_err(de)?;
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_panel_3d<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    d: &RunData,
+    k: usize,
+    from: usize,
+    c: [f64; 3],
+    half: f64,
+    o: &Panel,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (w, _) = area.dim_in_pixel();
+    // World (x, y, z) is drawn as plotters' (x, z, y): plotters' second axis is vertical.
+    let r = |a: usize| (c[a] - half)..(c[a] + half);
+    let mut chart = ChartBuilder::on(area)
+        .caption(o.caption, ("sans-serif", o.font))
+        .margin(4)
+        .build_cartesian_3d(r(0), r(2), r(1))
+        .map_err(de)?;
+    chart.with_projection(|mut p| {
+        p.yaw = 0.65;
+        p.pitch = 0.35;
+        p.scale = 0.8;
+        p.into_matrix()
+    });
+    chart
+        .configure_axes()
+        .light_grid_style(RGBColor(235, 235, 235))
+        .max_light_lines(2)
+        .label_style(("sans-serif", o.font.saturating_sub(6).max(8)))
+        .draw()
+        .map_err(de)?;
+    let p3 = |p: &[f64; 3]| (p[0], p[2], p[1]);
+    let grey = RGBColor(170, 170, 170);
+    chart
+        .draw_series(
+            d.goals
+                .iter()
+                .map(|g| Cross::new(p3(g), 3, grey.stroke_width(1))),
+        )
+        .map_err(de)?;
+    for j in 0..d.n() {
+        let color = d.color(k, j, o.ego);
+        chart
+            .draw_series(LineSeries::new(
+                (from..=k).map(|t| p3(&d.pos[t][j])),
+                color.stroke_width(2),
+            ))
+            .map_err(de)?;
+    }
+    let r_px = ((0.5 * d.radius / (2.0 * half)) * f64::from(w) * 0.4).max(2.0) as i32;
+    // Far robots first (painter's order along the view direction, roughly).
+    let mut order: Vec<usize> = (0..d.n()).collect();
+    order.sort_by(|&a, &b| {
+        let depth = |j: usize| d.pos[k][j][0] + d.pos[k][j][1];
+        depth(b).total_cmp(&depth(a))
+    });
+    for j in order {
+        let color = d.color(k, j, o.ego);
+        let p = p3(&d.pos[k][j]);
+        chart
+            .draw_series([
+                Circle::new(p, r_px, color.mix(0.85).filled()),
+                Circle::new(p, r_px, BLACK.mix(0.5).stroke_width(1)),
+            ])
+            .map_err(de)?;
+    }
+    Ok(())
+}
+
+/// The state indices of the snapshots: `times` in seconds, or 1/5 .. 4/5 of the run.
+fn snapshot_indices(d: &RunData, times: Option<&str>) -> Result<Vec<usize>> {
+    let last = d.pos.len() - 1;
+    match times {
+        Some(t) => t
+            .split(',')
+            .map(|s| {
+                let v: f64 = s
+                    .trim()
+                    .parse()
+                    .with_context(|| format!("--times: `{s}` is not a number"))?;
+                ensure!(v >= 0.0, "--times: negative time {v}");
+                Ok(((v / d.dt).round() as usize).min(last))
+            })
+            .collect(),
+        None => Ok((1..=4)
+            .map(|i| ((i as f64 * last as f64) / 5.0).round() as usize)
+            .collect()),
+    }
+}
+
+fn draw_snapshots<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    d: &RunData,
+    ks: &[usize],
+    args: &PlotArgs,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(de)?;
+    let mut title = format!(
+        "{}: {}, p = {}, seed {}",
+        d.name,
+        method_label(&d.method),
+        d.players,
+        d.seed
+    );
+    if let Some(e) = args.ego {
+        title += &format!(" — ego robot {e} (blue), its players (red), ignored (green)");
+    }
+    let root = root.titled(&title, ("sans-serif", 20)).map_err(de)?;
+    let cols = ks.len().clamp(1, 2);
+    let rows = ks.len().div_ceil(cols);
+    for (area, &k) in root.split_evenly((rows, cols)).iter().zip(ks) {
+        let caption = format!("t = {:.1} s", k as f64 * d.dt);
+        draw_panel(
+            area,
+            d,
+            k,
+            &Panel {
+                caption: &caption,
+                ego: args.ego,
+                trace: args.trace,
+                font: 16,
+            },
+        )?;
+    }
+    root.present().map_err(de)?;
+    Ok(())
+}
+
+/// Snapshots (SVG, PNG) and, unless `--no-animation`, the animated GIF of one run.
+pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>> {
+    let d = RunData::load(dir)?;
+    if let Some(e) = args.ego {
+        ensure!(e < d.n(), "--ego {e}: the run has {} robots", d.n());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let ks = snapshot_indices(&d, args.times.as_deref())?;
+    ensure!(!ks.is_empty(), "--times: no time");
+    let stem = match args.ego {
+        Some(e) => format!("{}-ego{e}", d.stem()),
+        None => d.stem(),
+    };
+    let svg = out.join(format!("{stem}-snapshots.svg"));
+    let png = out.join(format!("{stem}-snapshots.png"));
+    let size = (900, 940);
+    draw_snapshots(
+        &SVGBackend::new(&svg, size).into_drawing_area(),
+        &d,
+        &ks,
+        args,
+    )?;
+    draw_snapshots(
+        &BitMapBackend::new(&png, size).into_drawing_area(),
+        &d,
+        &ks,
+        args,
+    )?;
+    let mut files = vec![svg, png];
+    if !args.no_animation {
+        files.push(animate(
+            &d,
+            &out.join(format!("{stem}-animation.gif")),
+            args,
+        )?);
+    }
+    Ok(files)
+}
+
+/// The whole run as an animated GIF (real time, at most ~40 frames). The frames share one
+/// palette (the 255 most frequent colours; anti-aliasing shades map to the nearest), and each
+/// frame after the first stores only the rectangle that changed, with unchanged pixels
+/// transparent: a few hundred kilobytes for a 25-robot run.
+pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<PathBuf> {
+    const W: u32 = 400;
+    const H: u32 = 420;
+    const TRANSPARENT: u8 = 255;
+    let frames = d.pos.len();
+    let stride = frames.div_ceil(40).max(1);
+    let delay_ms = ((stride as f64 * d.dt * 1000.0).round() as u32).max(20);
+    let mut ks: Vec<usize> = (0..frames).step_by(stride).collect();
+    if ks.last() != Some(&(frames - 1)) {
+        ks.push(frames - 1);
+    }
+    let mut images: Vec<Vec<u8>> = Vec::with_capacity(ks.len());
+    for &k in &ks {
+        let mut rgb = vec![255u8; (W * H * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, (W, H)).into_drawing_area();
+            root.fill(&WHITE).map_err(de)?;
+            let caption = format!(
+                "{} {} p={} seed {}  t = {:.1} s",
+                d.name,
+                d.method,
+                d.players,
+                d.seed,
+                k as f64 * d.dt
+            );
+            draw_panel(
+                &root,
+                d,
+                k,
+                &Panel {
+                    caption: &caption,
+                    ego: args.ego,
+                    trace: args.trace,
+                    font: 15,
+                },
+            )?;
+            root.present().map_err(de)?;
+        }
+        images.push(rgb);
+    }
+    // One palette: the most frequent colours over all frames.
+    let mut hist: std::collections::HashMap<[u8; 3], u64> = std::collections::HashMap::new();
+    for img in &images {
+        for px in img.chunks_exact(3) {
+            *hist.entry([px[0], px[1], px[2]]).or_insert(0) += 1;
+        }
+    }
+    let mut colors: Vec<([u8; 3], u64)> = hist.into_iter().collect();
+    colors.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let palette: Vec<[u8; 3]> = colors.iter().take(255).map(|c| c.0).collect();
+    let mut lut: std::collections::HashMap<[u8; 3], u8> = std::collections::HashMap::new();
+    let mut index = |c: [u8; 3]| -> u8 {
+        *lut.entry(c).or_insert_with(|| {
+            let dist = |p: &[u8; 3]| -> i32 {
+                (0..3)
+                    .map(|a| (i32::from(p[a]) - i32::from(c[a])).pow(2))
+                    .sum()
+            };
+            palette
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, p)| dist(p))
+                .map_or(0, |(i, _)| i as u8)
+        })
+    };
+    let mut flat: Vec<u8> = palette.iter().flatten().copied().collect();
+    flat.resize(256 * 3, 0);
+
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc =
+        gif::Encoder::new(std::io::BufWriter::new(file), W as u16, H as u16, &flat).map_err(de)?;
+    enc.set_repeat(gif::Repeat::Infinite).map_err(de)?;
+    let mut prev: Option<Vec<u8>> = None;
+    let n_frames = images.len();
+    for (i, img) in images.iter().enumerate() {
+        let idx: Vec<u8> = img
+            .chunks_exact(3)
+            .map(|px| index([px[0], px[1], px[2]]))
+            .collect();
+        // Bounding box of the pixels whose palette index changed since the previous frame.
+        let (x0, y0, x1, y1) = match &prev {
+            None => (0, 0, W - 1, H - 1),
+            Some(p) => {
+                let mut b = (W, H, 0, 0);
+                for y in 0..H {
+                    for x in 0..W {
+                        let o = (y * W + x) as usize;
+                        if idx[o] != p[o] {
+                            b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y));
+                        }
+                    }
+                }
+                if b.0 > b.2 { (0, 0, 0, 0) } else { b }
+            }
+        };
+        let mut buf = Vec::with_capacity(((x1 - x0 + 1) * (y1 - y0 + 1)) as usize);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let o = (y * W + x) as usize;
+                let same = prev.as_ref().is_some_and(|p| p[o] == idx[o]);
+                buf.push(if same { TRANSPARENT } else { idx[o] });
+            }
+        }
+        let mut frame = gif::Frame {
+            left: x0 as u16,
+            top: y0 as u16,
+            width: (x1 - x0 + 1) as u16,
+            height: (y1 - y0 + 1) as u16,
+            buffer: std::borrow::Cow::Owned(buf),
+            transparent: prev.is_some().then_some(TRANSPARENT),
+            dispose: gif::DisposalMethod::Keep,
+            ..gif::Frame::default()
+        };
+        // Hold the last frame for about a second.
+        let hold = if i + 1 == n_frames { 1000 } else { 0 };
+        frame.delay = ((delay_ms + hold + 5) / 10) as u16;
+        enc.write_frame(&frame).map_err(de)?;
+        prev = Some(idx);
+    }
+    drop(enc);
+    Ok(path.to_path_buf())
+}

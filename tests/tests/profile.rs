@@ -1,0 +1,185 @@
+//! Latency profiling and realtime mode, with the real binaries: `coordinator run --profile`
+//! writes latency.csv and the figures, `--realtime` records its outcome in summary.json, and
+//! `coordinator bench-transport` measures the tick round trip with the trivial planner.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, ensure};
+use coordinator::profile::{CSV_COLUMNS, HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, Profile};
+use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, start_run, temp_dir};
+
+const TIMEOUT: Duration = Duration::from_secs(60);
+
+fn short_grid3x3(dir: &Path, max_ticks: u64) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        s.sim.max_ticks = max_ticks;
+    })
+}
+
+fn non_empty(path: &Path) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("{} missing", path.display()))?
+        .len();
+    ensure!(len > 1000, "{} has only {len} bytes", path.display());
+    Ok(())
+}
+
+#[test]
+fn profile_writes_latency_csv_and_figures() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("profile")?;
+    let scenario = short_grid3x3(&dir, 30)?;
+    let done = start_run(&scenario, &dir.join("run"), &["--profile"])?.finish(TIMEOUT)?;
+    let summary = done.summary()?;
+    ensure!(
+        summary.kept_realtime.is_none(),
+        "lockstep run has a realtime outcome"
+    );
+    for word in [
+        "profile grid3x3",
+        "solve_cpu",
+        "transport (rt - slowest)",
+        "collection",
+    ] {
+        ensure!(
+            done.stdout.contains(word),
+            "no {word:?} in:\n{}",
+            done.stdout
+        );
+    }
+
+    // latency.csv: the documented header, one row per (tick, agent), phases filled in.
+    let csv = std::fs::read_to_string(done.out.join(LATENCY_CSV))?;
+    let mut lines = csv.lines();
+    ensure!(
+        lines.next() == Some(CSV_COLUMNS.join(",").as_str()),
+        "header: {:?}",
+        csv.lines().next()
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    ensure!(
+        rows.len() as u64 == summary.ticks * 9,
+        "{} rows for {} ticks",
+        rows.len(),
+        summary.ticks
+    );
+    let col = |name: &str| CSV_COLUMNS.iter().position(|c| *c == name);
+    let (solve, cpu, players) = (
+        col("solve_ns").context("solve_ns")?,
+        col("solve_cpu_ns").context("solve_cpu_ns")?,
+        col("players").context("players")?,
+    );
+    for (k, r) in rows.iter().enumerate() {
+        ensure!(r.len() == CSV_COLUMNS.len(), "row {k}: {r:?}");
+        ensure!(
+            r[0] == (k / 9).to_string() && r[1] == (k % 9).to_string(),
+            "row {k}: {r:?}"
+        );
+        ensure!(r[players] == "2", "row {k}: {r:?}");
+        let s: u64 = r[solve].parse()?;
+        let c: u64 = r[cpu].parse()?;
+        ensure!(s > 0 && c > 0, "row {k}: solve {s} ns, cpu {c} ns");
+    }
+
+    // profile.json and the figures.
+    let profile: Profile =
+        serde_json::from_str(&std::fs::read_to_string(done.out.join(PROFILE_JSON))?)?;
+    ensure!(
+        profile.robots == 9 && profile.agents.len() == 9,
+        "{profile:?}"
+    );
+    let q = profile.phase("solve").context("solve phase")?;
+    ensure!(q.count == summary.ticks * 9 && q.median_us > 0.0, "{q:?}");
+    ensure!(
+        profile.transport.round_trip.count == summary.ticks,
+        "{:?}",
+        profile.transport
+    );
+    for stem in [HIST_FIGURE, coordinator::profile::SOLVE_VS_P_FIGURE] {
+        for ext in ["svg", "png"] {
+            non_empty(&done.out.join(format!("{stem}.{ext}")))?;
+        }
+    }
+    done.assert_no_leftovers()?;
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
+fn realtime_run_records_whether_it_kept_real_time() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("realtime")?;
+    let scenario = short_grid3x3(&dir, 15)?;
+    let start = std::time::Instant::now();
+    let done = start_run(&scenario, &dir.join("run"), &["--realtime"])?.finish(TIMEOUT)?;
+    let summary = done.summary()?;
+    let rt = summary.realtime.as_ref().context("no realtime section")?;
+    ensure!(
+        summary.kept_realtime == Some(rt.kept_realtime),
+        "{:?} vs {rt:?}",
+        summary.kept_realtime
+    );
+    ensure!(rt.ticks == summary.ticks && summary.ticks == 15, "{rt:?}");
+    ensure!(
+        (rt.period_ms - 100.0).abs() < 1e-9 && (rt.deadline_ms - 100.0).abs() < 1e-9,
+        "{rt:?}"
+    );
+    ensure!(
+        rt.kept_realtime == (rt.missed_controls == 0 && rt.overruns == 0),
+        "{rt:?}"
+    );
+    // Paced by the wall clock: 15 ticks of 0.1 s take at least 1.4 s.
+    ensure!(
+        start.elapsed() >= Duration::from_millis(1400),
+        "{:?}",
+        start.elapsed()
+    );
+    let missed = summary.statuses.get("missed").copied().unwrap_or(0);
+    ensure!(missed == rt.missed_controls, "{missed} vs {rt:?}");
+    ensure!(done.stdout.contains("realtime "), "table:\n{}", done.stdout);
+    done.assert_no_leftovers()?;
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
+fn bench_transport_measures_the_round_trip() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("bench-transport")?;
+    let out = dir.join("bench");
+    let child = Command::new(binary("coordinator")?)
+        .args([
+            "bench-transport",
+            "--robots",
+            "4,6",
+            "--ticks",
+            "40",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let mut guard = ProcessGuard::new(child);
+    let status = guard.wait_timeout(TIMEOUT)?;
+    ensure!(status.success(), "bench-transport: {status}");
+    let csv = std::fs::read_to_string(out.join("transport.csv"))?;
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    ensure!(rows.len() == 2, "{csv}");
+    for (r, n) in rows.iter().zip(["4", "6"]) {
+        ensure!(r[0] == n && r[1] == "40", "{r:?}");
+        let median: f64 = r[2].parse()?;
+        ensure!(median > 0.0, "{r:?}");
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}

@@ -1,0 +1,242 @@
+//! `coordinator sweep` and `coordinator plot` end to end: a small sweep (2 methods, p = 1..2,
+//! 2 runs, a short 3x3 scenario), its CSV files, resuming, a failed run, and the figures.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, SystemTime};
+
+use anyhow::{Context, Result, ensure};
+use coordinator::sweep::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
+use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, temp_dir};
+
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// Runs `coordinator <args>`; returns (exit code, stdout, stderr).
+fn coordinator(dir: &Path, tag: &str, args: &[&str]) -> Result<(Option<i32>, String, String)> {
+    let out = dir.join(format!("{tag}.stdout"));
+    let err = dir.join(format!("{tag}.stderr"));
+    let child = Command::new(binary("coordinator")?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out)?)
+        .stderr(std::fs::File::create(&err)?)
+        .spawn()
+        .context("spawning the coordinator")?;
+    let status = ProcessGuard::new(child).wait_timeout(TIMEOUT)?;
+    Ok((
+        status.code(),
+        std::fs::read_to_string(out)?,
+        std::fs::read_to_string(err)?,
+    ))
+}
+
+/// The rows of a CSV file (no quoted commas in the columns checked here).
+fn csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
+    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .context("empty csv")?
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    Ok((header, rows))
+}
+
+fn non_empty(path: &Path) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("{} missing", path.display()))?
+        .len();
+    ensure!(
+        len > 100,
+        "{} is nearly empty ({len} bytes)",
+        path.display()
+    );
+    Ok(())
+}
+
+fn mtime(path: &Path) -> Result<SystemTime> {
+    Ok(std::fs::metadata(path)?.modified()?)
+}
+
+/// scenarios/grid3x3.toml with horizon 10 and at most 80 ticks.
+fn short_grid3x3(dir: &Path) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        s.sim.max_ticks = 80;
+    })
+}
+
+#[test]
+fn sweep_tables_resume_and_figures() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep")?;
+    let scenario = short_grid3x3(&dir)?;
+    let sweep = dir.join("sweep");
+    let sc = scenario.to_str().context("path")?;
+    let out = sweep.to_str().context("path")?;
+    let base = [
+        "sweep",
+        sc,
+        "--methods",
+        "nn,cbf",
+        "--players",
+        "1..2",
+        "--jobs",
+        "2",
+        "--quiet",
+        "--out",
+        out,
+    ];
+
+    // First sweep: 2 methods x 2 p x 2 seeds.
+    let args: Vec<&str> = base.iter().copied().chain(["--runs", "2"]).collect();
+    let (code, stdout, stderr) = coordinator(&dir, "first", &args)?;
+    ensure!(code == Some(0), "sweep failed: {stdout}\n{stderr}");
+    ensure!(
+        stdout.contains("8 runs planned, 8 ran, 0 skipped (already complete), 0 failed"),
+        "{stdout}"
+    );
+    let (header, rows) = csv(&sweep.join("results.csv"))?;
+    ensure!(header == RESULTS_COLUMNS, "results.csv columns: {header:?}");
+    ensure!(rows.len() == 8, "{} rows in results.csv", rows.len());
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap_or(usize::MAX);
+    for r in &rows {
+        ensure!(r.len() == header.len(), "row {r:?}");
+        ensure!(r[col("status")] == "ok", "row {r:?}");
+        ensure!(r[col("scenario")] == "grid3x3", "row {r:?}");
+        let d: f64 = r[col("min_distance_normalized")].parse()?;
+        let raw: f64 = r[col("min_distance")].parse()?;
+        ensure!(d > 0.0 && (d * 0.6 - raw).abs() < 1e-5, "row {r:?}");
+        ensure!(r[col("robots")] == "9", "row {r:?}");
+        let lat: f64 = r[col("latency_median_ms")].parse()?;
+        ensure!(lat > 0.0, "row {r:?}");
+    }
+    let mut seen: Vec<(String, String, String)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r[col("method")].clone(),
+                r[col("players")].clone(),
+                r[col("seed")].clone(),
+            )
+        })
+        .collect();
+    seen.sort();
+    seen.dedup();
+    ensure!(seen.len() == 8, "duplicate rows: {seen:?}");
+    let (sheader, srows) = csv(&sweep.join("summary.csv"))?;
+    ensure!(
+        sheader == SUMMARY_COLUMNS,
+        "summary.csv columns: {sheader:?}"
+    );
+    ensure!(srows.len() == 4, "{} rows in summary.csv", srows.len());
+    for r in &srows {
+        ensure!(r[3] == "2" && r[4] == "0", "summary row {r:?}");
+    }
+    let fig_svg = sweep.join("figures/grid3x3-min-distance.svg");
+    let fig_png = sweep.join("figures/grid3x3-min-distance.png");
+    non_empty(&fig_svg)?;
+    non_empty(&fig_png)?;
+
+    // Resume: with one more seed and one run "interrupted" (no summary), only the 4 new
+    // runs and the interrupted one run; the complete ones are not touched.
+    let kept = sweep.join("runs/nn-p1-s1/summary.json");
+    let kept_time = mtime(&kept)?;
+    std::fs::remove_file(sweep.join("runs/cbf-p2-s2/summary.json"))?;
+    std::thread::sleep(Duration::from_millis(20));
+    let args: Vec<&str> = base.iter().copied().chain(["--runs", "3"]).collect();
+    let (code, stdout, stderr) = coordinator(&dir, "resume", &args)?;
+    ensure!(code == Some(0), "resumed sweep failed: {stdout}\n{stderr}");
+    ensure!(
+        stdout.contains("12 runs planned, 5 ran, 7 skipped (already complete), 0 failed"),
+        "{stdout}"
+    );
+    ensure!(mtime(&kept)? == kept_time, "a complete run was rerun");
+    ensure!(sweep.join("runs/cbf-p2-s2/summary.json").is_file());
+    let (_, rows) = csv(&sweep.join("results.csv"))?;
+    ensure!(rows.len() == 12, "{} rows after resuming", rows.len());
+
+    // `plot` regenerates the sweep figure, and draws one run (snapshots with an ego, GIF).
+    let figs = dir.join("figs");
+    let figs_s = figs.to_str().context("path")?;
+    let (code, stdout, stderr) = coordinator(&dir, "plot-sweep", &["plot", out, "--out", figs_s])?;
+    ensure!(code == Some(0), "plot failed: {stdout}\n{stderr}");
+    non_empty(&figs.join("grid3x3-min-distance.svg"))?;
+    non_empty(&figs.join("grid3x3-min-distance.png"))?;
+    let run = sweep.join("runs/cbf-p2-s1");
+    let run_s = run.to_str().context("path")?;
+    let (code, stdout, stderr) = coordinator(
+        &dir,
+        "plot-run",
+        &["plot", run_s, "--ego", "4", "--out", figs_s],
+    )?;
+    ensure!(code == Some(0), "plot failed: {stdout}\n{stderr}");
+    for f in [
+        "grid3x3-cbf-p2-s1-ego4-snapshots.svg",
+        "grid3x3-cbf-p2-s1-ego4-snapshots.png",
+        "grid3x3-cbf-p2-s1-ego4-animation.gif",
+    ] {
+        non_empty(&figs.join(f))?;
+    }
+    let gif = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.gif"))?;
+    ensure!(gif.starts_with(b"GIF89a"), "not a GIF");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+#[test]
+fn failed_runs_are_recorded_and_the_sweep_goes_on() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep-fail")?;
+    let scenario = short_grid3x3(&dir)?;
+    let sweep = dir.join("sweep");
+    let missing = dir.join("no-such-agent");
+    let args = [
+        "sweep",
+        scenario.to_str().context("path")?,
+        "--methods",
+        "nn",
+        "--players",
+        "1",
+        "--runs",
+        "2",
+        "--quiet",
+        "--out",
+        sweep.to_str().context("path")?,
+        "--agent-bin",
+        missing.to_str().context("path")?,
+    ];
+    let (code, stdout, stderr) = coordinator(&dir, "fail", &args)?;
+    ensure!(code == Some(0), "sweep failed: {stdout}\n{stderr}");
+    ensure!(
+        stdout.contains("2 runs planned, 2 ran, 0 skipped (already complete), 2 failed"),
+        "{stdout}"
+    );
+    let (header, rows) = csv(&sweep.join("results.csv"))?;
+    ensure!(rows.len() == 2, "{} rows", rows.len());
+    let text = std::fs::read_to_string(sweep.join("results.csv"))?;
+    let status = header
+        .iter()
+        .position(|h| h == "status")
+        .context("status")?;
+    for r in &rows {
+        ensure!(r[status] == "failed", "row {r:?}");
+    }
+    ensure!(
+        text.contains("exit code 1") && text.contains("agent executable not found"),
+        "{text}"
+    );
+    let failed = std::fs::read_to_string(sweep.join("runs/nn-p1-s1/failed.json"))?;
+    ensure!(failed.contains("\"exit_code\": 1"), "{failed}");
+    let (_, srows) = csv(&sweep.join("summary.csv"))?;
+    ensure!(
+        srows.len() == 1 && srows[0][3] == "0" && srows[0][4] == "2",
+        "{srows:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
