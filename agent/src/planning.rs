@@ -410,7 +410,7 @@ impl LocalPlanner {
 /// Whether a solve's result may be applied; `Err` gives the reason to reject it.
 ///
 /// - non-finite controls or residual: rejected;
-/// - [`SolveStatus::Converged`]: applied;
+/// - converged ([`SolveStatus::Converged`]): applied;
 /// - any other status (iteration cap, time budget, stalled line search) with a finite
 ///   result: applied when its residual is no worse than the warm start's (`warm_residual`,
 ///   the residual of the previous plan shifted by one step together with the neighbours'
@@ -429,7 +429,7 @@ pub fn judge_solve(
     if !finite || !residual.is_finite() {
         return Err("non-finite controls or residual".into());
     }
-    if status == SolveStatus::Converged || !(residual > warm_residual) {
+    if status == SolveStatus::Converged || residual <= warm_residual || !warm_residual.is_finite() {
         return Ok(());
     }
     Err(format!(

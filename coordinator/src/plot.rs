@@ -778,3 +778,70 @@ pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<PathBuf> {
     drop(enc);
     Ok(path.to_path_buf())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two robots swapping places on a line.
+    fn swap() -> RunData {
+        let pos: Vec<Vec<[f64; 3]>> = (0..=30)
+            .map(|k| {
+                let s = k as f64 / 30.0;
+                vec![[s, 0.1 * s, 0.0], [1.0 - s, -0.1 * s, 0.0]]
+            })
+            .collect();
+        RunData {
+            name: "t".into(),
+            method: "cbf".into(),
+            players: 1,
+            seed: 1,
+            dim: 2,
+            dt: 0.1,
+            radius: 0.6,
+            goals: vec![[1.0, 0.1, 0.0], [0.0, -0.1, 0.0]],
+            selected: vec![vec![vec![1], vec![0]]; 30],
+            pos,
+            lo: [0.0, -0.1, 0.0],
+            hi: [1.0, 0.1, 0.0],
+        }
+    }
+
+    #[test]
+    fn animation_decodes_frame_by_frame() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("lg-plottest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let args = PlotArgs {
+            dir: dir.clone(),
+            out: None,
+            ego: Some(0),
+            trace: 10,
+            times: None,
+            no_animation: false,
+        };
+        let path = animate(&swap(), &dir.join("a.gif"), &args)?;
+        let mut opts = gif::DecodeOptions::new();
+        opts.set_color_output(gif::ColorOutput::Indexed);
+        let mut dec = opts.read_info(std::fs::File::open(&path)?)?;
+        let (w, h) = (dec.width(), dec.height());
+        assert_eq!((w, h), (400, 420));
+        let mut frames = 0;
+        let mut first_full = false;
+        while let Some(f) = dec.read_next_frame()? {
+            if frames == 0 {
+                first_full = f.width == w && f.height == h && f.transparent.is_none();
+            } else {
+                assert_eq!(f.transparent, Some(255));
+                assert!(f.left + f.width <= w && f.top + f.height <= h);
+            }
+            frames += 1;
+        }
+        assert!(first_full);
+        assert_eq!(frames, 31);
+        let ks = snapshot_indices(&swap(), None)?;
+        assert_eq!(ks, vec![6, 12, 18, 24]);
+        assert_eq!(snapshot_indices(&swap(), Some("0.5, 9"))?, vec![5, 30]);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
