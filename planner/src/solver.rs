@@ -251,7 +251,7 @@ pub struct Solver<D: Dynamics> {
     al: Multipliers,
     /// Per-player state-gradient of the stage cost, `[(i*(T+1) + k)*n + s]`.
     stage_grad: Vec<f64>,
-    /// Row block `i` of `M_k`, `k in 0..=T` (index 0 unused).
+    /// Joint-state Hessian `M_k` of the stage potential, `k in 0..=T` (index 0 unused).
     hess: Vec<DMatrix<f64>>,
     /// Control-Hessian diagonal `[(i*T + k)*m + c]` (before regularization).
     rhat: Vec<f64>,

@@ -518,6 +518,54 @@ fn out_of_time_and_iteration_cap_are_statuses() {
     assert_eq!(r.status, SolveStatus::OutOfTime);
 }
 
+/// The stacked first-order conditions at `u` and their Jacobian by central differences.
+fn foc_and_fd_jacobian<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    u: &[f64],
+) -> (Vec<f64>, DMatrix<f64>) {
+    let dim = u.len();
+    let mut g = vec![0.0; dim];
+    solver.first_order_conditions(problem, u, &mut g).unwrap();
+    let mut jac = DMatrix::zeros(dim, dim);
+    let (mut gp, mut gm) = (vec![0.0; dim], vec![0.0; dim]);
+    for c in 0..dim {
+        let h = 1e-6;
+        let mut up = u.to_vec();
+        up[c] += h;
+        solver
+            .first_order_conditions(problem, &up, &mut gp)
+            .unwrap();
+        up[c] -= 2.0 * h;
+        solver
+            .first_order_conditions(problem, &up, &mut gm)
+            .unwrap();
+        for r in 0..dim {
+            jac[(r, c)] = (gp[r] - gm[r]) / (2.0 * h);
+        }
+    }
+    (g, jac)
+}
+
+/// `max |J du + G|` for the solver's Newton direction `du`, and `max |G|`.
+fn newton_residual<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    u: &[f64],
+    g: &[f64],
+    jac: &DMatrix<f64>,
+) -> (f64, f64) {
+    let mut du = vec![0.0; u.len()];
+    assert!(solver.newton_direction(problem, u, &mut du).unwrap());
+    let lhs = jac * DVector::from_column_slice(&du);
+    let err = lhs
+        .iter()
+        .zip(g)
+        .map(|(a, b)| (a + b).abs())
+        .fold(0.0, f64::max);
+    (err, g.iter().fold(0.0_f64, |s, v| s.max(v.abs())))
+}
+
 #[test]
 fn banded_newton_direction_solves_the_dense_linearized_system() {
     let t = 15;
@@ -536,40 +584,14 @@ fn banded_newton_direction_solves_the_dense_linearized_system() {
         fixed: None,
     };
     let dim = u.len();
-    let mut g = vec![0.0; dim];
-    solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    let mut jac = DMatrix::zeros(dim, dim);
-    let (mut gp, mut gm) = (vec![0.0; dim], vec![0.0; dim]);
-    for c in 0..dim {
-        let h = 1e-6;
-        let mut up = u.clone();
-        up[c] += h;
-        solver
-            .first_order_conditions(&problem, &up, &mut gp)
-            .unwrap();
-        up[c] -= 2.0 * h;
-        solver
-            .first_order_conditions(&problem, &up, &mut gm)
-            .unwrap();
-        for r in 0..dim {
-            jac[(r, c)] = (gp[r] - gm[r]) / (2.0 * h);
-        }
-    }
+    let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
     // The players must be coupled (off-diagonal blocks), or this checks only decoupled LQ.
     let coupling = (0..t * 2)
         .flat_map(|r| (t * 2..dim).map(move |c| (r, c)))
         .map(|rc| jac[rc].abs())
         .fold(0.0, f64::max);
     assert!(coupling > 1e-3, "no coupling between players: {coupling}");
-    let mut du = vec![0.0; dim];
-    assert!(solver.newton_direction(&problem, &u, &mut du).unwrap());
-    let lhs = &jac * DVector::from_column_slice(&du);
-    let err = lhs
-        .iter()
-        .zip(&g)
-        .map(|(a, b)| (a + b).abs())
-        .fold(0.0, f64::max);
-    let scale = g.iter().fold(0.0_f64, |s, v| s.max(v.abs()));
+    let (err, scale) = newton_residual(&mut solver, &problem, &u, &g, &jac);
     assert!(
         err <= 1e-5 * scale.max(1.0),
         "J du + G = {err} (|G| = {scale})"
@@ -718,35 +740,8 @@ fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
         params: &params,
         fixed: None,
     };
-    let dim = u.len();
-    let mut g = vec![0.0; dim];
-    solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    let mut jac = DMatrix::zeros(dim, dim);
-    let (mut gp, mut gm) = (vec![0.0; dim], vec![0.0; dim]);
-    for c in 0..dim {
-        let h = 1e-6;
-        let mut up = u.clone();
-        up[c] += h;
-        solver
-            .first_order_conditions(&problem, &up, &mut gp)
-            .unwrap();
-        up[c] -= 2.0 * h;
-        solver
-            .first_order_conditions(&problem, &up, &mut gm)
-            .unwrap();
-        for r in 0..dim {
-            jac[(r, c)] = (gp[r] - gm[r]) / (2.0 * h);
-        }
-    }
-    let mut du = vec![0.0; dim];
-    assert!(solver.newton_direction(&problem, &u, &mut du).unwrap());
-    let lhs = &jac * DVector::from_column_slice(&du);
-    let err = lhs
-        .iter()
-        .zip(&g)
-        .map(|(a, b)| (a + b).abs())
-        .fold(0.0, f64::max);
-    let scale = g.iter().fold(0.0_f64, |s, v| s.max(v.abs()));
+    let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
+    let (err, scale) = newton_residual(&mut solver, &problem, &u, &g, &jac);
     assert!(
         err <= 1e-4 * scale.max(1.0),
         "J du + G = {err} (|G| = {scale})"
