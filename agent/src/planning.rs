@@ -311,7 +311,13 @@ impl LocalPlanner {
                 } else {
                     f64::NAN
                 };
-                judge_solve(report.status, report.residual, finite, warm_residual)
+                judge_solve(
+                    report.status,
+                    report.residual,
+                    finite,
+                    warm_residual,
+                    self.have_plan,
+                )
             }
             Err(e) => Err(format!("solver error: {e}")),
         };
@@ -415,7 +421,13 @@ impl LocalPlanner {
 ///   result: applied when its residual is no worse than the warm start's (`warm_residual`,
 ///   the residual of the previous plan shifted by one step together with the neighbours'
 ///   shifted plans), since the solver then improved on what the agent would fall back to;
-///   rejected otherwise. A non-finite `warm_residual` never rejects a finite result.
+///   rejected otherwise. A non-finite `warm_residual` never rejects a finite result;
+/// - a finite result when the agent has no previous plan (`has_plan == false`): applied,
+///   whatever its status. The alternative would be the brake/hover control, which makes no
+///   progress, and with no plan the next tick would face the same choice: a game whose first
+///   solve never beats its warm start (seen with the 9-player full game) would brake forever.
+///   The solver's line search never increases the game's potential, so its best point is no
+///   worse than the warm start in that sense.
 ///
 /// A rejected solve makes the agent apply its previous plan shifted by one step
 /// ([`ControlStatus::ShiftedPlan`]), or the brake/hover control when it has no plan yet
@@ -425,11 +437,16 @@ pub fn judge_solve(
     residual: f64,
     finite: bool,
     warm_residual: f64,
+    has_plan: bool,
 ) -> Result<(), String> {
     if !finite || !residual.is_finite() {
         return Err("non-finite controls or residual".into());
     }
-    if status == SolveStatus::Converged || residual <= warm_residual || !warm_residual.is_finite() {
+    if status == SolveStatus::Converged
+        || residual <= warm_residual
+        || !warm_residual.is_finite()
+        || !has_plan
+    {
         return Ok(());
     }
     Err(format!(
@@ -495,18 +512,20 @@ mod fault_tests {
     #[test]
     fn judge_solve_applies_good_results_and_rejects_bad_ones() {
         use SolveStatus::*;
-        assert!(judge_solve(Converged, 1e-9, true, f64::NAN).is_ok());
+        assert!(judge_solve(Converged, 1e-9, true, f64::NAN, true).is_ok());
         // Not converged but better than (or as good as) the warm start: applied.
-        assert!(judge_solve(MaxIterations, 1e-3, true, 1e-2).is_ok());
-        assert!(judge_solve(LineSearchStalled, 1e-2, true, 1e-2).is_ok());
-        assert!(judge_solve(OutOfTime, 1e-3, true, f64::NAN).is_ok());
-        // Not converged and worse than the warm start: rejected.
-        let e = judge_solve(LineSearchStalled, 1.0, true, 1e-2).err();
+        assert!(judge_solve(MaxIterations, 1e-3, true, 1e-2, true).is_ok());
+        assert!(judge_solve(LineSearchStalled, 1e-2, true, 1e-2, true).is_ok());
+        assert!(judge_solve(OutOfTime, 1e-3, true, f64::NAN, true).is_ok());
+        // Not converged and worse than the warm start: rejected when there is a plan to
+        // shift, applied when the alternative is braking with no plan.
+        let e = judge_solve(LineSearchStalled, 1.0, true, 1e-2, true).err();
         assert!(e.is_some_and(|e| e.contains("worse than the warm start")));
-        // Non-finite: always rejected, even "converged".
-        assert!(judge_solve(Converged, f64::NAN, true, 1.0).is_err());
-        assert!(judge_solve(Converged, 1e-9, false, 1.0).is_err());
-        assert!(judge_solve(MaxIterations, f64::INFINITY, true, 1.0).is_err());
+        assert!(judge_solve(MaxIterations, 15.1, true, 11.2, false).is_ok());
+        // Non-finite: always rejected, even "converged", plan or not.
+        assert!(judge_solve(Converged, f64::NAN, true, 1.0, true).is_err());
+        assert!(judge_solve(Converged, 1e-9, false, 1.0, true).is_err());
+        assert!(judge_solve(MaxIterations, f64::INFINITY, true, 1.0, false).is_err());
     }
 
     #[test]
