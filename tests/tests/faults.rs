@@ -793,6 +793,61 @@ fn injected_kill_at_a_tick_is_noticed_within_one_tick() -> Result<()> {
 }
 
 #[test]
+fn killed_quadrotor_agent_hovers_and_the_others_go_on() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("kill-quad")?;
+    // Four quadrotors (a 2x2x1 grid), short horizon: the hover fallback with real processes.
+    let scenario = scenario_variant("grid3x3x3.toml", &dir, |s| {
+        if let Some(g) = s.grid.as_mut() {
+            g.size = vec![2, 2, 1];
+        }
+        s.planning.horizon = 10;
+        s.sim.max_ticks = 12;
+    })?;
+    let run = start_run(
+        &scenario,
+        &dir.join("run"),
+        &["--kill-agent", "1", "--at-tick", "3"],
+    )?;
+    let done = run.finish(TIMEOUT)?;
+    let (summary, log) = check_run(&done)?;
+    let exits = faults_of(&summary, FaultKind::AgentExited);
+    ensure!(
+        exits.len() == 1 && exits[0].robot == 1 && exits[0].tick == 3,
+        "faults: {:?}",
+        summary.faults
+    );
+    let m = 4;
+    for t in log.ticks.iter().filter(|t| t.tick >= 3) {
+        ensure!(
+            t.agents[1].status == AgentStatus::Dead,
+            "tick {}: robot 1 status {:?}",
+            t.tick,
+            t.agents[1].status
+        );
+        // Hover: the quadrotor's controls are deviations from the hover input.
+        let u = &t.controls[m..2 * m];
+        ensure!(
+            u.iter().all(|&v| v == 0.0),
+            "tick {}: robot 1 control {u:?}",
+            t.tick
+        );
+        for i in [0, 2, 3] {
+            ensure!(
+                t.agents[i].status != AgentStatus::Dead
+                    && t.agents[i].status != AgentStatus::Missed,
+                "tick {}: robot {i} status {:?}",
+                t.tick,
+                t.agents[i].status
+            );
+        }
+    }
+    ensure!(summary.ticks == 12, "ticks {}", summary.ticks);
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
 fn slow_agent_misses_the_deadline_and_its_late_control_is_discarded() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("slow")?;
