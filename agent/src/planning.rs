@@ -88,10 +88,6 @@ pub struct LocalPlanner {
     own_plan: Vec<f64>,
     /// Whether `own_plan` holds a plan (an applied solve, or a shifted earlier one).
     have_plan: bool,
-    /// The joint warm start of the current solve (to judge a non-converged result).
-    warm: Vec<f64>,
-    /// Scratch for the first-order conditions at the warm start.
-    g_scratch: Vec<f64>,
     /// Fault injection: ticks at which the solver's output is replaced by NaN.
     nan_ticks: std::ops::Range<u64>,
     ranked: Vec<Ranked>,
@@ -141,8 +137,6 @@ impl LocalPlanner {
             solvers: BTreeMap::new(),
             own_plan: vec![0.0; horizon * m],
             have_plan: false,
-            warm: Vec::new(),
-            g_scratch: Vec::new(),
             nan_ticks: 0..0,
             ranked: Vec::new(),
             x0: Vec::new(),
@@ -276,8 +270,6 @@ impl LocalPlanner {
         // --- Solve.
         let start = Instant::now();
         let cpu_start = messages::clock::thread_cpu_ns();
-        self.warm.clear();
-        self.warm.extend_from_slice(&self.controls);
         let problem = Problem {
             x0: &self.x0,
             costs: &self.game_costs,
@@ -298,24 +290,14 @@ impl LocalPlanner {
             }
         }
         let finite = self.controls.iter().all(|v| v.is_finite());
-        // The warm start's residual is only needed (and only computed) for a finite result
-        // that did not converge.
         let verdict = match &result {
             Ok(report) => {
-                let needs_warm = finite && report.status != SolveStatus::Converged;
-                let warm_residual = if needs_warm {
-                    self.g_scratch.resize(self.warm.len(), 0.0);
-                    solver
-                        .first_order_conditions(&problem, &self.warm, &mut self.g_scratch)
-                        .unwrap_or(f64::INFINITY)
-                } else {
-                    f64::NAN
-                };
+                // The solver reports the warm start's residual (it evaluates it anyway).
                 judge_solve(
                     report.status,
                     report.residual,
                     finite,
-                    warm_residual,
+                    report.initial_residual,
                     self.have_plan,
                 )
             }

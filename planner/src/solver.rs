@@ -183,6 +183,9 @@ pub struct SolveReport {
     pub outer_iterations: usize,
     /// Infinity norm of the stacked first-order conditions at the returned point.
     pub residual: f64,
+    /// The same norm at the warm start (the point `solve` was given), so a caller can judge a
+    /// non-converged result without evaluating the warm start again.
+    pub initial_residual: f64,
     /// Largest hard-constraint violation at the returned point (0 when none are set).
     pub constraint_violation: f64,
     /// Wall-clock time of the solve.
@@ -426,6 +429,7 @@ impl<D: Dynamics> Solver<D> {
             &mut self.cur,
             &mut self.stage_grad,
         );
+        let initial_residual = self.cur.norm_inf;
 
         let mut iterations = 0;
         let mut outer = 0;
@@ -489,6 +493,7 @@ impl<D: Dynamics> Solver<D> {
             iterations,
             outer_iterations: outer,
             residual: self.cur.norm_inf,
+            initial_residual,
             constraint_violation: if constrained {
                 self.violation(problem)
             } else {

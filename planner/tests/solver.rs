@@ -342,7 +342,13 @@ fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     }
     shift_controls(&mut u, np, t, 2);
     let p1 = Problem { x0: &x1, ..problem };
+    let mut g = vec![0.0; u.len()];
+    let r0 = solver.first_order_conditions(&p1, &u, &mut g).unwrap();
     let warm = solver.solve(&p1, &mut u).unwrap();
+    assert_eq!(
+        warm.initial_residual, r0,
+        "reported residual of the warm start"
+    );
     let mut u_cold = vec![0.0; np * t * 2];
     let cold1 = solver.solve(&p1, &mut u_cold).unwrap();
     assert_eq!(warm.status, SolveStatus::Converged);
