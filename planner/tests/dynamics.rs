@@ -589,3 +589,59 @@ fn model_enum_delegates_to_both_models() {
         Model::Quadrotor(q).state_dim()
     );
 }
+
+// ---------------------------------------------------------------- second derivatives
+
+#[test]
+fn quadrotor_lagrangian_hessian_matches_duals_and_finite_differences() {
+    // The closed-form second-order adjoint against (a) second-order duals over the whole RK4
+    // step and (b) central differences of the exact Jacobians: d/dw (lambda' [A B]) e_c.
+    let q = Quadrotor::new(0.1);
+    let mut r = rng(21);
+    for _ in 0..5 {
+        let x = random_quad_state(&mut r);
+        let u = uniform(&mut r, 4, -0.8, 0.8);
+        let lambda = uniform(&mut r, 12, -3.0, 3.0);
+        let z = |n: usize, m: usize| DMatrix::from_element(n, m, f64::NAN);
+        let (mut hxx, mut hxu, mut huu) = (z(12, 12), z(12, 4), z(4, 4));
+        q.lagrangian_hessian(&x, &u, &lambda, &mut hxx, &mut hxu, &mut huu);
+        let (mut rxx, mut rxu, mut ruu) = (z(12, 12), z(12, 4), z(4, 4));
+        q.lagrangian_hessian_duals(&x, &u, &lambda, &mut rxx, &mut rxu, &mut ruu);
+        for (a, b) in [(&hxx, &rxx), (&hxu, &rxu), (&huu, &ruu)] {
+            for (va, vb) in a.iter().zip(b.iter()) {
+                assert!(close(*va, *vb, 1e-11), "closed form {va} vs duals {vb}");
+            }
+        }
+        // Gradient of lambda' f with respect to w = (x, u): [A' lambda; B' lambda].
+        let grad = |x: &[f64], u: &[f64]| -> Vec<f64> {
+            let (a, b) = jacobians(&q, x, u);
+            let lv = nalgebra::DVector::from_column_slice(&lambda);
+            let mut g = (a.transpose() * &lv).as_slice().to_vec();
+            g.extend_from_slice((b.transpose() * &lv).as_slice());
+            g
+        };
+        let h = 1e-6;
+        for c in 0..16 {
+            let (mut xp, mut up) = (x.clone(), u.clone());
+            let (mut xm, mut um) = (x.clone(), u.clone());
+            if c < 12 {
+                xp[c] += h;
+                xm[c] -= h;
+            } else {
+                up[c - 12] += h;
+                um[c - 12] -= h;
+            }
+            let (gp, gm) = (grad(&xp, &up), grad(&xm, &um));
+            for rr in 0..16 {
+                let fd = (gp[rr] - gm[rr]) / (2.0 * h);
+                let exact = match (rr < 12, c < 12) {
+                    (true, true) => hxx[(rr, c)],
+                    (true, false) => hxu[(rr, c - 12)],
+                    (false, true) => hxu[(c, rr - 12)],
+                    (false, false) => huu[(rr - 12, c - 12)],
+                };
+                assert!(close(exact, fd, 1e-6), "H[{rr}][{c}] = {exact} vs fd {fd}");
+            }
+        }
+    }
+}

@@ -47,7 +47,9 @@
 //! The continuous dynamics and the RK4 step are written once, generic over a
 //! [`num_dual::DualNum`] scalar. The `f64` instance is [`Dynamics::step`]; the instance over the
 //! forward-mode vector dual number `DualSVec64<10>` gives the exact Jacobians of the *discrete*
-//! RK4 step in one pass, with no heap allocation.
+//! RK4 step in one pass, with no heap allocation. The Hessian of `lambda' f` (exact Newton
+//! steps and the second-order Nash certificate) combines those jets with a closed-form
+//! Hessian of the continuous dynamics in a second-order adjoint of RK4.
 //!
 //! Only 10 derivative directions are propagated (the 3 angles, the 3 body rates and the 4
 //! controls): position and velocity enter `f_c` only through `xdot = v`, so for the RK4 step
@@ -157,6 +159,170 @@ impl Quadrotor {
         let d = continuous(&self.params, &to_array::<N>(x), &to_array::<M>(u));
         xdot[..N].copy_from_slice(&d);
     }
+
+    /// Hessian of `lambda' f(x, u)` by second-order vector duals over the whole RK4 step:
+    /// the slow (about 56 us), independent reference for [`Dynamics::lagrangian_hessian`].
+    pub fn lagrangian_hessian_duals(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        hxx: &mut DMatrix<f64>,
+        hxu: &mut DMatrix<f64>,
+        huu: &mut DMatrix<f64>,
+    ) {
+        type Jet2 = Dual2SVec64<NDIR>;
+        let xd: [Jet2; N] = std::array::from_fn(|s| match state_direction(s) {
+            Some(d) => Jet2::from_re(x[s]).derivative(d),
+            None => Jet2::from_re(x[s]),
+        });
+        let ud: [Jet2; M] =
+            std::array::from_fn(|c| Jet2::from_re(u[c]).derivative(control_direction(c)));
+        let next = rk4(&self.params, self.dt, &xd, &ud);
+        let mut l = Jet2::from_re(0.0);
+        for (r, v) in next.iter().enumerate() {
+            l += *v * lambda[r];
+        }
+        let mut total = [[0.0; NDIR]; NDIR];
+        if let Some(h) = l.v2.0 {
+            for a in 0..NDIR {
+                for b in 0..NDIR {
+                    total[a][b] = h[(a, b)];
+                }
+            }
+        }
+        write_hessian(&total, hxx, hxu, huu);
+    }
+}
+
+/// Scatters a Hessian over the 10 nonlinear directions into the `(x, u)` blocks (zeros for
+/// position and velocity, in which the step is affine).
+fn write_hessian(
+    h: &[[f64; NDIR]; NDIR],
+    hxx: &mut DMatrix<f64>,
+    hxu: &mut DMatrix<f64>,
+    huu: &mut DMatrix<f64>,
+) {
+    hxx.fill(0.0);
+    hxu.fill(0.0);
+    huu.fill(0.0);
+    for r in 0..N {
+        let Some(dr) = state_direction(r) else {
+            continue;
+        };
+        for c in 0..N {
+            if let Some(dc) = state_direction(c) {
+                hxx[(r, c)] = h[dr][dc];
+            }
+        }
+        for c in 0..M {
+            hxu[(r, c)] = h[dr][control_direction(c)];
+        }
+    }
+    for r in 0..M {
+        for c in 0..M {
+            huu[(r, c)] = h[control_direction(r)][control_direction(c)];
+        }
+    }
+}
+
+/// Derivatives of the weighted continuous dynamics `mu' f_c(z, u)`, in closed form: returns
+/// its gradient with respect to the state `z` (the vector-Jacobian product `f_z' mu` that the
+/// reverse sweep of RK4 needs) and writes its Hessian over the 10 nonlinear directions
+/// (angles `phi, theta, psi`, body rates `p, q, r`, controls) into `hess`.
+///
+/// With `a = sin(phi) q + cos(phi) r` and `b = cos(phi) q - sin(phi) r` (so `a_phi = b`,
+/// `b_phi = -a`): `phidot = p + a tan(theta)`, `thetadot = b`, `psidot = a sec(theta)`;
+/// the acceleration is `T(u) g(phi, theta, psi)` with `g` the third column of the rotation,
+/// `T` affine in `u`; Euler's equation is bilinear in the rates and affine in `u`.
+fn weighted_derivatives(
+    p: &QuadrotorParams,
+    z: &[f64; N],
+    u: &[f64; M],
+    mu: &[f64; N],
+    hess: &mut [[f64; NDIR]; NDIR],
+) -> [f64; N] {
+    let (sphi, cphi) = z[3].sin_cos();
+    let (sth, cth) = z[4].sin_cos();
+    let (spsi, cpsi) = z[5].sin_cos();
+    let (wp, wq, wr) = (z[9], z[10], z[11]);
+    let tth = sth / cth;
+    let sec = 1.0 / cth;
+    let a = sphi * wq + cphi * wr;
+    let b = cphi * wq - sphi * wr;
+    let (mphi, mth, mpsi) = (mu[3], mu[4], mu[5]);
+    let (mx, my, mz) = (mu[6], mu[7], mu[8]);
+    let (mp, mq, mr) = (mu[9], mu[10], mu[11]);
+    let kt = p.k_f / p.mass;
+    let thrust = (u[0] + u[1] + u[2] + u[3]) * kt + p.gravity;
+    let [i1, i2, i3] = p.inertia;
+    let (cp, cq, cr) = ((i3 - i2) / i1, (i1 - i3) / i2, (i2 - i1) / i3);
+
+    // g = mx (cpsi sth cphi + spsi sphi) + my (spsi sth cphi - cpsi sphi) + mz cth cphi.
+    let g_phi = mx * (-cpsi * sth * sphi + spsi * cphi) + my * (-spsi * sth * sphi - cpsi * cphi)
+        - mz * cth * sphi;
+    let g_th = mx * cpsi * cth * cphi + my * spsi * cth * cphi - mz * sth * cphi;
+    let g_psi = mx * (-spsi * sth * cphi + cpsi * sphi) + my * (cpsi * sth * cphi + spsi * sphi);
+    let g_phiphi = mx * (-cpsi * sth * cphi - spsi * sphi)
+        + my * (-spsi * sth * cphi + cpsi * sphi)
+        - mz * cth * cphi;
+    let g_phith = -mx * cpsi * cth * sphi - my * spsi * cth * sphi + mz * sth * sphi;
+    let g_phipsi = mx * (spsi * sth * sphi + cpsi * cphi) + my * (-cpsi * sth * sphi + spsi * cphi);
+    let g_thth = -mx * cpsi * sth * cphi - my * spsi * sth * cphi - mz * cth * cphi;
+    let g_thpsi = -mx * spsi * cth * cphi + my * cpsi * cth * cphi;
+    let g_psipsi =
+        mx * (-cpsi * sth * cphi - spsi * sphi) + my * (-spsi * sth * cphi + cpsi * sphi);
+
+    // Kinematics K = mphi (p + a tan) + mth b + mpsi a sec.
+    let sec2 = sec * sec;
+    let k_phi = mphi * b * tth - mth * a + mpsi * b * sec;
+    let k_th = mphi * a * sec2 + mpsi * a * sec * tth;
+    let k_phiphi = -mphi * a * tth - mth * b - mpsi * a * sec;
+    let k_phith = mphi * b * sec2 + mpsi * b * sec * tth;
+    let k_thth = mphi * a * 2.0 * sec2 * tth + mpsi * a * sec * (tth * tth + sec2);
+    let k_phiq = mphi * cphi * tth - mth * sphi + mpsi * cphi * sec;
+    let k_phir = -mphi * sphi * tth - mth * cphi - mpsi * sphi * sec;
+    let k_thq = mphi * sphi * sec2 + mpsi * sphi * sec * tth;
+    let k_thr = mphi * cphi * sec2 + mpsi * cphi * sec * tth;
+
+    let mut grad = [0.0; N];
+    grad[6] = mu[0];
+    grad[7] = mu[1];
+    grad[8] = mu[2];
+    grad[3] = k_phi + thrust * g_phi;
+    grad[4] = k_th + thrust * g_th;
+    grad[5] = thrust * g_psi;
+    grad[9] = mphi - mq * cq * wr - mr * cr * wq;
+    grad[10] = mphi * sphi * tth + mth * cphi + mpsi * sphi * sec - mp * cp * wr - mr * cr * wp;
+    grad[11] = mphi * cphi * tth - mth * sphi + mpsi * cphi * sec - mp * cp * wq - mq * cq * wp;
+
+    // Directions: 0 phi, 1 theta, 2 psi, 3 p, 4 q, 5 r, 6..9 controls.
+    for row in hess.iter_mut() {
+        row.fill(0.0);
+    }
+    let mut set = |i: usize, j: usize, v: f64| {
+        hess[i][j] = v;
+        hess[j][i] = v;
+    };
+    set(0, 0, k_phiphi + thrust * g_phiphi);
+    set(0, 1, k_phith + thrust * g_phith);
+    set(0, 2, thrust * g_phipsi);
+    set(1, 1, k_thth + thrust * g_thth);
+    set(1, 2, thrust * g_thpsi);
+    set(2, 2, thrust * g_psipsi);
+    set(0, 4, k_phiq);
+    set(0, 5, k_phir);
+    set(1, 4, k_thq);
+    set(1, 5, k_thr);
+    set(4, 5, -mp * cp);
+    set(5, 3, -mq * cq);
+    set(3, 4, -mr * cr);
+    for c in 0..M {
+        set(0, 6 + c, kt * g_phi);
+        set(1, 6 + c, kt * g_th);
+        set(2, 6 + c, kt * g_psi);
+    }
+    grad
 }
 
 /// Copies the first `K` entries of a slice into an array (panics if it is shorter).
@@ -293,9 +459,16 @@ impl Dynamics for Quadrotor {
             }
         }
     }
-    /// Exact Hessian of `lambda' f(x, u)` by second-order vector duals over the same 10
-    /// directions as the Jacobians: the step is affine in position and velocity, so every
-    /// second derivative involving them is zero.
+    /// Exact Hessian of `lambda' f(x, u)` by the second-order adjoint of the RK4 step (see
+    /// [`Quadrotor::lagrangian_hessian_duals`] for the slower reference it is tested against).
+    ///
+    /// The RK4 step is affine in everything but its four evaluations of `f_c`, so
+    /// `d^2 (lambda' x+) = sum_s S_s' [d^2 (mu_s' f_c)(z_s, u)] S_s`, where `z_s` is the input of
+    /// stage `s`, `S_s = d(z_s, u)/d(x, u)` its Jacobian (forward mode, the same 10-direction
+    /// jets as [`Dynamics::jacobians`]) and `mu_s = d(lambda' x+)/d k_s` the adjoint of the
+    /// stage's output (one reverse sweep of vector-Jacobian products). The Hessian of
+    /// `mu' f_c` is written in closed form ([`weighted_derivatives`]). About 20x cheaper than
+    /// second-order duals over the whole step.
     fn lagrangian_hessian(
         &self,
         x: &[f64],
@@ -305,40 +478,84 @@ impl Dynamics for Quadrotor {
         hxu: &mut DMatrix<f64>,
         huu: &mut DMatrix<f64>,
     ) {
-        type Jet2 = Dual2SVec64<NDIR>;
-        let xd: [Jet2; N] = std::array::from_fn(|s| match state_direction(s) {
-            Some(d) => Jet2::from_re(x[s]).derivative(d),
-            None => Jet2::from_re(x[s]),
+        let p = &self.params;
+        let h = self.dt;
+        let xd: [Jet; N] = std::array::from_fn(|s| match state_direction(s) {
+            Some(d) => Jet::from_re(x[s]).derivative(d),
+            None => Jet::from_re(x[s]),
         });
-        let ud: [Jet2; M] =
-            std::array::from_fn(|c| Jet2::from_re(u[c]).derivative(control_direction(c)));
-        let next = rk4(&self.params, self.dt, &xd, &ud);
-        let mut l = Jet2::from_re(0.0);
-        for (r, v) in next.iter().enumerate() {
-            l += *v * lambda[r];
-        }
-        hxx.fill(0.0);
-        hxu.fill(0.0);
-        huu.fill(0.0);
-        let Some(h) = l.v2.0 else { return };
-        for r in 0..N {
-            let Some(dr) = state_direction(r) else {
-                continue;
-            };
-            for c in 0..N {
-                if let Some(dc) = state_direction(c) {
-                    hxx[(r, c)] = h[(dr, dc)];
+        let ud: [Jet; M] =
+            std::array::from_fn(|c| Jet::from_re(u[c]).derivative(control_direction(c)));
+        let uf = to_array::<M>(u);
+        // Forward: the stage inputs z_1..z_4 with their derivatives.
+        let z1 = xd;
+        let k1 = continuous(p, &z1, &ud);
+        let z2 = axpy(&xd, 0.5 * h, &k1);
+        let k2 = continuous(p, &z2, &ud);
+        let z3 = axpy(&xd, 0.5 * h, &k2);
+        let k3 = continuous(p, &z3, &ud);
+        let z4 = axpy(&xd, h, &k3);
+        let zs = [&z1, &z2, &z3, &z4];
+        let re = |z: &[Jet; N]| -> [f64; N] { std::array::from_fn(|i| z[i].re) };
+        let zf = [re(&z1), re(&z2), re(&z3), re(&z4)];
+        let lam = to_array::<N>(lambda);
+        // Reverse: adjoints of the stage outputs, x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4),
+        // z4 = x + h k3, z3 = x + h/2 k2, z2 = x + h/2 k1.
+        let mut mu = [[0.0; N]; 4];
+        let mut hess = [[[0.0; NDIR]; NDIR]; 4];
+        let comb = |a: f64, b: f64, z: &[f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| a * lam[i] + b * z[i])
+        };
+        mu[3] = comb(h / 6.0, 0.0, &[0.0; N]);
+        let zeta = weighted_derivatives(p, &zf[3], &uf, &mu[3], &mut hess[3]);
+        mu[2] = comb(h / 3.0, h, &zeta);
+        let zeta = weighted_derivatives(p, &zf[2], &uf, &mu[2], &mut hess[2]);
+        mu[1] = comb(h / 3.0, 0.5 * h, &zeta);
+        let zeta = weighted_derivatives(p, &zf[1], &uf, &mu[1], &mut hess[1]);
+        mu[0] = comb(h / 6.0, 0.5 * h, &zeta);
+        weighted_derivatives(p, &zf[0], &uf, &mu[0], &mut hess[0]);
+        // Congruence with the stage Jacobians over the 10 directions.
+        let mut total = [[0.0; NDIR]; NDIR];
+        for (s, z) in zs.iter().enumerate() {
+            // Row a of S_s: derivative of nonlinear variable a of (z_s, u) along each direction.
+            let mut sm = [[0.0; NDIR]; NDIR];
+            for a in 0..NDIR {
+                if a < 6 {
+                    let idx = if a < 3 { 3 + a } else { 6 + a };
+                    if let Some(e) = z[idx].eps.0.as_ref() {
+                        for d in 0..NDIR {
+                            sm[a][d] = e[d];
+                        }
+                    }
+                } else {
+                    sm[a][a] = 1.0;
                 }
             }
-            for c in 0..M {
-                hxu[(r, c)] = h[(dr, control_direction(c))];
+            let hs = &hess[s];
+            // hs * S
+            let mut hsm = [[0.0; NDIR]; NDIR];
+            for a in 0..NDIR {
+                for b in 0..NDIR {
+                    let v = hs[a][b];
+                    if v != 0.0 {
+                        for d in 0..NDIR {
+                            hsm[a][d] += v * sm[b][d];
+                        }
+                    }
+                }
+            }
+            for a in 0..NDIR {
+                for c in 0..NDIR {
+                    let v = sm[a][c];
+                    if v != 0.0 {
+                        for d in 0..NDIR {
+                            total[c][d] += v * hsm[a][d];
+                        }
+                    }
+                }
             }
         }
-        for r in 0..M {
-            for c in 0..M {
-                huu[(r, c)] = h[(control_direction(r), control_direction(c))];
-            }
-        }
+        write_hessian(&total, hxx, hxu, huu);
     }
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         out[..3].copy_from_slice(&x[6..9]);
