@@ -1,0 +1,163 @@
+//! Evaluation of a primal point: rollout, Jacobians, costates, the stacked first-order
+//! conditions `G` and the potential `Phi`.
+
+use super::al::{Multipliers, al_penalty};
+use super::{Point, Problem};
+use crate::dynamics::Dynamics;
+use crate::game::{MIN_DIST, collision_derivatives, collision_penalty, rollout};
+
+pub(super) fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, pd: usize) -> f64 {
+    let xi = &x[(i * (t + 1) + k) * n..][..pd];
+    let xj = &x[(j * (t + 1) + k) * n..][..pd];
+    xi.iter()
+        .zip(xj)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+        .max(0.0)
+}
+
+/// Rolls out `pt.u`, evaluates Jacobians (nonlinear dynamics), costates and the stacked
+/// first-order conditions `G` with their norms.
+pub(super) fn evaluate<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    fixed: &[bool],
+    al: &Multipliers,
+    t: usize,
+    pt: &mut Point,
+    stage_grad: &mut [f64],
+) {
+    let n = dynamics.state_dim();
+    let m = dynamics.control_dim();
+    let pd = dynamics.pos_dim();
+    let np = problem.costs.len();
+    let params = problem.params;
+    rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
+    if !dynamics.is_linear() {
+        for i in 0..np {
+            for k in 0..t {
+                let x = &pt.x[(i * (t + 1) + k) * n..][..n];
+                let u = &pt.u[(i * t + k) * m..][..m];
+                let ik = i * t + k;
+                dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
+                pt.a[ik].transpose_to(&mut pt.at[ik]);
+                pt.b[ik].transpose_to(&mut pt.bt[ik]);
+            }
+        }
+    }
+    // Stage-cost gradients with respect to each player's own state, and the potential.
+    let pairs = np * (np.max(1) - 1) / 2;
+    let mut potential = 0.0;
+    let mut dvec = [0.0; 3];
+    let mut grad = [0.0; 3];
+    let mut h = [0.0; 9];
+    for k in 1..=t {
+        for i in 0..np {
+            let c = &problem.costs[i];
+            let w = if k == t { &c.qf } else { &c.q };
+            let base = (i * (t + 1) + k) * n;
+            for s in 0..n {
+                let e = pt.x[base + s] - c.goal[s];
+                stage_grad[base + s] = 2.0 * w[s] * e;
+                potential += w[s] * e * e;
+            }
+        }
+        let mut pair = 0;
+        for i in 0..np {
+            for j in i + 1..np {
+                let bi = (i * (t + 1) + k) * n;
+                let bj = (j * (t + 1) + k) * n;
+                for a in 0..pd {
+                    dvec[a] = pt.x[bi + a] - pt.x[bj + a];
+                }
+                potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
+                if collision_derivatives(
+                    params.mu,
+                    params.radius,
+                    &dvec[..pd],
+                    &mut grad,
+                    &mut h,
+                    false,
+                ) {
+                    for a in 0..pd {
+                        stage_grad[bi + a] += grad[a];
+                        stage_grad[bj + a] -= grad[a];
+                    }
+                }
+                if let Some(rmin) = params.min_separation {
+                    let d2: f64 = dvec[..pd]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>()
+                        .max(MIN_DIST * MIN_DIST);
+                    let nu = al.sep[(k - 1) * pairs + pair];
+                    let lin = nu + al.rho * (rmin * rmin - d2);
+                    potential += al_penalty(nu, lin, al.rho);
+                    if lin > 0.0 {
+                        for a in 0..pd {
+                            stage_grad[bi + a] += -2.0 * lin * dvec[a];
+                            stage_grad[bj + a] -= -2.0 * lin * dvec[a];
+                        }
+                    }
+                }
+                pair += 1;
+            }
+        }
+    }
+    // Costates and first-order conditions.
+    let linear = dynamics.is_linear();
+    let mut norm2 = 0.0;
+    let mut norm_inf = 0.0_f64;
+    for i in 0..np {
+        let lb = |k: usize| (i * (t + 1) + k) * n;
+        pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
+        for k in (1..t).rev() {
+            let a = &pt.a[if linear { 0 } else { i * t + k }];
+            for r in 0..n {
+                let mut v = stage_grad[lb(k) + r];
+                for q in 0..n {
+                    v += a[(q, r)] * pt.lam[lb(k + 1) + q];
+                }
+                pt.lam[lb(k) + r] = v;
+            }
+        }
+        let cost = &problem.costs[i];
+        for k in 0..t {
+            let b = &pt.b[if linear { 0 } else { i * t + k }];
+            for c in 0..m {
+                let idx = (i * t + k) * m + c;
+                if fixed[i] {
+                    pt.g[idx] = 0.0;
+                    continue;
+                }
+                let u = pt.u[idx];
+                potential += cost.r[c] * u * u;
+                if let Some((lo, hi)) = &params.control_bounds {
+                    potential +=
+                        al_penalty(al.upper[idx], al.upper[idx] + al.rho * (u - hi[c]), al.rho);
+                    potential +=
+                        al_penalty(al.lower[idx], al.lower[idx] + al.rho * (lo[c] - u), al.rho);
+                }
+                let mut g = 2.0 * cost.r[c] * u;
+                for q in 0..n {
+                    g += b[(q, c)] * pt.lam[lb(k + 1) + q];
+                }
+                if let Some((lo, hi)) = &params.control_bounds {
+                    g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
+                    g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);
+                }
+                pt.g[idx] = g;
+                norm2 += g * g;
+                norm_inf = norm_inf.max(g.abs());
+            }
+        }
+    }
+    pt.norm2 = norm2.sqrt();
+    pt.potential = potential;
+    pt.norm_inf = if norm2.is_finite() {
+        norm_inf
+    } else {
+        f64::INFINITY
+    };
+}

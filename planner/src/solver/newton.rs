@@ -1,0 +1,347 @@
+//! The Newton step: Hessian blocks at the current point, the time-banded (Riccati)
+//! elimination of the Newton system, and the backtracking line search on the merit.
+
+use super::evaluate::evaluate;
+use super::{Curvature, Merit, Problem, Solver};
+use crate::dynamics::Dynamics;
+use crate::game::collision_derivatives;
+use crate::linalg::{lu_factor, lu_solve, lu_solve_vec};
+
+pub(super) enum StepOutcome {
+    Accepted,
+    Stalled,
+}
+
+impl<D: Dynamics> Solver<D> {
+    /// One regularized Newton step with backtracking; raises `reg` until a step is accepted.
+    pub(super) fn newton_step(&mut self, problem: &Problem<'_>, reg: &mut f64) -> StepOutcome {
+        let s = &self.settings;
+        let (beta, c, max_ls, reg_max, reg_init, merit) = (
+            s.line_search_beta,
+            s.line_search_c,
+            s.line_search_max_steps,
+            s.regularization_max,
+            s.regularization_initial,
+            s.merit,
+        );
+        self.build_hessians(problem);
+        loop {
+            if self.direction(*reg) {
+                let base = self.cur.norm2;
+                let slope: f64 = self.cur.g.iter().zip(&self.du).map(|(g, d)| g * d).sum();
+                // A direction that does not descend the potential is regularized further.
+                let descent = merit == Merit::Residual || slope < 0.0;
+                if !descent && self.full_step {
+                    // Leave the exact phase rather than regularizing an indefinite matrix.
+                    self.full_step = false;
+                    self.build_hessians(problem);
+                    continue;
+                }
+                let mut alpha = 1.0;
+                for _ in 0..if descent { max_ls } else { 0 } {
+                    for (tu, (u, du)) in
+                        self.trial.u.iter_mut().zip(self.cur.u.iter().zip(&self.du))
+                    {
+                        *tu = u + alpha * du;
+                    }
+                    evaluate(
+                        &self.dynamics,
+                        problem,
+                        &self.fixed,
+                        &self.al,
+                        self.horizon,
+                        &mut self.trial,
+                        &mut self.stage_grad,
+                    );
+                    let ok = match merit {
+                        Merit::Residual => self.trial.norm2 <= (1.0 - c * alpha) * base,
+                        Merit::Potential => {
+                            // Near convergence the predicted decrease of Phi drops below its
+                            // rounding error; the residual then decides.
+                            let roundoff = slope.abs() <= 1e-10 * self.cur.potential.abs().max(1.0);
+                            self.trial.potential <= self.cur.potential + c * alpha * slope
+                                || (roundoff && self.trial.norm2 <= (1.0 - c * alpha) * base)
+                        }
+                    };
+                    if self.trial.norm2.is_finite() && ok {
+                        self.full_step = alpha == 1.0;
+                        // A full step that removed less than three quarters of the residual:
+                        // Gauss-Newton is converging only linearly here.
+                        if self.full_step && self.trial.norm2 > 0.25 * base {
+                            self.slow = true;
+                        }
+                        std::mem::swap(&mut self.cur, &mut self.trial);
+                        *reg = (*reg * 0.1).max(reg_init);
+                        return StepOutcome::Accepted;
+                    }
+                    alpha *= beta;
+                }
+            }
+            if *reg >= reg_max {
+                // Leave `cur` (and its derived quantities) as the best point found.
+                evaluate(
+                    &self.dynamics,
+                    problem,
+                    &self.fixed,
+                    &self.al,
+                    self.horizon,
+                    &mut self.cur,
+                    &mut self.stage_grad,
+                );
+                return StepOutcome::Stalled;
+            }
+            *reg = (*reg * 100.0).max(1e-6).min(reg_max);
+        }
+    }
+
+    /// Builds `M_k` (row block `i`: Hessian of player `i`'s stage cost w.r.t. its own state and
+    /// every state) and the control Hessian diagonal at the current point.
+    pub(super) fn build_hessians(&mut self, problem: &Problem<'_>) {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        // Exact Newton (exact collision Hessian, and the dynamics' curvature when enabled) only
+        // inside its region of attraction, recognised by a full step having been accepted;
+        // elsewhere Gauss-Newton (no curvature of the dynamics, convexified
+        // collision and separation terms), whose matrix is positive definite, so its direction
+        // always descends the potential. Far from the solution the exact matrix is indefinite
+        // (curvature down to -mu R / eps near contact) and its steps are short.
+        let exact = self.full_step;
+        let curvature = match self.settings.dynamics_curvature {
+            Curvature::Never => false,
+            Curvature::Adaptive => self.slow,
+            Curvature::Always => true,
+        };
+        self.second_order = exact && curvature && !self.dynamics.is_linear();
+        if self.second_order {
+            for i in (0..np).filter(|&i| !self.fixed[i]) {
+                for k in 0..t {
+                    let ik = i * t + k;
+                    let x = &self.cur.x[(i * (t + 1) + k) * n..][..n];
+                    let u = &self.cur.u[ik * m..][..m];
+                    let lam = &self.cur.lam[(i * (t + 1) + k + 1) * n..][..n];
+                    self.dynamics.lagrangian_hessian(
+                        x,
+                        u,
+                        lam,
+                        &mut self.lxx[ik],
+                        &mut self.lxu[ik],
+                        &mut self.luu[ik],
+                    );
+                }
+            }
+        }
+        let pd = self.dynamics.pos_dim();
+        let params = problem.params;
+        let rho = self.al.rho;
+        let mut dvec = [0.0; 3];
+        let mut grad = [0.0; 3];
+        let mut h = [0.0; 9];
+        let pairs = np * (np - 1) / 2;
+        for k in 1..=t {
+            let mk = &mut self.hess[k];
+            mk.fill(0.0);
+            for i in 0..np {
+                let w = if k == t {
+                    &problem.costs[i].qf
+                } else {
+                    &problem.costs[i].q
+                };
+                for sidx in 0..n {
+                    mk[(i * n + sidx, i * n + sidx)] = 2.0 * w[sidx];
+                }
+            }
+            let mut pair = 0;
+            for i in 0..np {
+                for j in i + 1..np {
+                    let xi = &self.cur.x[(i * (t + 1) + k) * n..][..n];
+                    let xj = &self.cur.x[(j * (t + 1) + k) * n..][..n];
+                    for a in 0..pd {
+                        dvec[a] = xi[a] - xj[a];
+                    }
+                    let mut active = collision_derivatives(
+                        params.mu,
+                        params.radius,
+                        &dvec[..pd],
+                        &mut grad,
+                        &mut h,
+                        exact,
+                    );
+                    if let Some(rmin) = params.min_separation {
+                        // psi(c), c = rmin^2 - |d|^2: hess = psi'' grad_c grad_c' + psi' hess_c,
+                        // grad_c = -2 d, hess_c = -2 I.
+                        let d2: f64 = dvec[..pd].iter().map(|v| v * v).sum();
+                        let cval = rmin * rmin - d2;
+                        let nu = self.al.sep[(k - 1) * pairs + pair];
+                        let lin = nu + rho * cval;
+                        if lin > 0.0 {
+                            if !active {
+                                h.fill(0.0);
+                                active = true;
+                            }
+                            for a in 0..pd {
+                                for b in 0..pd {
+                                    h[a * pd + b] += rho * 4.0 * dvec[a] * dvec[b];
+                                }
+                                h[a * pd + a] -= 2.0 * lin;
+                            }
+                        }
+                    }
+                    pair += 1;
+                    if !active {
+                        continue;
+                    }
+                    // Player i: d = p_i - p_j; player j sees -d, same Hessian (phi is even).
+                    for a in 0..pd {
+                        for b in 0..pd {
+                            let v = h[a * pd + b];
+                            mk[(i * n + a, i * n + b)] += v;
+                            mk[(i * n + a, j * n + b)] -= v;
+                            mk[(j * n + a, j * n + b)] += v;
+                            mk[(j * n + a, i * n + b)] -= v;
+                        }
+                    }
+                }
+            }
+        }
+        for i in 0..np {
+            let r = &problem.costs[i].r;
+            for k in 0..t {
+                for cidx in 0..m {
+                    let idx = (i * t + k) * m + cidx;
+                    let mut hh = 2.0 * r[cidx];
+                    if let Some((lo, hi)) = &params.control_bounds {
+                        let u = self.cur.u[idx];
+                        if self.al.upper[idx] + rho * (u - hi[cidx]) > 0.0 {
+                            hh += rho;
+                        }
+                        if self.al.lower[idx] + rho * (lo[cidx] - u) > 0.0 {
+                            hh += rho;
+                        }
+                    }
+                    self.rhat[idx] = hh;
+                }
+            }
+        }
+    }
+
+    /// Computes the Newton direction into `self.du` by the backward Riccati-like elimination
+    /// and a forward pass. Returns `false` when a stage matrix is singular.
+    pub(super) fn direction(&mut self, reg: f64) -> bool {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let linear = self.dynamics.is_linear();
+        let second = self.second_order;
+        let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
+
+        self.p[t].copy_from(&self.hess[t]);
+        self.s[t].fill(0.0);
+        for k in (0..t).rev() {
+            let (pk1, sk1) = (&self.p[k + 1], &self.s[k + 1]);
+            // PB = P blkdiag(B), PA = P blkdiag(A): column block j only meets robot j.
+            for j in 0..np {
+                let pj = pk1.columns(j * n, n);
+                self.pb
+                    .columns_mut(j * m, m)
+                    .gemm(1.0, &pj, &self.cur.b[jac(j, k)], 0.0);
+                self.pa
+                    .columns_mut(j * n, n)
+                    .gemm(1.0, &pj, &self.cur.a[jac(j, k)], 0.0);
+            }
+            // Quu = blkdiag(Rtilde) + B'PB, Qux = blkdiag(L_ux) + B'PA, qu = G + B's.
+            for i in 0..np {
+                let b = &self.cur.b[jac(i, k)];
+                let (at, bt) = (&self.cur.at[jac(i, k)], &self.cur.bt[jac(i, k)]);
+                self.quu
+                    .rows_mut(i * m, m)
+                    .gemm(1.0, bt, &self.pb.rows(i * n, n), 0.0);
+                self.qux
+                    .rows_mut(i * m, m)
+                    .gemm(1.0, bt, &self.pa.rows(i * n, n), 0.0);
+                // Qux' = A'PB (P is symmetric), kept separately so the products below are
+                // plain (fast) matrix products.
+                self.quxt
+                    .rows_mut(i * n, n)
+                    .gemm(1.0, at, &self.pb.rows(i * n, n), 0.0);
+                let ik = i * t + k;
+                for c in 0..m {
+                    self.quu[(i * m + c, i * m + c)] += self.rhat[ik * m + c] + reg;
+                    self.qu[i * m + c] =
+                        self.cur.g[ik * m + c] + b.column(c).dot(&sk1.rows(i * n, n));
+                }
+                if second {
+                    let mut blk = self.quu.view_mut((i * m, i * m), (m, m));
+                    blk += &self.luu[ik];
+                    let mut blk = self.qux.view_mut((i * m, i * n), (m, n));
+                    blk += self.lxu[ik].transpose();
+                    let mut blk = self.quxt.view_mut((i * n, i * m), (n, m));
+                    blk += &self.lxu[ik];
+                }
+            }
+            // A fixed player's controls do not move: its rows of the step are zero.
+            for i in (0..np).filter(|&i| self.fixed[i]) {
+                self.quu.rows_mut(i * m, m).fill(0.0);
+                self.quu.columns_mut(i * m, m).fill(0.0);
+                self.qux.rows_mut(i * m, m).fill(0.0);
+                self.quxt.columns_mut(i * m, m).fill(0.0);
+                for c in 0..m {
+                    self.quu[(i * m + c, i * m + c)] = 1.0;
+                    self.qu[i * m + c] = 0.0;
+                }
+            }
+            if lu_factor(&mut self.quu, &mut self.piv_u).is_err() {
+                return false;
+            }
+            // K = -Quu^{-1} Qux, d = -Quu^{-1} qu.
+            let kk = &mut self.kff[k];
+            kk.copy_from(&self.qux);
+            lu_solve(&self.quu, &self.piv_u, kk);
+            *kk *= -1.0;
+            let dd = &mut self.dff[k];
+            dd.copy_from(&self.qu);
+            lu_solve_vec(&self.quu, &self.piv_u, dd);
+            *dd *= -1.0;
+            if k == 0 {
+                break;
+            }
+            // P_k = M_k + blkdiag(L_xx) + A'PA + Qux' K ; s_k = A's + Qux' d.
+            let pk = &mut self.p[k];
+            pk.copy_from(&self.hess[k]);
+            pk.gemm(1.0, &self.quxt, &self.kff[k], 1.0);
+            let (shead, stail) = self.s.split_at_mut(k + 1);
+            let sk = &mut shead[k];
+            sk.gemv(1.0, &self.quxt, &self.dff[k], 0.0);
+            for i in 0..np {
+                let at = &self.cur.at[jac(i, k)];
+                pk.rows_mut(i * n, n)
+                    .gemm(1.0, at, &self.pa.rows(i * n, n), 1.0);
+                sk.rows_mut(i * n, n)
+                    .gemv(1.0, at, &stail[0].rows(i * n, n), 1.0);
+                if second {
+                    let mut blk = pk.view_mut((i * n, i * n), (n, n));
+                    blk += &self.lxx[i * t + k];
+                }
+            }
+            // Keep P exactly symmetric, as the Hessian of a value function is.
+            for r in 0..pk.nrows() {
+                for c in r + 1..pk.ncols() {
+                    let v = 0.5 * (pk[(r, c)] + pk[(c, r)]);
+                    pk[(r, c)] = v;
+                    pk[(c, r)] = v;
+                }
+            }
+        }
+        // Forward pass: du_k = K_k dx_k + d_k, dx_{k+1} = A dx_k + B du_k.
+        self.dx.fill(0.0);
+        for k in 0..t {
+            self.duk.copy_from(&self.dff[k]);
+            self.duk.gemv(1.0, &self.kff[k], &self.dx, 1.0);
+            for i in 0..np {
+                let ik = i * t + k;
+                self.du[ik * m..(ik + 1) * m].copy_from_slice(self.duk.rows(i * m, m).as_slice());
+                let mut xn = self.dx_next.rows_mut(i * n, n);
+                xn.gemv(1.0, &self.cur.a[jac(i, k)], &self.dx.rows(i * n, n), 0.0);
+                xn.gemv(1.0, &self.cur.b[jac(i, k)], &self.duk.rows(i * m, m), 1.0);
+            }
+            std::mem::swap(&mut self.dx, &mut self.dx_next);
+        }
+        self.du.iter().all(|v| v.is_finite())
+    }
+}

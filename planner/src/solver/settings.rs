@@ -1,0 +1,160 @@
+//! Solver settings, statuses and the report of a solve (the settings struct is also the
+//! `[solver]` section of a scenario file: every field has a serde default, defined once in
+//! [`Settings::default`]).
+
+use crate::error::PlannerError;
+use std::time::Duration;
+
+/// Solver settings. Every field has a documented default ([`Settings::default`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Stop when the infinity norm of the stacked first-order conditions is below this.
+    /// Default `1e-6`.
+    pub tolerance: f64,
+    /// Newton iterations per augmented-Lagrangian outer iteration. Default `30`.
+    pub max_newton_iterations: usize,
+    /// Augmented-Lagrangian outer iterations (only used when a hard constraint is active).
+    /// Default `8`.
+    pub max_outer_iterations: usize,
+    /// Largest allowed constraint violation at convergence. Default `1e-4`.
+    pub constraint_tolerance: f64,
+    /// Initial augmented-Lagrangian penalty. Default `10`.
+    pub penalty_initial: f64,
+    /// Penalty growth factor per outer iteration. Default `10`.
+    pub penalty_growth: f64,
+    /// Penalty cap. Default `1e8`.
+    pub penalty_max: f64,
+    /// Backtracking factor of the line search. Default `0.5`.
+    pub line_search_beta: f64,
+    /// Sufficient-decrease constant on the residual norm. Default `1e-4`.
+    pub line_search_c: f64,
+    /// Backtracking steps before the regularization is raised. Default `20`.
+    pub line_search_max_steps: usize,
+    /// Initial regularization added to the control Hessian blocks. Default `1e-8`.
+    pub regularization_initial: f64,
+    /// Regularization at which the solve gives up (line search stalled). Default `1e4`.
+    pub regularization_max: f64,
+    /// Optional wall-clock budget for one solve; `None` (default) means no budget.
+    pub time_budget: Option<Duration>,
+    /// Line-search merit function. Default [`Merit::Potential`].
+    pub merit: Merit,
+    /// When to include the second derivatives of nonlinear dynamics in the Newton matrix
+    /// (near the solution only, see [`Curvature`]). Default [`Curvature::Never`]: in the solve
+    /// benchmark (`cargo bench -p planner --bench solve`, which runs the three modes side by
+    /// side) Gauss-Newton had the lowest median and p99 for 2, 3 and 5 quadrotors, because the
+    /// Hessian of the RK4 step costs more than the iterations it saves. No effect for linear
+    /// dynamics.
+    pub dynamics_curvature: Curvature,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-6,
+            max_newton_iterations: 30,
+            max_outer_iterations: 8,
+            constraint_tolerance: 1e-4,
+            penalty_initial: 10.0,
+            penalty_growth: 10.0,
+            penalty_max: 1e8,
+            line_search_beta: 0.5,
+            line_search_c: 1e-4,
+            line_search_max_steps: 20,
+            regularization_initial: 1e-8,
+            regularization_max: 1e4,
+            time_budget: None,
+            dynamics_curvature: Curvature::Never,
+            merit: Merit::Potential,
+        }
+    }
+}
+
+/// When the Newton matrix includes the curvature of nonlinear dynamics (the Hessian of
+/// `lambda' f`). Far from the solution it never does (Gauss-Newton is positive definite there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Curvature {
+    /// Gauss-Newton in the dynamics throughout: linear local convergence.
+    Never,
+    /// Once a full Gauss-Newton step removed less than 75 % of the residual (linear
+    /// convergence observed), switch to exact Newton for the rest of the solve. For the
+    /// quadrotor the Hessian costs about 56 us per (player, step) against 2.6 us for the
+    /// Jacobians (measured on the 2-core development machine), so it pays only when
+    /// Gauss-Newton is slow.
+    Adaptive,
+    /// Exact Newton whenever near the solution: quadratic local convergence.
+    Always,
+}
+
+/// The function the backtracking line search must decrease.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Merit {
+    /// The norm of the stacked first-order conditions `||G||_2` (ALGAMES' choice; valid for
+    /// any game, but it can stall where the Newton matrix is indefinite).
+    Residual,
+    /// The game's potential `Phi` (exact for the costs of eq. `costex`, see the module docs):
+    /// Armijo on `Phi`, and directions that do not descend it are regularized until they do,
+    /// so every accepted step makes progress toward a local minimizer of `Phi`, which is a
+    /// Nash equilibrium.
+    Potential,
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SolveStatus {
+    /// First-order conditions and constraints within tolerance.
+    Converged,
+    /// Iteration cap reached.
+    MaxIterations,
+    /// Wall-clock budget exhausted.
+    OutOfTime,
+    /// No step decreased the residual, even at the largest regularization.
+    LineSearchStalled,
+}
+
+/// Result of one solve (the solution itself is written into the caller's control buffer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveReport {
+    /// How it ended.
+    pub status: SolveStatus,
+    /// Newton iterations in total.
+    pub iterations: usize,
+    /// Augmented-Lagrangian outer iterations.
+    pub outer_iterations: usize,
+    /// Infinity norm of the stacked first-order conditions at the returned point.
+    pub residual: f64,
+    /// The same norm at the warm start (the point `solve` was given), so a caller can judge a
+    /// non-converged result without evaluating the warm start again.
+    pub initial_residual: f64,
+    /// Largest hard-constraint violation at the returned point (0 when none are set).
+    pub constraint_violation: f64,
+    /// Wall-clock time of the solve.
+    pub elapsed: Duration,
+}
+
+pub(super) fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
+    let bad = |what: &'static str, reason: &str| {
+        Err(PlannerError::InvalidParameter {
+            what,
+            reason: reason.into(),
+        })
+    };
+    if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
+        return bad("Settings::tolerance", "must be finite and > 0");
+    }
+    if !(s.line_search_beta > 0.0 && s.line_search_beta < 1.0) {
+        return bad("Settings::line_search_beta", "must be in (0, 1)");
+    }
+    if !(s.line_search_c >= 0.0 && s.line_search_c < 1.0) {
+        return bad("Settings::line_search_c", "must be in [0, 1)");
+    }
+    if !(s.regularization_initial > 0.0 && s.regularization_max >= s.regularization_initial) {
+        return bad("Settings::regularization_*", "need 0 < initial <= max");
+    }
+    if !(s.penalty_initial > 0.0 && s.penalty_growth >= 1.0 && s.penalty_max >= s.penalty_initial) {
+        return bad(
+            "Settings::penalty_*",
+            "need initial > 0, growth >= 1, max >= initial",
+        );
+    }
+    Ok(())
+}
