@@ -113,6 +113,55 @@ pub fn lu_solve_vec(lu: &DMatrix<f64>, piv: &[usize], b: &mut DVector<f64>) {
     }
 }
 
+/// Cholesky factorization `A = L L'` in place (lower triangle of `a` becomes `L`; the strict
+/// upper triangle is not read or written). Returns `false` unless `A` is positive definite
+/// with margin: every pivot must exceed `rel_tol` times the largest diagonal entry of `A`.
+pub fn cholesky_factor(a: &mut DMatrix<f64>, rel_tol: f64) -> bool {
+    let n = a.nrows();
+    let scale = (0..n).fold(0.0_f64, |s, i| s.max(a[(i, i)].abs()));
+    let floor = rel_tol * scale;
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if !(d > floor) {
+            return false;
+        }
+        let l = d.sqrt();
+        a[(j, j)] = l;
+        for i in j + 1..n {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = v / l;
+        }
+    }
+    true
+}
+
+/// Solves `A X = B` in place (`b` becomes `X`) with the factor from [`cholesky_factor`].
+pub fn cholesky_solve(l: &DMatrix<f64>, b: &mut DMatrix<f64>) {
+    let n = l.nrows();
+    for c in 0..b.ncols() {
+        for i in 0..n {
+            let mut v = b[(i, c)];
+            for k in 0..i {
+                v -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = v / l[(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut v = b[(i, c)];
+            for k in i + 1..n {
+                v -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = v / l[(i, i)];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,7 +18,7 @@ pub(super) fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, 
 }
 
 /// Rolls out `pt.u`, evaluates Jacobians (nonlinear dynamics), costates and the stacked
-/// first-order conditions `G` with their norms.
+/// first-order conditions `G` with their norms, and the potential.
 pub(super) fn evaluate<D: Dynamics>(
     dynamics: &D,
     problem: &Problem<'_>,
@@ -28,13 +28,41 @@ pub(super) fn evaluate<D: Dynamics>(
     pt: &mut Point,
     stage_grad: &mut [f64],
 ) {
+    evaluate_impl(dynamics, problem, fixed, al, t, pt, stage_grad, true);
+}
+
+/// Rolls out `pt.u` and evaluates only the potential (no Jacobians, costates or `G`; the
+/// norms are set to NaN): the cheap test of a line-search trial.
+pub(super) fn evaluate_potential<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    fixed: &[bool],
+    al: &Multipliers,
+    t: usize,
+    pt: &mut Point,
+    stage_grad: &mut [f64],
+) {
+    evaluate_impl(dynamics, problem, fixed, al, t, pt, stage_grad, false);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate_impl<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    fixed: &[bool],
+    al: &Multipliers,
+    t: usize,
+    pt: &mut Point,
+    stage_grad: &mut [f64],
+    derivatives: bool,
+) {
     let n = dynamics.state_dim();
     let m = dynamics.control_dim();
     let pd = dynamics.pos_dim();
     let np = problem.costs.len();
     let params = problem.params;
     rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
-    if !dynamics.is_linear() {
+    if derivatives && !dynamics.is_linear() {
         for i in 0..np {
             for k in 0..t {
                 let x = &pt.x[(i * (t + 1) + k) * n..][..n];
@@ -111,6 +139,19 @@ pub(super) fn evaluate<D: Dynamics>(
     let mut norm_inf = 0.0_f64;
     for i in 0..np {
         let lb = |k: usize| (i * (t + 1) + k) * n;
+        let cost = &problem.costs[i];
+        if !derivatives {
+            for k in 0..t {
+                for c in 0..m {
+                    let idx = (i * t + k) * m + c;
+                    if fixed[i] {
+                        continue;
+                    }
+                    potential += control_potential(cost.r[c], params, al, idx, c, pt.u[idx]);
+                }
+            }
+            continue;
+        }
         pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
         for k in (1..t).rev() {
             let a = &pt.a[if linear { 0 } else { i * t + k }];
@@ -122,7 +163,6 @@ pub(super) fn evaluate<D: Dynamics>(
                 pt.lam[lb(k) + r] = v;
             }
         }
-        let cost = &problem.costs[i];
         for k in 0..t {
             let b = &pt.b[if linear { 0 } else { i * t + k }];
             for c in 0..m {
@@ -132,13 +172,7 @@ pub(super) fn evaluate<D: Dynamics>(
                     continue;
                 }
                 let u = pt.u[idx];
-                potential += cost.r[c] * u * u;
-                if let Some((lo, hi)) = &params.control_bounds {
-                    potential +=
-                        al_penalty(al.upper[idx], al.upper[idx] + al.rho * (u - hi[c]), al.rho);
-                    potential +=
-                        al_penalty(al.lower[idx], al.lower[idx] + al.rho * (lo[c] - u), al.rho);
-                }
+                potential += control_potential(cost.r[c], params, al, idx, c, u);
                 let mut g = 2.0 * cost.r[c] * u;
                 for q in 0..n {
                     g += b[(q, c)] * pt.lam[lb(k + 1) + q];
@@ -153,11 +187,33 @@ pub(super) fn evaluate<D: Dynamics>(
             }
         }
     }
-    pt.norm2 = norm2.sqrt();
     pt.potential = potential;
+    if !derivatives {
+        pt.norm2 = f64::NAN;
+        pt.norm_inf = f64::NAN;
+        return;
+    }
+    pt.norm2 = norm2.sqrt();
     pt.norm_inf = if norm2.is_finite() {
         norm_inf
     } else {
         f64::INFINITY
     };
+}
+
+/// One control's share of the potential: `r u^2` plus its control-bound terms.
+fn control_potential(
+    r: f64,
+    params: &crate::game::GameParams,
+    al: &Multipliers,
+    idx: usize,
+    c: usize,
+    u: f64,
+) -> f64 {
+    let mut v = r * u * u;
+    if let Some((lo, hi)) = &params.control_bounds {
+        v += al_penalty(al.upper[idx], al.upper[idx] + al.rho * (u - hi[c]), al.rho);
+        v += al_penalty(al.lower[idx], al.lower[idx] + al.rho * (lo[c] - u), al.rho);
+    }
+    v
 }

@@ -71,6 +71,8 @@ use al::Multipliers;
 use evaluate::evaluate;
 use nalgebra::{DMatrix, DVector};
 use newton::StepOutcome;
+
+pub use certificate::SecondOrder;
 use settings::validate_settings;
 use std::time::Instant;
 
@@ -107,6 +109,22 @@ struct Point {
     norm_inf: f64,
     /// The game's potential `Phi` (see the module docs), including augmented-Lagrangian terms.
     potential: f64,
+}
+
+/// Buffers of the per-player Riccati recursion of the second-order certificate.
+#[derive(Debug, Clone)]
+struct CertWorkspace {
+    p: DMatrix<f64>,
+    pa: DMatrix<f64>,
+    pb: DMatrix<f64>,
+    quu: DMatrix<f64>,
+    quu_saved: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    /// Feedback `K_k` (`m x n`) per step.
+    k: Vec<DMatrix<f64>>,
+    dx: DVector<f64>,
+    dx_next: DVector<f64>,
+    duj: DVector<f64>,
 }
 
 /// A reusable solver for games of `n_players` players, horizon `horizon`, one dynamics model.
@@ -158,6 +176,8 @@ pub struct Solver<D: Dynamics> {
     lxx: Vec<DMatrix<f64>>,
     lxu: Vec<DMatrix<f64>>,
     luu: Vec<DMatrix<f64>>,
+    /// Workspace of the per-player second-order check.
+    cert: CertWorkspace,
 }
 
 impl<D: Dynamics> Solver<D> {
@@ -248,6 +268,18 @@ impl<D: Dynamics> Solver<D> {
             lxx: vec![DMatrix::zeros(n, n); if linear { 0 } else { n_players * t }],
             lxu: vec![DMatrix::zeros(n, m); if linear { 0 } else { n_players * t }],
             luu: vec![DMatrix::zeros(m, m); if linear { 0 } else { n_players * t }],
+            cert: CertWorkspace {
+                p: DMatrix::zeros(n, n),
+                pa: DMatrix::zeros(n, n),
+                pb: DMatrix::zeros(n, m),
+                quu: DMatrix::zeros(m, m),
+                quu_saved: DMatrix::zeros(m, m),
+                qux: DMatrix::zeros(m, n),
+                k: vec![DMatrix::zeros(m, n); t],
+                dx: DVector::zeros(n),
+                dx_next: DVector::zeros(n),
+                duj: DVector::zeros(m),
+            },
             dynamics,
         };
         if solver.dynamics.is_linear() {
@@ -303,66 +335,73 @@ impl<D: Dynamics> Solver<D> {
         let initial_residual = self.cur.norm_inf;
 
         let mut iterations = 0;
-        let mut outer = 0;
+        let mut outer = 1;
+        let mut inner = 0;
+        let mut escapes = 0;
         let mut reg = self.settings.regularization_initial;
         let max_outer = if constrained {
             self.settings.max_outer_iterations.max(1)
         } else {
             1
         };
-        let mut status = SolveStatus::MaxIterations;
-        'outer: while outer < max_outer {
-            outer += 1;
-            let mut inner = 0;
-            loop {
-                if self.cur.norm_inf <= self.settings.tolerance {
-                    break;
-                }
+        let status = loop {
+            if self.cur.norm_inf > self.settings.tolerance {
                 if let Some(budget) = self.settings.time_budget
                     && started.elapsed() >= budget
                 {
-                    status = SolveStatus::OutOfTime;
-                    break 'outer;
+                    break SolveStatus::OutOfTime;
                 }
                 if inner >= self.settings.max_newton_iterations {
-                    status = SolveStatus::MaxIterations;
-                    break 'outer;
+                    break SolveStatus::MaxIterations;
                 }
                 inner += 1;
                 iterations += 1;
                 match self.newton_step(problem, &mut reg) {
-                    StepOutcome::Accepted => {}
-                    StepOutcome::Stalled => {
-                        status = SolveStatus::LineSearchStalled;
-                        break 'outer;
-                    }
+                    StepOutcome::Accepted => continue,
+                    StepOutcome::Stalled => break SolveStatus::LineSearchStalled,
                 }
             }
-            let violation = self.violation(problem);
-            if !constrained || violation <= self.settings.constraint_tolerance {
-                status = SolveStatus::Converged;
-                break;
+            // First-order conditions hold: constraints next, then the second-order check.
+            if constrained && self.violation(problem) > self.settings.constraint_tolerance {
+                if outer >= max_outer {
+                    break SolveStatus::MaxIterations;
+                }
+                self.update_multipliers(problem);
+                evaluate(
+                    &self.dynamics,
+                    problem,
+                    &self.fixed,
+                    &self.al,
+                    self.horizon,
+                    &mut self.cur,
+                    &mut self.stage_grad,
+                );
+                outer += 1;
+                inner = 0;
+                continue;
             }
-            if outer >= max_outer {
-                status = SolveStatus::MaxIterations;
-                break;
+            match self.certify(problem) {
+                SecondOrder::Certified => break SolveStatus::Converged,
+                SecondOrder::Indefinite { curvature, .. } => {
+                    // An escape costs an iteration; a point that stays uncertified is a saddle.
+                    if escapes >= self.settings.max_escapes
+                        || inner >= self.settings.max_newton_iterations
+                        || !self.escape(problem, curvature)
+                    {
+                        break SolveStatus::Saddle;
+                    }
+                    escapes += 1;
+                    inner += 1;
+                    iterations += 1;
+                }
             }
-            self.update_multipliers(problem);
-            evaluate(
-                &self.dynamics,
-                problem,
-                &self.fixed,
-                &self.al,
-                self.horizon,
-                &mut self.cur,
-                &mut self.stage_grad,
-            );
-        }
+        };
         controls.copy_from_slice(&self.cur.u);
         Ok(SolveReport {
             status,
             iterations,
             outer_iterations: outer,
+            escapes,
             residual: self.cur.norm_inf,
             initial_residual,
             constraint_violation: if constrained {
@@ -416,6 +455,52 @@ impl<D: Dynamics> Solver<D> {
         );
         out.copy_from_slice(&self.trial.g);
         Ok(self.trial.norm_inf)
+    }
+
+    /// The second-order check of the certificate ([`SecondOrder`], module `certificate`) at
+    /// `controls`, hard constraints left out as in [`Solver::first_order_conditions`]. When a
+    /// player fails it, `direction` receives the unit-eigenvector direction of non-positive
+    /// curvature for that player alone (zero elsewhere); otherwise it is zeroed. Uses the
+    /// solver's workspace: [`Solver::states`] then returns this point's states.
+    pub fn second_order_conditions(
+        &mut self,
+        problem: &Problem<'_>,
+        controls: &[f64],
+        direction: &mut [f64],
+    ) -> Result<SecondOrder, PlannerError> {
+        self.validate(problem, controls)?;
+        check_len("direction", controls.len(), direction.len())?;
+        match problem.fixed {
+            Some(f) => self.fixed.copy_from_slice(f),
+            None => self.fixed.fill(false),
+        }
+        let unconstrained = GameParams {
+            control_bounds: None,
+            min_separation: None,
+            ..problem.params.clone()
+        };
+        let p = Problem {
+            params: &unconstrained,
+            ..*problem
+        };
+        self.al.rho = 0.0;
+        self.cur.u.copy_from_slice(controls);
+        evaluate(
+            &self.dynamics,
+            &p,
+            &self.fixed,
+            &self.al,
+            self.horizon,
+            &mut self.cur,
+            &mut self.stage_grad,
+        );
+        let result = self.certify(&p);
+        if result.is_certified() {
+            direction.fill(0.0);
+        } else {
+            direction.copy_from_slice(&self.du);
+        }
+        Ok(result)
     }
 
     /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:

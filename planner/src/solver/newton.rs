@@ -1,7 +1,7 @@
 //! The Newton step: Hessian blocks at the current point, the time-banded (Riccati)
 //! elimination of the Newton system, and the backtracking line search on the merit.
 
-use super::evaluate::evaluate;
+use super::evaluate::{evaluate, evaluate_potential};
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
@@ -44,25 +44,23 @@ impl<D: Dynamics> Solver<D> {
                     {
                         *tu = u + alpha * du;
                     }
-                    evaluate(
-                        &self.dynamics,
-                        problem,
-                        &self.fixed,
-                        &self.al,
-                        self.horizon,
-                        &mut self.trial,
-                        &mut self.stage_grad,
-                    );
-                    let ok = match merit {
+                    // Trials are judged on the potential alone where it decides (no
+                    // Jacobians); the accepted one is then evaluated in full.
+                    let cheap = merit == Merit::Potential;
+                    self.evaluate_trial(problem, !cheap);
+                    let mut ok = match merit {
                         Merit::Residual => self.trial.norm2 <= (1.0 - c * alpha) * base,
                         Merit::Potential => {
-                            // Near convergence the predicted decrease of Phi drops below its
-                            // rounding error; the residual then decides.
-                            let roundoff = slope.abs() <= 1e-10 * self.cur.potential.abs().max(1.0);
                             self.trial.potential <= self.cur.potential + c * alpha * slope
-                                || (roundoff && self.trial.norm2 <= (1.0 - c * alpha) * base)
                         }
                     };
+                    // Near convergence the predicted decrease of Phi drops below its rounding
+                    // error; the residual then decides.
+                    let roundoff = slope.abs() <= 1e-10 * self.cur.potential.abs().max(1.0);
+                    if cheap && (ok || roundoff) {
+                        self.evaluate_trial(problem, true);
+                        ok = ok || self.trial.norm2 <= (1.0 - c * alpha) * base;
+                    }
                     if self.trial.norm2.is_finite() && ok {
                         self.full_step = alpha == 1.0;
                         // A full step that removed less than three quarters of the residual:
@@ -94,10 +92,27 @@ impl<D: Dynamics> Solver<D> {
         }
     }
 
+    /// Evaluates `self.trial` in full (`derivatives`) or its potential only.
+    fn evaluate_trial(&mut self, problem: &Problem<'_>, derivatives: bool) {
+        let f = if derivatives {
+            evaluate::<D>
+        } else {
+            evaluate_potential::<D>
+        };
+        f(
+            &self.dynamics,
+            problem,
+            &self.fixed,
+            &self.al,
+            self.horizon,
+            &mut self.trial,
+            &mut self.stage_grad,
+        );
+    }
+
     /// Builds `M_k` (row block `i`: Hessian of player `i`'s stage cost w.r.t. its own state and
     /// every state) and the control Hessian diagonal at the current point.
     pub(super) fn build_hessians(&mut self, problem: &Problem<'_>) {
-        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
         // Exact Newton (exact collision Hessian, and the dynamics' curvature when enabled) only
         // inside its region of attraction, recognised by a full step having been accepted;
         // elsewhere Gauss-Newton (no curvature of the dynamics, convexified
@@ -110,7 +125,19 @@ impl<D: Dynamics> Solver<D> {
             Curvature::Adaptive => self.slow,
             Curvature::Always => true,
         };
-        self.second_order = exact && curvature && !self.dynamics.is_linear();
+        self.build_hessians_with(problem, exact, exact && curvature);
+    }
+
+    /// Builds the Hessian blocks with the exact collision Hessian (`exact`) or its
+    /// Gauss-Newton part, and with or without the second derivatives of the dynamics.
+    pub(super) fn build_hessians_with(
+        &mut self,
+        problem: &Problem<'_>,
+        exact: bool,
+        dynamics_curvature: bool,
+    ) {
+        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        self.second_order = dynamics_curvature && !self.dynamics.is_linear();
         if self.second_order {
             for i in (0..np).filter(|&i| !self.fixed[i]) {
                 for k in 0..t {

@@ -39,12 +39,20 @@ pub struct Settings {
     /// Line-search merit function. Default [`Merit::Potential`].
     pub merit: Merit,
     /// When to include the second derivatives of nonlinear dynamics in the Newton matrix
-    /// (near the solution only, see [`Curvature`]). Default [`Curvature::Never`]: in the solve
-    /// benchmark (`cargo bench -p planner --bench solve`, which runs the three modes side by
-    /// side) Gauss-Newton had the lowest median and p99 for 2, 3 and 5 quadrotors, because the
-    /// Hessian of the RK4 step costs more than the iterations it saves. No effect for linear
-    /// dynamics.
+    /// (near the solution only, see [`Curvature`]). Default [`Curvature::Always`]: with the
+    /// Hessian of `lambda' f` by the second-order adjoint of RK4 (a few microseconds per
+    /// player and step) exact Newton converges quadratically where Gauss-Newton converged
+    /// linearly (rate about 0.6 per iteration on the quadrotor swaps with the scenario
+    /// weights, hitting the iteration cap); the solve benchmark compares the modes side by
+    /// side (`LG_BENCH_CURVATURE`). No effect for linear dynamics.
     pub dynamics_curvature: Curvature,
+    /// Margin of the second-order certificate: at every step of a player's reduced-Hessian
+    /// recursion, each Cholesky pivot of `Quu_k` must exceed this times the largest diagonal
+    /// entry of `Quu_k` (see the `certificate` module). Default `1e-9`.
+    pub certificate_tolerance: f64,
+    /// Escapes along directions of negative curvature per solve before the solver gives up
+    /// with [`SolveStatus::Saddle`]. Default `8`.
+    pub max_escapes: usize,
 }
 
 impl Default for Settings {
@@ -63,8 +71,10 @@ impl Default for Settings {
             regularization_initial: 1e-8,
             regularization_max: 1e4,
             time_budget: None,
-            dynamics_curvature: Curvature::Never,
+            dynamics_curvature: Curvature::Always,
             merit: Merit::Potential,
+            certificate_tolerance: 1e-9,
+            max_escapes: 8,
         }
     }
 }
@@ -101,7 +111,9 @@ pub enum Merit {
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SolveStatus {
-    /// First-order conditions and constraints within tolerance.
+    /// A certified local Nash equilibrium: first-order conditions and constraints within
+    /// tolerance, **and** every player's own reduced Hessian positive definite (the
+    /// second-order certificate of the `certificate` module).
     Converged,
     /// Iteration cap reached.
     MaxIterations,
@@ -109,6 +121,37 @@ pub enum SolveStatus {
     OutOfTime,
     /// No step decreased the residual, even at the largest regularization.
     LineSearchStalled,
+    /// The first-order conditions hold but the point is not certified: some player's own
+    /// reduced Hessian is not positive definite (a saddle of the potential, where that player
+    /// could lower its cost by deviating alone), and escaping along negative curvature
+    /// failed or ran out of escapes or iterations. Not an equilibrium; treat it like a
+    /// non-converged solve.
+    Saddle,
+}
+
+impl SolveStatus {
+    /// Whether the solve ended on a certified local Nash equilibrium.
+    pub fn is_converged(self) -> bool {
+        self == SolveStatus::Converged
+    }
+
+    /// Whether the returned point satisfies the first-order conditions (a certified
+    /// equilibrium or a saddle).
+    pub fn is_stationary(self) -> bool {
+        matches!(self, SolveStatus::Converged | SolveStatus::Saddle)
+    }
+
+    /// Stable lower-case name (`converged`, `max_iterations`, `out_of_time`,
+    /// `line_search_stalled`, `saddle`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SolveStatus::Converged => "converged",
+            SolveStatus::MaxIterations => "max_iterations",
+            SolveStatus::OutOfTime => "out_of_time",
+            SolveStatus::LineSearchStalled => "line_search_stalled",
+            SolveStatus::Saddle => "saddle",
+        }
+    }
 }
 
 /// Result of one solve (the solution itself is written into the caller's control buffer).
@@ -120,6 +163,8 @@ pub struct SolveReport {
     pub iterations: usize,
     /// Augmented-Lagrangian outer iterations.
     pub outer_iterations: usize,
+    /// Escapes from uncertified stationary points along directions of negative curvature.
+    pub escapes: usize,
     /// Infinity norm of the stacked first-order conditions at the returned point.
     pub residual: f64,
     /// The same norm at the warm start (the point `solve` was given), so a caller can judge a
@@ -140,6 +185,9 @@ pub(super) fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
     };
     if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
         return bad("Settings::tolerance", "must be finite and > 0");
+    }
+    if !(s.certificate_tolerance >= 0.0 && s.certificate_tolerance < 1.0) {
+        return bad("Settings::certificate_tolerance", "must be in [0, 1)");
     }
     if !(s.line_search_beta > 0.0 && s.line_search_beta < 1.0) {
         return bad("Settings::line_search_beta", "must be in (0, 1)");
