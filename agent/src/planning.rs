@@ -330,6 +330,7 @@ impl LocalPlanner {
                     SolveStatus::MaxIterations => ControlStatus::MaxIterations,
                     SolveStatus::OutOfTime => ControlStatus::OutOfTime,
                     SolveStatus::LineSearchStalled => ControlStatus::LineSearchStalled,
+                    SolveStatus::Saddle => ControlStatus::Saddle,
                 };
                 out.control.copy_from_slice(&self.controls[..m]);
                 self.own_plan.copy_from_slice(&self.controls[..t * m]);
@@ -399,7 +400,8 @@ impl LocalPlanner {
 ///
 /// - non-finite controls or residual: rejected;
 /// - converged ([`SolveStatus::Converged`]): applied;
-/// - any other status (iteration cap, time budget, stalled line search) with a finite
+/// - any other status (iteration cap, time budget, stalled line search, an uncertified
+///   stationary point [`SolveStatus::Saddle`]) with a finite
 ///   result: applied when its residual is no worse than the warm start's (`warm_residual`,
 ///   the residual of the previous plan shifted by one step together with the neighbours'
 ///   shifted plans), since the solver then improved on what the agent would fall back to;
@@ -499,6 +501,8 @@ mod fault_tests {
         assert!(judge_solve(MaxIterations, 1e-3, true, 1e-2, true).is_ok());
         assert!(judge_solve(LineSearchStalled, 1e-2, true, 1e-2, true).is_ok());
         assert!(judge_solve(OutOfTime, 1e-3, true, f64::NAN, true).is_ok());
+        assert!(judge_solve(Saddle, 1e-7, true, 1e-2, true).is_ok());
+        assert!(judge_solve(Saddle, 1e-1, true, 1e-2, true).is_err());
         // Not converged and worse than the warm start: rejected when there is a plan to
         // shift, applied when the alternative is braking with no plan.
         let e = judge_solve(LineSearchStalled, 1.0, true, 1e-2, true).err();

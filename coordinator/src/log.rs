@@ -117,6 +117,9 @@ pub enum AgentStatus {
     /// The robot's agent process is gone (it died earlier): the coordinator applied the
     /// fallback control (brake / hover) and keeps publishing the robot's true state.
     Dead,
+    /// The agent's solve ended on an uncertified stationary point (a saddle, see
+    /// `planner::SolveStatus::Saddle`); judged like a non-converged solve and applied.
+    Saddle,
 }
 
 impl AgentStatus {
@@ -132,6 +135,7 @@ impl AgentStatus {
             AgentStatus::Missed => "missed",
             AgentStatus::ShiftedPlan => "shifted_plan",
             AgentStatus::Dead => "dead",
+            AgentStatus::Saddle => "saddle",
         }
     }
 
@@ -146,6 +150,7 @@ impl AgentStatus {
             C::Fallback => Self::Fallback,
             C::NoGame => Self::NoGame,
             C::ShiftedPlan => Self::ShiftedPlan,
+            C::Saddle => Self::Saddle,
         }
     }
 }

@@ -382,6 +382,10 @@ pub enum ControlStatus {
     /// worse than the warm start's): the agent's previous plan shifted by one step was
     /// applied (the brake/hover fallback, [`ControlStatus::Fallback`], when it had none).
     ShiftedPlan = 6,
+    /// The first-order conditions hold but the second-order Nash certificate failed (a
+    /// saddle: some player could lower its cost by deviating alone); judged like a
+    /// non-converged solve, and here applied (its residual is no worse than the warm start's).
+    Saddle = 7,
 }
 
 impl ControlStatus {
@@ -395,6 +399,7 @@ impl ControlStatus {
             4 => Self::Fallback,
             5 => Self::NoGame,
             6 => Self::ShiftedPlan,
+            7 => Self::Saddle,
             _ => return None,
         })
     }
@@ -549,6 +554,7 @@ mod tests {
             ControlStatus::Fallback,
             ControlStatus::NoGame,
             ControlStatus::ShiftedPlan,
+            ControlStatus::Saddle,
         ] {
             assert_eq!(ControlStatus::from_code(s as u32), Some(s));
         }

@@ -19,7 +19,9 @@
 //! re-solve. The true motion is disturbed every tick (deterministic pseudo-random, 2 cm /
 //! 5 cm/s), as in the real system, where each robot's local game and the true motion differ
 //! from what the last joint plan predicted. The first warm tick is a cold solve and is left
-//! out. Prints median, p99 and max per case, the median iteration count and the share of
+//! out. Every warm tick is solved `LG_BENCH_REPEAT` times (default 3) from the same warm start
+//! and the fastest time is kept, which filters out preemption by other processes on a busy
+//! machine. Prints median, p99 and max per case, the median iteration count and the share of
 //! solves that ended `Converged` (a certified local Nash equilibrium).
 
 use planner::solver::{Problem, shift_controls};
@@ -201,8 +203,22 @@ fn warm_and_cold<D: Dynamics + Clone>(
     let mut next = vec![0.0; n];
     let mut warm = Vec::new();
     let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+    let repeat = repeats();
+    let mut u_try = u.clone();
     for _ in 0..ticks {
-        warm.push(solve(&mut solver, &c, &x, &mut u));
+        // The same warm start `repeat` times (solves are deterministic): the fastest run is
+        // the solve's cost with the least interference from other processes.
+        let mut best: Option<Sample> = None;
+        for _ in 0..repeat {
+            u_try.copy_from_slice(&u);
+            let s = solve(&mut solver, &c, &x, &mut u_try);
+            best = Some(match best {
+                Some(b) if b.0 <= s.0 => b,
+                _ => s,
+            });
+        }
+        u.copy_from_slice(&u_try);
+        warm.extend(best);
         for i in 0..np {
             dynamics.step(
                 &x[i * n..(i + 1) * n],
@@ -299,6 +315,15 @@ fn settings() -> Settings {
         s.max_newton_iterations = cap;
     }
     s
+}
+
+/// Repetitions of every warm tick (`LG_BENCH_REPEAT`, default 3); the fastest is reported.
+fn repeats() -> usize {
+    std::env::var("LG_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3)
+        .max(1)
 }
 
 /// Uniform in [-1, 1) from a 64-bit LCG (deterministic, no dependency).

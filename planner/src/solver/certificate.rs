@@ -75,24 +75,63 @@ impl<D: Dynamics> Solver<D> {
     /// docs (non-zero only in that player's block).
     pub(super) fn certify(&mut self, problem: &Problem<'_>) -> SecondOrder {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
-        self.build_hessians_with(problem, true, true);
         let linear = self.dynamics.is_linear();
+        // With linear dynamics a player none of whose pairs is ever inside the collision
+        // radius (or at an active separation constraint) has the reduced Hessian of a convex
+        // quadratic with `R > 0`: positive definite, no recursion needed. Only the collision
+        // and separation terms can bring negative curvature there.
+        self.mark_coupled_players(problem);
+        if linear
+            && !self
+                .cert
+                .coupled
+                .iter()
+                .zip(&self.fixed)
+                .any(|(&c, &f)| c && !f)
+        {
+            return SecondOrder::Certified;
+        }
+        self.build_hessians_with(problem, true, true, false);
         let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
         let tol = self.settings.certificate_tolerance;
         let second = self.second_order;
-        for i in (0..np).filter(|&i| !self.fixed[i]) {
+        for i in 0..np {
+            if self.fixed[i] || (linear && !self.cert.coupled[i]) {
+                continue;
+            }
             let c = &mut self.cert;
             c.p.copy_from(&self.hess[t].view((i * n, i * n), (n, n)));
             for k in (0..t).rev() {
                 let ik = i * t + k;
-                let (a, b) = (&self.cur.a[jac(i, k)], &self.cur.b[jac(i, k)]);
-                let (at, bt) = (&self.cur.at[jac(i, k)], &self.cur.bt[jac(i, k)]);
-                c.pb.gemm(1.0, &c.p, b, 0.0);
-                c.pa.gemm(1.0, &c.p, a, 0.0);
-                c.quu.gemm(1.0, bt, &c.pb, 0.0);
-                c.qux.gemm(1.0, bt, &c.pa, 0.0);
-                for r in 0..m {
-                    c.quu[(r, r)] += self.rhat[ik * m + r];
+                // Column-major slices; the matrices are small (n <= 12, m <= 4), where plain
+                // loops beat nalgebra's general products by their per-call overhead.
+                let a = self.cur.a[jac(i, k)].as_slice();
+                let b = self.cur.b[jac(i, k)].as_slice();
+                let p = c.p.as_slice();
+                let pa = c.pa.as_mut_slice();
+                let pb = c.pb.as_mut_slice();
+                for col in 0..n {
+                    for r in 0..n {
+                        pa[col * n + r] = (0..n).map(|q| p[q * n + r] * a[col * n + q]).sum();
+                    }
+                }
+                for col in 0..m {
+                    for r in 0..n {
+                        pb[col * n + r] = (0..n).map(|q| p[q * n + r] * b[col * n + q]).sum();
+                    }
+                }
+                let quu = c.quu.as_mut_slice();
+                let qux = c.qux.as_mut_slice();
+                for col in 0..m {
+                    for r in 0..m {
+                        quu[col * m + r] = (0..n).map(|q| b[r * n + q] * pb[col * n + q]).sum();
+                    }
+                    quu[col * m + col] += self.rhat[ik * m + col];
+                }
+                for col in 0..n {
+                    for r in 0..m {
+                        qux[col * m + r] = (0..n).map(|q| b[r * n + q] * pa[col * n + q]).sum();
+                    }
                 }
                 if second {
                     c.quu += &self.luu[ik];
@@ -125,22 +164,62 @@ impl<D: Dynamics> Solver<D> {
                 if k == 0 {
                     break;
                 }
+                // P_k = M_k + L_xx + A'PA + Qux' K, kept exactly symmetric.
                 c.p.copy_from(&self.hess[k].view((i * n, i * n), (n, n)));
-                c.p.gemm(1.0, at, &c.pa, 1.0);
-                c.p.gemm_tr(1.0, &c.qux, &c.k[k], 1.0);
                 if second {
                     c.p += &self.lxx[ik];
                 }
-                for r in 0..n {
-                    for s in r + 1..n {
-                        let v = 0.5 * (c.p[(r, s)] + c.p[(s, r)]);
-                        c.p[(r, s)] = v;
-                        c.p[(s, r)] = v;
+                let (pa, qux, kk) = (c.pa.as_slice(), c.qux.as_slice(), c.k[k].as_slice());
+                let p = c.p.as_mut_slice();
+                for col in 0..n {
+                    for r in col..n {
+                        let apa: f64 = (0..n).map(|q| a[r * n + q] * pa[col * n + q]).sum();
+                        let qk: f64 = (0..m).map(|q| qux[r * m + q] * kk[col * m + q]).sum();
+                        let v = 0.5 * (p[col * n + r] + p[r * n + col]) + apa + qk;
+                        p[col * n + r] = v;
+                        p[r * n + col] = v;
                     }
                 }
             }
         }
         SecondOrder::Certified
+    }
+
+    /// Marks in `self.cert.coupled` the players with a pair inside the (smoothed) collision
+    /// radius, or at an active separation constraint, at some step of the current point.
+    fn mark_coupled_players(&mut self, problem: &Problem<'_>) {
+        let (np, t, n) = (self.n_players, self.horizon, self.n);
+        let pd = self.dynamics.pos_dim();
+        let params = problem.params;
+        let pairs = np * (np - 1) / 2;
+        let coupled = &mut self.cert.coupled;
+        coupled.fill(false);
+        let mut d = [0.0; 3];
+        for k in 1..=t {
+            let mut pair = 0;
+            for i in 0..np {
+                for j in i + 1..np {
+                    let xi = &self.cur.x[(i * (t + 1) + k) * n..][..pd];
+                    let xj = &self.cur.x[(j * (t + 1) + k) * n..][..pd];
+                    for a in 0..pd {
+                        d[a] = xi[a] - xj[a];
+                    }
+                    let mut active = params.mu > 0.0
+                        && crate::game::collision_penalty(1.0, params.radius, &d[..pd]) > 0.0;
+                    if let Some(rmin) = params.min_separation {
+                        let d2: f64 = d[..pd].iter().map(|v| v * v).sum();
+                        active |= self.al.sep[(k - 1) * pairs + pair]
+                            + self.al.rho * (rmin * rmin - d2)
+                            > 0.0;
+                    }
+                    if active {
+                        coupled[i] = true;
+                        coupled[j] = true;
+                    }
+                    pair += 1;
+                }
+            }
+        }
     }
 
     /// Writes the direction of non-positive curvature for player `i` failing at step `k` into

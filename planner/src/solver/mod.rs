@@ -125,6 +125,8 @@ struct CertWorkspace {
     dx: DVector<f64>,
     dx_next: DVector<f64>,
     duj: DVector<f64>,
+    /// Players with an active collision pair or separation constraint.
+    coupled: Vec<bool>,
 }
 
 /// A reusable solver for games of `n_players` players, horizon `horizon`, one dynamics model.
@@ -279,6 +281,7 @@ impl<D: Dynamics> Solver<D> {
                 dx: DVector::zeros(n),
                 dx_next: DVector::zeros(n),
                 duj: DVector::zeros(m),
+                coupled: vec![false; n_players],
             },
             dynamics,
         };

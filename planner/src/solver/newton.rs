@@ -44,9 +44,11 @@ impl<D: Dynamics> Solver<D> {
                     {
                         *tu = u + alpha * du;
                     }
-                    // Trials are judged on the potential alone where it decides (no
-                    // Jacobians); the accepted one is then evaluated in full.
-                    let cheap = merit == Merit::Potential;
+                    // With nonlinear dynamics, trials are judged on the potential alone where
+                    // it decides (no Jacobians); the accepted one is then evaluated in full.
+                    // With linear dynamics a full evaluation is barely dearer than the
+                    // potential, and a second one would cost more than it saves.
+                    let cheap = merit == Merit::Potential && !self.dynamics.is_linear();
                     self.evaluate_trial(problem, !cheap);
                     let mut ok = match merit {
                         Merit::Residual => self.trial.norm2 <= (1.0 - c * alpha) * base,
@@ -125,16 +127,19 @@ impl<D: Dynamics> Solver<D> {
             Curvature::Adaptive => self.slow,
             Curvature::Always => true,
         };
-        self.build_hessians_with(problem, exact, exact && curvature);
+        self.build_hessians_with(problem, exact, exact && curvature, true);
     }
 
     /// Builds the Hessian blocks with the exact collision Hessian (`exact`) or its
-    /// Gauss-Newton part, and with or without the second derivatives of the dynamics.
+    /// Gauss-Newton part, and with or without the second derivatives of the dynamics. With
+    /// `joint == false` only the players' own (diagonal) blocks of `M_k` are written, which is
+    /// all the second-order certificate reads; the off-diagonal blocks are then stale.
     pub(super) fn build_hessians_with(
         &mut self,
         problem: &Problem<'_>,
         exact: bool,
         dynamics_curvature: bool,
+        joint: bool,
     ) {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
         self.second_order = dynamics_curvature && !self.dynamics.is_linear();
@@ -165,7 +170,13 @@ impl<D: Dynamics> Solver<D> {
         let pairs = np * (np - 1) / 2;
         for k in 1..=t {
             let mk = &mut self.hess[k];
-            mk.fill(0.0);
+            if joint {
+                mk.fill(0.0);
+            } else {
+                for i in 0..np {
+                    mk.view_mut((i * n, i * n), (n, n)).fill(0.0);
+                }
+            }
             for i in 0..np {
                 let w = if k == t {
                     &problem.costs[i].qf
@@ -221,9 +232,11 @@ impl<D: Dynamics> Solver<D> {
                         for b in 0..pd {
                             let v = h[a * pd + b];
                             mk[(i * n + a, i * n + b)] += v;
-                            mk[(i * n + a, j * n + b)] -= v;
                             mk[(j * n + a, j * n + b)] += v;
-                            mk[(j * n + a, i * n + b)] -= v;
+                            if joint {
+                                mk[(i * n + a, j * n + b)] -= v;
+                                mk[(j * n + a, i * n + b)] -= v;
+                            }
                         }
                     }
                 }
