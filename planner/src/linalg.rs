@@ -125,7 +125,8 @@ pub fn cholesky_factor(a: &mut DMatrix<f64>, rel_tol: f64) -> bool {
         for k in 0..j {
             d -= a[(j, k)] * a[(j, k)];
         }
-        if !(d > floor) {
+        // NaN pivots fail too.
+        if d.is_nan() || d <= floor {
             return false;
         }
         let l = d.sqrt();

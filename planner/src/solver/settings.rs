@@ -3,10 +3,14 @@
 //! [`Settings::default`]).
 
 use crate::error::PlannerError;
+use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
-/// Solver settings. Every field has a documented default ([`Settings::default`]).
-#[derive(Debug, Clone, PartialEq)]
+/// Solver settings. Every field has a documented default ([`Settings::default`]); as a
+/// serde struct (the `[solver]` table of a scenario) every field is optional and unknown
+/// fields are an error. Checked by [`Settings::validate`] (also at every solve).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Settings {
     /// Stop when the infinity norm of the stacked first-order conditions is below this.
     /// Default `1e-6`.
@@ -34,7 +38,14 @@ pub struct Settings {
     pub regularization_initial: f64,
     /// Regularization at which the solve gives up (line search stalled). Default `1e4`.
     pub regularization_max: f64,
-    /// Optional wall-clock budget for one solve; `None` (default) means no budget.
+    /// Optional wall-clock budget for one solve; `None` (default) means no budget. In a file:
+    /// `time_budget_ms` (milliseconds). **Setting it makes runs timing dependent, i.e. not
+    /// reproducible.**
+    #[serde(
+        rename = "time_budget_ms",
+        with = "budget_ms",
+        skip_serializing_if = "Option::is_none"
+    )]
     pub time_budget: Option<Duration>,
     /// Line-search merit function. Default [`Merit::Potential`].
     pub merit: Merit,
@@ -81,7 +92,8 @@ impl Default for Settings {
 
 /// When the Newton matrix includes the curvature of nonlinear dynamics (the Hessian of
 /// `lambda' f`). Far from the solution it never does (Gauss-Newton is positive definite there).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Curvature {
     /// Gauss-Newton in the dynamics throughout: linear local convergence.
     Never,
@@ -96,7 +108,8 @@ pub enum Curvature {
 }
 
 /// The function the backtracking line search must decrease.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Merit {
     /// The norm of the stacked first-order conditions `||G||_2` (ALGAMES' choice; valid for
     /// any game, but it can stall where the Newton matrix is indefinite).
@@ -176,6 +189,36 @@ pub struct SolveReport {
     pub elapsed: Duration,
 }
 
+impl Settings {
+    /// Checks every field's range; `Err` names the field.
+    pub fn validate(&self) -> Result<(), PlannerError> {
+        validate_settings(self)
+    }
+}
+
+/// `Option<Duration>` as milliseconds (a float) in files.
+mod budget_ms {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use std::time::Duration;
+
+    pub fn serialize<S: Serializer>(v: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+        v.map(|d| d.as_secs_f64() * 1e3).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
+        let ms: Option<f64> = Option::deserialize(d)?;
+        match ms {
+            None => Ok(None),
+            Some(v) if v.is_finite() && v > 0.0 && v <= 3.6e6 => {
+                Ok(Some(Duration::from_secs_f64(v / 1e3)))
+            }
+            Some(v) => Err(serde::de::Error::custom(format!(
+                "time_budget_ms must be in (0, 3600000] milliseconds, got {v}"
+            ))),
+        }
+    }
+}
+
 pub(super) fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
     let bad = |what: &'static str, reason: &str| {
         Err(PlannerError::InvalidParameter {
@@ -185,6 +228,18 @@ pub(super) fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
     };
     if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
         return bad("Settings::tolerance", "must be finite and > 0");
+    }
+    if s.max_newton_iterations == 0 || s.max_newton_iterations > 100_000 {
+        return bad("Settings::max_newton_iterations", "must be in 1..=100000");
+    }
+    if s.max_outer_iterations == 0 || s.max_outer_iterations > 1_000 {
+        return bad("Settings::max_outer_iterations", "must be in 1..=1000");
+    }
+    if !(s.constraint_tolerance.is_finite() && s.constraint_tolerance > 0.0) {
+        return bad("Settings::constraint_tolerance", "must be finite and > 0");
+    }
+    if s.line_search_max_steps == 0 || s.line_search_max_steps > 200 {
+        return bad("Settings::line_search_max_steps", "must be in 1..=200");
     }
     if !(s.certificate_tolerance >= 0.0 && s.certificate_tolerance < 1.0) {
         return bad("Settings::certificate_tolerance", "must be in [0, 1)");
