@@ -172,6 +172,12 @@ fn solve<D: Dynamics>(s: &mut Solver<D>, c: &Case<'_>, x0: &[f64], u: &mut [f64]
         fixed: None,
     };
     let r = s.solve(&p, u).expect("valid problem");
+    if std::env::var_os("LG_BENCH_VERBOSE").is_some() {
+        println!(
+            "  {:?} iterations {} escapes {} residual {:.2e}",
+            r.status, r.iterations, r.escapes, r.residual
+        );
+    }
     (r.elapsed, r.iterations, r.status)
 }
 
@@ -288,7 +294,11 @@ fn jittered_cold<D: Dynamics + Clone>(label: &str, dynamics: D, np: usize, seeds
             }
         }
         u.fill(0.0);
-        samples.push(solve(&mut solver, &c, &x0, &mut u));
+        let r = solve(&mut solver, &c, &x0, &mut u);
+        if r.2 != SolveStatus::Converged {
+            println!("  seed {s}: {:?} after {} iterations", r.2, r.1);
+        }
+        samples.push(r);
     }
     let st = stats(samples);
     println!(

@@ -15,7 +15,11 @@ pub struct Settings {
     /// Stop when the infinity norm of the stacked first-order conditions is below this.
     /// Default `1e-6`.
     pub tolerance: f64,
-    /// Newton iterations per augmented-Lagrangian outer iteration. Default `30`.
+    /// Newton iterations per augmented-Lagrangian outer iteration (escapes from saddles
+    /// included). Default `150`: warm-started solves need a handful, but cold quadrotor swaps
+    /// from hover need many (5 quadrotors on a circle, jittered starts, scenario weights:
+    /// 26-52 iterations for 17 of 20 seeds, 86, 117 and 174 for the others, measured with the
+    /// solve benchmark's `cold` case; IPOPT and fatrop take about 74 on the same game).
     pub max_newton_iterations: usize,
     /// Augmented-Lagrangian outer iterations (only used when a hard constraint is active).
     /// Default `8`.
@@ -70,7 +74,7 @@ impl Default for Settings {
     fn default() -> Self {
         Self {
             tolerance: 1e-6,
-            max_newton_iterations: 30,
+            max_newton_iterations: 150,
             max_outer_iterations: 8,
             constraint_tolerance: 1e-4,
             penalty_initial: 10.0,
