@@ -190,6 +190,9 @@ fn warm_and_cold<D: Dynamics + Clone>(
     ticks: usize,
     cold_reps: usize,
 ) {
+    if !size_chosen(np) {
+        return;
+    }
     let (n, m, pd) = (
         dynamics.state_dim(),
         dynamics.control_dim(),
@@ -325,6 +328,14 @@ fn settings() -> Settings {
         s.max_newton_iterations = cap;
     }
     s
+}
+
+/// `LG_BENCH_N=5` restricts the warm/cold cases to one game size.
+fn size_chosen(np: usize) -> bool {
+    std::env::var("LG_BENCH_N")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .is_none_or(|n| n == np)
 }
 
 /// Repetitions of every warm tick (`LG_BENCH_REPEAT`, default 3); the fastest is reported.
