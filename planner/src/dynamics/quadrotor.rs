@@ -45,8 +45,8 @@
 //! # Jacobians
 //!
 //! The continuous dynamics and the RK4 step are written once, generic over a
-//! [`num_dual::DualNum`] scalar. The `f64` instance is [`Dynamics::step`]; the instance over the
-//! forward-mode vector dual number `DualSVec64<10>` gives the exact Jacobians of the *discrete*
+//! small scalar trait. The `f64` instance is [`Dynamics::step`]; the instance over the
+//! forward-mode jet `Jet` (10 directions) gives the exact Jacobians of the *discrete*
 //! RK4 step in one pass, with no heap allocation. The Hessian of `lambda' f` (exact Newton
 //! steps and the second-order Nash certificate) combines those jets with a closed-form
 //! Hessian of the continuous dynamics in a second-order adjoint of RK4.
@@ -58,7 +58,8 @@
 
 use super::Dynamics;
 use nalgebra::DMatrix;
-use num_dual::{Dual2SVec64, DualNum, DualSVec64};
+use num_dual::{Dual2SVec64, DualNum};
+use std::ops::{Add, Div, Mul, Sub};
 
 /// State dimension.
 const N: usize = 12;
@@ -66,8 +67,150 @@ const N: usize = 12;
 const M: usize = 4;
 /// Number of propagated derivative directions: angles, body rates, controls.
 const NDIR: usize = 10;
-/// Forward-mode dual number carrying the derivative w.r.t. the `NDIR` directions.
-type Jet = DualSVec64<NDIR>;
+/// Forward-mode jet: a value and its derivatives along the `NDIR` directions. Written here
+/// rather than taken from `num-dual` (whose `DualSVec64` keeps the derivative optional, a
+/// branch per operation): the Jacobians and the Hessian's forward pass are the quadrotor's
+/// hot path, and this plain fixed-size form measured about twice as fast.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Jet {
+    re: f64,
+    d: [f64; NDIR],
+}
+
+impl Jet {
+    #[inline]
+    fn constant(re: f64) -> Self {
+        Self { re, d: [0.0; NDIR] }
+    }
+    #[inline]
+    fn variable(re: f64, dir: usize) -> Self {
+        let mut d = [0.0; NDIR];
+        d[dir] = 1.0;
+        Self { re, d }
+    }
+    #[inline]
+    fn map(self, re: f64, slope: f64) -> Self {
+        Self {
+            re,
+            d: self.d.map(|v| v * slope),
+        }
+    }
+}
+
+impl Add for Jet {
+    type Output = Jet;
+    #[inline]
+    fn add(self, o: Jet) -> Jet {
+        Jet {
+            re: self.re + o.re,
+            d: std::array::from_fn(|i| self.d[i] + o.d[i]),
+        }
+    }
+}
+impl Sub for Jet {
+    type Output = Jet;
+    #[inline]
+    fn sub(self, o: Jet) -> Jet {
+        Jet {
+            re: self.re - o.re,
+            d: std::array::from_fn(|i| self.d[i] - o.d[i]),
+        }
+    }
+}
+impl Mul for Jet {
+    type Output = Jet;
+    #[inline]
+    fn mul(self, o: Jet) -> Jet {
+        Jet {
+            re: self.re * o.re,
+            d: std::array::from_fn(|i| self.d[i] * o.re + self.re * o.d[i]),
+        }
+    }
+}
+impl Add<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn add(self, o: f64) -> Jet {
+        Jet {
+            re: self.re + o,
+            d: self.d,
+        }
+    }
+}
+impl Sub<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn sub(self, o: f64) -> Jet {
+        Jet {
+            re: self.re - o,
+            d: self.d,
+        }
+    }
+}
+impl Mul<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn mul(self, o: f64) -> Jet {
+        self.map(self.re * o, o)
+    }
+}
+impl Div<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn div(self, o: f64) -> Jet {
+        let inv = 1.0 / o;
+        self.map(self.re * inv, inv)
+    }
+}
+
+/// The arithmetic the model needs, for `f64`, [`Jet`] and the second-order duals of the
+/// reference Hessian.
+trait Scalar:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    fn sin_cos(self) -> (Self, Self);
+    fn recip(self) -> Self;
+}
+
+impl Scalar for f64 {
+    #[inline]
+    fn sin_cos(self) -> (f64, f64) {
+        f64::sin_cos(self)
+    }
+    #[inline]
+    fn recip(self) -> f64 {
+        1.0 / self
+    }
+}
+
+impl Scalar for Jet {
+    #[inline]
+    fn sin_cos(self) -> (Jet, Jet) {
+        let (s, c) = self.re.sin_cos();
+        (self.map(s, c), self.map(c, -s))
+    }
+    #[inline]
+    fn recip(self) -> Jet {
+        let r = 1.0 / self.re;
+        self.map(r, -r * r)
+    }
+}
+
+impl Scalar for Dual2SVec64<NDIR> {
+    fn sin_cos(self) -> (Self, Self) {
+        DualNum::sin_cos(&self)
+    }
+    fn recip(self) -> Self {
+        DualNum::recip(&self)
+    }
+}
 
 /// The dual-number direction of state `s`, or `None` for position and velocity (whose
 /// Jacobian columns are known in closed form).
@@ -333,11 +476,7 @@ fn to_array<const K: usize>(s: &[f64]) -> [f64; K] {
 
 /// Continuous dynamics `f_c(x, u)`, generic over the scalar (f64 or a dual number).
 #[inline]
-fn continuous<D: DualNum<Primitive = f64> + Copy>(
-    p: &QuadrotorParams,
-    x: &[D; N],
-    u: &[D; M],
-) -> [D; N] {
+fn continuous<D: Scalar>(p: &QuadrotorParams, x: &[D; N], u: &[D; M]) -> [D; N] {
     let (sphi, cphi) = x[3].sin_cos();
     let (sth, cth) = x[4].sin_cos();
     let (spsi, cpsi) = x[5].sin_cos();
@@ -376,18 +515,13 @@ fn continuous<D: DualNum<Primitive = f64> + Copy>(
 
 /// `x + h k`, elementwise.
 #[inline]
-fn axpy<D: DualNum<Primitive = f64> + Copy>(x: &[D; N], h: f64, k: &[D; N]) -> [D; N] {
+fn axpy<D: Scalar>(x: &[D; N], h: f64, k: &[D; N]) -> [D; N] {
     std::array::from_fn(|i| x[i] + k[i] * h)
 }
 
 /// One classical RK4 step of length `dt` with `u` held constant, generic over the scalar.
 #[inline]
-fn rk4<D: DualNum<Primitive = f64> + Copy>(
-    p: &QuadrotorParams,
-    dt: f64,
-    x: &[D; N],
-    u: &[D; M],
-) -> [D; N] {
+fn rk4<D: Scalar>(p: &QuadrotorParams, dt: f64, x: &[D; N], u: &[D; M]) -> [D; N] {
     let k1 = continuous(p, x, u);
     let k2 = continuous(p, &axpy(x, 0.5 * dt, &k1), u);
     let k3 = continuous(p, &axpy(x, 0.5 * dt, &k2), u);
@@ -422,15 +556,13 @@ impl Dynamics for Quadrotor {
         debug_assert_eq!(a.shape(), (N, N));
         debug_assert_eq!(b.shape(), (N, M));
         let xd: [Jet; N] = std::array::from_fn(|s| match state_direction(s) {
-            Some(d) => Jet::from_re(x[s]).derivative(d),
-            None => Jet::from_re(x[s]),
+            Some(d) => Jet::variable(x[s], d),
+            None => Jet::constant(x[s]),
         });
-        let ud: [Jet; M] =
-            std::array::from_fn(|c| Jet::from_re(u[c]).derivative(control_direction(c)));
+        let ud: [Jet; M] = std::array::from_fn(|c| Jet::variable(u[c], control_direction(c)));
         let next = rk4(&self.params, self.dt, &xd, &ud);
         for (r, out) in next.iter().enumerate() {
-            let eps = out.eps.0.as_ref();
-            let dir = |d: usize| eps.map_or(0.0, |e| e[d]);
+            let dir = |d: usize| out.d[d];
             for c in 0..N {
                 a[(r, c)] = match (state_direction(c), c) {
                     (Some(d), _) => dir(d),
@@ -481,11 +613,10 @@ impl Dynamics for Quadrotor {
         let p = &self.params;
         let h = self.dt;
         let xd: [Jet; N] = std::array::from_fn(|s| match state_direction(s) {
-            Some(d) => Jet::from_re(x[s]).derivative(d),
-            None => Jet::from_re(x[s]),
+            Some(d) => Jet::variable(x[s], d),
+            None => Jet::constant(x[s]),
         });
-        let ud: [Jet; M] =
-            std::array::from_fn(|c| Jet::from_re(u[c]).derivative(control_direction(c)));
+        let ud: [Jet; M] = std::array::from_fn(|c| Jet::variable(u[c], control_direction(c)));
         let uf = to_array::<M>(u);
         // Forward: the stage inputs z_1..z_4 with their derivatives.
         let z1 = xd;
@@ -522,11 +653,7 @@ impl Dynamics for Quadrotor {
             for a in 0..NDIR {
                 if a < 6 {
                     let idx = if a < 3 { 3 + a } else { 6 + a };
-                    if let Some(e) = z[idx].eps.0.as_ref() {
-                        for d in 0..NDIR {
-                            sm[a][d] = e[d];
-                        }
-                    }
+                    sm[a] = z[idx].d;
                 } else {
                     sm[a][a] = 1.0;
                 }
