@@ -119,6 +119,8 @@ impl Sub for Jet {
 }
 impl Mul for Jet {
     type Output = Jet;
+    // The product rule: the derivative of a product is a sum.
+    #[allow(clippy::suspicious_arithmetic_impl)]
     #[inline]
     fn mul(self, o: Jet) -> Jet {
         Jet {
