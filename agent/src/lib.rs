@@ -15,6 +15,7 @@
 //! cleanly, and exits when its parent pid changes.
 
 pub mod ipc;
+pub mod pack;
 pub mod planning;
 
 use std::path::PathBuf;
@@ -22,13 +23,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use messages::{
-    Broadcast, ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, PROTOCOL_VERSION, PhaseTimings,
-    RunId, TickState,
-};
+use messages::{Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, TickState};
 use scenario::Scenario;
 
 use crate::ipc::{AgentPorts, Wake};
+use crate::pack::{Inbox, pack_broadcast, pack_control};
 use crate::planning::{LocalPlanner, TickInput};
 
 /// How long an agent waits for a broadcast that the protocol says is already there.
@@ -146,10 +145,6 @@ pub fn run(args: &Args) -> Result<Exit> {
     );
     let (n, m) = (scenario.state_dim(), scenario.control_dim());
     let horizon = scenario.planning.horizon;
-    ensure!(
-        n_robots <= MAX_ROBOTS && m <= MAX_CONTROL && horizon <= MAX_HORIZON,
-        "scenario exceeds the wire limits"
-    );
     let mut planner = LocalPlanner::new(&scenario, me).context("setting up the planner")?;
     if args.inject_nan {
         planner.inject_non_finite(args.fault_ticks());
@@ -161,11 +156,9 @@ pub fn run(args: &Args) -> Result<Exit> {
 
     let mut tick_state = Box::new(TickState::zeroed());
     let mut slots: Vec<Option<Box<Broadcast>>> = vec![None; 2 * n_robots];
-    let mut states = vec![0.0; n_robots * n];
-    let mut prev_states = vec![0.0; n_robots * n];
-    let mut last_controls = vec![0.0; n_robots * m];
-    let mut plan_buf = vec![0.0; n_robots * horizon * m];
-    let mut plan_ok = vec![false; n_robots];
+    let mut inbox = Inbox::new(n_robots, n, m, horizon);
+    let mut broadcast = Box::new(Broadcast::zeroed());
+    let mut control = Box::new(ControlMsg::zeroed());
     let mut last_tick: Option<u64> = None;
     let mut idle_since = Instant::now();
     let goal = planner.goal().to_vec();
@@ -196,11 +189,7 @@ pub fn run(args: &Args) -> Result<Exit> {
         }
         let k = ts.tick;
         let have_prev = last_tick.is_some_and(|t| t + 1 == k);
-        std::mem::swap(&mut states, &mut prev_states);
-        for j in 0..n_robots {
-            states[j * n..(j + 1) * n].copy_from_slice(&ts.states[j][..n]);
-            last_controls[j * m..(j + 1) * m].copy_from_slice(&ts.last_controls[j][..m]);
-        }
+        inbox.read_tick(ts);
 
         // Neighbours' broadcasts of tick k-1, only from robots whose control was accepted.
         let reported = |j: usize| j != me && k > 0 && ts.reported[j] == 1;
@@ -214,27 +203,17 @@ pub fn run(args: &Args) -> Result<Exit> {
             );
         }
         for j in 0..n_robots {
-            plan_ok[j] = false;
-            if let Some(b) = AgentPorts::broadcast_of(&slots, j, k.wrapping_sub(1))
-                .filter(|b| reported(j) && b.plan_len as usize == horizon)
-            {
-                for s in 0..horizon {
-                    plan_buf[(j * horizon + s) * m..(j * horizon + s + 1) * m]
-                        .copy_from_slice(&b.plan[s][..m]);
-                }
-                plan_ok[j] = true;
-            }
+            let b = AgentPorts::broadcast_of(&slots, j, k.wrapping_sub(1)).filter(|_| reported(j));
+            inbox.read_plan(j, b);
         }
-        let plans: Vec<Option<&[f64]>> = (0..n_robots)
-            .map(|j| plan_ok[j].then(|| &plan_buf[j * horizon * m..(j + 1) * horizon * m]))
-            .collect();
+        let plans: Vec<Option<&[f64]>> = (0..n_robots).map(|j| inbox.plan(j)).collect();
         let wait_neighbours_ns = nanos(received.elapsed());
 
         let out = planner.plan(&TickInput {
             tick: k,
-            states: &states,
-            last_controls: &last_controls,
-            prev_states: have_prev.then_some(&prev_states[..]),
+            states: &inbox.states,
+            last_controls: &inbox.last_controls,
+            prev_states: have_prev.then_some(&inbox.prev_states[..]),
             plans: &plans,
         })?;
         let latency_ns = nanos(received.elapsed());
@@ -248,36 +227,22 @@ pub fn run(args: &Args) -> Result<Exit> {
 
         // Broadcast first, control second: the determinism rule of the protocol.
         let publish_start = Instant::now();
-        let mut b = Broadcast::zeroed();
-        b.robot = args.robot;
-        b.tick = k;
-        b.state_dim = n as u32;
-        b.control_dim = m as u32;
-        b.plan_len = horizon as u32;
-        b.state[..n].copy_from_slice(&states[me * n..(me + 1) * n]);
-        b.goal[..n].copy_from_slice(&goal);
-        b.control[..m].copy_from_slice(&out.control);
-        for (s, step) in planner.own_plan().chunks_exact(m).enumerate() {
-            b.plan[s][..m].copy_from_slice(step);
-        }
-        ports.send_broadcast(&b)?;
+        // Fresh messages each tick (no stale entries beyond this tick's lengths), written into
+        // the same boxes.
+        *broadcast = Broadcast::zeroed();
+        *control = ControlMsg::zeroed();
+        pack_broadcast(
+            &mut broadcast,
+            args.robot,
+            k,
+            &inbox.states[me * n..(me + 1) * n],
+            &goal,
+            &out.control,
+            planner.own_plan(),
+        );
+        ports.send_broadcast(&broadcast)?;
 
-        let mut c = ControlMsg::zeroed();
-        c.robot = args.robot;
-        c.tick = k;
-        c.status = out.status as u32;
-        c.iterations = out.iterations;
-        c.residual = out.residual;
-        c.control[..m].copy_from_slice(&out.control);
-        c.n_selected = out.selected.len() as u32;
-        for (i, &(id, score)) in out.selected.iter().enumerate() {
-            c.selected[i] = id;
-            c.scores[i] = score;
-        }
-        c.n_candidates = out.candidates;
-        c.n_warm_started = out.warm_started;
-        c.latency_ns = latency_ns;
-        c.timings = PhaseTimings {
+        let timings = PhaseTimings {
             wait_tick_ns,
             wait_neighbours_ns,
             selection_ns: out.selection_ns,
@@ -289,8 +254,9 @@ pub fn run(args: &Args) -> Result<Exit> {
             received_at_ns,
             sent_at_ns: 0,
         };
-        c.timings.sent_at_ns = messages::clock::monotonic_ns();
-        ports.send_control(&c)?;
+        pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
+        control.timings.sent_at_ns = messages::clock::monotonic_ns();
+        ports.send_control(&control)?;
         idle_since = Instant::now();
         last_tick = Some(k);
     }

@@ -6,21 +6,14 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use messages::ControlStatus;
 use planner::selection::{Observation, Ranked, select};
 use planner::solver::{Problem, shift_controls};
 use planner::{
     Dynamics, GameParams, Method, Model, PlannerError, PlayerCost, SelectionParams, Settings,
     SolveStatus, Solver,
 };
+use runlog::AgentStatus;
 use scenario::{PlanMethod, Scenario};
-
-/// Position gain of the `none` method's PD law (1/s^2).
-pub const PD_KP: f64 = 1.0;
-/// Velocity gain of the `none` method's PD law (1/s): critically damped with [`PD_KP`].
-pub const PD_KD: f64 = 2.0;
-/// Acceleration limit of the PD law, m/s^2.
-pub const PD_MAX_ACCEL: f64 = 2.0;
 
 /// Everything the agent knows at tick `k` (slices of all `N` robots, row-major).
 #[derive(Debug, Clone, Copy)]
@@ -43,8 +36,8 @@ pub struct TickInput<'a> {
 pub struct TickOutput {
     /// Control to apply (length `m`).
     pub control: Vec<f64>,
-    /// How it was obtained.
-    pub status: ControlStatus,
+    /// How it was obtained (never `missed` or `dead`: those are the coordinator's).
+    pub status: AgentStatus,
     /// Newton iterations.
     pub iterations: u32,
     /// Residual at the returned point.
@@ -93,7 +86,11 @@ pub struct LocalPlanner {
     ranked: Vec<Ranked>,
     x0: Vec<f64>,
     controls: Vec<f64>,
+    /// The costs of the current game's players (overwritten in place each tick).
     game_costs: Vec<PlayerCost>,
+    /// The current game's robots, ego first.
+    ids: Vec<usize>,
+    x_me: Vec<f64>,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -142,6 +139,8 @@ impl LocalPlanner {
             x0: Vec::new(),
             controls: Vec::new(),
             game_costs: Vec::new(),
+            ids: Vec::new(),
+            x_me: Vec::new(),
         })
     }
 
@@ -193,10 +192,12 @@ impl LocalPlanner {
                 got: input.states.len(),
             });
         }
-        let x_me = self.state(input.states, self.me).to_vec();
+        self.x_me.clear();
+        self.x_me
+            .extend_from_slice(&input.states[self.me * n..(self.me + 1) * n]);
 
         let method = match self.method {
-            PlanMethod::None => return Ok(self.pd_control(&x_me)),
+            PlanMethod::None => return Ok(self.pd_control()),
             PlanMethod::Game(method) => method,
         };
 
@@ -237,14 +238,17 @@ impl LocalPlanner {
         // --- Build the game: ego first, then the selected players in ranking order.
         let start = Instant::now();
         let np = 1 + selected.len();
-        let ids: Vec<usize> = std::iter::once(self.me)
-            .chain(selected.iter().map(|&(id, _)| id as usize))
-            .collect();
+        self.ids.clear();
+        self.ids.push(self.me);
+        self.ids.extend(selected.iter().map(|&(id, _)| id as usize));
         self.x0.clear();
-        self.game_costs.clear();
-        for &j in &ids {
-            self.x0.extend_from_slice(self.state(input.states, j));
-            self.game_costs.push(self.costs[j].clone());
+        self.game_costs.truncate(np);
+        for (slot, &j) in self.ids.iter().enumerate() {
+            self.x0.extend_from_slice(&input.states[j * n..(j + 1) * n]);
+            match self.game_costs.get_mut(slot) {
+                Some(c) => copy_cost(c, &self.costs[j]),
+                None => self.game_costs.push(self.costs[j].clone()),
+            }
         }
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);
@@ -253,7 +257,7 @@ impl LocalPlanner {
         self.controls[..t * m].copy_from_slice(&self.own_plan);
         // Neighbours: their broadcast plan of tick k-1, shifted by one step; zeros otherwise.
         let mut warm_started = 0;
-        for (slot, &j) in ids.iter().enumerate().skip(1) {
+        for (slot, &j) in self.ids.iter().enumerate().skip(1) {
             if let Some(plan) = input.plans[j].filter(|p| p.len() == t * m) {
                 let block = &mut self.controls[slot * t * m..(slot + 1) * t * m];
                 block.copy_from_slice(plan);
@@ -308,7 +312,7 @@ impl LocalPlanner {
 
         let mut out = TickOutput {
             control: vec![0.0; m],
-            status: ControlStatus::Fallback,
+            status: AgentStatus::Fallback,
             iterations: 0,
             residual: f64::NAN,
             selected,
@@ -325,12 +329,7 @@ impl LocalPlanner {
         }
         match (verdict, &result) {
             (Ok(()), Ok(report)) => {
-                out.status = match report.status {
-                    SolveStatus::Converged => ControlStatus::Converged,
-                    SolveStatus::MaxIterations => ControlStatus::MaxIterations,
-                    SolveStatus::OutOfTime => ControlStatus::OutOfTime,
-                    SolveStatus::LineSearchStalled => ControlStatus::LineSearchStalled,
-                };
+                out.status = AgentStatus::from_solve(report.status);
                 out.control.copy_from_slice(&self.controls[..m]);
                 self.own_plan.copy_from_slice(&self.controls[..t * m]);
                 self.have_plan = true;
@@ -340,12 +339,12 @@ impl LocalPlanner {
                 if self.have_plan {
                     // `own_plan` already is the previous plan shifted by one step (the warm
                     // start); keep it as the plan and apply its first step.
-                    out.status = ControlStatus::ShiftedPlan;
+                    out.status = AgentStatus::ShiftedPlan;
                     out.control.copy_from_slice(&self.own_plan[..m]);
                     tracing::warn!(tick = input.tick, %reason, "solve rejected; applying the previous plan shifted by one step");
                 } else {
-                    out.status = ControlStatus::Fallback;
-                    self.model.fallback_control(&x_me, &mut out.control);
+                    out.status = AgentStatus::Fallback;
+                    self.model.fallback_control(&self.x_me, &mut out.control);
                     self.own_plan.fill(0.0);
                     tracing::warn!(tick = input.tick, %reason, "solve rejected and no previous plan; braking fallback control");
                 }
@@ -354,34 +353,21 @@ impl LocalPlanner {
         Ok(out)
     }
 
-    /// The `none` method: PD toward the goal for the double integrator, hover (the model's
-    /// fallback) for the quadrotor. No game, no selection.
-    fn pd_control(&mut self, x: &[f64]) -> TickOutput {
+    /// The `none` method: the model's baseline controller toward the goal (PD for the double
+    /// integrator, hover for the quadrotor). No game, no selection.
+    fn pd_control(&mut self) -> TickOutput {
         let start = Instant::now();
         let cpu_start = messages::clock::thread_cpu_ns();
         let mut u = vec![0.0; self.m];
-        match self.model {
-            Model::DoubleIntegrator(_) => {
-                let goal = &self.costs[self.me].goal;
-                for a in 0..2 {
-                    u[a] = PD_KP * (goal[a] - x[a]) - PD_KD * x[2 + a];
-                }
-                let norm = (u[0] * u[0] + u[1] * u[1]).sqrt();
-                if norm > PD_MAX_ACCEL {
-                    for v in &mut u {
-                        *v *= PD_MAX_ACCEL / norm;
-                    }
-                }
-            }
-            Model::Quadrotor(_) => self.model.fallback_control(x, &mut u),
-        }
+        self.model
+            .baseline_control(&self.x_me, &self.costs[self.me].goal, &mut u);
         // The plan is the PD control held over the horizon (a warm start for nobody).
         for k in 0..self.horizon {
             self.own_plan[k * self.m..(k + 1) * self.m].copy_from_slice(&u);
         }
         TickOutput {
             control: u,
-            status: ControlStatus::NoGame,
+            status: AgentStatus::NoGame,
             iterations: 0,
             residual: 0.0,
             selected: Vec::new(),
@@ -393,6 +379,17 @@ impl LocalPlanner {
             solve_cpu_ns: messages::clock::thread_cpu_ns().saturating_sub(cpu_start),
         }
     }
+}
+
+/// `dst = src.clone()` without allocating once `dst`'s vectors are large enough (the game's
+/// costs are rebuilt every tick). Destructured, so that a new field of [`PlayerCost`] is a
+/// compile error here rather than a stale copy.
+fn copy_cost(dst: &mut PlayerCost, src: &PlayerCost) {
+    let PlayerCost { goal, q, qf, r } = src;
+    dst.goal.clone_from(goal);
+    dst.q.clone_from(q);
+    dst.qf.clone_from(qf);
+    dst.r.clone_from(r);
 }
 
 /// Whether a solve's result may be applied; `Err` gives the reason to reject it.
@@ -412,8 +409,8 @@ impl LocalPlanner {
 ///   worse than the warm start in that sense.
 ///
 /// A rejected solve makes the agent apply its previous plan shifted by one step
-/// ([`ControlStatus::ShiftedPlan`]), or the brake/hover control when it has no plan yet
-/// ([`ControlStatus::Fallback`]).
+/// ([`AgentStatus::ShiftedPlan`]), or the brake/hover control when it has no plan yet
+/// ([`AgentStatus::Fallback`]).
 pub fn judge_solve(
     status: SolveStatus,
     residual: f64,
@@ -470,7 +467,7 @@ mod tests {
             prev_states: None,
             plans: &plans,
         })?;
-        assert_eq!(out.status, ControlStatus::NoGame);
+        assert_eq!(out.status, AgentStatus::NoGame);
         let goal = s.goal_state(0);
         let dir = [goal[0] - states[0], goal[1] - states[1]];
         assert!(out.control[0] * dir[0] + out.control[1] * dir[1] >= 0.0);
@@ -533,7 +530,7 @@ mod fault_tests {
         let mut lp = LocalPlanner::new(&s, 0)?;
         lp.inject_non_finite(0..1);
         let out = lp.plan(&input(0))?;
-        assert_eq!(out.status, ControlStatus::Fallback);
+        assert_eq!(out.status, AgentStatus::Fallback);
         assert_eq!(out.control, vec![0.0, 0.0]);
 
         // With a plan from tick 0: tick 1 applies that plan's second step.
@@ -542,11 +539,11 @@ mod fault_tests {
         let first = lp.plan(&input(0))?;
         assert!(matches!(
             first.status,
-            ControlStatus::Converged | ControlStatus::MaxIterations
+            AgentStatus::Converged | AgentStatus::MaxIterations
         ));
         let plan0 = lp.own_plan().to_vec();
         let out = lp.plan(&input(1))?;
-        assert_eq!(out.status, ControlStatus::ShiftedPlan);
+        assert_eq!(out.status, AgentStatus::ShiftedPlan);
         assert_eq!(out.control, plan0[2..4].to_vec());
         assert!(out.control.iter().all(|v| v.is_finite()));
         let mut shifted = plan0.clone();
@@ -555,7 +552,7 @@ mod fault_tests {
         // And it keeps running: the next tick solves normally again.
         let out = lp.plan(&input(2))?;
         assert!(out.control.iter().all(|v| v.is_finite()));
-        assert_ne!(out.status, ControlStatus::ShiftedPlan);
+        assert_ne!(out.status, AgentStatus::ShiftedPlan);
         Ok(())
     }
 }

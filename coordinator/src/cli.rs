@@ -1,38 +1,74 @@
-//! The command line of the `coordinator` binary (clap derive).
+//! The command-line options of a run (clap derive): [`RunFlags`], shared by every subcommand
+//! that runs the simulation (`run`, `sweep`, `profile`, `bench-transport`, each flattens
+//! it), [`RunArgs`] (`coordinator run`), and [`PlayerList`], the one syntax of a list of `p`.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
+use std::str::FromStr;
 
-use clap::{Parser, Subcommand};
+use clap::Args;
 use scenario::{Overrides, PlanMethod};
 
+use crate::faults::FaultInjection;
 use crate::run::RunOptions;
 
-/// Launches localgames agents, integrates the true dynamics, logs safety metrics.
-#[derive(Debug, Clone, Parser)]
-#[command(name = "coordinator", version, about)]
-pub struct Cli {
-    /// What to do.
-    #[command(subcommand)]
-    pub command: Command,
+/// Options of every command that runs the simulation.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Args)]
+pub struct RunFlags {
+    /// Agent executable [default: `agent` beside this executable].
+    #[arg(long)]
+    pub agent_bin: Option<PathBuf>,
+    /// Tick limit of every run (overrides sim.max_ticks).
+    #[arg(long)]
+    pub max_ticks: Option<u64>,
+    /// Per-tick deadline for all controls, ms (overrides sim.deadline_ms).
+    #[arg(long)]
+    pub deadline_ms: Option<u64>,
+    /// No progress line.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
-/// Subcommands.
-#[derive(Debug, Clone, Subcommand)]
-pub enum Command {
-    /// Run one scenario: spawn one agent process per robot and simulate in lockstep.
-    Run(RunArgs),
-    /// Run every (method, p, seed) of an experiment, resumable; results.csv, summary.csv, figures.
-    Sweep(crate::sweep::SweepArgs),
-    /// Draw the figures of a run or sweep directory from its saved data (nothing is rerun).
-    Plot(crate::plot::PlotArgs),
-    /// Run a scenario for p = 1..4 (and the full game): solve time vs p, local/full ratio.
-    Profile(crate::profile::ProfileArgs),
-    /// Tick round trip vs N with the trivial planner (method none): the transport's cost.
-    BenchTransport(crate::profile::BenchTransportArgs),
+/// Values of `p`: a range `1..4` (inclusive), `1..=4`, a list `1,2,4`, or one number; sorted,
+/// without duplicates. Every command that takes several values of `p` parses them here.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PlayerList(pub Vec<usize>);
+
+impl FromStr for PlayerList {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let s = s.trim();
+        let number = |t: &str| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("`{}` is not a number", t.trim()))
+        };
+        let mut out = Vec::new();
+        if let Some((a, b)) = s.split_once("..") {
+            let (a, b) = (number(a)?, number(b.strip_prefix('=').unwrap_or(b))?);
+            if a > b {
+                return Err(format!("{s}: empty range"));
+            }
+            out.extend(a..=b);
+        } else {
+            for part in s.split(',').filter(|p| !p.trim().is_empty()) {
+                out.push(number(part)?);
+            }
+        }
+        if out.is_empty() {
+            return Err(format!("{s}: no value"));
+        }
+        if out.contains(&0) {
+            return Err(format!("{s}: p must be at least 1"));
+        }
+        out.sort_unstable();
+        out.dedup();
+        Ok(Self(out))
+    }
 }
 
 /// `coordinator run` options. Options override the scenario file.
-#[derive(Debug, Clone, Parser)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Args)]
 pub struct RunArgs {
     /// Scenario file (TOML), e.g. scenarios/grid5x5.toml.
     pub scenario: PathBuf,
@@ -48,18 +84,9 @@ pub struct RunArgs {
     /// Run directory [default: runs/<name>-<method>-p<p>-s<seed>].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// No progress line.
-    #[arg(long, short)]
-    pub quiet: bool,
-    /// Agent executable [default: `agent` beside this executable].
-    #[arg(long)]
-    pub agent_bin: Option<PathBuf>,
-    /// Tick limit (overrides sim.max_ticks).
-    #[arg(long)]
-    pub max_ticks: Option<u64>,
-    /// Per-tick deadline for all controls, ms (overrides sim.deadline_ms).
-    #[arg(long)]
-    pub deadline_ms: Option<u64>,
+    /// Options of every run.
+    #[command(flatten)]
+    pub flags: RunFlags,
     /// After the run, print per-phase and per-agent latency and the transport cost per tick;
     /// write latency.csv, profile.json and the latency figures into the run directory.
     #[arg(long)]
@@ -100,6 +127,16 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
+    /// `coordinator run SCENARIO` with the defaults of the command line.
+    pub fn new(scenario: PathBuf) -> Self {
+        Self {
+            scenario,
+            at_tick: 5,
+            fault_ticks: 1,
+            ..Self::default()
+        }
+    }
+
     /// The options of [`crate::run::run`].
     pub fn options(&self) -> RunOptions {
         RunOptions {
@@ -108,14 +145,14 @@ impl RunArgs {
                 method: self.method,
                 players: self.players,
                 seed: self.seed,
-                max_ticks: self.max_ticks,
-                deadline_ms: self.deadline_ms,
+                max_ticks: self.flags.max_ticks,
+                deadline_ms: self.flags.deadline_ms,
             },
             out: self.out.clone(),
-            quiet: self.quiet,
-            agent_bin: self.agent_bin.clone(),
+            quiet: self.flags.quiet,
+            agent_bin: self.flags.agent_bin.clone(),
             realtime: self.realtime,
-            faults: crate::faults::FaultInjection {
+            faults: FaultInjection {
                 kill_agent: self.kill_agent,
                 slow_agent: self.slow_agent,
                 slow_ms: self.slow_ms.unwrap_or(0),
@@ -124,5 +161,103 @@ impl RunArgs {
                 fault_ticks: self.fault_ticks,
             },
         }
+    }
+
+    /// The arguments of `coordinator run` that parse back into `self` (the sweep starts its
+    /// runs as child processes with them; a test checks the round trip).
+    pub fn to_argv(&self) -> Vec<OsString> {
+        let mut a: Vec<OsString> = vec!["run".into(), self.scenario.clone().into()];
+        let mut opt = |name: &str, v: Option<String>| {
+            if let Some(v) = v {
+                a.push(format!("--{name}").into());
+                a.push(v.into());
+            }
+        };
+        opt("method", self.method.map(|m| m.to_string()));
+        opt("players", self.players.map(|p| p.to_string()));
+        opt("seed", self.seed.map(|s| s.to_string()));
+        opt("max-ticks", self.flags.max_ticks.map(|t| t.to_string()));
+        opt("deadline-ms", self.flags.deadline_ms.map(|d| d.to_string()));
+        opt("kill-agent", self.kill_agent.map(|r| r.to_string()));
+        opt("slow-agent", self.slow_agent.map(|r| r.to_string()));
+        opt("slow-ms", self.slow_ms.map(|r| r.to_string()));
+        opt("nan-agent", self.nan_agent.map(|r| r.to_string()));
+        opt("at-tick", Some(self.at_tick.to_string()));
+        opt("fault-ticks", Some(self.fault_ticks.to_string()));
+        for (name, path) in [("out", &self.out), ("agent-bin", &self.flags.agent_bin)] {
+            if let Some(p) = path {
+                a.push(format!("--{name}").into());
+                a.push(p.clone().into());
+            }
+        }
+        for (name, on) in [
+            ("quiet", self.flags.quiet),
+            ("profile", self.profile),
+            ("realtime", self.realtime),
+        ] {
+            if on {
+                a.push(format!("--{name}").into());
+            }
+        }
+        a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cmd {
+        #[command(subcommand)]
+        run: Sub,
+    }
+
+    #[derive(Debug, clap::Subcommand)]
+    enum Sub {
+        Run(RunArgs),
+    }
+
+    #[test]
+    fn player_lists_have_one_syntax() {
+        let p = |s: &str| s.parse::<PlayerList>().map(|l| l.0);
+        assert_eq!(p("1..4"), Ok(vec![1, 2, 3, 4]));
+        assert_eq!(p("1..=2"), Ok(vec![1, 2]));
+        assert_eq!(p("1,2,3,4"), Ok(vec![1, 2, 3, 4]));
+        assert_eq!(p("4,2,2"), Ok(vec![2, 4]));
+        assert_eq!(p("3"), Ok(vec![3]));
+        assert!(p("0..2").is_err());
+        assert!(p("3..1").is_err());
+        assert!(p("x").is_err());
+        assert!(p("").is_err());
+    }
+
+    #[test]
+    fn run_args_round_trip_through_argv() -> Result<(), clap::Error> {
+        let mut args = RunArgs::new("s.toml".into());
+        args.method = Some(
+            "jacobian"
+                .parse()
+                .map_err(|_| clap::Error::new(clap::error::ErrorKind::InvalidValue))?,
+        );
+        args.players = Some(3);
+        args.seed = Some(7);
+        args.out = Some("runs/x".into());
+        args.flags = RunFlags {
+            agent_bin: Some("bin/agent".into()),
+            max_ticks: Some(12),
+            deadline_ms: Some(300),
+            quiet: true,
+        };
+        args.slow_agent = Some(2);
+        args.slow_ms = Some(40);
+        args.fault_ticks = 3;
+        for a in [RunArgs::new("t.toml".into()), args] {
+            let argv = std::iter::once(OsString::from("coordinator")).chain(a.to_argv());
+            let Sub::Run(parsed) = Cmd::try_parse_from(argv)?.run;
+            assert_eq!(parsed, a);
+        }
+        Ok(())
     }
 }

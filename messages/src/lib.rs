@@ -401,7 +401,10 @@ impl ControlStatus {
 }
 
 /// Wall-clock durations (nanoseconds, `std::time::Instant`) of the phases of one agent tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+/// The run log stores it as it arrives (serde: `timings.bin`), so the phases are named once.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("localgames.v2.PhaseTimings")]
 pub struct PhaseTimings {

@@ -21,13 +21,18 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use messages::{MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE};
 use planner::{
     DoubleIntegrator, Dynamics, GameParams, Method, Model, PlayerCost, Quadrotor, SelectionParams,
     Settings,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+/// Largest number of robots of a scenario (the wire format's arrays are sized for it: the
+/// coordinator asserts at compile time that `messages` fits these limits).
+pub const MAX_ROBOTS: usize = 128;
+/// Largest planning horizon `T` of a scenario (a broadcast plan carries `T` controls).
+pub const MAX_HORIZON: usize = 40;
 
 /// Errors of loading or validating a scenario.
 #[derive(Debug, Error)]
@@ -65,7 +70,10 @@ pub enum ScenarioError {
 }
 
 /// How robots plan: a player-selection method of the local game, or no game at all.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+///
+/// The order (derived: [`Method`]'s declaration order, then `none`) is the order of tables
+/// and figure legends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum PlanMethod {
     /// Local `(p+1)`-player game with this player selection ([`Method`] names:
     /// `nn`, `ce`, `jacobian`, `hessian`, `bf`, `cbf`, `full`).
@@ -76,6 +84,35 @@ pub enum PlanMethod {
 }
 
 impl PlanMethod {
+    /// Every method: the selection schemes, the full game, `none`.
+    pub fn all() -> impl Iterator<Item = PlanMethod> {
+        Method::ALL
+            .into_iter()
+            .map(PlanMethod::Game)
+            .chain([PlanMethod::None])
+    }
+
+    /// The paper's six selection schemes (what `--methods all` means).
+    pub fn schemes() -> impl Iterator<Item = PlanMethod> {
+        PlanMethod::all().filter(|m| m.is_scheme())
+    }
+
+    /// Whether this is a selection scheme of a local game (not `full`, not `none`).
+    pub fn is_scheme(self) -> bool {
+        match self {
+            PlanMethod::Game(m) => match m {
+                Method::NearestNeighbor
+                | Method::CostEvolution
+                | Method::Jacobian
+                | Method::Hessian
+                | Method::BarrierFunction
+                | Method::ControlBarrierFunction => true,
+                Method::FullGame => false,
+            },
+            PlanMethod::None => false,
+        }
+    }
+
     /// Canonical name (`none` or the [`Method::name`]).
     pub fn name(self) -> &'static str {
         match self {
@@ -137,6 +174,28 @@ pub enum ModelKind {
     DoubleIntegrator,
     /// 12-state quadrotor (paper Sec. V-B), control = motor inputs relative to hover.
     Quadrotor,
+}
+
+impl ModelKind {
+    /// Every model.
+    pub const ALL: [ModelKind; 2] = [ModelKind::DoubleIntegrator, ModelKind::Quadrotor];
+
+    /// The planner's model with time step `dt` (its dimensions, fallback control and
+    /// baseline controller are the planner's).
+    pub fn model(self, dt: f64) -> Model {
+        match self {
+            ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
+            ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
+        }
+    }
+
+    /// The name in a scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::DoubleIntegrator => "double_integrator",
+            ModelKind::Quadrotor => "quadrotor",
+        }
+    }
 }
 
 /// A scenario file. See the crate documentation.
@@ -276,7 +335,7 @@ fn default_horizon() -> usize {
     20
 }
 fn default_kappa() -> f64 {
-    5.0
+    SelectionParams::default().kappa
 }
 
 impl Default for PlanningConfig {
@@ -452,26 +511,17 @@ impl Scenario {
 
     /// The model's state dimension `n`.
     pub fn state_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 4,
-            ModelKind::Quadrotor => 12,
-        }
+        self.model().state_dim()
     }
 
     /// The model's control dimension `m`.
     pub fn control_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 2,
-            ModelKind::Quadrotor => 4,
-        }
+        self.model().control_dim()
     }
 
     /// The model's position dimension.
     pub fn pos_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 2,
-            ModelKind::Quadrotor => 3,
-        }
+        self.model().pos_dim()
     }
 
     /// Number of robots `N` (from `[robots]` if present, else from the grid).
@@ -502,7 +552,6 @@ impl Scenario {
         }
         let pd = self.pos_dim();
         let (n, m) = (self.state_dim(), self.control_dim());
-        debug_assert!(n <= MAX_STATE && m <= MAX_CONTROL);
 
         // Dynamics.
         check_positive(file, "dynamics.dt", self.dynamics.dt)?;
@@ -529,7 +578,7 @@ impl Scenario {
                     "grid.size",
                     format!(
                         "needs {pd} entries for the {} model, got {}",
-                        self.model_name(),
+                        self.dynamics.model.name(),
                         g.size.len()
                     ),
                 ));
@@ -765,13 +814,6 @@ impl Scenario {
         Ok(())
     }
 
-    fn model_name(&self) -> &'static str {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => "double_integrator",
-            ModelKind::Quadrotor => "quadrotor",
-        }
-    }
-
     /// Applies command-line overrides and re-validates (errors name `<command line>`).
     pub fn apply(&mut self, o: &Overrides) -> Result<(), ScenarioError> {
         if let Some(v) = o.method {
@@ -868,10 +910,7 @@ impl Scenario {
     }
 
     fn model_with_dt(&self, dt: f64) -> Model {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
-            ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
-        }
+        self.dynamics.model.model(dt)
     }
 
     /// Robot `i`'s player cost (the scenario's weights, its goal state).

@@ -12,7 +12,7 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
-use coordinator::metrics::Summary;
+use runlog::Summary;
 
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.
@@ -252,7 +252,7 @@ impl CoordinatorRun {
     pub fn wait_for_ticks(&self, ticks: usize, timeout: Duration) -> Result<()> {
         let start = Instant::now();
         loop {
-            if let Ok(log) = coordinator::log::RunLog::read(&self.out)
+            if let Ok(log) = runlog::RunLog::read(&self.out)
                 && log.ticks.len() >= ticks
             {
                 return Ok(());
@@ -296,7 +296,7 @@ impl FinishedRun {
 
     /// The bytes of `log.bin`.
     pub fn log_bytes(&self) -> Result<Vec<u8>> {
-        std::fs::read(self.out.join(coordinator::log::LOG_FILE)).context("reading log.bin")
+        std::fs::read(self.out.join(runlog::LOG_FILE)).context("reading log.bin")
     }
 
     /// Checks that nothing of the run is left: no iceoryx2 file with the run's prefix (in

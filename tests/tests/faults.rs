@@ -19,13 +19,13 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, ensure};
-use coordinator::faults::{FaultKind, FaultRecord, unix_ms};
-use coordinator::log::{AgentStatus, EndReason, RunLog};
-use coordinator::metrics::Summary;
 use localgames_tests::{
     FinishedRun, binary, children_of, exclusive, process_alive, processes_with_arg,
     scenario_variant, send_signal, start_run, temp_dir, workspace_root,
 };
+use runlog::Summary;
+use runlog::faults::{FaultKind, FaultRecord, unix_ms};
+use runlog::{AgentStatus, EndReason, RunLog};
 use scenario::Scenario;
 
 /// Upper bound for one run (generous: the machine may be loaded).
@@ -737,7 +737,7 @@ fn agent_killed_with_kill_9_gets_the_fallback_and_the_run_finishes() -> Result<(
     );
     check_dead_robot(&log, 4, exits[0].tick)?;
     ensure!(
-        summary.fault_counts.get("agent_exited") == Some(&1),
+        summary.fault_counts.get(&FaultKind::AgentExited) == Some(&1),
         "{:?}",
         summary.fault_counts
     );
@@ -905,7 +905,12 @@ fn slow_agent_misses_the_deadline_and_its_late_control_is_discarded() -> Result<
         "robot 2 did not recover"
     );
     ensure!(
-        summary.statuses.get("missed").copied().unwrap_or(0) <= 2,
+        summary
+            .statuses
+            .get(&AgentStatus::Missed)
+            .copied()
+            .unwrap_or(0)
+            <= 2,
         "{:?}",
         summary.statuses
     );
@@ -957,12 +962,12 @@ fn non_finite_solver_output_falls_back_to_the_shifted_plan() -> Result<()> {
         summary.faults
     );
     ensure!(
-        summary.statuses.get("shifted_plan") == Some(&3),
+        summary.statuses.get(&AgentStatus::ShiftedPlan) == Some(&3),
         "{:?}",
         summary.statuses
     );
     ensure!(
-        !summary.statuses.contains_key("missed"),
+        !summary.statuses.contains_key(&AgentStatus::Missed),
         "{:?}",
         summary.statuses
     );

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
-use coordinator::log::{AgentStatus, EndReason, RunLog};
 use coordinator::metrics::pair_distance;
 use localgames_tests::{FinishedRun, exclusive, scenario_variant, start_run, temp_dir};
+use runlog::{AgentStatus, EndReason, RunLog};
 
 /// Upper bound for one run in these tests (a run takes well under a second in release).
 const TIMEOUT: Duration = Duration::from_secs(60);
@@ -44,7 +44,7 @@ fn grid3x3_all_agents_reach_their_goals_without_collision() -> Result<()> {
 
     // Every robot reached its goal, no collision, every control arrived and converged.
     ensure!(
-        summary.robots == 9 && summary.method == "cbf" && summary.players == 2,
+        summary.robots == 9 && summary.method.name() == "cbf" && summary.players == 2,
         "{summary:?}"
     );
     ensure!(
@@ -68,12 +68,12 @@ fn grid3x3_all_agents_reach_their_goals_without_collision() -> Result<()> {
         summary.discarded_messages
     );
     ensure!(
-        !summary.statuses.contains_key("missed"),
+        !summary.statuses.contains_key(&AgentStatus::Missed),
         "missed controls: {:?}",
         summary.statuses
     );
     ensure!(
-        !summary.statuses.contains_key("fallback"),
+        !summary.statuses.contains_key(&AgentStatus::Fallback),
         "fallbacks: {:?}",
         summary.statuses
     );
@@ -202,7 +202,9 @@ fn grid3x3_all_agents_reach_their_goals_without_collision() -> Result<()> {
     }
     for t in &log.timings {
         ensure!(
-            t.agents.iter().all(|a| a.is_some_and(|a| a.solve_ns > 0)),
+            t.agents
+                .iter()
+                .all(|a| a.is_some_and(|a| a.phases.solve_ns > 0)),
             "tick {} timings",
             t.tick
         );
@@ -285,7 +287,7 @@ fn concurrent_runs_do_not_interfere() -> Result<()> {
             s.discarded_messages
         );
         ensure!(
-            !s.statuses.contains_key("missed"),
+            !s.statuses.contains_key(&AgentStatus::Missed),
             "run {} missed controls",
             s.run_id
         );

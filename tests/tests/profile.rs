@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
-use coordinator::profile::{CSV_COLUMNS, HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, Profile};
+use lab::profile::{CSV_COLUMNS, HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, Profile};
 use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, start_run, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(60);
@@ -98,7 +98,7 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
         "{:?}",
         profile.transport
     );
-    for stem in [HIST_FIGURE, coordinator::profile::SOLVE_VS_P_FIGURE] {
+    for stem in [HIST_FIGURE, lab::profile::SOLVE_VS_P_FIGURE] {
         for ext in ["svg", "png"] {
             non_empty(&done.out.join(format!("{stem}.{ext}")))?;
         }
@@ -137,7 +137,11 @@ fn realtime_run_records_whether_it_kept_real_time() -> Result<()> {
         "{:?}",
         start.elapsed()
     );
-    let missed = summary.statuses.get("missed").copied().unwrap_or(0);
+    let missed = summary
+        .statuses
+        .get(&runlog::AgentStatus::Missed)
+        .copied()
+        .unwrap_or(0);
     ensure!(missed == rt.missed_controls, "{missed} vs {rt:?}");
     ensure!(done.stdout.contains("realtime "), "table:\n{}", done.stdout);
     done.assert_no_leftovers()?;

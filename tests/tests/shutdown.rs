@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, ensure};
-use coordinator::log::{EndReason, RunLog};
 use localgames_tests::{
     exclusive, process_alive, scenario_variant, send_signal, start_run, temp_dir,
 };
+use runlog::{EndReason, RunLog};
 
 const TIMEOUT: Duration = Duration::from_secs(60);
 

@@ -6,7 +6,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime};
 
 use anyhow::{Context, Result, ensure};
-use coordinator::sweep::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
+use lab::tables::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
 use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(120);

@@ -125,3 +125,34 @@ impl Dynamics for Model {
         delegate!(self, fallback_control(x, out))
     }
 }
+
+/// Position gain of [`Model::baseline_control`]'s PD law (1/s^2).
+pub const PD_KP: f64 = 1.0;
+/// Velocity gain of the PD law (1/s): critically damped with [`PD_KP`].
+pub const PD_KD: f64 = 2.0;
+/// Acceleration limit of the PD law, m/s^2.
+pub const PD_MAX_ACCEL: f64 = 2.0;
+
+impl Model {
+    /// The no-game baseline controller toward `goal` (the `none` planning method): for the
+    /// double integrator a PD law on position and velocity, its acceleration clipped to
+    /// [`PD_MAX_ACCEL`]; for the quadrotor the fallback (hover), since a PD law on its
+    /// attitude would need a cascaded controller the project does not need.
+    pub fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
+        match self {
+            Model::DoubleIntegrator(_) => {
+                let pd = self.pos_dim();
+                for a in 0..pd {
+                    out[a] = PD_KP * (goal[a] - x[a]) - PD_KD * x[pd + a];
+                }
+                let norm = out[..pd].iter().map(|v| v * v).sum::<f64>().sqrt();
+                if norm > PD_MAX_ACCEL {
+                    for v in &mut out[..pd] {
+                        *v *= PD_MAX_ACCEL / norm;
+                    }
+                }
+            }
+            Model::Quadrotor(_) => self.fallback_control(x, out),
+        }
+    }
+}

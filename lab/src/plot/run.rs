@@ -1,277 +1,15 @@
-//! `coordinator plot`: figures from saved runs and sweeps (plotters; SVG, PNG and GIF).
-//!
-//! - A **sweep** directory ([`crate::sweep`]): the tables are rebuilt from the run
-//!   directories, and `<scenario>-min-distance.{svg,png}` shows the mean normalized minimum
-//!   distance versus `p`, one line per method (bars: ± one standard error of the mean), the
-//!   full game as a dashed horizontal line when present (the paper's Figs. 2, 4 and 6).
-//! - A **run** directory: `<run>-snapshots.{svg,png}`, four equally spaced snapshots (robots as
-//!   filled circles of diameter `R`, so two circles touch when the repulsion starts to act;
-//!   the last `--trace` ticks as lines; goals as crosses). With `--ego K` robot `K` is blue,
-//!   the players it selected at that tick red and the ignored ones green (the paper's Fig. 3).
-//!   Quadrotor runs are drawn in a 3-D projected view. `<run>-animation.gif` is the whole run.
-//!
-//! Nothing is rerun: everything comes from `summary.json`, `failed.json` and `log.bin`.
-//! Text is rendered with plotters' `ttf` feature, which finds a system sans-serif font through
-//! fontconfig (the DejaVu fonts on this project's machines).
+//! The figures of one run: snapshots (2-D, or a projected 3-D view for quadrotors) and the
+//! animated GIF.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, anyhow, bail, ensure};
-use clap::Parser;
+use anyhow::{Context, Result, ensure};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use runlog::RunLog;
+use scenario::PlanMethod;
 
-use crate::log::RunLog;
-use crate::sweep::{self, ResultRow};
-
-/// Default figure directory inside a run or sweep directory.
-pub const FIGURES_DIR: &str = "figures";
-
-/// `coordinator plot` options.
-#[derive(Debug, Clone, Parser)]
-pub struct PlotArgs {
-    /// A run directory (with log.bin) or a sweep directory (with runs/).
-    pub dir: PathBuf,
-    /// Where to write the figures [default: DIR/figures].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Snapshots from this robot's point of view: ego blue, its selected players red, the
-    /// ignored robots green.
-    #[arg(long)]
-    pub ego: Option<usize>,
-    /// Ticks of trace behind each robot.
-    #[arg(long, default_value_t = 10)]
-    pub trace: usize,
-    /// The four snapshot times in seconds, comma-separated [default: 1/5, 2/5, 3/5, 4/5 of the
-    /// run].
-    #[arg(long)]
-    pub times: Option<String>,
-    /// No animated GIF for a run.
-    #[arg(long)]
-    pub no_animation: bool,
-}
-
-fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("drawing failed: {e}")
-}
-
-const EGO: RGBColor = RGBColor(20, 80, 220);
-const SELECTED: RGBColor = RGBColor(215, 30, 30);
-const IGNORED: RGBColor = RGBColor(40, 160, 60);
-
-/// Colour of a method's line.
-pub fn method_color(m: &str) -> RGBColor {
-    match m {
-        "nn" => RGBColor(228, 26, 28),
-        "ce" => RGBColor(55, 126, 184),
-        "jacobian" => RGBColor(152, 78, 163),
-        "hessian" => RGBColor(255, 127, 0),
-        "bf" => RGBColor(77, 175, 74),
-        "cbf" => RGBColor(20, 20, 20),
-        "none" => RGBColor(150, 150, 150),
-        _ => RGBColor(120, 80, 40),
-    }
-}
-
-fn method_label(m: &str) -> String {
-    match m {
-        "nn" => "nearest neighbour".into(),
-        "ce" => "cost evolution".into(),
-        "jacobian" => "Jacobian".into(),
-        "hessian" => "Hessian".into(),
-        "bf" => "BF".into(),
-        "cbf" => "CBF".into(),
-        "none" => "no game (PD)".into(),
-        other => other.into(),
-    }
-}
-
-/// `coordinator plot`'s `main`.
-pub fn main_plot(args: &PlotArgs) -> Result<()> {
-    for f in plot(args)? {
-        println!("figure    {}", f.display());
-    }
-    Ok(())
-}
-
-/// Draws the figures of a run or sweep directory; returns the files written.
-pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
-    let dir = &args.dir;
-    let out = args.out.clone().unwrap_or_else(|| dir.join(FIGURES_DIR));
-    if dir.join(crate::log::LOG_FILE).is_file() {
-        plot_run(dir, &out, args)
-    } else if sweep::is_sweep_dir(dir) {
-        let rows = sweep::collect(dir)?;
-        sweep::write_tables(dir, &rows)?;
-        plot_sweep(dir, &out, &rows)
-    } else {
-        bail!(
-            "{} is neither a run directory (log.bin) nor a sweep directory (runs/, sweep.json)",
-            dir.display()
-        )
-    }
-}
-
-/// The sweep figure (mean min distance / R versus p) as SVG and PNG in `out`.
-pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let summary = sweep::aggregate(rows);
-    ensure!(
-        summary.iter().any(|r| r.runs > 0),
-        "{}: no complete run to plot",
-        dir.display()
-    );
-    let name = rows
-        .iter()
-        .find_map(|r| r.summary.as_ref().map(|s| s.scenario.clone()))
-        .unwrap_or_else(|| "sweep".into());
-    let svg = out.join(format!("{name}-min-distance.svg"));
-    let png = out.join(format!("{name}-min-distance.png"));
-    let size = (800, 560);
-    draw_sweep(
-        &SVGBackend::new(&svg, size).into_drawing_area(),
-        &name,
-        &summary,
-    )?;
-    draw_sweep(
-        &BitMapBackend::new(&png, size).into_drawing_area(),
-        &name,
-        &summary,
-    )?;
-    Ok(vec![svg, png])
-}
-
-fn draw_sweep<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    name: &str,
-    summary: &[sweep::SummaryRow],
-) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    root.fill(&WHITE).map_err(de)?;
-    let lines: Vec<&sweep::SummaryRow> = summary
-        .iter()
-        .filter(|r| r.method != "full" && r.runs > 0)
-        .collect();
-    let full: Vec<&sweep::SummaryRow> = summary
-        .iter()
-        .filter(|r| r.method == "full" && r.runs > 0)
-        .collect();
-    let (pmin, pmax) = lines
-        .iter()
-        .map(|r| r.players)
-        .fold((usize::MAX, 0), |(a, b), p| (a.min(p), b.max(p)));
-    let (pmin, pmax) = if pmin > pmax { (1, 4) } else { (pmin, pmax) };
-    let sem = |r: &sweep::SummaryRow| r.min_distance_normalized.1 / (r.runs as f64).sqrt().max(1.0);
-    let ymax = summary
-        .iter()
-        .filter(|r| r.runs > 0)
-        .map(|r| r.min_distance_normalized.0 + sem(r))
-        .fold(1.0f64, f64::max)
-        * 1.05;
-    let runs = summary.iter().map(|r| r.runs).max().unwrap_or(0);
-    let (x0, x1) = (pmin as f64 - 0.3, pmax as f64 + 0.3);
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            format!("{name}: mean normalized minimum distance ({runs} runs)"),
-            ("sans-serif", 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, 0.0..ymax)
-        .map_err(de)?;
-    chart
-        .configure_mesh()
-        .x_labels(pmax - pmin + 1)
-        .x_label_formatter(&|x| {
-            if (x - x.round()).abs() < 1e-6 {
-                format!("{}", x.round())
-            } else {
-                String::new()
-            }
-        })
-        .x_desc("p (other players in each local game)")
-        .y_desc("min distance / R")
-        .label_style(("sans-serif", 16))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(de)?;
-    let n_lines = lines
-        .iter()
-        .map(|r| r.method.as_str())
-        .collect::<std::collections::BTreeSet<_>>()
-        .len()
-        .max(1);
-    let mut methods: Vec<&str> = Vec::new();
-    for r in &lines {
-        if !methods.contains(&r.method.as_str()) {
-            methods.push(&r.method);
-        }
-    }
-    for (i, m) in methods.iter().enumerate() {
-        let color = method_color(m);
-        // Small horizontal offsets keep the error bars of different methods apart.
-        let dx = (i as f64 - (n_lines as f64 - 1.0) / 2.0) * 0.04;
-        let pts: Vec<(f64, f64, f64)> = lines
-            .iter()
-            .filter(|r| r.method == *m)
-            .map(|r| (r.players as f64 + dx, r.min_distance_normalized.0, sem(r)))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(
-                pts.iter().map(|&(x, y, _)| (x, y)),
-                color.stroke_width(2),
-            ))
-            .map_err(de)?
-            .label(method_label(m))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        chart
-            .draw_series(
-                pts.iter()
-                    .map(|&(x, y, _)| Circle::new((x, y), 4, color.filled())),
-            )
-            .map_err(de)?;
-        chart
-            .draw_series(pts.iter().map(|&(x, y, e)| {
-                ErrorBar::new_vertical(x, y - e, y, y + e, color.stroke_width(1), 6)
-            }))
-            .map_err(de)?;
-    }
-    for r in &full {
-        let y = r.min_distance_normalized.0;
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(x0, y), (x1, y)],
-                8,
-                5,
-                BLACK.stroke_width(2),
-            ))
-            .map_err(de)?
-            .label(format!("full game ({} players)", r.players + 1))
-            .legend(|(x, y)| {
-                plotters::element::DashedPathElement::new(
-                    vec![(x, y), (x + 20, y)],
-                    4,
-                    3,
-                    BLACK.stroke_width(2),
-                )
-            });
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font(("sans-serif", 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(160, 160, 160))
-        .draw()
-        .map_err(de)?;
-    root.present().map_err(de)?;
-    Ok(())
-}
+use super::{EGO, IGNORED, PlotArgs, SELECTED, de, method_label};
 
 /// A run read back for drawing.
 #[derive(Debug, Clone)]
@@ -279,7 +17,7 @@ pub struct RunData {
     /// Scenario name.
     pub name: String,
     /// Method.
-    pub method: String,
+    pub method: PlanMethod,
     /// `p`.
     pub players: usize,
     /// Seed.
@@ -341,7 +79,7 @@ impl RunData {
         }
         Ok(Self {
             name: sc.name.clone(),
-            method: sc.planning.method.to_string(),
+            method: sc.planning.method,
             players: sc.planning.players,
             seed: sc.seed,
             dim: pd,
@@ -584,7 +322,7 @@ where
     let mut title = format!(
         "{}: {}, p = {}, seed {}",
         d.name,
-        method_label(&d.method),
+        method_label(d.method),
         d.players,
         d.seed
     );
@@ -793,7 +531,7 @@ mod tests {
             .collect();
         RunData {
             name: "t".into(),
-            method: "cbf".into(),
+            method: PlanMethod::Game(planner::Method::ControlBarrierFunction),
             players: 1,
             seed: 1,
             dim: 2,

@@ -12,11 +12,12 @@ use serde::{Deserialize, Serialize};
 
 use super::figures::{SolvePoint, solve_vs_players};
 use super::{Profile, Quantiles, fmt_us};
-use crate::run::{RunOptions, run};
+use coordinator::cli::RunFlags;
+use coordinator::{RunOptions, run};
 
 /// Options of `coordinator profile`.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SweepOptions {
+pub struct PlayersOptions {
     /// The scenario file.
     pub scenario: PathBuf,
     /// The values of p to run.
@@ -27,23 +28,19 @@ pub struct SweepOptions {
     pub method: Option<PlanMethod>,
     /// Seed.
     pub seed: Option<u64>,
-    /// Tick limit.
-    pub max_ticks: Option<u64>,
     /// Output directory; one run directory per configuration inside it.
     pub out: PathBuf,
-    /// Agent executable.
-    pub agent_bin: Option<PathBuf>,
-    /// No progress line.
-    pub quiet: bool,
+    /// Options of every run.
+    pub run: RunFlags,
 }
 
-/// One configuration of the sweep.
+/// One configuration (one value of `p`, or the full game).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SweepRow {
+pub struct PlayersRow {
     /// `p = 2` or `full`.
     pub label: String,
     /// Selection method.
-    pub method: String,
+    pub method: PlanMethod,
     /// Other players in each game (`N - 1` for the full game).
     pub players: usize,
     /// Robots.
@@ -72,8 +69,9 @@ pub struct SweepRow {
     pub run_dir: PathBuf,
 }
 
-/// Runs the sweep, writes its files into `opts.out` and returns the rows.
-pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
+/// Runs the scenario once per configuration, writes the files into `opts.out` and returns
+/// the rows.
+pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
     ensure!(
         !opts.players.is_empty() || opts.full,
         "nothing to run: give --players or --full"
@@ -101,12 +99,12 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
                 method,
                 players,
                 seed: opts.seed,
-                max_ticks: opts.max_ticks,
-                ..Default::default()
+                max_ticks: opts.run.max_ticks,
+                deadline_ms: opts.run.deadline_ms,
             },
             out: Some(dir.clone()),
-            quiet: opts.quiet,
-            agent_bin: opts.agent_bin.clone(),
+            quiet: opts.run.quiet,
+            agent_bin: opts.run.agent_bin.clone(),
             ..Default::default()
         };
         let outcome = run(&ro).with_context(|| format!("run {label}"))?;
@@ -114,13 +112,13 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
         let s = &outcome.summary;
         let q = |name| profile.phase(name).unwrap_or_default();
         let full = label == "full";
-        rows.push(SweepRow {
+        rows.push(PlayersRow {
             label: if full {
                 "full".to_owned()
             } else {
                 format!("p = {}", s.players)
             },
-            method: s.method.clone(),
+            method: s.method,
             players: if full { s.robots - 1 } else { s.players },
             robots: s.robots,
             ticks: s.ticks,
@@ -150,7 +148,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
     Ok(rows)
 }
 
-fn write_files(rows: &[SweepRow], out: &Path) -> Result<()> {
+fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
     let mut csv = String::from(
         "label,method,players,robots,ticks,simulated_time_s,wall_time_s,solve_median_us,solve_p90_us,solve_p99_us,solve_max_us,solve_cpu_median_us,solve_cpu_p99_us,latency_median_us,latency_p99_us,round_trip_median_us,round_trip_p99_us,ratio_to_full\n",
     );
@@ -206,7 +204,7 @@ fn write_files(rows: &[SweepRow], out: &Path) -> Result<()> {
 }
 
 /// The table printed by `coordinator profile`.
-pub fn table(rows: &[SweepRow]) -> String {
+pub fn table(rows: &[PlayersRow]) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,

@@ -1,41 +1,22 @@
-//! The run log codec: the one place that writes and reads `log.bin` and `timings.bin`.
-//!
-//! Both files are an 8-byte magic followed by frames; a frame is a little-endian `u32` length
-//! and that many bytes of bincode 2 (serde, standard configuration). Every frame is flushed
-//! when written, so after a crash the files are readable up to the last complete tick
-//! ([`RunLog::truncated`] tells whether an incomplete frame was found at the end).
-//!
-//! - `log.bin` is **deterministic**: a [`LogHeader`] (format and protocol version, the
-//!   resolved scenario), one [`TickRecord`] per tick (true states at the start of the tick,
-//!   the applied controls, every agent's status, iterations, residual, selected players and
-//!   scores), and an [`EndRecord`] (final states, goals reached, why the run ended). Two
-//!   lockstep runs with the same seed produce byte-identical `log.bin` files.
-//! - `timings.bin` holds everything that depends on wall-clock time: a [`TimingHeader`] and one
-//!   [`TimingRecord`] per tick (the coordinator's tick round trip and every agent's latency and
-//!   phase timings).
-//!
-//! The trajectory of robot `j` is `ticks[k].states[j*n..(j+1)*n]` for `k = 0..ticks.len()`,
-//! followed by `end.final_states`.
+//! The codec of `log.bin` and `timings.bin`: an 8-byte magic followed by frames; a frame is a
+//! little-endian `u32` length and that many bytes of bincode 2 (serde, standard
+//! configuration). bincode stays behind this module: writers and readers see records only.
 
 use std::fs::File;
 use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
-use scenario::Scenario;
+use serde::Serialize;
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// File name of the deterministic log inside a run directory.
-pub const LOG_FILE: &str = "log.bin";
-/// File name of the timing log inside a run directory.
-pub const TIMINGS_FILE: &str = "timings.bin";
+use crate::records::{EndRecord, LogHeader, LogRecord, TickRecord, TimingHeader, TimingRecord};
+use crate::{FORMAT_VERSION, LOG_FILE, TIMINGS_FILE};
+
 /// Magic bytes of `log.bin`.
 pub const LOG_MAGIC: [u8; 8] = *b"LGAMELOG";
 /// Magic bytes of `timings.bin`.
 pub const TIMINGS_MAGIC: [u8; 8] = *b"LGAMETIM";
-/// Version of the log format (bump on any change of the records below).
-pub const FORMAT_VERSION: u32 = 2;
 /// Largest frame accepted by the reader (guards against reading garbage as a length).
 const MAX_FRAME: u32 = 256 << 20;
 
@@ -61,234 +42,6 @@ pub enum LogError {
     /// A record could not be encoded.
     #[error("encoding a log record: {0}")]
     Encode(#[from] bincode::error::EncodeError),
-}
-
-/// First frame of `log.bin`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LogHeader {
-    /// [`FORMAT_VERSION`].
-    pub format_version: u32,
-    /// The wire protocol version of the run.
-    pub protocol_version: u32,
-    /// The resolved scenario (explicit starts and goals, overrides applied) as TOML text
-    /// (text, because bincode cannot encode every serde feature a scenario may use); see
-    /// [`LogHeader::scenario`].
-    pub scenario_toml: String,
-    /// Number of robots `N`.
-    pub n_robots: usize,
-    /// State dimension `n`.
-    pub state_dim: usize,
-    /// Control dimension `m`.
-    pub control_dim: usize,
-    /// Position dimension.
-    pub pos_dim: usize,
-    /// Tick length, seconds.
-    pub dt: f64,
-}
-
-impl LogHeader {
-    /// The resolved scenario.
-    pub fn scenario(&self) -> Result<Scenario, scenario::ScenarioError> {
-        Scenario::parse(&self.scenario_toml, Path::new("<log header>"))
-    }
-}
-
-/// How an agent's control for a tick was obtained (or that it was missing).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AgentStatus {
-    /// The local game converged.
-    Converged,
-    /// Iteration cap; the finite best point was applied.
-    MaxIterations,
-    /// Time budget; the finite best point was applied.
-    OutOfTime,
-    /// Line search stalled; the finite best point was applied.
-    LineSearchStalled,
-    /// The agent's solver failed; it sent its fallback control.
-    Fallback,
-    /// Method `none` (PD law, no game).
-    NoGame,
-    /// No control arrived before the deadline: the coordinator applied the fallback control.
-    Missed,
-    /// The agent rejected its solve (error, non-finite, or not converged and worse than the
-    /// warm start) and applied its previous plan shifted by one step.
-    ShiftedPlan,
-    /// The robot's agent process is gone (it died earlier): the coordinator applied the
-    /// fallback control (brake / hover) and keeps publishing the robot's true state.
-    Dead,
-}
-
-impl AgentStatus {
-    /// Snake-case name (as in `summary.json`).
-    pub fn name(self) -> &'static str {
-        match self {
-            AgentStatus::Converged => "converged",
-            AgentStatus::MaxIterations => "max_iterations",
-            AgentStatus::OutOfTime => "out_of_time",
-            AgentStatus::LineSearchStalled => "line_search_stalled",
-            AgentStatus::Fallback => "fallback",
-            AgentStatus::NoGame => "no_game",
-            AgentStatus::Missed => "missed",
-            AgentStatus::ShiftedPlan => "shifted_plan",
-            AgentStatus::Dead => "dead",
-        }
-    }
-
-    /// From the wire status.
-    pub fn from_wire(s: messages::ControlStatus) -> Self {
-        use messages::ControlStatus as C;
-        match s {
-            C::Converged => Self::Converged,
-            C::MaxIterations => Self::MaxIterations,
-            C::OutOfTime => Self::OutOfTime,
-            C::LineSearchStalled => Self::LineSearchStalled,
-            C::Fallback => Self::Fallback,
-            C::NoGame => Self::NoGame,
-            C::ShiftedPlan => Self::ShiftedPlan,
-        }
-    }
-}
-
-/// One agent's part of a [`TickRecord`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct AgentRecord {
-    /// Status of the control that was applied.
-    pub status: AgentStatus,
-    /// Newton iterations.
-    pub iterations: u32,
-    /// Residual of the first-order conditions at the returned point.
-    pub residual: f64,
-    /// Selected players, most significant first.
-    pub selected: Vec<u32>,
-    /// Their selection scores.
-    pub scores: Vec<f64>,
-    /// Robots within the communication radius.
-    pub candidates: u32,
-    /// Selected players warm-started from their broadcast plan.
-    pub warm_started: u32,
-}
-
-/// One tick of `log.bin`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TickRecord {
-    /// Tick number `k`.
-    pub tick: u64,
-    /// True states at the start of the tick, `N * n`, robot-major.
-    pub states: Vec<f64>,
-    /// Controls applied over the tick, `N * m`.
-    pub controls: Vec<f64>,
-    /// One entry per robot.
-    pub agents: Vec<AgentRecord>,
-}
-
-/// Why a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EndReason {
-    /// Every robot was at its goal.
-    AllReached,
-    /// The tick limit was reached.
-    MaxTicks,
-    /// SIGINT/SIGTERM.
-    Interrupted,
-}
-
-/// Last frame of `log.bin`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EndRecord {
-    /// Number of ticks run.
-    pub ticks: u64,
-    /// True states after the last tick, `N * n`.
-    pub final_states: Vec<f64>,
-    /// Whether each robot is at its goal at the end.
-    pub reached: Vec<bool>,
-    /// First tick at which each robot was at its goal.
-    pub first_reached: Vec<Option<u64>>,
-    /// Why the run ended.
-    pub reason: EndReason,
-}
-
-/// A frame of `log.bin` after the header.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum LogRecord {
-    /// A tick.
-    Tick(TickRecord),
-    /// The end of the run.
-    End(EndRecord),
-}
-
-/// First frame of `timings.bin`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TimingHeader {
-    /// [`FORMAT_VERSION`].
-    pub format_version: u32,
-    /// Number of robots.
-    pub n_robots: usize,
-    /// The run id (differs between runs).
-    pub run_id: String,
-}
-
-/// One agent's timings of a tick (nanoseconds), from its [`messages::ControlMsg`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AgentTiming {
-    /// From reading the tick state to the control being ready.
-    pub latency_ns: u64,
-    /// Idle before the tick state arrived.
-    pub wait_tick_ns: u64,
-    /// Collecting the neighbours' broadcasts.
-    pub wait_neighbours_ns: u64,
-    /// Player selection.
-    pub selection_ns: u64,
-    /// Building the game.
-    pub build_ns: u64,
-    /// Solving.
-    pub solve_ns: u64,
-    /// Publishing the broadcast.
-    pub publish_ns: u64,
-    /// Thread CPU time of the solve (excludes preemption).
-    pub solve_cpu_ns: u64,
-    /// Thread CPU time from reading the tick state to the control being ready.
-    pub compute_cpu_ns: u64,
-    /// `CLOCK_MONOTONIC` when the agent had read the tick state.
-    pub received_at_ns: u64,
-    /// `CLOCK_MONOTONIC` right before the agent sent its control.
-    pub sent_at_ns: u64,
-}
-
-impl From<&messages::ControlMsg> for AgentTiming {
-    fn from(c: &messages::ControlMsg) -> Self {
-        Self {
-            latency_ns: c.latency_ns,
-            wait_tick_ns: c.timings.wait_tick_ns,
-            wait_neighbours_ns: c.timings.wait_neighbours_ns,
-            selection_ns: c.timings.selection_ns,
-            build_ns: c.timings.build_ns,
-            solve_ns: c.timings.solve_ns,
-            publish_ns: c.timings.publish_ns,
-            solve_cpu_ns: c.timings.solve_cpu_ns,
-            compute_cpu_ns: c.timings.compute_cpu_ns,
-            received_at_ns: c.timings.received_at_ns,
-            sent_at_ns: c.timings.sent_at_ns,
-        }
-    }
-}
-
-/// One tick of `timings.bin`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TimingRecord {
-    /// Tick number.
-    pub tick: u64,
-    /// Coordinator: from publishing the tick state until all controls were in (or the deadline).
-    pub round_trip_ns: u64,
-    /// Coordinator: `CLOCK_MONOTONIC` right before publishing the tick state (compare with
-    /// [`AgentTiming::received_at_ns`]).
-    pub published_at_ns: u64,
-    /// Realtime mode: how late the tick was published after its wall-clock boundary
-    /// `t0 + k dt` (0 in lockstep).
-    pub start_lag_ns: u64,
-    /// Per robot; `None` when its control was missed.
-    pub agents: Vec<Option<AgentTiming>>,
 }
 
 fn config() -> bincode::config::Configuration {
@@ -492,6 +245,9 @@ impl RunLog {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::AgentStatus;
+    use crate::records::{AgentRecord, AgentTiming, EndReason};
+    use scenario::Scenario;
 
     fn header() -> Result<LogHeader, Box<dyn std::error::Error>> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3.toml");

@@ -10,7 +10,9 @@ use anyhow::{Context, Result, ensure};
 use serde::{Deserialize, Serialize};
 
 use super::{Profile, TransportStats, fmt_us};
-use crate::run::{RunOptions, run};
+use coordinator::cli::RunFlags;
+use coordinator::{RunOptions, run};
+use scenario::Overrides;
 
 /// Options of `coordinator bench-transport`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -21,10 +23,8 @@ pub struct BenchOptions {
     pub ticks: u64,
     /// Output directory.
     pub out: PathBuf,
-    /// Agent executable.
-    pub agent_bin: Option<PathBuf>,
-    /// No progress line.
-    pub quiet: bool,
+    /// Options of every run.
+    pub run: RunFlags,
 }
 
 /// One robot count.
@@ -94,18 +94,23 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
     let mut rows = Vec::new();
     for &n in &opts.robots {
         ensure!(
-            (2..=messages::MAX_ROBOTS).contains(&n),
+            (2..=scenario::MAX_ROBOTS).contains(&n),
             "N = {n} is outside 2..={}",
-            messages::MAX_ROBOTS
+            scenario::MAX_ROBOTS
         );
         let file = opts.out.join(format!("transport-{n}.toml"));
         std::fs::write(&file, scenario_text(n, opts.ticks))
             .with_context(|| format!("writing {}", file.display()))?;
         let outcome = run(&RunOptions {
             scenario: file,
+            overrides: Overrides {
+                max_ticks: opts.run.max_ticks,
+                deadline_ms: opts.run.deadline_ms,
+                ..Overrides::default()
+            },
             out: Some(opts.out.join(format!("n{n}"))),
-            quiet: opts.quiet,
-            agent_bin: opts.agent_bin.clone(),
+            quiet: opts.run.quiet,
+            agent_bin: opts.run.agent_bin.clone(),
             ..Default::default()
         })
         .with_context(|| format!("transport run with {n} robots"))?;

@@ -8,8 +8,8 @@
 //! to `timings.bin` together with its own `CLOCK_MONOTONIC` publish time. Everything here is
 //! post-processing of a finished run directory, so profiling never slows the tick loop.
 //!
-//! [`Profile::from_dir`] reads `log.bin` and `timings.bin` and builds HDR histograms
-//! (`hdrhistogram`, 3 significant digits) per phase, per agent and for the transport:
+//! [`Profile::from_dir`] reads `log.bin` and `timings.bin` and collects every sample
+//! ([`runlog::Samples`], exact quantiles) per phase, per agent and for the transport:
 //!
 //! - **round trip**: coordinator publish of the tick state → all N controls received;
 //! - **slowest compute**: the largest agent time from having read the tick state to sending
@@ -30,7 +30,6 @@
 
 pub mod figures;
 pub mod players;
-pub mod realtime;
 pub mod transport;
 
 use std::fmt::Write as _;
@@ -38,12 +37,12 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
-use hdrhistogram::Histogram;
+use coordinator::cli::{PlayerList, RunFlags};
+use runlog::{AgentStatus, AgentTiming, RunLog, TimingRecord};
+use scenario::PlanMethod;
 use serde::{Deserialize, Serialize};
 
-use crate::log::{AgentStatus, AgentTiming, RunLog, TimingRecord};
-
-pub use realtime::{RealtimeClock, RealtimeSummary};
+pub use runlog::{Quantiles, Samples};
 
 /// One row per (tick, agent) with the phase timings.
 pub const LATENCY_CSV: &str = "latency.csv";
@@ -75,89 +74,30 @@ pub const CSV_COLUMNS: [&str; 17] = [
     "round_trip_ns",
 ];
 
-/// Median, 90th and 99th percentile and maximum, microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Quantiles {
-    /// Number of samples.
-    pub count: u64,
-    /// Median, µs.
-    pub median_us: f64,
-    /// 90th percentile, µs.
-    pub p90_us: f64,
-    /// 99th percentile, µs.
-    pub p99_us: f64,
-    /// Maximum, µs.
-    pub max_us: f64,
-}
-
-/// An HDR histogram of nanoseconds (1 ns .. 1 h, 3 significant digits).
-#[derive(Debug, Clone)]
-pub struct Hist(Histogram<u64>);
-
-impl Default for Hist {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Hist {
-    /// An empty histogram.
-    pub fn new() -> Self {
-        // The bounds are constants that `new_with_bounds` accepts.
-        #[allow(clippy::unwrap_used)]
-        Self(Histogram::new_with_bounds(1, 3_600_000_000_000, 3).unwrap())
-    }
-
-    /// Records `ns` (clamped into the range).
-    pub fn record(&mut self, ns: u64) {
-        self.0.saturating_record(ns.max(1));
-    }
-
-    /// The underlying histogram.
-    pub fn inner(&self) -> &Histogram<u64> {
-        &self.0
-    }
-
-    /// The quantiles (all zero when empty).
-    pub fn quantiles(&self) -> Quantiles {
-        let h = &self.0;
-        if h.is_empty() {
-            return Quantiles::default();
-        }
-        let us = |ns: u64| ns as f64 / 1e3;
-        Quantiles {
-            count: h.len(),
-            median_us: us(h.value_at_quantile(0.5)),
-            p90_us: us(h.value_at_quantile(0.9)),
-            p99_us: us(h.value_at_quantile(0.99)),
-            max_us: us(h.max()),
-        }
-    }
-}
-
 /// Reads one phase's duration (ns) from an [`AgentTiming`].
 pub type PhaseGetter = fn(&AgentTiming) -> u64;
 
 /// The per-agent phases in the profile, with how to read them from an [`AgentTiming`].
 pub const PHASES: [(&str, PhaseGetter); 10] = [
-    ("wait_tick", |a| a.wait_tick_ns),
-    ("wait_neighbours", |a| a.wait_neighbours_ns),
-    ("selection", |a| a.selection_ns),
-    ("build", |a| a.build_ns),
-    ("solve", |a| a.solve_ns),
-    ("solve_cpu", |a| a.solve_cpu_ns),
-    ("publish", |a| a.publish_ns),
+    ("wait_tick", |a| a.phases.wait_tick_ns),
+    ("wait_neighbours", |a| a.phases.wait_neighbours_ns),
+    ("selection", |a| a.phases.selection_ns),
+    ("build", |a| a.phases.build_ns),
+    ("solve", |a| a.phases.solve_ns),
+    ("solve_cpu", |a| a.phases.solve_cpu_ns),
+    ("publish", |a| a.phases.publish_ns),
     ("latency", |a| a.latency_ns),
-    ("compute_cpu", |a| a.compute_cpu_ns),
+    ("compute_cpu", |a| a.phases.compute_cpu_ns),
     ("agent_total", agent_total_ns),
 ];
 
 /// An agent's own time of a tick: from having read the tick state to sending its control.
 pub fn agent_total_ns(a: &AgentTiming) -> u64 {
-    if a.sent_at_ns > 0 && a.received_at_ns > 0 {
-        a.sent_at_ns.saturating_sub(a.received_at_ns)
+    let p = &a.phases;
+    if p.sent_at_ns > 0 && p.received_at_ns > 0 {
+        p.sent_at_ns.saturating_sub(p.received_at_ns)
     } else {
-        a.latency_ns + a.publish_ns
+        a.latency_ns + p.publish_ns
     }
 }
 
@@ -221,7 +161,7 @@ pub struct Profile {
     /// Scenario name.
     pub scenario: String,
     /// Selection method.
-    pub method: String,
+    pub method: PlanMethod,
     /// `p` of the scenario.
     pub players: usize,
     /// Robots.
@@ -246,11 +186,11 @@ pub struct Profile {
 #[derive(Debug, Clone, Default)]
 pub struct Hists {
     /// Per phase, in [`PHASES`] order.
-    pub phases: Vec<Hist>,
+    pub phases: Vec<Samples>,
     /// Round trip per tick.
-    pub round_trip: Hist,
+    pub round_trip: Samples,
     /// Transport per tick.
-    pub transport: Hist,
+    pub transport: Samples,
 }
 
 impl Profile {
@@ -266,11 +206,11 @@ impl Profile {
         let h = &log.header;
         let sc = h.scenario().context("the scenario in log.bin")?;
         let n = h.n_robots;
-        let mut phases: Vec<Hist> = PHASES.iter().map(|_| Hist::new()).collect();
-        let mut agent_h: Vec<[Hist; 3]> = (0..n).map(|_| Default::default()).collect();
+        let mut phases: Vec<Samples> = PHASES.iter().map(|_| Samples::new()).collect();
+        let mut agent_h: Vec<[Samples; 3]> = (0..n).map(|_| Default::default()).collect();
         let mut missed = vec![0u64; n];
-        let mut t = [(); 6].map(|_| Hist::new());
-        let mut by_players: std::collections::BTreeMap<usize, (Hist, Hist, Vec<u32>)> =
+        let mut t = [(); 6].map(|_| Samples::new());
+        let mut by_players: std::collections::BTreeMap<usize, (Samples, Samples, Vec<u32>)> =
             Default::default();
         let mut incomplete = 0;
         for (k, rec) in log.timings.iter().enumerate() {
@@ -286,14 +226,14 @@ impl Profile {
                     hist.record(f(a));
                 }
                 agent_h[i][0].record(a.latency_ns);
-                agent_h[i][1].record(a.solve_ns);
-                agent_h[i][2].record(a.solve_cpu_ns);
+                agent_h[i][1].record(a.phases.solve_ns);
+                agent_h[i][2].record(a.phases.solve_cpu_ns);
                 if let Some(r) = agents_rec.and_then(|r| r.agents.get(i))
                     && r.status != AgentStatus::NoGame
                 {
                     let e = by_players.entry(r.selected.len()).or_default();
-                    e.0.record(a.solve_ns);
-                    e.1.record(a.solve_cpu_ns);
+                    e.0.record(a.phases.solve_ns);
+                    e.1.record(a.phases.solve_cpu_ns);
                     e.2.push(r.iterations);
                 }
             }
@@ -309,7 +249,7 @@ impl Profile {
         }
         let profile = Profile {
             scenario: sc.name.clone(),
-            method: sc.planning.method.to_string(),
+            method: sc.planning.method,
             players: sc.planning.players,
             robots: n,
             ticks: log.timings.len(),
@@ -470,10 +410,10 @@ pub fn transport_of(rec: &TimingRecord) -> Option<[u64; 6]> {
     let rt = rec.round_trip_ns;
     let (mut first, mut last, mut last_sent) = (u64::MAX, 0u64, 0u64);
     for a in &agents {
-        let wake = a.received_at_ns.saturating_sub(rec.published_at_ns);
+        let wake = a.phases.received_at_ns.saturating_sub(rec.published_at_ns);
         first = first.min(wake);
         last = last.max(wake);
-        last_sent = last_sent.max(a.sent_at_ns);
+        last_sent = last_sent.max(a.phases.sent_at_ns);
     }
     let complete = rec.published_at_ns.saturating_add(rt);
     Some([
@@ -515,17 +455,17 @@ pub fn write_latency_csv(log: &RunLog, path: &Path) -> Result<()> {
                     w,
                     "{},{i},{status},{players},{iters},{},{},{},{},{},{},{},{},{},{},{},{}",
                     rec.tick,
-                    a.wait_tick_ns,
-                    a.wait_neighbours_ns,
-                    a.selection_ns,
-                    a.build_ns,
-                    a.solve_ns,
-                    a.solve_cpu_ns,
-                    a.publish_ns,
+                    a.phases.wait_tick_ns,
+                    a.phases.wait_neighbours_ns,
+                    a.phases.selection_ns,
+                    a.phases.build_ns,
+                    a.phases.solve_ns,
+                    a.phases.solve_cpu_ns,
+                    a.phases.publish_ns,
                     a.latency_ns,
-                    a.compute_cpu_ns,
+                    a.phases.compute_cpu_ns,
                     agent_total_ns(a),
-                    a.received_at_ns.saturating_sub(rec.published_at_ns),
+                    a.phases.received_at_ns.saturating_sub(rec.published_at_ns),
                     rec.round_trip_ns
                 )?,
                 None => writeln!(
@@ -607,30 +547,24 @@ pub fn write_run_profile(dir: &Path) -> Result<(Profile, ProfileFiles)> {
 pub struct ProfileArgs {
     /// Scenario file (TOML), e.g. scenarios/grid3x3.toml.
     pub scenario: PathBuf,
-    /// Values of p, comma separated.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4")]
-    pub players: Vec<usize>,
+    /// Values of p: a range `1..4` (inclusive), a list `1,2,4`, or one number.
+    #[arg(long, default_value = "1..4")]
+    pub players: PlayerList,
     /// Also run the full game (every other robot a player): the local/full ratio.
     #[arg(long)]
     pub full: bool,
     /// Player selection of the local games [default: the scenario's].
     #[arg(long)]
-    pub method: Option<scenario::PlanMethod>,
+    pub method: Option<PlanMethod>,
     /// Seed of the goal permutation.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Tick limit.
-    #[arg(long)]
-    pub max_ticks: Option<u64>,
     /// Output directory [default: runs/profile-<scenario file stem>].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Agent executable [default: `agent` beside this executable].
-    #[arg(long)]
-    pub agent_bin: Option<PathBuf>,
-    /// No progress line.
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// Options of every run.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// `coordinator bench-transport` options.
@@ -639,18 +573,15 @@ pub struct BenchTransportArgs {
     /// Robot counts, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "9,25,100")]
     pub robots: Vec<usize>,
-    /// Ticks per run.
+    /// Ticks per run (the generated scenario's sim.max_ticks; --max-ticks overrides it).
     #[arg(long, default_value_t = 500)]
     pub ticks: u64,
     /// Output directory.
     #[arg(long, default_value = "runs/bench-transport")]
     pub out: PathBuf,
-    /// Agent executable [default: `agent` beside this executable].
-    #[arg(long)]
-    pub agent_bin: Option<PathBuf>,
-    /// No progress line.
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// Options of every run.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// `coordinator run --profile`: profiles the finished run in `dir` and prints the tables.
@@ -674,16 +605,14 @@ pub fn main_profile(args: &ProfileArgs) -> Result<()> {
             .unwrap_or_else(|| "scenario".into());
         PathBuf::from("runs").join(format!("profile-{stem}"))
     });
-    let rows = players::sweep(&players::SweepOptions {
+    let rows = players::profile_players(&players::PlayersOptions {
         scenario: args.scenario.clone(),
-        players: args.players.clone(),
+        players: args.players.0.clone(),
         full: args.full,
         method: args.method,
         seed: args.seed,
-        max_ticks: args.max_ticks,
         out: out.clone(),
-        agent_bin: args.agent_bin.clone(),
-        quiet: args.quiet,
+        run: args.run.clone(),
     })?;
     print!("{}", players::table(&rows));
     println!("  output                    {}", out.display());
@@ -696,8 +625,7 @@ pub fn main_bench_transport(args: &BenchTransportArgs) -> Result<()> {
         robots: args.robots.clone(),
         ticks: args.ticks,
         out: args.out.clone(),
-        agent_bin: args.agent_bin.clone(),
-        quiet: args.quiet,
+        run: args.run.clone(),
     })?;
     print!("{}", transport::table(&rows));
     println!("  output                    {}", args.out.display());

@@ -7,27 +7,27 @@ use std::path::{Path, PathBuf};
 use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 
-use super::{Hist, Hists, PHASES, Profile, Quantiles};
+use super::{Hists, PHASES, Profile, Quantiles, Samples};
 
 fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing: {e:?}")
 }
 
-/// `(bin centre in µs, share of samples)` of a histogram on log-spaced bins (10 per decade).
-fn log_bins(h: &Hist) -> Vec<(f64, f64)> {
-    let h = h.inner();
-    if h.is_empty() {
-        return Vec::new();
-    }
-    let total = h.len() as f64;
+/// `(bin centre in µs, share of samples)` of a histogram on log-spaced bins (10 per decade,
+/// the first from 0 to 126 ns).
+fn log_bins(h: &Samples) -> Vec<(f64, f64)> {
+    let v = h.sorted();
+    let total = v.len() as f64;
     let step = 10f64.powf(0.1);
     let mut out = Vec::new();
-    let mut lower = 100.0f64; // ns
-    for v in h.iter_log(100, step) {
-        let upper = v.value_iterated_to() as f64;
-        let count = v.count_since_last_iteration() as f64;
-        let centre = (lower.max(1.0) * upper.max(1.0)).sqrt() / 1e3;
-        out.push((centre, count / total));
+    let (mut lower, mut i) = (100.0f64, 0);
+    while i < v.len() {
+        let upper = lower * step;
+        let start = i;
+        while i < v.len() && (v[i] as f64) < upper {
+            i += 1;
+        }
+        out.push(((lower * upper).sqrt() / 1e3, (i - start) as f64 / total));
         lower = upper;
     }
     out

@@ -13,32 +13,7 @@
 
 use std::time::{Duration, Instant};
 
-use serde::{Deserialize, Serialize};
-
-use crate::metrics::{Latency, LatencyStats};
-
-/// The outcome of a realtime run (`summary.json`, field `realtime`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct RealtimeSummary {
-    /// Tick period `dt`, ms.
-    pub period_ms: f64,
-    /// Deadline per tick, ms: `min(dt, sim.deadline_ms)`, counted from the tick boundary.
-    pub deadline_ms: f64,
-    /// Ticks run.
-    pub ticks: u64,
-    /// Agent-ticks whose control missed the deadline (fallback applied).
-    pub missed_controls: u64,
-    /// Ticks with at least one missed control.
-    pub ticks_with_misses: u64,
-    /// Ticks whose handling ended after the next boundary.
-    pub overruns: u64,
-    /// How late ticks were published after their boundary.
-    pub start_lag: LatencyStats,
-    /// From the tick boundary until the tick was handled completely.
-    pub tick_busy: LatencyStats,
-    /// No missed control and no overrun.
-    pub kept_realtime: bool,
-}
+use runlog::{RealtimeSummary, Samples};
 
 /// The wall-clock schedule of a realtime run.
 #[derive(Debug, Clone)]
@@ -50,8 +25,8 @@ pub struct RealtimeClock {
     missed: u64,
     ticks_with_misses: u64,
     overruns: u64,
-    start_lag: Latency,
-    busy: Latency,
+    start_lag: Samples,
+    busy: Samples,
 }
 
 impl RealtimeClock {
@@ -67,8 +42,8 @@ impl RealtimeClock {
             missed: 0,
             ticks_with_misses: 0,
             overruns: 0,
-            start_lag: Latency::default(),
-            busy: Latency::default(),
+            start_lag: Samples::new(),
+            busy: Samples::new(),
         }
     }
 

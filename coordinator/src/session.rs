@@ -1,0 +1,266 @@
+//! A run's processes and ports: the [`Session`] owns the agents and the iceoryx2 services
+//! and tears both down in order on every exit path; [`collect_controls`] is the per-tick
+//! wait for the agents' controls with liveness checks.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, anyhow, bail};
+use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId};
+use runlog::{FaultKind, FaultLog};
+
+use crate::children::Agents;
+use crate::cleanup;
+use crate::faults::{FaultInjection, LIVENESS_PERIOD};
+use crate::ipc::{Collected, CoordinatorPorts};
+
+/// How long all agents together may take to start and report ready.
+pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long agents get to exit after the stop command before they are killed.
+pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
+// The scenario format's limits must fit the wire format's fixed arrays; with this the
+// limits are checked once, when a scenario is validated.
+const _: () = assert!(
+    scenario::MAX_ROBOTS <= messages::MAX_ROBOTS && scenario::MAX_HORIZON <= messages::MAX_HORIZON
+);
+
+/// Records a fault and logs it.
+pub fn record_fault(
+    log: &mut FaultLog,
+    kind: FaultKind,
+    robot: u32,
+    tick: u64,
+    detail: String,
+    detection_ms: Option<f64>,
+) {
+    tracing::warn!(
+        kind = kind.name(),
+        robot,
+        tick,
+        ?detection_ms,
+        "fault: {detail}"
+    );
+    log.push(kind, robot, tick, detail, detection_ms);
+}
+
+/// Everything that must be torn down in order on every exit path: stop the agents, reap
+/// them (killing stragglers), clean dead nodes, drop the ports, remove the run's files.
+pub struct Session {
+    /// The ports (`None` once closed).
+    pub ports: Option<CoordinatorPorts>,
+    /// The agent processes.
+    pub agents: Agents,
+    /// The run's iceoryx2 file prefix.
+    pub prefix: String,
+    /// iceoryx2's root directory.
+    pub root: PathBuf,
+    /// The last tick published (named in the stop command).
+    pub last_tick: u64,
+    /// Injected faults of this run.
+    pub faults: FaultInjection,
+    /// `live[i]`: robot `i`'s agent process is still running.
+    pub live: Vec<bool>,
+    /// The faults noticed so far.
+    pub fault_log: FaultLog,
+    /// When the injected kill was sent (to measure its detection latency).
+    pub killed_at: Option<(u32, Instant)>,
+}
+
+impl Session {
+    /// Idempotent teardown; returns the robots that had to be killed.
+    pub fn close(&mut self) -> Vec<u32> {
+        if let Some(p) = &self.ports
+            && let Err(e) = p.publish_stop(self.last_tick)
+        {
+            tracing::warn!(error = %e, "cannot publish the stop command");
+        }
+        let killed = self.agents.shutdown(STOP_GRACE);
+        if let Some(p) = self.ports.take() {
+            p.cleanup_dead_nodes();
+            drop(p);
+        }
+        let failed = cleanup::remove_run_files(&self.prefix, &self.root);
+        if !failed.is_empty() {
+            tracing::warn!(
+                count = failed.len(),
+                "some iceoryx2 files of the run could not be removed"
+            );
+        }
+        killed
+    }
+
+    /// The ports, unless closed.
+    pub fn ports(&mut self) -> Result<&mut CoordinatorPorts> {
+        self.ports
+            .as_mut()
+            .ok_or_else(|| anyhow!("ports already closed"))
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// An error naming an agent that exited early, with the end of its stderr.
+fn agent_died(
+    agents: &Agents,
+    robot: u32,
+    status: std::process::ExitStatus,
+    when: &str,
+) -> anyhow::Error {
+    let tail = agents.stderr_tail(robot, 10);
+    let path = agents
+        .stderr_path(robot)
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    anyhow!("agent {robot} exited {when} ({status}); the end of {path}:\n{tail}")
+}
+
+impl Session {
+    /// Spawns one agent per robot (`agent --run-id R --robot I --scenario FILE ...`, stderr
+    /// into `agent_logs`) and waits until all of them reported ready.
+    pub fn start_agents(
+        &mut self,
+        run_id: &RunId,
+        agent_bin: &Path,
+        scenario_file: &Path,
+        agent_logs: &Path,
+    ) -> Result<()> {
+        let n = self.live.len();
+        let parent = std::process::id().to_string();
+        for robot in 0..n as u32 {
+            let args: Vec<OsString> = vec![
+                "--run-id".into(),
+                run_id.as_str().into(),
+                "--robot".into(),
+                robot.to_string().into(),
+                "--scenario".into(),
+                scenario_file.into(),
+                "--protocol".into(),
+                PROTOCOL_VERSION.to_string().into(),
+                "--parent-pid".into(),
+                parent.clone().into(),
+            ]
+            .into_iter()
+            .chain(self.faults.agent_args(robot))
+            .collect();
+            let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
+            self.agents.spawn(robot, agent_bin, &args, &stderr)?;
+        }
+        let Session { ports, agents, .. } = self;
+        let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
+        let ready = ports.wait_ready(Instant::now() + STARTUP_TIMEOUT, || {
+            if let Some((robot, status)) = agents.poll().into_iter().next() {
+                return Err(agent_died(agents, robot, status, "during startup"));
+            }
+            Ok(())
+        })?;
+        match ready {
+            Collected::Complete => {}
+            Collected::Deadline => bail!(
+                "not all {n} agents reported ready within {} s",
+                STARTUP_TIMEOUT.as_secs()
+            ),
+            Collected::Interrupted => bail!("interrupted during startup"),
+        }
+        let counts = ports.port_counts();
+        if counts != (n, n, n, n) {
+            tracing::warn!(?counts, "unexpected port counts after startup");
+        }
+        Ok(())
+    }
+}
+
+/// The per-tick deadline of the tick loop: collects the controls of tick `tick` into
+/// `slots` (cleared first) until every live agent's control is in or `deadline` passes
+/// (lockstep: publish time + `sim.deadline_ms`; `--realtime` passes its own deadline).
+/// Only a control message of exactly this tick fills a slot: anything else (a late control
+/// of an earlier tick, a duplicate) is counted as discarded, so a late control is never
+/// applied to a later tick. A robot without a slot afterwards gets the fallback control.
+///
+/// While waiting, the agents are checked for exit at least every [`LIVENESS_PERIOD`]: an agent
+/// that exited is reaped, marked dead in `session.live`, recorded as a fault (with the time
+/// from an injected kill to now) and no longer awaited, and its iceoryx2 resources are
+/// removed (dead-node cleanup), so the run goes on without it.
+pub fn collect_controls(
+    session: &mut Session,
+    tick: u64,
+    deadline: Instant,
+    slots: &mut [Option<Box<ControlMsg>>],
+) -> Result<Collected> {
+    let n = slots.len();
+    slots.fill(None);
+    let Session {
+        ports,
+        agents,
+        live,
+        fault_log,
+        killed_at,
+        ..
+    } = session;
+    let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
+    let got = std::cell::Cell::new(0usize);
+    let expected = std::cell::Cell::new(live.iter().filter(|&&l| l).count());
+    let slots = std::cell::RefCell::new(slots);
+    let mut discarded = 0;
+    let mut died = false;
+    let result = ports.collect_checked(
+        deadline,
+        |msg| {
+            let id = msg.robot as usize;
+            let mut slots = slots.borrow_mut();
+            if msg.kind() == Some(ControlKind::Control)
+                && msg.tick == tick
+                && id < n
+                && slots[id].is_none()
+            {
+                slots[id] = Some(Box::new(*msg));
+                got.set(got.get() + 1);
+            } else {
+                discarded += 1;
+            }
+            got.get() >= expected.get()
+        },
+        || {
+            for (robot, status) in agents.poll() {
+                let r = robot as usize;
+                if r >= n || !live[r] {
+                    continue;
+                }
+                live[r] = false;
+                died = true;
+                let latency = killed_at
+                    .filter(|&(k, _)| k == robot)
+                    .map(|(_, at)| at.elapsed().as_secs_f64() * 1e3);
+                let stderr = agents
+                    .stderr_path(robot)
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default();
+                record_fault(
+                    fault_log,
+                    FaultKind::AgentExited,
+                    robot,
+                    tick,
+                    format!("agent process exited ({status}); brake/hover fallback from now on; its stderr: {stderr}"),
+                    latency,
+                );
+                // A control of this tick that arrived before the exit still counts.
+                if slots.borrow()[r].is_none() {
+                    expected.set(expected.get().saturating_sub(1));
+                }
+            }
+            Ok(got.get() >= expected.get())
+        },
+        LIVENESS_PERIOD,
+    );
+    ports.discarded += discarded;
+    if died {
+        let cleaned = ports.cleanup_dead_nodes();
+        tracing::info!(cleaned, "removed the iceoryx2 resources of dead agents");
+    }
+    result
+}

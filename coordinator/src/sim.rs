@@ -1,0 +1,348 @@
+//! The coordinator's tick step without processes: given the controls that arrived for a tick
+//! (and which agents are alive), decide every robot's applied control (the fallback policy),
+//! produce the tick's log record and the faults it shows, and integrate the true dynamics.
+//! The tick loop ([`crate::run`]) only adds IPC, the clock and the files around it.
+//!
+//! The fallback policy, per robot:
+//!
+//! | what arrived | applied | status |
+//! |---|---|---|
+//! | a control with finite values | it | the agent's status (a rejected solve shows as a `solver_fallback` fault) |
+//! | a control with a non-finite value | the model's fallback (brake / hover) | `fallback`, fault `solver_fallback` |
+//! | nothing, agent alive | the model's fallback | `missed`, fault `deadline_missed` |
+//! | nothing, agent dead | the model's fallback | `dead` |
+
+use messages::{ControlMsg, TickState};
+use planner::{Dynamics, Model};
+use runlog::{
+    AgentRecord, AgentStatus, AgentTiming, ControlSource, FallbackCause, FaultKind, TickRecord,
+};
+use scenario::Scenario;
+
+/// What arrived for one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct TickInputs<'a> {
+    /// Tick `k`.
+    pub tick: u64,
+    /// Per robot: its control message of tick `k`, if it arrived before the deadline.
+    pub controls: &'a [Option<Box<ControlMsg>>],
+    /// Per robot: whether its agent process is still running.
+    pub live: &'a [bool],
+    /// How long the coordinator waited for the controls, ms (the detection time of a miss).
+    pub waited_ms: f64,
+    /// The lockstep deadline of the scenario, ms (named in the fault record).
+    pub deadline_ms: u64,
+}
+
+/// A fault a tick showed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickFault {
+    /// What happened.
+    pub kind: FaultKind,
+    /// The robot.
+    pub robot: u32,
+    /// Details for the fault record.
+    pub detail: String,
+    /// Detection time, ms, when known.
+    pub detection_ms: Option<f64>,
+}
+
+/// The result of one tick step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickStep {
+    /// The tick's record of `log.bin` (states at the start of the tick, applied controls).
+    pub record: TickRecord,
+    /// Per robot: the timings of its message, if one arrived.
+    pub timings: Vec<Option<AgentTiming>>,
+    /// Per robot: whether the agent's own control was applied (it arrived and was finite).
+    pub accepted: Vec<bool>,
+    /// The faults of this tick, in robot order.
+    pub faults: Vec<TickFault>,
+}
+
+/// The true state of all robots and the rules that move it.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    plan_model: Model,
+    true_model: Model,
+    substeps: u32,
+    n: usize,
+    nx: usize,
+    m: usize,
+    states: Vec<f64>,
+    controls: Vec<f64>,
+    reported: Vec<bool>,
+    goals: Vec<Vec<f64>>,
+    scratch: Vec<f64>,
+}
+
+impl Simulator {
+    /// All robots at rest at their starts (a resolved scenario).
+    pub fn new(sc: &Scenario) -> Self {
+        let n = sc.n_robots();
+        let plan_model = sc.model();
+        let (nx, m) = (plan_model.state_dim(), plan_model.control_dim());
+        Self {
+            true_model: sc.substep_model(),
+            substeps: sc.dynamics.substeps,
+            n,
+            nx,
+            m,
+            states: (0..n).flat_map(|i| sc.start_state(i)).collect(),
+            controls: vec![0.0; n * m],
+            reported: vec![false; n],
+            goals: (0..n).map(|i| sc.goal_state(i)).collect(),
+            scratch: vec![0.0; nx],
+            plan_model,
+        }
+    }
+
+    /// True states, `N * n`, robot-major.
+    pub fn states(&self) -> &[f64] {
+        &self.states
+    }
+
+    /// Robot `i`'s goal state.
+    pub fn goal(&self, i: usize) -> &[f64] {
+        &self.goals[i]
+    }
+
+    /// Fills the tick state of tick `tick`: true states, last applied controls and whether
+    /// each robot's last control was accepted.
+    pub fn pack_tick_state(&self, tick: u64, ts: &mut TickState) {
+        let (nx, m) = (self.nx, self.m);
+        ts.tick = tick;
+        ts.n_robots = self.n as u32;
+        ts.state_dim = nx as u32;
+        ts.control_dim = m as u32;
+        for j in 0..self.n {
+            ts.states[j][..nx].copy_from_slice(&self.states[j * nx..(j + 1) * nx]);
+            ts.last_controls[j][..m].copy_from_slice(&self.controls[j * m..(j + 1) * m]);
+            ts.reported[j] = u8::from(self.reported[j]);
+        }
+    }
+
+    /// Applies the controls of one tick (the fallback policy of the module documentation),
+    /// then integrates the true dynamics over the tick.
+    pub fn apply_tick(&mut self, input: &TickInputs<'_>) -> TickStep {
+        let (n, nx, m) = (self.n, self.nx, self.m);
+        let mut agents = Vec::with_capacity(n);
+        let mut timings = Vec::with_capacity(n);
+        let mut faults = Vec::new();
+        let mut accepted = vec![false; n];
+        for i in 0..n {
+            let x = &self.states[i * nx..(i + 1) * nx];
+            let u = &mut self.controls[i * m..(i + 1) * m];
+            let msg = input.controls[i].as_deref();
+            timings.push(msg.map(AgentTiming::from));
+            let rec = match msg {
+                Some(msg) if msg.control[..m].iter().all(|v| v.is_finite()) => {
+                    u.copy_from_slice(&msg.control[..m]);
+                    accepted[i] = true;
+                    AgentRecord {
+                        status: msg
+                            .status()
+                            .map_or(AgentStatus::Fallback, AgentStatus::from_wire),
+                        iterations: msg.iterations,
+                        residual: msg.residual,
+                        selected: msg.selected_ids().to_vec(),
+                        scores: msg.selected_scores().to_vec(),
+                        candidates: msg.n_candidates,
+                        warm_started: msg.n_warm_started,
+                    }
+                }
+                other => {
+                    self.plan_model.fallback_control(x, u);
+                    let status = if other.is_some() {
+                        AgentStatus::Fallback
+                    } else if input.live[i] {
+                        AgentStatus::Missed
+                    } else {
+                        AgentStatus::Dead
+                    };
+                    AgentRecord {
+                        status,
+                        iterations: 0,
+                        residual: f64::NAN,
+                        selected: Vec::new(),
+                        scores: Vec::new(),
+                        candidates: 0,
+                        warm_started: 0,
+                    }
+                }
+            };
+            if let Some(f) = fault_of(rec.status, i as u32, input) {
+                faults.push(f);
+            }
+            self.reported[i] = msg.is_some();
+            agents.push(rec);
+        }
+        let record = TickRecord {
+            tick: input.tick,
+            states: self.states.clone(),
+            controls: self.controls.clone(),
+            agents,
+        };
+        for i in 0..n {
+            let x = &mut self.states[i * nx..(i + 1) * nx];
+            for _ in 0..self.substeps {
+                self.true_model
+                    .step(x, &self.controls[i * m..(i + 1) * m], &mut self.scratch);
+                x.copy_from_slice(&self.scratch);
+            }
+        }
+        TickStep {
+            record,
+            timings,
+            accepted,
+            faults,
+        }
+    }
+}
+
+/// The fault a status shows: a missed deadline, or a solve the agent rejected (the
+/// `runlog::status` module's [`FallbackCause`]s; a dead robot was reported when it died).
+fn fault_of(s: AgentStatus, robot: u32, input: &TickInputs<'_>) -> Option<TickFault> {
+    match s.source() {
+        ControlSource::Fallback(FallbackCause::Missed) => Some(TickFault {
+            kind: FaultKind::DeadlineMissed,
+            robot,
+            detail: format!(
+                "no control within the {} ms deadline; fallback control applied",
+                input.deadline_ms
+            ),
+            detection_ms: Some(input.waited_ms),
+        }),
+        ControlSource::Fallback(FallbackCause::Rejected) => Some(TickFault {
+            kind: FaultKind::SolverFallback,
+            robot,
+            detail: format!("solve rejected by the agent: {}", s.name()),
+            detection_ms: None,
+        }),
+        ControlSource::Fallback(FallbackCause::Dead)
+        | ControlSource::Game { .. }
+        | ControlSource::Pd => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use messages::ControlStatus;
+    use std::path::Path;
+
+    fn grid3x3() -> Result<Scenario, scenario::ScenarioError> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3.toml");
+        Ok(Scenario::load(&path)?.resolve())
+    }
+
+    fn msg(robot: u32, tick: u64, status: ControlStatus, u: [f64; 2]) -> Option<Box<ControlMsg>> {
+        let mut c = ControlMsg::zeroed();
+        c.robot = robot;
+        c.tick = tick;
+        c.status = status as u32;
+        c.iterations = 3;
+        c.control[..2].copy_from_slice(&u);
+        c.latency_ns = 1000 + u64::from(robot);
+        Some(Box::new(c))
+    }
+
+    fn inputs<'a>(controls: &'a [Option<Box<ControlMsg>>], live: &'a [bool]) -> TickInputs<'a> {
+        TickInputs {
+            tick: 0,
+            controls,
+            live,
+            waited_ms: 150.0,
+            deadline_ms: 150,
+        }
+    }
+
+    #[test]
+    fn accepted_controls_are_integrated_exactly() -> Result<(), Box<dyn std::error::Error>> {
+        let sc = grid3x3()?;
+        let mut sim = Simulator::new(&sc);
+        let x0 = sim.states().to_vec();
+        let controls: Vec<_> = (0..9)
+            .map(|i| msg(i, 0, ControlStatus::Converged, [0.5, -0.25]))
+            .collect();
+        let step = sim.apply_tick(&inputs(&controls, &[true; 9]));
+        assert_eq!(step.record.states, x0);
+        assert_eq!(step.record.controls, [0.5, -0.25].repeat(9));
+        assert!(step.faults.is_empty());
+        assert!(
+            step.record
+                .agents
+                .iter()
+                .all(|a| a.status == AgentStatus::Converged && a.iterations == 3)
+        );
+        assert_eq!(step.timings[4].map(|t| t.latency_ns), Some(1004));
+        // Double integrator from rest over dt: x += u dt^2 / 2, v += u dt.
+        let dt = sc.dynamics.dt;
+        let x = &sim.states()[..4];
+        assert!((x[0] - (x0[0] + 0.5 * 0.5 * dt * dt)).abs() < 1e-12);
+        assert!((x[3] - (-0.25 * dt)).abs() < 1e-12);
+        let mut ts = TickState::zeroed();
+        sim.pack_tick_state(1, &mut ts);
+        assert_eq!((ts.tick, ts.n_robots, ts.state_dim), (1, 9, 4));
+        assert_eq!(ts.last_controls[8][..2], [0.5, -0.25]);
+        assert!(ts.reported[..9].iter().all(|&r| r == 1));
+        Ok(())
+    }
+
+    #[test]
+    fn fallback_policy_missed_dead_non_finite_and_rejected()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let sc = grid3x3()?;
+        let mut sim = Simulator::new(&sc);
+        // Give every robot some speed so that the brake fallback is visible.
+        let go: Vec<_> = (0..9)
+            .map(|i| msg(i, 0, ControlStatus::Converged, [1.0, 1.0]))
+            .collect();
+        sim.apply_tick(&inputs(&go, &[true; 9]));
+        let mut controls: Vec<_> = (0..9)
+            .map(|i| msg(i, 1, ControlStatus::MaxIterations, [0.1, 0.1]))
+            .collect();
+        controls[1] = None; // alive: missed
+        controls[2] = None; // dead
+        controls[3] = msg(3, 1, ControlStatus::Converged, [f64::NAN, 0.0]);
+        controls[4] = msg(4, 1, ControlStatus::ShiftedPlan, [0.2, 0.0]);
+        let mut live = [true; 9];
+        live[2] = false;
+        let mut input = inputs(&controls, &live);
+        input.tick = 1;
+        let before = sim.states().to_vec();
+        let step = sim.apply_tick(&input);
+        let status: Vec<AgentStatus> = step.record.agents.iter().map(|a| a.status).collect();
+        use AgentStatus::*;
+        assert_eq!(
+            status[..5],
+            [MaxIterations, Missed, Dead, Fallback, ShiftedPlan]
+        );
+        // Brake: the double integrator's fallback opposes the velocity.
+        let mut brake = [0.0; 2];
+        sc.model().fallback_control(&before[4..8], &mut brake);
+        assert_eq!(step.record.controls[2..4], brake);
+        assert!(brake[0] < 0.0);
+        for robot in 1..=3 {
+            assert_eq!(step.record.controls[2 * robot..2 * robot + 2], brake);
+        }
+        assert_eq!(step.record.controls[8..10], [0.2, 0.0]);
+        let kinds: Vec<(FaultKind, u32)> = step.faults.iter().map(|f| (f.kind, f.robot)).collect();
+        assert_eq!(
+            kinds,
+            [
+                (FaultKind::DeadlineMissed, 1),
+                (FaultKind::SolverFallback, 3),
+                (FaultKind::SolverFallback, 4)
+            ]
+        );
+        assert_eq!(step.faults[0].detection_ms, Some(150.0));
+        assert!(step.timings[1].is_none() && step.timings[3].is_some());
+        assert_eq!(step.accepted[..5], [true, false, false, false, true]);
+        assert!(step.record.agents[1].residual.is_nan());
+        let mut ts = TickState::zeroed();
+        sim.pack_tick_state(2, &mut ts);
+        assert_eq!(ts.reported[..5], [1, 0, 0, 1, 1]);
+        Ok(())
+    }
+}

@@ -1,0 +1,90 @@
+//! The command line of the `coordinator` binary (clap derive) and its `main`.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use coordinator::EXIT_INTERRUPTED;
+use coordinator::cli::RunArgs;
+
+/// Launches localgames agents, integrates the true dynamics, logs safety metrics.
+#[derive(Debug, Clone, Parser)]
+#[command(name = "coordinator", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Clone, Subcommand)]
+pub enum Command {
+    /// Run one scenario: spawn one agent process per robot and simulate in lockstep.
+    Run(RunArgs),
+    /// Run every (method, p, seed) of an experiment, resumable; results.csv, summary.csv, figures.
+    Sweep(crate::sweep::SweepArgs),
+    /// Draw the figures of a run or sweep directory from its saved data (nothing is rerun).
+    Plot(crate::plot::PlotArgs),
+    /// Run a scenario for p = 1..4 (and the full game): solve time vs p, local/full ratio.
+    Profile(crate::profile::ProfileArgs),
+    /// Tick round trip vs N with the trivial planner (method none): the transport's cost.
+    BenchTransport(crate::profile::BenchTransportArgs),
+}
+
+/// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
+pub fn main_entry() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    match cli.command {
+        Command::Run(args) => main_run(&args),
+        Command::Sweep(args) => exit_of(crate::sweep::main_sweep(&args)),
+        Command::Plot(args) => exit_of(crate::plot::main_plot(&args)),
+        Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
+        Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
+    }
+}
+
+fn main_run(args: &RunArgs) -> ExitCode {
+    match coordinator::run(&args.options()) {
+        Ok(outcome) => {
+            print!("{}", outcome.summary.table(&outcome.out_dir));
+            if args.profile
+                && let Err(e) = crate::profile::print_run_profile(&outcome.out_dir)
+            {
+                eprintln!("coordinator: error: profile: {e:#}");
+                return ExitCode::FAILURE;
+            }
+            if outcome.interrupted() {
+                eprintln!("coordinator: interrupted; the log is complete up to the last tick");
+                ExitCode::from(EXIT_INTERRUPTED)
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        Err(e) => {
+            eprintln!("coordinator: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn exit_of(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("coordinator: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("LOCALGAMES_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+}

@@ -1,0 +1,22 @@
+//! # lab — the analysis of localgames runs, and the `coordinator` command line
+//!
+//! Everything that reads finished run directories (the `runlog` files) or orchestrates many
+//! runs, none of which the runtime needs:
+//!
+//! - [`sweep`]: the paper's experiments, every (method, p, seed) as a child run, resumable;
+//! - [`tables`]: `results.csv`, `summary.csv`, `summary.md` of a sweep;
+//! - [`plot`]: figures of sweeps and runs, the animated GIF (plotters, gif);
+//! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark.
+//!
+//! The `coordinator` binary is this crate's: its [`cli`] dispatches `run` to the runtime
+//! (`coordinator::run`) and every other subcommand here, so that the runtime library links no
+//! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`;
+//! `cli -> everything`; nothing points back.
+
+pub mod cli;
+pub mod plot;
+pub mod profile;
+pub mod sweep;
+pub mod tables;
+
+pub use cli::main_entry;

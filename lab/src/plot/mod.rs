@@ -1,0 +1,286 @@
+//! `coordinator plot`: figures from saved runs and sweeps (plotters; SVG, PNG and GIF).
+//!
+//! - A **sweep** directory ([`crate::sweep`], tables from [`crate::tables`]): the tables are rebuilt from the run
+//!   directories, and `<scenario>-min-distance.{svg,png}` shows the mean normalized minimum
+//!   distance versus `p`, one line per method (bars: ± one standard error of the mean), the
+//!   full game as a dashed horizontal line when present (the paper's Figs. 2, 4 and 6).
+//! - A **run** directory: `<run>-snapshots.{svg,png}`, four equally spaced snapshots (robots as
+//!   filled circles of diameter `R`, so two circles touch when the repulsion starts to act;
+//!   the last `--trace` ticks as lines; goals as crosses). With `--ego K` robot `K` is blue,
+//!   the players it selected at that tick red and the ignored ones green (the paper's Fig. 3).
+//!   Quadrotor runs are drawn in a 3-D projected view. `<run>-animation.gif` is the whole run.
+//!
+//! Nothing is rerun: everything comes from `summary.json`, `failed.json` and `log.bin`.
+//! Text is rendered with plotters' `ttf` feature, which finds a system sans-serif font through
+//! fontconfig (the DejaVu fonts on this project's machines).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail, ensure};
+use clap::Parser;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use planner::Method;
+use scenario::PlanMethod;
+
+use crate::tables::{self, FULL, ResultRow, SummaryRow};
+
+mod run;
+
+pub use run::{RunData, animate, plot_run};
+
+/// Default figure directory inside a run or sweep directory.
+pub const FIGURES_DIR: &str = "figures";
+
+/// `coordinator plot` options.
+#[derive(Debug, Clone, Parser)]
+pub struct PlotArgs {
+    /// A run directory (with log.bin) or a sweep directory (with runs/).
+    pub dir: PathBuf,
+    /// Where to write the figures [default: DIR/figures].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Snapshots from this robot's point of view: ego blue, its selected players red, the
+    /// ignored robots green.
+    #[arg(long)]
+    pub ego: Option<usize>,
+    /// Ticks of trace behind each robot.
+    #[arg(long, default_value_t = 10)]
+    pub trace: usize,
+    /// The four snapshot times in seconds, comma-separated [default: 1/5, 2/5, 3/5, 4/5 of the
+    /// run].
+    #[arg(long)]
+    pub times: Option<String>,
+    /// No animated GIF for a run.
+    #[arg(long)]
+    pub no_animation: bool,
+}
+
+fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e}")
+}
+
+const EGO: RGBColor = RGBColor(20, 80, 220);
+const SELECTED: RGBColor = RGBColor(215, 30, 30);
+const IGNORED: RGBColor = RGBColor(40, 160, 60);
+
+/// Colour of a method's line (a `match` without a default, so that a new selection scheme
+/// needs its colour here).
+pub fn method_color(m: PlanMethod) -> RGBColor {
+    match m {
+        PlanMethod::Game(g) => match g {
+            Method::NearestNeighbor => RGBColor(228, 26, 28),
+            Method::CostEvolution => RGBColor(55, 126, 184),
+            Method::Jacobian => RGBColor(152, 78, 163),
+            Method::Hessian => RGBColor(255, 127, 0),
+            Method::BarrierFunction => RGBColor(77, 175, 74),
+            Method::ControlBarrierFunction => RGBColor(20, 20, 20),
+            Method::FullGame => RGBColor(120, 80, 40),
+        },
+        PlanMethod::None => RGBColor(150, 150, 150),
+    }
+}
+
+/// A method's name in legends and titles.
+pub fn method_label(m: PlanMethod) -> &'static str {
+    match m {
+        PlanMethod::Game(g) => match g {
+            Method::NearestNeighbor => "nearest neighbour",
+            Method::CostEvolution => "cost evolution",
+            Method::Jacobian => "Jacobian",
+            Method::Hessian => "Hessian",
+            Method::BarrierFunction => "BF",
+            Method::ControlBarrierFunction => "CBF",
+            Method::FullGame => "full game",
+        },
+        PlanMethod::None => "no game (PD)",
+    }
+}
+
+/// `coordinator plot`'s `main`.
+pub fn main_plot(args: &PlotArgs) -> Result<()> {
+    for f in plot(args)? {
+        println!("figure    {}", f.display());
+    }
+    Ok(())
+}
+
+/// Draws the figures of a run or sweep directory; returns the files written.
+pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
+    let dir = &args.dir;
+    let out = args.out.clone().unwrap_or_else(|| dir.join(FIGURES_DIR));
+    if dir.join(runlog::LOG_FILE).is_file() {
+        plot_run(dir, &out, args)
+    } else if tables::is_sweep_dir(dir) {
+        let rows = tables::collect(dir)?;
+        tables::write_tables(dir, &rows)?;
+        plot_sweep(dir, &out, &rows)
+    } else {
+        bail!(
+            "{} is neither a run directory (log.bin) nor a sweep directory (runs/, sweep.json)",
+            dir.display()
+        )
+    }
+}
+
+/// The sweep figure (mean min distance / R versus p) as SVG and PNG in `out`.
+pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let summary = tables::aggregate(rows);
+    ensure!(
+        summary.iter().any(|r| r.runs > 0),
+        "{}: no complete run to plot",
+        dir.display()
+    );
+    let name = rows
+        .iter()
+        .find_map(|r| r.summary.as_ref().map(|s| s.scenario.clone()))
+        .unwrap_or_else(|| "sweep".into());
+    let svg = out.join(format!("{name}-min-distance.svg"));
+    let png = out.join(format!("{name}-min-distance.png"));
+    let size = (800, 560);
+    draw_sweep(
+        &SVGBackend::new(&svg, size).into_drawing_area(),
+        &name,
+        &summary,
+    )?;
+    draw_sweep(
+        &BitMapBackend::new(&png, size).into_drawing_area(),
+        &name,
+        &summary,
+    )?;
+    Ok(vec![svg, png])
+}
+
+fn draw_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    summary: &[SummaryRow],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(de)?;
+    let lines: Vec<&SummaryRow> = summary
+        .iter()
+        .filter(|r| r.method != FULL && r.runs > 0)
+        .collect();
+    let full: Vec<&SummaryRow> = summary
+        .iter()
+        .filter(|r| r.method == FULL && r.runs > 0)
+        .collect();
+    let (pmin, pmax) = lines
+        .iter()
+        .map(|r| r.players)
+        .fold((usize::MAX, 0), |(a, b), p| (a.min(p), b.max(p)));
+    let (pmin, pmax) = if pmin > pmax { (1, 4) } else { (pmin, pmax) };
+    let sem = |r: &SummaryRow| r.min_distance_normalized.1 / (r.runs as f64).sqrt().max(1.0);
+    let ymax = summary
+        .iter()
+        .filter(|r| r.runs > 0)
+        .map(|r| r.min_distance_normalized.0 + sem(r))
+        .fold(1.0f64, f64::max)
+        * 1.05;
+    let runs = summary.iter().map(|r| r.runs).max().unwrap_or(0);
+    let (x0, x1) = (pmin as f64 - 0.3, pmax as f64 + 0.3);
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!("{name}: mean normalized minimum distance ({runs} runs)"),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, 0.0..ymax)
+        .map_err(de)?;
+    chart
+        .configure_mesh()
+        .x_labels(pmax - pmin + 1)
+        .x_label_formatter(&|x| {
+            if (x - x.round()).abs() < 1e-6 {
+                format!("{}", x.round())
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("p (other players in each local game)")
+        .y_desc("min distance / R")
+        .label_style(("sans-serif", 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(de)?;
+    let n_lines = lines
+        .iter()
+        .map(|r| r.method)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+        .max(1);
+    let mut methods: Vec<PlanMethod> = Vec::new();
+    for r in &lines {
+        if !methods.contains(&r.method) {
+            methods.push(r.method);
+        }
+    }
+    for (i, &m) in methods.iter().enumerate() {
+        let color = method_color(m);
+        // Small horizontal offsets keep the error bars of different methods apart.
+        let dx = (i as f64 - (n_lines as f64 - 1.0) / 2.0) * 0.04;
+        let pts: Vec<(f64, f64, f64)> = lines
+            .iter()
+            .filter(|r| r.method == m)
+            .map(|r| (r.players as f64 + dx, r.min_distance_normalized.0, sem(r)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|&(x, y, _)| (x, y)),
+                color.stroke_width(2),
+            ))
+            .map_err(de)?
+            .label(method_label(m))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|&(x, y, _)| Circle::new((x, y), 4, color.filled())),
+            )
+            .map_err(de)?;
+        chart
+            .draw_series(pts.iter().map(|&(x, y, e)| {
+                ErrorBar::new_vertical(x, y - e, y, y + e, color.stroke_width(1), 6)
+            }))
+            .map_err(de)?;
+    }
+    for r in &full {
+        let y = r.min_distance_normalized.0;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(x0, y), (x1, y)],
+                8,
+                5,
+                BLACK.stroke_width(2),
+            ))
+            .map_err(de)?
+            .label(format!("full game ({} players)", r.players + 1))
+            .legend(|(x, y)| {
+                plotters::element::DashedPathElement::new(
+                    vec![(x, y), (x + 20, y)],
+                    4,
+                    3,
+                    BLACK.stroke_width(2),
+                )
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .draw()
+        .map_err(de)?;
+    root.present().map_err(de)?;
+    Ok(())
+}

@@ -1,0 +1,173 @@
+//! Executing the runs of a sweep: each run is a child process `coordinator run ...`, at most
+//! `jobs` at once, supervised on a single-threaded tokio runtime. A child is awaited together
+//! with its timeout (no polling loop) and killed when it exceeds it; Ctrl-C stops starting
+//! new runs, and the runs in progress (which got the signal too when it came from the
+//! terminal) end and are recorded, so that a restart retries them.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use coordinator::cli::{RunArgs, RunFlags};
+use indicatif::ProgressBar;
+use runlog::SUMMARY_FILE;
+use tokio::process::Command;
+use tokio::task::JoinSet;
+
+use super::write_json;
+use crate::tables::{FAILED_FILE, FailedRun, RunSpec, completed};
+
+/// What every run of a sweep shares.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// The coordinator executable.
+    pub exe: PathBuf,
+    /// The swept scenario (the copy in the sweep directory).
+    pub scenario: PathBuf,
+    /// `<sweep>/runs`.
+    pub runs_dir: PathBuf,
+    /// Options of every run.
+    pub flags: RunFlags,
+    /// A run taking longer is killed and recorded as failed.
+    pub timeout: Duration,
+}
+
+impl Batch {
+    /// The `coordinator run` arguments of one run.
+    pub fn args(&self, spec: &RunSpec) -> RunArgs {
+        let mut a = RunArgs::new(self.scenario.clone());
+        a.method = Some(spec.method);
+        a.players = Some(spec.players);
+        a.seed = Some(spec.seed);
+        a.out = Some(self.runs_dir.join(spec.id()));
+        a.flags = RunFlags {
+            quiet: true,
+            ..self.flags.clone()
+        };
+        a
+    }
+}
+
+fn last_lines(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// Runs one planned run as a child process; `Ok(())` when it completed, the failure otherwise.
+async fn execute(batch: &Batch, spec: &RunSpec) -> Result<(), FailedRun> {
+    let start = Instant::now();
+    let run_dir = batch.runs_dir.join(spec.id());
+    let fail = |code: Option<i32>, reason: String| FailedRun {
+        spec: spec.clone(),
+        exit_code: code,
+        reason,
+        wall_time_s: start.elapsed().as_secs_f64(),
+    };
+    for f in [SUMMARY_FILE, FAILED_FILE] {
+        let _ = std::fs::remove_file(run_dir.join(f));
+    }
+    std::fs::create_dir_all(&run_dir)
+        .map_err(|e| fail(None, format!("creating {}: {e}", run_dir.display())))?;
+    let open = |name: &str| {
+        std::fs::File::create(run_dir.join(name))
+            .map_err(|e| fail(None, format!("creating {name}: {e}")))
+    };
+    let (stdout, stderr) = (open("stdout.txt")?, open("stderr.txt")?);
+    let mut child = Command::new(&batch.exe)
+        .args(batch.args(spec).to_argv())
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
+        .kill_on_drop(true)
+        .spawn()
+        .map_err(|e| fail(None, format!("spawning {}: {e}", batch.exe.display())))?;
+    let status = match tokio::time::timeout(batch.timeout, child.wait()).await {
+        Ok(Ok(status)) => status,
+        Ok(Err(e)) => return Err(fail(None, format!("waiting for the run: {e}"))),
+        Err(_) => {
+            // The agents watch their parent and exit when it is gone.
+            let _ = child.kill().await;
+            return Err(fail(
+                None,
+                format!("timed out after {} s (killed)", batch.timeout.as_secs()),
+            ));
+        }
+    };
+    let tail = || last_lines(&run_dir.join("stderr.txt"), 8);
+    if !status.success() {
+        let what = match status.code() {
+            Some(130) => "interrupted".to_string(),
+            Some(c) => format!("exit code {c}"),
+            None => format!("{status}"),
+        };
+        return Err(fail(status.code(), format!("{what}: {}", tail())));
+    }
+    if completed(&run_dir).is_none() {
+        return Err(fail(
+            status.code(),
+            format!("exited 0 without a complete summary.json: {}", tail()),
+        ));
+    }
+    Ok(())
+}
+
+/// Runs `todo` with at most `jobs` children at once; returns the number of failed runs.
+pub fn run_all(
+    batch: Batch,
+    todo: Vec<RunSpec>,
+    jobs: usize,
+    skipped: usize,
+    progress: &ProgressBar,
+) -> anyhow::Result<usize> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(async {
+        let batch = std::sync::Arc::new(batch);
+        let mut queue = todo.into_iter();
+        let mut running = JoinSet::new();
+        let mut failed = 0usize;
+        let mut interrupted = false;
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        loop {
+            while !interrupted && running.len() < jobs {
+                let Some(spec) = queue.next() else { break };
+                let batch = batch.clone();
+                running.spawn(async move {
+                    let r = execute(&batch, &spec).await;
+                    (spec, r)
+                });
+            }
+            let joined = tokio::select! {
+                j = running.join_next() => j,
+                _ = &mut ctrl_c, if !interrupted => {
+                    interrupted = true;
+                    progress.println("interrupted: no new runs; waiting for the running ones");
+                    continue;
+                }
+            };
+            let Some(joined) = joined else { break };
+            let (spec, result) = joined?;
+            if let Err(f) = result {
+                let run_dir = batch.runs_dir.join(spec.id());
+                if let Err(e) = write_json(&run_dir.join(FAILED_FILE), &f) {
+                    tracing::warn!(error = %e, "cannot record a failed run");
+                }
+                failed += 1;
+                progress.println(format!(
+                    "run {} failed: {}",
+                    spec.id(),
+                    f.reason.lines().next().unwrap_or("")
+                ));
+            }
+            progress.set_message(format!(
+                "last {}; {skipped} skipped, {failed} failed",
+                spec.id()
+            ));
+            progress.inc(1);
+        }
+        Ok(failed)
+    })
+}

@@ -1,0 +1,422 @@
+//! `coordinator sweep`: the paper's experiments, every (method, p, seed) as a full run.
+//!
+//! `coordinator sweep scenarios/grid5x5.toml --methods nn,ce,bf,cbf --players 1..4 --runs 20`
+//! plans one run per method, `p` and seed (seeds `1..=runs`; `--full-game` adds method `full`
+//! with `p = N - 1` once per seed) and executes each as a child process
+//! `coordinator run <sweep>/scenario.toml --method M --players P --seed S --quiet
+//! --out <sweep>/runs/M-pP-sS` (the argv of [`coordinator::cli::RunArgs::to_argv`]), so that every run is a complete multi-process run, isolated
+//! from the others (its own iceoryx2 prefix), and a crash of one run cannot take the sweep down.
+//! At most `--jobs` runs (default: the number of cores) run at once, supervised by a tokio
+//! runtime ([`exec`]: each child awaited with its timeout; Ctrl-C stops starting new runs).
+//!
+//! The sweep directory:
+//! - `scenario.toml`: the swept scenario file, copied verbatim (a restart with another
+//!   scenario into the same directory is refused),
+//! - `sweep.json`: the parameters and the counts of the last invocation ([`SweepRecord`]),
+//! - `runs/<method>-p<p>-s<seed>/`: one run directory each (`summary.json`, `log.bin`, ...,
+//!   plus `stdout.txt`/`stderr.txt` of the child, and `failed.json` when it failed),
+//! - `results.csv` (one row per run), `summary.csv` (mean and standard deviation per method
+//!   and `p`), `summary.md` (the headline table),
+//! - `figures/`: the plots ([`crate::plot`]); the tables are [`crate::tables`].
+//!
+//! **Resume.** A run is complete when its `summary.json` parses and does not say
+//! `interrupted` (the coordinator writes the summary last). A restarted sweep skips complete
+//! runs and retries the others (failed or interrupted ones). A failed run is recorded in
+//! `failed.json` (exit code and the last lines of its stderr) and appears in `results.csv` with
+//! status `failed`; the sweep goes on. The tables are rebuilt from every run directory under
+//! `runs/`, so sweeps of more methods or seeds into the same directory accumulate.
+
+pub mod exec;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail, ensure};
+use clap::Parser;
+use coordinator::cli::{PlayerList, RunFlags};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use scenario::{PlanMethod, Scenario};
+use serde::{Deserialize, Serialize};
+
+use crate::tables::{
+    FULL, RESULTS_CSV, RUNS_DIR, ResultRow, RunSpec, SUMMARY_CSV, SWEEP_FILE, SWEEP_SCENARIO,
+    aggregate, collect, completed, summary_markdown, write_tables,
+};
+
+/// `coordinator sweep` options.
+#[derive(Debug, Clone, Parser)]
+pub struct SweepArgs {
+    /// Scenario file (TOML), e.g. scenarios/grid5x5.toml.
+    pub scenario: PathBuf,
+    /// Comma-separated selection methods: nn, ce, jacobian, hessian, bf, cbf, `all` (the six
+    /// schemes), `full` (same as --full-game), none (PD baseline, once per seed).
+    #[arg(long, default_value = "nn,ce,bf,cbf")]
+    pub methods: String,
+    /// Values of p: a range `1..4` (inclusive), a list `1,2,4`, or one number.
+    #[arg(long, default_value = "1..4")]
+    pub players: PlayerList,
+    /// Runs per (method, p): seeds 1..=RUNS.
+    #[arg(long, default_value_t = 20)]
+    pub runs: u64,
+    /// Also run the everyone-game reference (method full, p = N - 1) once per seed.
+    #[arg(long)]
+    pub full_game: bool,
+    /// Runs at once [default: the number of cores].
+    #[arg(long, short)]
+    pub jobs: Option<usize>,
+    /// Sweep directory [default: sweeps/<scenario name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Options of every run (`--quiet` also hides the sweep's progress bar).
+    #[command(flatten)]
+    pub run: RunFlags,
+    /// A run taking longer than this many seconds is killed and recorded as failed.
+    #[arg(long, default_value_t = 1800)]
+    pub run_timeout_s: u64,
+    /// Do not draw the figures at the end (`coordinator plot DIR` draws them later).
+    #[arg(long)]
+    pub no_plot: bool,
+}
+
+/// `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepRecord {
+    /// The scenario file the sweep was started with.
+    pub scenario_file: PathBuf,
+    /// Scenario name.
+    pub scenario: String,
+    /// Methods (without `full`).
+    pub methods: Vec<PlanMethod>,
+    /// Values of p.
+    pub players: Vec<usize>,
+    /// Seeds 1..=runs.
+    pub runs: u64,
+    /// Whether the full game was added.
+    pub full_game: bool,
+    /// Tick limit override.
+    pub max_ticks: Option<u64>,
+    /// Deadline override.
+    pub deadline_ms: Option<u64>,
+    /// Concurrent runs.
+    pub jobs: usize,
+    /// Runs planned by the last invocation.
+    pub planned: usize,
+    /// Runs executed by the last invocation.
+    pub ran: usize,
+    /// Runs skipped because they were complete.
+    pub skipped: usize,
+    /// Runs of the last invocation that failed.
+    pub failed: usize,
+    /// Wall time of the last invocation, seconds.
+    pub wall_time_s: f64,
+}
+
+/// What a sweep did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepOutcome {
+    /// The sweep directory.
+    pub dir: PathBuf,
+    /// `sweep.json` as written.
+    pub record: SweepRecord,
+    /// Every run found in the directory (the rows of `results.csv`).
+    pub rows: Vec<ResultRow>,
+    /// Figures written.
+    pub figures: Vec<PathBuf>,
+}
+
+/// Parses `--methods`: comma-separated names, `all` for the six schemes. Returns the methods
+/// (canonical names, `full` excluded) and whether `full` was named.
+pub fn parse_methods(s: &str) -> Result<(Vec<PlanMethod>, bool)> {
+    let mut out: Vec<PlanMethod> = Vec::new();
+    let mut full = false;
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if part.eq_ignore_ascii_case("all") {
+            out.extend(PlanMethod::schemes());
+            continue;
+        }
+        let m: PlanMethod = part
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--methods: `{part}`: {e}"))?;
+        if m == FULL {
+            full = true;
+        } else {
+            out.push(m);
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    ensure!(!out.is_empty() || full, "--methods {s}: no method");
+    Ok((out, full))
+}
+
+/// The runs of a sweep in execution order (seed-major, so that an interrupted sweep has a
+/// balanced sample of every method).
+pub fn plan(
+    methods: &[PlanMethod],
+    players: &[usize],
+    runs: u64,
+    full_game: bool,
+    n_robots: usize,
+) -> Vec<RunSpec> {
+    let mut out = Vec::new();
+    for seed in 1..=runs {
+        for &method in methods {
+            if method == PlanMethod::None {
+                out.push(RunSpec {
+                    method,
+                    players: 1,
+                    seed,
+                });
+                continue;
+            }
+            for &p in players {
+                out.push(RunSpec {
+                    method,
+                    players: p,
+                    seed,
+                });
+            }
+        }
+        if full_game {
+            out.push(RunSpec {
+                method: FULL,
+                players: n_robots.saturating_sub(1).max(1),
+                seed,
+            });
+        }
+    }
+    out
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let json = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// Runs a sweep (see the module documentation).
+pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
+    let wall = Instant::now();
+    let (methods, full_named) = parse_methods(&args.methods)?;
+    let full_game = args.full_game || full_named;
+    let players = args.players.0.clone();
+    ensure!(args.runs >= 1, "--runs must be at least 1");
+    let text = std::fs::read_to_string(&args.scenario)
+        .with_context(|| format!("reading {}", args.scenario.display()))?;
+    let sc = Scenario::parse(&text, &args.scenario)?;
+    sc.validate(&args.scenario)?;
+    let n = sc.n_robots();
+    if let Some(&pmax) = players.iter().max() {
+        ensure!(
+            pmax < n || methods.iter().all(|&m| m == PlanMethod::None),
+            "--players up to {pmax}, but the scenario has only {n} robots"
+        );
+    }
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("sweeps").join(&sc.name));
+    std::fs::create_dir_all(dir.join(RUNS_DIR))
+        .with_context(|| format!("creating {}", dir.display()))?;
+    let dir = std::path::absolute(&dir).context("absolute sweep directory")?;
+
+    // The scenario copy pins the sweep: a restart must sweep the same scenario and overrides.
+    let copy = dir.join(SWEEP_SCENARIO);
+    if let Ok(old) = std::fs::read_to_string(&copy) {
+        ensure!(
+            old == text,
+            "{} holds a sweep of a different scenario than {} (use another --out, or delete it)",
+            dir.display(),
+            args.scenario.display()
+        );
+    } else {
+        std::fs::write(&copy, &text).with_context(|| format!("writing {}", copy.display()))?;
+    }
+    if let Ok(old) = std::fs::read_to_string(dir.join(SWEEP_FILE))
+        && let Ok(old) = serde_json::from_str::<SweepRecord>(&old)
+    {
+        ensure!(
+            old.max_ticks == args.run.max_ticks && old.deadline_ms == args.run.deadline_ms,
+            "{} was swept with --max-ticks {:?} --deadline-ms {:?}; this sweep has {:?} {:?}",
+            dir.display(),
+            old.max_ticks,
+            old.deadline_ms,
+            args.run.max_ticks,
+            args.run.deadline_ms
+        );
+    }
+
+    let specs = plan(&methods, &players, args.runs, full_game, n);
+    let runs_dir = dir.join(RUNS_DIR);
+    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = specs
+        .iter()
+        .cloned()
+        .partition(|s| completed(&runs_dir.join(s.id())).is_none());
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, todo.len().max(1));
+    let exe = std::env::current_exe().context("locating the coordinator executable")?;
+
+    let progress = if args.run.quiet || todo.is_empty() {
+        ProgressBar::hidden()
+    } else {
+        let bar =
+            ProgressBar::with_draw_target(Some(todo.len() as u64), ProgressDrawTarget::stderr());
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix} [{bar:25}] {pos}/{len} runs [{elapsed_precise}, ETA {eta_precise}] {msg}",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(format!("sweep {}", sc.name));
+        bar.set_message(format!("{} complete runs skipped", done.len()));
+        bar
+    };
+    let batch = exec::Batch {
+        exe,
+        scenario: copy.clone(),
+        runs_dir,
+        flags: args.run.clone(),
+        timeout: Duration::from_secs(args.run_timeout_s.max(1)),
+    };
+    let failed = exec::run_all(batch, todo.clone(), jobs, done.len(), &progress)?;
+    progress.finish_and_clear();
+
+    let record = SweepRecord {
+        scenario_file: args.scenario.clone(),
+        scenario: sc.name.clone(),
+        methods,
+        players,
+        runs: args.runs,
+        full_game,
+        max_ticks: args.run.max_ticks,
+        deadline_ms: args.run.deadline_ms,
+        jobs,
+        planned: specs.len(),
+        ran: todo.len(),
+        skipped: done.len(),
+        failed,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+    };
+    write_json(&dir.join(SWEEP_FILE), &record)?;
+    let rows = collect(&dir)?;
+    write_tables(&dir, &rows)?;
+    let figures = if args.no_plot || rows.iter().all(|r| r.summary.is_none()) {
+        Vec::new()
+    } else {
+        crate::plot::plot_sweep(&dir, &dir.join(crate::plot::FIGURES_DIR), &rows)?
+    };
+    Ok(SweepOutcome {
+        dir,
+        record,
+        rows,
+        figures,
+    })
+}
+
+/// `coordinator sweep`'s `main`: runs the sweep and prints what it did.
+pub fn main_sweep(args: &SweepArgs) -> Result<()> {
+    let out = run_sweep(args)?;
+    let r = &out.record;
+    println!(
+        "sweep {}: {} runs planned, {} ran, {} skipped (already complete), {} failed; {:.1} s",
+        r.scenario, r.planned, r.ran, r.skipped, r.failed, r.wall_time_s
+    );
+    let failed: Vec<&ResultRow> = out.rows.iter().filter(|r| r.summary.is_none()).collect();
+    for f in &failed {
+        let reason = f
+            .failure
+            .as_ref()
+            .map(|x| x.reason.lines().next().unwrap_or("").to_string())
+            .unwrap_or_default();
+        println!("  failed {}: {reason}", f.spec.id());
+    }
+    print!("{}", summary_markdown(&aggregate(&out.rows)));
+    println!("results   {}", out.dir.join(RESULTS_CSV).display());
+    println!("summary   {}", out.dir.join(SUMMARY_CSV).display());
+    for f in &out.figures {
+        println!("figure    {}", f.display());
+    }
+    if r.planned == 0 {
+        bail!("nothing to run");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn methods_parse_typed_and_ordered() -> Result<()> {
+        let (m, full) = parse_methods("cbf,nn,full,nn")?;
+        assert_eq!(
+            m,
+            vec![
+                "nn".parse().map_err(anyhow::Error::msg)?,
+                "cbf".parse().map_err(anyhow::Error::msg)?
+            ]
+        );
+        assert!(full);
+        let (m, full) = parse_methods("all")?;
+        assert_eq!(m.len(), 6);
+        assert!(!full);
+        assert!(parse_methods("foo").is_err());
+        Ok(())
+    }
+
+    #[test]
+    fn plan_is_seed_major_with_the_full_game() {
+        let nn = PlanMethod::Game(planner::Method::NearestNeighbor);
+        let p = plan(&[nn, PlanMethod::None], &[1, 2], 3, true, 9);
+        assert_eq!(p.len(), 3 * (2 + 1 + 1));
+        assert!(p.iter().any(|s| s.method == FULL && s.players == 8));
+        assert!(
+            p.iter()
+                .filter(|s| s.method == PlanMethod::None)
+                .all(|s| s.players == 1)
+        );
+        assert_eq!(p[0].seed, 1);
+        assert_eq!(p[p.len() - 1].seed, 3);
+    }
+
+    #[test]
+    fn child_argv_parses_back() -> Result<()> {
+        let batch = exec::Batch {
+            exe: "coordinator".into(),
+            scenario: "s.toml".into(),
+            runs_dir: "runs".into(),
+            flags: RunFlags {
+                max_ticks: Some(9),
+                ..RunFlags::default()
+            },
+            timeout: Duration::from_secs(1),
+        };
+        let spec = RunSpec {
+            method: FULL,
+            players: 8,
+            seed: 2,
+        };
+        let a = batch.args(&spec);
+        let argv: Vec<String> = a
+            .to_argv()
+            .iter()
+            .map(|s| s.to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(argv[..2], ["run", "s.toml"]);
+        for want in [
+            "--method",
+            "full",
+            "--players",
+            "8",
+            "--seed",
+            "2",
+            "--quiet",
+            "--max-ticks",
+            "9",
+        ] {
+            assert!(argv.iter().any(|x| x == want), "{argv:?}");
+        }
+        assert!(argv.iter().any(|x| x.ends_with("full-p8-s2")), "{argv:?}");
+        Ok(())
+    }
+}

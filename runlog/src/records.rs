@@ -1,0 +1,154 @@
+//! The records of `log.bin` and `timings.bin` (see the crate documentation for the files).
+
+use std::path::Path;
+
+use messages::PhaseTimings;
+use scenario::Scenario;
+use serde::{Deserialize, Serialize};
+
+use crate::AgentStatus;
+
+/// First frame of `log.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogHeader {
+    /// [`crate::FORMAT_VERSION`].
+    pub format_version: u32,
+    /// The wire protocol version of the run.
+    pub protocol_version: u32,
+    /// The resolved scenario (explicit starts and goals, overrides applied) as TOML text
+    /// (text, because bincode cannot encode every serde feature a scenario may use); see
+    /// [`LogHeader::scenario`].
+    pub scenario_toml: String,
+    /// Number of robots `N`.
+    pub n_robots: usize,
+    /// State dimension `n`.
+    pub state_dim: usize,
+    /// Control dimension `m`.
+    pub control_dim: usize,
+    /// Position dimension.
+    pub pos_dim: usize,
+    /// Tick length, seconds.
+    pub dt: f64,
+}
+
+impl LogHeader {
+    /// The resolved scenario.
+    pub fn scenario(&self) -> Result<Scenario, scenario::ScenarioError> {
+        Scenario::parse(&self.scenario_toml, Path::new("<log header>"))
+    }
+}
+
+/// One agent's part of a [`TickRecord`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentRecord {
+    /// Status of the control that was applied.
+    pub status: AgentStatus,
+    /// Newton iterations.
+    pub iterations: u32,
+    /// Residual of the first-order conditions at the returned point.
+    pub residual: f64,
+    /// Selected players, most significant first.
+    pub selected: Vec<u32>,
+    /// Their selection scores.
+    pub scores: Vec<f64>,
+    /// Robots within the communication radius.
+    pub candidates: u32,
+    /// Selected players warm-started from their broadcast plan.
+    pub warm_started: u32,
+}
+
+/// One tick of `log.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TickRecord {
+    /// Tick number `k`.
+    pub tick: u64,
+    /// True states at the start of the tick, `N * n`, robot-major.
+    pub states: Vec<f64>,
+    /// Controls applied over the tick, `N * m`.
+    pub controls: Vec<f64>,
+    /// One entry per robot.
+    pub agents: Vec<AgentRecord>,
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// Every robot was at its goal.
+    AllReached,
+    /// The tick limit was reached.
+    MaxTicks,
+    /// SIGINT/SIGTERM.
+    Interrupted,
+}
+
+/// Last frame of `log.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EndRecord {
+    /// Number of ticks run.
+    pub ticks: u64,
+    /// True states after the last tick, `N * n`.
+    pub final_states: Vec<f64>,
+    /// Whether each robot is at its goal at the end.
+    pub reached: Vec<bool>,
+    /// First tick at which each robot was at its goal.
+    pub first_reached: Vec<Option<u64>>,
+    /// Why the run ended.
+    pub reason: EndReason,
+}
+
+/// A frame of `log.bin` after the header.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum LogRecord {
+    /// A tick.
+    Tick(TickRecord),
+    /// The end of the run.
+    End(EndRecord),
+}
+
+/// First frame of `timings.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimingHeader {
+    /// [`crate::FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Number of robots.
+    pub n_robots: usize,
+    /// The run id (differs between runs).
+    pub run_id: String,
+}
+
+/// One agent's timings of a tick (nanoseconds): its latency and the phase timings it sent
+/// in its [`messages::ControlMsg`] (the wire's [`PhaseTimings`], stored as they are).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AgentTiming {
+    /// From reading the tick state to the control being ready.
+    pub latency_ns: u64,
+    /// The phases of the tick, as the agent measured them.
+    pub phases: PhaseTimings,
+}
+
+impl From<&messages::ControlMsg> for AgentTiming {
+    fn from(c: &messages::ControlMsg) -> Self {
+        Self {
+            latency_ns: c.latency_ns,
+            phases: c.timings,
+        }
+    }
+}
+
+/// One tick of `timings.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimingRecord {
+    /// Tick number.
+    pub tick: u64,
+    /// Coordinator: from publishing the tick state until all controls were in (or the deadline).
+    pub round_trip_ns: u64,
+    /// Coordinator: `CLOCK_MONOTONIC` right before publishing the tick state (compare with
+    /// [`PhaseTimings::received_at_ns`]).
+    pub published_at_ns: u64,
+    /// Realtime mode: how late the tick was published after its wall-clock boundary
+    /// `t0 + k dt` (0 in lockstep).
+    pub start_lag_ns: u64,
+    /// Per robot; `None` when its control was missed.
+    pub agents: Vec<Option<AgentTiming>>,
+}

@@ -1,0 +1,286 @@
+//! `summary.json`: what a run's metrics are ([`Summary`]), written by the coordinator at the
+//! end of a run and read by the sweeps and tests, and the table printed after a run.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use scenario::PlanMethod;
+use serde::{Deserialize, Serialize};
+
+use crate::AgentStatus;
+use crate::faults::{FaultKind, FaultRecord};
+use crate::records::EndReason;
+use crate::stats::LatencyStats;
+
+/// Name of the summary inside the run directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// Agent-ticks per status (`summary.json`: the status names as keys).
+pub type StatusCounts = BTreeMap<AgentStatus, u64>;
+
+/// One agent's line of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentSummary {
+    /// Robot id.
+    pub robot: u32,
+    /// Whether it is at its goal at the end.
+    pub reached: bool,
+    /// First tick at its goal.
+    pub first_reached_tick: Option<u64>,
+    /// Planning latency (tick state read → control ready).
+    pub latency: LatencyStats,
+    /// Ticks per status.
+    pub statuses: StatusCounts,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Selection method.
+    pub method: PlanMethod,
+    /// `p`.
+    pub players: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Number of robots.
+    pub robots: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks run times `dt`, seconds.
+    pub simulated_time_s: f64,
+    /// Why the run ended.
+    pub end_reason: EndReason,
+    /// Robots at their goal at the end.
+    pub goals_reached: usize,
+    /// Whether every robot is at its goal at the end.
+    pub all_reached: bool,
+    /// Number of robot pairs that ever came closer than `collision_radius`.
+    pub collisions: usize,
+    /// Those pairs.
+    pub collision_pairs: Vec<[u32; 2]>,
+    /// Ticks with at least one collision.
+    pub collision_ticks: u64,
+    /// The collision radius, m.
+    pub collision_radius: f64,
+    /// Minimum pairwise distance over the run (all ticks and the final state), m.
+    pub min_distance: f64,
+    /// The pair at the minimum.
+    pub min_distance_pair: [u32; 2],
+    /// State index (tick) of the minimum.
+    pub min_distance_tick: u64,
+    /// Repulsion radius `R`, m.
+    pub repulsion_radius: f64,
+    /// `min_distance / R` (the paper's metric).
+    pub min_distance_normalized: f64,
+    /// Agent-ticks per status (`converged`, `max_iterations`, `fallback`, `missed`, ...).
+    pub statuses: StatusCounts,
+    /// Late or stray control messages the coordinator discarded.
+    pub discarded_messages: u64,
+    /// Planning latency over all agents and ticks.
+    pub latency: LatencyStats,
+    /// Coordinator round trip per tick (publish → all controls in).
+    pub tick_round_trip: LatencyStats,
+    /// Per agent.
+    pub agents: Vec<AgentSummary>,
+    /// Wall-clock time of the whole run, seconds.
+    pub wall_time_s: f64,
+    /// Run id (names the iceoryx2 services and files).
+    pub run_id: String,
+    /// Faults per kind (`agent_exited`, `deadline_missed`, `solver_fallback`); see
+    /// [`crate::faults`].
+    #[serde(default)]
+    pub fault_counts: BTreeMap<FaultKind, u64>,
+    /// The faults in the order they were noticed (at most
+    /// [`crate::faults::MAX_FAULT_RECORDS`]).
+    #[serde(default)]
+    pub faults: Vec<FaultRecord>,
+    /// `--realtime` only (`null` in lockstep): whether the run kept real time, i.e. no
+    /// control missed its deadline and no tick overran its period.
+    #[serde(default)]
+    pub kept_realtime: Option<bool>,
+    /// `--realtime` only: misses, overruns and start lags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeSummary>,
+}
+
+/// Counts statuses.
+pub fn count_statuses(statuses: impl IntoIterator<Item = AgentStatus>) -> StatusCounts {
+    let mut m = StatusCounts::new();
+    for s in statuses {
+        *m.entry(s).or_insert(0) += 1;
+    }
+    m
+}
+
+impl Summary {
+    /// The table printed on stdout at the end of a run.
+    pub fn table(&self, out_dir: &std::path::Path) -> String {
+        let mut t = String::new();
+        let slowest = self
+            .agents
+            .iter()
+            .max_by(|a, b| a.latency.median_ms.total_cmp(&b.latency.median_ms));
+        let _ = writeln!(
+            t,
+            "run {} — method {}, p = {}, seed {}",
+            self.scenario, self.method, self.players, self.seed
+        );
+        let _ = writeln!(t, "  robots                    {}", self.robots);
+        let _ = writeln!(
+            t,
+            "  ticks                     {} ({:.1} s simulated, {})",
+            self.ticks,
+            self.simulated_time_s,
+            match self.end_reason {
+                EndReason::AllReached => "all robots at their goals",
+                EndReason::MaxTicks => "tick limit",
+                EndReason::Interrupted => "interrupted",
+            }
+        );
+        let _ = writeln!(
+            t,
+            "  goals reached             {}/{}",
+            self.goals_reached, self.robots
+        );
+        let _ = writeln!(
+            t,
+            "  collisions                {} pair(s) closer than {} m",
+            self.collisions, self.collision_radius
+        );
+        let _ = writeln!(
+            t,
+            "  min pairwise distance     {:.3} m (robots {} and {}, tick {})",
+            self.min_distance,
+            self.min_distance_pair[0],
+            self.min_distance_pair[1],
+            self.min_distance_tick
+        );
+        let _ = writeln!(
+            t,
+            "  min distance / R          {:.3} (R = {} m)",
+            self.min_distance_normalized, self.repulsion_radius
+        );
+        let _ = writeln!(
+            t,
+            "  planning latency          median {:.2} ms, p99 {:.2} ms, max {:.2} ms (all agents)",
+            self.latency.median_ms, self.latency.p99_ms, self.latency.max_ms
+        );
+        if let Some(a) = slowest {
+            let _ = writeln!(
+                t,
+                "  slowest agent             robot {}: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                a.robot, a.latency.median_ms, a.latency.p99_ms, a.latency.max_ms
+            );
+        }
+        let statuses: Vec<String> = self
+            .statuses
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        let _ = writeln!(t, "  solver status             {}", statuses.join(", "));
+        let _ = writeln!(
+            t,
+            "  tick round trip           median {:.2} ms, max {:.2} ms",
+            self.tick_round_trip.median_ms, self.tick_round_trip.max_ms
+        );
+        if let Some(rt) = &self.realtime {
+            let _ = writeln!(
+                t,
+                "  realtime                  {} (dt {:.0} ms, deadline {:.0} ms: {} missed controls in {} ticks, {} overruns, start lag p99 {:.2} ms)",
+                if rt.kept_realtime {
+                    "kept real time"
+                } else {
+                    "did NOT keep real time"
+                },
+                rt.period_ms,
+                rt.deadline_ms,
+                rt.missed_controls,
+                rt.ticks_with_misses,
+                rt.overruns,
+                rt.start_lag.p99_ms
+            );
+        }
+        if self.fault_counts.is_empty() {
+            let _ = writeln!(t, "  faults                    none");
+        } else {
+            let counts: Vec<String> = self
+                .fault_counts
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            let _ = writeln!(t, "  faults                    {}", counts.join(", "));
+            for f in self
+                .faults
+                .iter()
+                .filter(|f| f.kind == FaultKind::AgentExited)
+                .chain(
+                    self.faults
+                        .iter()
+                        .filter(|f| f.kind != FaultKind::AgentExited)
+                        .take(5),
+                )
+            {
+                let latency = f
+                    .detection_ms
+                    .map(|ms| format!(", noticed after {ms:.1} ms"))
+                    .unwrap_or_default();
+                let _ = writeln!(
+                    t,
+                    "    {:<23} robot {} at tick {}: {}{latency}",
+                    f.kind.name(),
+                    f.robot,
+                    f.tick,
+                    f.detail
+                );
+            }
+        }
+        let _ = writeln!(t, "  wall time                 {:.1} s", self.wall_time_s);
+        let _ = writeln!(t, "  output                    {}", out_dir.display());
+        t
+    }
+}
+
+/// The outcome of a realtime run (`summary.json`, field `realtime`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RealtimeSummary {
+    /// Tick period `dt`, ms.
+    pub period_ms: f64,
+    /// Deadline per tick, ms: `min(dt, sim.deadline_ms)`, counted from the tick boundary.
+    pub deadline_ms: f64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Agent-ticks whose control missed the deadline (fallback applied).
+    pub missed_controls: u64,
+    /// Ticks with at least one missed control.
+    pub ticks_with_misses: u64,
+    /// Ticks whose handling ended after the next boundary.
+    pub overruns: u64,
+    /// How late ticks were published after their boundary.
+    pub start_lag: LatencyStats,
+    /// From the tick boundary until the tick was handled completely.
+    pub tick_busy: LatencyStats,
+    /// No missed control and no overrun.
+    pub kept_realtime: bool,
+}
+
+impl Summary {
+    /// Agent-ticks that applied a fallback control ([`AgentStatus::is_fallback`]).
+    pub fn fallbacks(&self) -> u64 {
+        self.count_where(AgentStatus::is_fallback)
+    }
+
+    /// Agent-ticks whose local game did not converge ([`AgentStatus::is_non_converged`]).
+    pub fn non_converged(&self) -> u64 {
+        self.count_where(AgentStatus::is_non_converged)
+    }
+
+    fn count_where(&self, f: impl Fn(AgentStatus) -> bool) -> u64 {
+        self.statuses
+            .iter()
+            .filter(|(s, _)| f(**s))
+            .map(|(_, v)| v)
+            .sum()
+    }
+}

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Byte-identity check of a refactor: runs a fixed set of lockstep scenarios (every selection
+# method, several seeds, quadrotors, injected faults) with the binaries in BIN_DIR and prints
+# `sha256sum` of every log.bin, plus a hash of summary.json without its wall-clock fields.
+# Usage: scripts/reference-runs.sh BIN_DIR OUT_DIR > hashes.txt
+# Compare two builds with `diff` of their outputs: any difference is a behaviour change.
+set -euo pipefail
+bin=$1
+out=$2
+root=$(cd "$(dirname "$0")/.." && pwd)
+mkdir -p "$out"
+run() {
+    local tag=$1
+    shift
+    "$bin/coordinator" run "$@" --quiet --agent-bin "$bin/agent" --out "$out/$tag" >/dev/null
+}
+for m in nn ce jacobian hessian bf cbf full none; do
+    for s in 1 2; do
+        run "g3-$m-s$s" "$root/scenarios/grid3x3.toml" --method "$m" --seed "$s"
+    done
+done
+run g3-cbf-p1-s3 "$root/scenarios/grid3x3.toml" --method cbf --players 1 --seed 3
+run g3-nn-p3-s4 "$root/scenarios/grid3x3.toml" --method nn --players 3 --seed 4
+run g5-cbf-p2 "$root/scenarios/grid5x5.toml" --method cbf --players 2
+run g3x3x3-q "$root/scenarios/grid3x3x3.toml" --max-ticks 15
+run g3-kill "$root/scenarios/grid3x3.toml" --kill-agent 4 --at-tick 5 --max-ticks 30
+run q-kill "$root/scenarios/grid3x3x3.toml" --kill-agent 2 --at-tick 3 --max-ticks 10
+run g3-slow "$root/scenarios/grid3x3.toml" --slow-agent 2 --slow-ms 400 --deadline-ms 150 --at-tick 3 --fault-ticks 2 --max-ticks 25
+run g3-nan "$root/scenarios/grid3x3.toml" --nan-agent 1 --at-tick 4 --fault-ticks 3 --max-ticks 25
+cd "$out"
+for d in */; do
+    d=${d%/}
+    log=$(sha256sum "$d/log.bin" | cut -d' ' -f1)
+    # summary.json minus the fields that depend on the wall clock or the run id.
+    sum=$(python3 - "$d/summary.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+for k in ("latency", "tick_round_trip", "wall_time_s", "run_id", "realtime", "kept_realtime"):
+    s.pop(k, None)
+for a in s.get("agents", []):
+    a.pop("latency", None)
+for f in s.get("faults", []):
+    for k in ("detection_ms", "detected_unix_ms", "detail"):
+        f.pop(k, None)
+print(json.dumps(s, sort_keys=True))
+PY
+)
+    echo "$log  $(printf '%s' "$sum" | sha256sum | cut -d' ' -f1)  $d"
+done
