@@ -66,40 +66,27 @@ impl Samples {
         v
     }
 
-    /// `[q_1, ..., max]` of the sorted samples for the quantiles `qs` (nearest rank), or
-    /// `None` without samples.
-    fn at<const K: usize>(&self, qs: [f64; K]) -> Option<([u64; K], u64)> {
-        let v = self.sorted();
-        let max = *v.last()?;
-        let n = v.len();
-        Some((
-            qs.map(|q| {
-                let rank = (q * n as f64).ceil() as usize;
-                v[rank.clamp(1, n) - 1]
-            }),
-            max,
-        ))
-    }
-
     /// Count, median, p99 and maximum in milliseconds (zeros when empty).
     pub fn stats(&self) -> LatencyStats {
-        let Some(([median, p99], max)) = self.at([0.5, 0.99]) else {
-            return LatencyStats::default();
-        };
-        let ms = |ns: u64| ns as f64 / 1e6;
+        let q = self.quantiles();
         LatencyStats {
-            count: self.0.len() as u64,
-            median_ms: ms(median),
-            p99_ms: ms(p99),
-            max_ms: ms(max),
+            count: q.count,
+            median_ms: q.median_us / 1e3,
+            p99_ms: q.p99_us / 1e3,
+            max_ms: q.max_us / 1e3,
         }
     }
 
     /// Count, median, p90, p99 and maximum in microseconds (zeros when empty).
     pub fn quantiles(&self) -> Quantiles {
-        let Some(([median, p90, p99], max)) = self.at([0.5, 0.9, 0.99]) else {
+        let v = self.sorted();
+        let n = v.len();
+        if n == 0 {
             return Quantiles::default();
-        };
+        }
+        // Nearest rank: the smallest sample with at least a fraction q of samples at or below.
+        let at = |q: f64| v[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        let (median, p90, p99, max) = (at(0.5), at(0.9), at(0.99), v[n - 1]);
         let us = |ns: u64| ns as f64 / 1e3;
         Quantiles {
             count: self.0.len() as u64,

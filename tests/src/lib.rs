@@ -335,3 +335,39 @@ pub fn scenario_variant(
     std::fs::write(&path, s.to_toml()?)?;
     Ok(path)
 }
+
+/// `scenarios/grid3x3.toml` with horizon 10 (fast solves) and, if given, `max_ticks` ticks.
+pub fn short_grid3x3(dir: &Path, max_ticks: Option<u64>) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        if let Some(t) = max_ticks {
+            s.sim.max_ticks = t;
+        }
+    })
+}
+
+/// A 3x3 run that never ends by itself (goal tolerances no robot can meet).
+pub fn endless(dir: &Path) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        s.sim.goal_tolerance = 1e-12;
+        s.sim.speed_tolerance = 1e-12;
+        s.sim.max_ticks = 1_000_000;
+    })
+}
+
+/// Waits until none of `pids` is alive; returns how long that took.
+pub fn wait_dead(pids: &[u32], timeout: Duration) -> Result<Duration> {
+    let start = Instant::now();
+    while pids.iter().any(|&p| process_alive(p)) {
+        ensure!(
+            start.elapsed() < timeout,
+            "processes still alive after {timeout:?}: {:?}",
+            pids.iter()
+                .filter(|&&p| process_alive(p))
+                .collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(start.elapsed())
+}

@@ -1,22 +1,18 @@
 //! Multi-process integration tests: the real `coordinator` spawning real `agent` processes
 //! over iceoryx2 shared memory, on the 3x3 double-integrator grid with a short horizon.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
 use coordinator::metrics::pair_distance;
-use localgames_tests::{FinishedRun, exclusive, scenario_variant, start_run, temp_dir};
+use localgames_tests::{FinishedRun, exclusive, short_grid3x3, start_run, temp_dir};
 use runlog::{AgentStatus, EndReason, RunLog};
 
 /// Upper bound for one run in these tests (a run takes well under a second in release).
 const TIMEOUT: Duration = Duration::from_secs(60);
 
 /// scenarios/grid3x3.toml with horizon 10 (what the tests run).
-fn short_grid3x3(dir: &Path) -> Result<PathBuf> {
-    scenario_variant("grid3x3.toml", dir, |s| s.planning.horizon = 10)
-}
-
 fn run(scenario: &Path, out: &Path, extra: &[&str]) -> Result<FinishedRun> {
     start_run(scenario, out, extra)?.finish(TIMEOUT)
 }
@@ -25,7 +21,7 @@ fn run(scenario: &Path, out: &Path, extra: &[&str]) -> Result<FinishedRun> {
 fn grid3x3_all_agents_reach_their_goals_without_collision() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("grid3x3")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, None)?;
     let done = run(&scenario, &dir.join("run"), &["--seed", "2"])?;
     let summary = done.summary()?;
 
@@ -219,7 +215,7 @@ fn grid3x3_all_agents_reach_their_goals_without_collision() -> Result<()> {
 fn same_seed_gives_byte_identical_logs() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("determinism")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, None)?;
     let a = run(&scenario, &dir.join("a"), &["--seed", "3"])?;
     let b = run(&scenario, &dir.join("b"), &["--seed", "3"])?;
     let other = run(&scenario, &dir.join("c"), &["--seed", "4"])?;
@@ -256,12 +252,12 @@ fn same_seed_gives_byte_identical_logs() -> Result<()> {
 fn concurrent_runs_do_not_interfere() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("concurrent")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, None)?;
     // A run with a different robot count: any cross-talk would be a protocol error.
     let small = {
         let d = dir.join("small");
         std::fs::create_dir_all(&d)?;
-        scenario_variant("grid3x3.toml", &d, |s| {
+        localgames_tests::scenario_variant("grid3x3.toml", &d, |s| {
             s.grid = s.grid.take().map(|mut g| {
                 g.size = vec![2, 2];
                 g

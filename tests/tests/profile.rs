@@ -2,22 +2,15 @@
 //! writes latency.csv and the figures, `--realtime` records its outcome in summary.json, and
 //! `coordinator bench-transport` measures the tick round trip with the trivial planner.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
 use lab::profile::{CSV_COLUMNS, HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, Profile};
-use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, start_run, temp_dir};
+use localgames_tests::{ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(60);
-
-fn short_grid3x3(dir: &Path, max_ticks: u64) -> Result<PathBuf> {
-    scenario_variant("grid3x3.toml", dir, |s| {
-        s.planning.horizon = 10;
-        s.sim.max_ticks = max_ticks;
-    })
-}
 
 fn non_empty(path: &Path) -> Result<()> {
     let len = std::fs::metadata(path)
@@ -31,7 +24,7 @@ fn non_empty(path: &Path) -> Result<()> {
 fn profile_writes_latency_csv_and_figures() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("profile")?;
-    let scenario = short_grid3x3(&dir, 30)?;
+    let scenario = short_grid3x3(&dir, Some(30))?;
     let done = start_run(&scenario, &dir.join("run"), &["--profile"])?.finish(TIMEOUT)?;
     let summary = done.summary()?;
     ensure!(
@@ -112,7 +105,7 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
 fn realtime_run_records_whether_it_kept_real_time() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("realtime")?;
-    let scenario = short_grid3x3(&dir, 15)?;
+    let scenario = short_grid3x3(&dir, Some(15))?;
     let start = std::time::Instant::now();
     let done = start_run(&scenario, &dir.join("run"), &["--realtime"])?.finish(TIMEOUT)?;
     let summary = done.summary()?;

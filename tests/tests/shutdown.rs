@@ -2,41 +2,15 @@
 //! shared-memory files left), and after a SIGKILL of the coordinator the agents exit by
 //! themselves (parent-death signal) and the next run removes the dead run's files.
 
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Result, ensure};
 use localgames_tests::{
-    exclusive, process_alive, scenario_variant, send_signal, start_run, temp_dir,
+    endless, exclusive, scenario_variant, send_signal, start_run, temp_dir, wait_dead,
 };
 use runlog::{EndReason, RunLog};
 
 const TIMEOUT: Duration = Duration::from_secs(60);
-
-/// A 3x3 run that never ends by itself (goal tolerances no robot can meet).
-fn endless(dir: &Path) -> Result<PathBuf> {
-    scenario_variant("grid3x3.toml", dir, |s| {
-        s.planning.horizon = 10;
-        s.sim.goal_tolerance = 1e-12;
-        s.sim.speed_tolerance = 1e-12;
-        s.sim.max_ticks = 1_000_000;
-    })
-}
-
-fn wait_dead(pids: &[u32], timeout: Duration) -> Result<()> {
-    let start = Instant::now();
-    while pids.iter().any(|&p| process_alive(p)) {
-        ensure!(
-            start.elapsed() < timeout,
-            "processes still alive: {:?}",
-            pids.iter()
-                .filter(|&&p| process_alive(p))
-                .collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    Ok(())
-}
 
 #[test]
 fn sigint_stops_the_run_cleanly() -> Result<()> {

@@ -1,13 +1,13 @@
 //! `coordinator sweep` and `coordinator plot` end to end: a small sweep (2 methods, p = 1..2,
 //! 2 runs, a short 3x3 scenario), its CSV files, resuming, a failed run, and the figures.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime};
 
 use anyhow::{Context, Result, ensure};
 use lab::tables::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
-use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, temp_dir};
+use localgames_tests::{ProcessGuard, binary, exclusive, short_grid3x3, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 
@@ -63,18 +63,11 @@ fn mtime(path: &Path) -> Result<SystemTime> {
 }
 
 /// scenarios/grid3x3.toml with horizon 10 and at most 80 ticks.
-fn short_grid3x3(dir: &Path) -> Result<PathBuf> {
-    scenario_variant("grid3x3.toml", dir, |s| {
-        s.planning.horizon = 10;
-        s.sim.max_ticks = 80;
-    })
-}
-
 #[test]
 fn sweep_tables_resume_and_figures() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("sweep")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, Some(80))?;
     let sweep = dir.join("sweep");
     let sc = scenario.to_str().context("path")?;
     let out = sweep.to_str().context("path")?;
@@ -192,7 +185,7 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
 fn failed_runs_are_recorded_and_the_sweep_goes_on() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("sweep-fail")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, Some(80))?;
     let sweep = dir.join("sweep");
     let missing = dir.join("no-such-agent");
     let args = [
