@@ -3,8 +3,22 @@
 # method, several seeds, quadrotors, injected faults) with the binaries in BIN_DIR and prints
 # `sha256sum` of every log.bin, plus a hash of summary.json without its wall-clock fields.
 # Usage: scripts/reference-runs.sh BIN_DIR OUT_DIR > hashes.txt
-# Compare two builds with `diff` of their outputs: any difference is a behaviour change.
+#        scripts/reference-runs.sh --compare OLD_BIN_DIR NEW_BIN_DIR OUT_DIR
+# The second form runs both builds and exits 1 when any hash differs (a behaviour change).
 set -euo pipefail
+if [ "${1:-}" = "--compare" ]; then
+    self=$0
+    mkdir -p "$4"
+    "$self" "$2" "$4/old" > "$4/old.txt"
+    "$self" "$3" "$4/new" > "$4/new.txt"
+    if diff "$4/old.txt" "$4/new.txt"; then
+        echo "identical: $(wc -l < "$4/new.txt") runs"
+    else
+        echo "DIFFERENT (see above)"
+        exit 1
+    fi
+    exit 0
+fi
 bin=$1
 out=$2
 root=$(cd "$(dirname "$0")/.." && pwd)
