@@ -264,3 +264,22 @@ pub fn collect_controls(
     }
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use planner::Dynamics;
+
+    /// With the compile-time assertion above, the one check that every scenario the format
+    /// accepts fits the wire format's arrays.
+    #[test]
+    fn every_model_fits_the_wire_format() {
+        for kind in scenario::ModelKind::ALL {
+            let m = kind.model(0.1);
+            assert!(
+                m.state_dim() <= messages::MAX_STATE && m.control_dim() <= messages::MAX_CONTROL,
+                "{}",
+                kind.name()
+            );
+        }
+    }
+}

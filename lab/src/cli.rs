@@ -37,7 +37,10 @@ pub fn main_entry() -> ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
     match cli.command {
         Command::Run(args) => main_run(&args),
-        Command::Sweep(args) => exit_of(crate::sweep::main_sweep(&args)),
+        Command::Sweep(args) => match crate::sweep::main_sweep(&args) {
+            Ok(true) => ExitCode::from(EXIT_INTERRUPTED),
+            r => exit_of(r.map(|_| ())),
+        },
         Command::Plot(args) => exit_of(crate::plot::main_plot(&args)),
         Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),

@@ -233,3 +233,61 @@ fn failed_runs_are_recorded_and_the_sweep_goes_on() -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
+
+#[test]
+fn sigint_stops_the_sweep_and_its_runs_which_are_recorded_as_interrupted() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep-sigint")?;
+    let scenario = localgames_tests::endless(&dir)?;
+    let sweep = dir.join("sweep");
+    let args = [
+        "sweep",
+        scenario.to_str().context("path")?,
+        "--methods",
+        "nn",
+        "--players",
+        "1",
+        "--runs",
+        "3",
+        "--jobs",
+        "2",
+        "--no-plot",
+        "--quiet",
+        "--out",
+        sweep.to_str().context("path")?,
+    ];
+    let child = Command::new(binary("coordinator")?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let mut guard = ProcessGuard::new(child);
+    // Wait until both runs in flight are ticking (their logs have grown past the header).
+    let ticking = |id: &str| {
+        std::fs::metadata(sweep.join("runs").join(id).join("log.bin")).is_ok_and(|m| m.len() > 2000)
+    };
+    let start = std::time::Instant::now();
+    while !(ticking("nn-p1-s1") && ticking("nn-p1-s2")) {
+        ensure!(start.elapsed() < TIMEOUT, "the runs did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let runs = localgames_tests::children_of(guard.pid());
+    ensure!(runs.len() == 2, "runs in flight: {runs:?}");
+    localgames_tests::send_signal(guard.pid(), libc::SIGINT);
+    let status = guard.wait_timeout(Duration::from_secs(30))?;
+    ensure!(status.code() == Some(130), "sweep exit: {status}");
+    localgames_tests::wait_dead(&runs, Duration::from_secs(10))?;
+    // The two interrupted runs are recorded as failed; the third never started.
+    let (_, rows) = csv(&sweep.join("results.csv"))?;
+    ensure!(rows.len() == 2, "rows: {rows:?}");
+    for r in &rows {
+        ensure!(
+            r[4] == "failed" && r.last().is_some_and(|x| x.starts_with("interrupted")),
+            "{r:?}"
+        );
+    }
+    ensure!(!sweep.join("runs").join("nn-p1-s3").exists());
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}

@@ -1,17 +1,20 @@
 //! Executing the runs of a sweep: each run is a child process `coordinator run ...`, at most
 //! `jobs` at once, supervised on a single-threaded tokio runtime. A child is awaited together
-//! with its timeout (no polling loop) and killed when it exceeds it; Ctrl-C stops starting
-//! new runs, and the runs in progress (which got the signal too when it came from the
-//! terminal) end and are recorded, so that a restart retries them.
+//! with its timeout (no polling loop) and killed when it exceeds it. SIGINT/SIGTERM (Ctrl-C)
+//! stops starting new runs and is passed on to the runs in progress, which close their logs
+//! and end as `interrupted`; they are recorded as failed, so that a restart retries them.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use coordinator::cli::{RunArgs, RunFlags};
 use indicatif::ProgressBar;
 use runlog::SUMMARY_FILE;
 use tokio::process::Command;
+use tokio::signal::unix::{SignalKind, signal};
 use tokio::task::JoinSet;
 
 use super::write_json;
@@ -54,8 +57,27 @@ fn last_lines(path: &Path, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
+/// The pids of the runs in progress (to pass an interrupt on).
+type Running = Arc<Mutex<BTreeSet<u32>>>;
+
+/// Sends SIGINT to `pids` with kill(1) (the workspace has no unsafe code for `libc::kill`).
+fn interrupt(pids: &Running) {
+    let pids: Vec<String> = pids
+        .lock()
+        .map(|p| p.iter().map(u32::to_string).collect())
+        .unwrap_or_default();
+    if !pids.is_empty()
+        && let Err(e) = std::process::Command::new("kill")
+            .arg("-INT")
+            .args(&pids)
+            .status()
+    {
+        tracing::warn!(error = %e, "cannot pass the interrupt on to the runs");
+    }
+}
+
 /// Runs one planned run as a child process; `Ok(())` when it completed, the failure otherwise.
-async fn execute(batch: &Batch, spec: &RunSpec) -> Result<(), FailedRun> {
+async fn execute(batch: &Batch, spec: &RunSpec, running: &Running) -> Result<(), FailedRun> {
     let start = Instant::now();
     let run_dir = batch.runs_dir.join(spec.id());
     let fail = |code: Option<i32>, reason: String| FailedRun {
@@ -82,7 +104,15 @@ async fn execute(batch: &Batch, spec: &RunSpec) -> Result<(), FailedRun> {
         .kill_on_drop(true)
         .spawn()
         .map_err(|e| fail(None, format!("spawning {}: {e}", batch.exe.display())))?;
-    let status = match tokio::time::timeout(batch.timeout, child.wait()).await {
+    let pid = child.id();
+    if let (Some(pid), Ok(mut r)) = (pid, running.lock()) {
+        r.insert(pid);
+    }
+    let waited = tokio::time::timeout(batch.timeout, child.wait()).await;
+    if let (Some(pid), Ok(mut r)) = (pid, running.lock()) {
+        r.remove(&pid);
+    }
+    let status = match waited {
         Ok(Ok(status)) => status,
         Ok(Err(e)) => return Err(fail(None, format!("waiting for the run: {e}"))),
         Err(_) => {
@@ -112,43 +142,63 @@ async fn execute(batch: &Batch, spec: &RunSpec) -> Result<(), FailedRun> {
     Ok(())
 }
 
-/// Runs `todo` with at most `jobs` children at once; returns the number of failed runs.
+/// What [`run_all`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Executed {
+    /// Runs that failed.
+    pub failed: usize,
+    /// Whether SIGINT/SIGTERM stopped the sweep.
+    pub interrupted: bool,
+}
+
+/// Runs `todo` with at most `jobs` children at once.
 pub fn run_all(
     batch: Batch,
     todo: Vec<RunSpec>,
     jobs: usize,
     skipped: usize,
     progress: &ProgressBar,
-) -> anyhow::Result<usize> {
+) -> anyhow::Result<Executed> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     rt.block_on(async {
-        let batch = std::sync::Arc::new(batch);
+        let batch = Arc::new(batch);
+        let pids = Running::default();
         let mut queue = todo.into_iter();
         let mut running = JoinSet::new();
         let mut failed = 0usize;
         let mut interrupted = false;
-        let ctrl_c = tokio::signal::ctrl_c();
-        tokio::pin!(ctrl_c);
+        let mut sigint = signal(SignalKind::interrupt())?;
+        let mut sigterm = signal(SignalKind::terminate())?;
         loop {
             while !interrupted && running.len() < jobs {
                 let Some(spec) = queue.next() else { break };
-                let batch = batch.clone();
+                let (batch, pids) = (batch.clone(), pids.clone());
                 running.spawn(async move {
-                    let r = execute(&batch, &spec).await;
+                    let r = execute(&batch, &spec, &pids).await;
                     (spec, r)
                 });
             }
             let joined = tokio::select! {
                 j = running.join_next() => j,
-                _ = &mut ctrl_c, if !interrupted => {
+                _ = sigint.recv(), if !interrupted => {
                     interrupted = true;
-                    progress.println("interrupted: no new runs; waiting for the running ones");
-                    continue;
+                    None
+                }
+                _ = sigterm.recv(), if !interrupted => {
+                    interrupted = true;
+                    None
                 }
             };
-            let Some(joined) = joined else { break };
+            let Some(joined) = joined else {
+                if interrupted && !running.is_empty() {
+                    progress.println("interrupted: stopping the runs in progress");
+                    interrupt(&pids);
+                    continue;
+                }
+                break;
+            };
             let (spec, result) = joined?;
             if let Err(f) = result {
                 let run_dir = batch.runs_dir.join(spec.id());
@@ -168,6 +218,9 @@ pub fn run_all(
             ));
             progress.inc(1);
         }
-        Ok(failed)
+        Ok(Executed {
+            failed,
+            interrupted,
+        })
     })
 }

@@ -122,6 +122,8 @@ pub struct SweepOutcome {
     pub rows: Vec<ResultRow>,
     /// Figures written.
     pub figures: Vec<PathBuf>,
+    /// Whether SIGINT/SIGTERM stopped the sweep (the interrupted runs are retried on restart).
+    pub interrupted: bool,
 }
 
 /// Parses `--methods`: comma-separated names, `all` for the six schemes. Returns the methods
@@ -278,7 +280,8 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         flags: args.run.clone(),
         timeout: Duration::from_secs(args.run_timeout_s.max(1)),
     };
-    let failed = exec::run_all(batch, todo.clone(), jobs, done.len(), &progress)?;
+    let executed = exec::run_all(batch, todo.clone(), jobs, done.len(), &progress)?;
+    let failed = executed.failed;
     progress.finish_and_clear();
 
     let record = SweepRecord {
@@ -310,11 +313,13 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         record,
         rows,
         figures,
+        interrupted: executed.interrupted,
     })
 }
 
-/// `coordinator sweep`'s `main`: runs the sweep and prints what it did.
-pub fn main_sweep(args: &SweepArgs) -> Result<()> {
+/// `coordinator sweep`'s `main`: runs the sweep and prints what it did; `Ok(true)` when
+/// SIGINT/SIGTERM stopped it.
+pub fn main_sweep(args: &SweepArgs) -> Result<bool> {
     let out = run_sweep(args)?;
     let r = &out.record;
     println!(
@@ -339,7 +344,10 @@ pub fn main_sweep(args: &SweepArgs) -> Result<()> {
     if r.planned == 0 {
         bail!("nothing to run");
     }
-    Ok(())
+    if out.interrupted {
+        eprintln!("coordinator: sweep interrupted; run the same command again to resume");
+    }
+    Ok(out.interrupted)
 }
 
 #[cfg(test)]
