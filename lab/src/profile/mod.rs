@@ -447,7 +447,14 @@ pub fn write_latency_csv(log: &RunLog, path: &Path) -> Result<()> {
         let recs = log.ticks.get(k).filter(|r| r.tick == rec.tick);
         for (i, a) in rec.agents.iter().enumerate() {
             let r = recs.and_then(|r| r.agents.get(i));
-            let status = r.map_or(if a.is_some() { "" } else { "missed" }, |r| r.status.name());
+            let status = r.map_or(
+                if a.is_some() {
+                    ""
+                } else {
+                    AgentStatus::Missed.name()
+                },
+                |r| r.status.name(),
+            );
             let players = r.map(|r| r.selected.len().to_string()).unwrap_or_default();
             let iters = r.map(|r| r.iterations.to_string()).unwrap_or_default();
             match a {

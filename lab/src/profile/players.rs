@@ -7,13 +7,14 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
+use coordinator::cli::RunFlags;
+use coordinator::{RunOptions, run};
 use scenario::{Overrides, PlanMethod};
 use serde::{Deserialize, Serialize};
 
 use super::figures::{SolvePoint, solve_vs_players};
 use super::{Profile, Quantiles, fmt_us};
-use coordinator::cli::RunFlags;
-use coordinator::{RunOptions, run};
+use crate::tables::FULL;
 
 /// Options of `coordinator profile`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -84,11 +85,7 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
         .map(|&p| (format!("p{p}"), opts.method, Some(p)))
         .collect();
     if opts.full {
-        configs.push((
-            "full".to_owned(),
-            Some(PlanMethod::Game(planner::Method::FullGame)),
-            None,
-        ));
+        configs.push(("full".to_owned(), Some(FULL), None));
     }
     let mut rows = Vec::new();
     for (label, method, players) in configs {
@@ -111,7 +108,7 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
         let (profile, _) = Profile::from_dir(&outcome.out_dir)?;
         let s = &outcome.summary;
         let q = |name| profile.phase(name).unwrap_or_default();
-        let full = label == "full";
+        let full = s.method == FULL;
         rows.push(PlayersRow {
             label: if full {
                 "full".to_owned()
@@ -136,7 +133,7 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
     }
     if let Some(full) = rows
         .iter()
-        .find(|r| r.label == "full")
+        .find(|r| r.method == FULL)
         .map(|r| r.solve.median_us)
         && full > 0.0
     {
@@ -187,7 +184,7 @@ fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
     let points: Vec<SolvePoint> = rows
         .iter()
         .map(|r| SolvePoint {
-            label: if r.label == "full" {
+            label: if r.method == FULL {
                 format!("full ({})", r.players)
             } else {
                 r.players.to_string()

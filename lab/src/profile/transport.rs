@@ -7,12 +7,12 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
-use serde::{Deserialize, Serialize};
-
-use super::{Profile, TransportStats, fmt_us};
 use coordinator::cli::RunFlags;
 use coordinator::{RunOptions, run};
 use scenario::Overrides;
+use serde::{Deserialize, Serialize};
+
+use super::{Profile, TransportStats, fmt_us};
 
 /// Options of `coordinator bench-transport`.
 #[derive(Debug, Clone, Default, PartialEq)]
