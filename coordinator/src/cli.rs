@@ -12,6 +12,9 @@ use scenario::{Overrides, PlanMethod};
 use crate::faults::FaultInjection;
 use crate::run::RunOptions;
 
+/// Default of `--at-tick`: the first faulty tick of an injected fault.
+pub const DEFAULT_AT_TICK: u64 = 5;
+
 /// Options of every command that runs the simulation.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Args)]
 pub struct RunFlags {
@@ -117,7 +120,7 @@ pub struct RunArgs {
     #[arg(
         long,
         value_name = "K",
-        default_value_t = 5,
+        default_value_t = DEFAULT_AT_TICK,
         help_heading = "Fault injection"
     )]
     pub at_tick: u64,
@@ -131,7 +134,7 @@ impl RunArgs {
     pub fn new(scenario: PathBuf) -> Self {
         Self {
             scenario,
-            at_tick: 5,
+            at_tick: DEFAULT_AT_TICK,
             fault_ticks: 1,
             ..Self::default()
         }

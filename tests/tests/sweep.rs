@@ -240,22 +240,10 @@ fn sigint_stops_the_sweep_and_its_runs_which_are_recorded_as_interrupted() -> Re
     let dir = temp_dir("sweep-sigint")?;
     let scenario = localgames_tests::endless(&dir)?;
     let sweep = dir.join("sweep");
-    let args = [
-        "sweep",
-        scenario.to_str().context("path")?,
-        "--methods",
-        "nn",
-        "--players",
-        "1",
-        "--runs",
-        "3",
-        "--jobs",
-        "2",
-        "--no-plot",
-        "--quiet",
-        "--out",
-        sweep.to_str().context("path")?,
-    ];
+    let options = "--methods nn --players 1 --runs 3 --jobs 2 --no-plot --quiet --out";
+    let mut args = vec!["sweep", scenario.to_str().context("path")?];
+    args.extend(options.split(' '));
+    args.push(sweep.to_str().context("path")?);
     let child = Command::new(binary("coordinator")?)
         .args(args)
         .stdin(Stdio::null())

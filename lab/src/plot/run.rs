@@ -151,6 +151,14 @@ struct Panel<'a> {
     font: u32,
 }
 
+/// A robot: a filled disc of radius `r_px` pixels with a thin outline.
+fn robot_disc<C: Clone>(p: C, r_px: i32, color: RGBColor) -> [Circle<C, i32>; 2] {
+    [
+        Circle::new(p.clone(), r_px, color.mix(0.85).filled()),
+        Circle::new(p, r_px, BLACK.mix(0.5).stroke_width(1)),
+    ]
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     d: &RunData,
@@ -206,12 +214,7 @@ where
     for j in 0..d.n() {
         let color = d.color(k, j, o.ego);
         let p = (d.pos[k][j][0], d.pos[k][j][1]);
-        chart
-            .draw_series([
-                Circle::new(p, r_px, color.mix(0.85).filled()),
-                Circle::new(p, r_px, BLACK.mix(0.5).stroke_width(1)),
-            ])
-            .map_err(de)?;
+        chart.draw_series(robot_disc(p, r_px, color)).map_err(de)?;
     }
     Ok(())
 }
@@ -278,12 +281,7 @@ where
     for j in order {
         let color = d.color(k, j, o.ego);
         let p = p3(&d.pos[k][j]);
-        chart
-            .draw_series([
-                Circle::new(p, r_px, color.mix(0.85).filled()),
-                Circle::new(p, r_px, BLACK.mix(0.5).stroke_width(1)),
-            ])
-            .map_err(de)?;
+        chart.draw_series(robot_disc(p, r_px, color)).map_err(de)?;
     }
     Ok(())
 }
