@@ -345,4 +345,56 @@ mod tests {
         assert_eq!(ts.reported[..5], [1, 0, 0, 1, 1]);
         Ok(())
     }
+
+    #[test]
+    fn dead_quadrotor_hovers_and_substeps_give_the_exact_motion()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3x3.toml");
+        let sc = Scenario::load(&path)?.resolve();
+        let n = sc.n_robots();
+        let mut sim = Simulator::new(&sc);
+        let x0 = sim.states().to_vec();
+        let none: Vec<Option<Box<ControlMsg>>> = vec![None; n];
+        let step = sim.apply_tick(&inputs(&none, &vec![false; n]));
+        assert!(
+            step.record
+                .agents
+                .iter()
+                .all(|a| a.status == AgentStatus::Dead)
+        );
+        assert!(
+            step.faults.is_empty(),
+            "a dead robot is reported when it dies"
+        );
+        // Hover: zero control relative to hover keeps a hovering quadrotor where it is.
+        assert!(step.record.controls.iter().all(|&u| u == 0.0));
+        let drift = sim
+            .states()
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(drift < 1e-9, "hovering quadrotors moved by {drift}");
+
+        // The double integrator is discretized exactly, so two half steps are one step.
+        let mut sc2 = grid3x3()?;
+        let one = {
+            let mut sim = Simulator::new(&sc2);
+            let c: Vec<_> = (0..9)
+                .map(|i| msg(i, 0, ControlStatus::Converged, [0.3, 0.7]))
+                .collect();
+            sim.apply_tick(&inputs(&c, &[true; 9]));
+            sim.states().to_vec()
+        };
+        sc2.dynamics.substeps = 2;
+        let mut sim = Simulator::new(&sc2);
+        let c: Vec<_> = (0..9)
+            .map(|i| msg(i, 0, ControlStatus::Converged, [0.3, 0.7]))
+            .collect();
+        sim.apply_tick(&inputs(&c, &[true; 9]));
+        for (a, b) in sim.states().iter().zip(&one) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+        Ok(())
+    }
 }
