@@ -358,7 +358,10 @@ impl ControlKind {
     }
 }
 
-/// How the control of a [`ControlMsg`] was obtained.
+/// How the control of a [`ControlMsg`] was obtained: the wire codes of the statuses an agent
+/// reports. The typed status the rest of the system uses is `runlog::AgentStatus`, which maps
+/// to and from these codes; a new status needs a new code here (the next free number) and
+/// its arm in [`ControlStatus::from_code`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum ControlStatus {
