@@ -358,7 +358,10 @@ impl ControlKind {
     }
 }
 
-/// How the control of a [`ControlMsg`] was obtained.
+/// How the control of a [`ControlMsg`] was obtained: the wire codes of the statuses an agent
+/// reports. The typed status the rest of the system uses is `runlog::AgentStatus`, which maps
+/// to and from these codes; a new status needs a new code here (the next free number) and
+/// its arm in [`ControlStatus::from_code`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum ControlStatus {
@@ -406,7 +409,10 @@ impl ControlStatus {
 }
 
 /// Wall-clock durations (nanoseconds, `std::time::Instant`) of the phases of one agent tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+/// The run log stores it as it arrives (serde: `timings.bin`), so the phases are named once.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("localgames.v2.PhaseTimings")]
 pub struct PhaseTimings {

@@ -21,13 +21,18 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use messages::{MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE};
 use planner::{
     DoubleIntegrator, Dynamics, GameParams, Method, Model, PlayerCost, Quadrotor, SelectionParams,
     Settings,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+/// Largest number of robots of a scenario (the wire format's arrays are sized for it: the
+/// coordinator asserts at compile time that `messages` fits these limits).
+pub const MAX_ROBOTS: usize = 128;
+/// Largest planning horizon `T` of a scenario (a broadcast plan carries `T` controls).
+pub const MAX_HORIZON: usize = 40;
 
 /// Errors of loading or validating a scenario.
 #[derive(Debug, Error)]
@@ -65,7 +70,10 @@ pub enum ScenarioError {
 }
 
 /// How robots plan: a player-selection method of the local game, or no game at all.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+///
+/// The order (derived: [`Method`]'s declaration order, then `none`) is the order of tables
+/// and figure legends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum PlanMethod {
     /// Local `(p+1)`-player game with this player selection ([`Method`] names:
     /// `nn`, `ce`, `jacobian`, `hessian`, `bf`, `cbf`, `full`).
@@ -76,6 +84,35 @@ pub enum PlanMethod {
 }
 
 impl PlanMethod {
+    /// Every method: the selection schemes, the full game, `none`.
+    pub fn all() -> impl Iterator<Item = PlanMethod> {
+        Method::ALL
+            .into_iter()
+            .map(PlanMethod::Game)
+            .chain([PlanMethod::None])
+    }
+
+    /// The paper's six selection schemes (what `--methods all` means).
+    pub fn schemes() -> impl Iterator<Item = PlanMethod> {
+        PlanMethod::all().filter(|m| m.is_scheme())
+    }
+
+    /// Whether this is a selection scheme of a local game (not `full`, not `none`).
+    pub fn is_scheme(self) -> bool {
+        match self {
+            PlanMethod::Game(m) => match m {
+                Method::NearestNeighbor
+                | Method::CostEvolution
+                | Method::Jacobian
+                | Method::Hessian
+                | Method::BarrierFunction
+                | Method::ControlBarrierFunction => true,
+                Method::FullGame => false,
+            },
+            PlanMethod::None => false,
+        }
+    }
+
     /// Canonical name (`none` or the [`Method::name`]).
     pub fn name(self) -> &'static str {
         match self {
@@ -137,6 +174,28 @@ pub enum ModelKind {
     DoubleIntegrator,
     /// 12-state quadrotor (paper Sec. V-B), control = motor inputs relative to hover.
     Quadrotor,
+}
+
+impl ModelKind {
+    /// Every model.
+    pub const ALL: [ModelKind; 2] = [ModelKind::DoubleIntegrator, ModelKind::Quadrotor];
+
+    /// The planner's model with time step `dt` (its dimensions, fallback control and
+    /// baseline controller are the planner's).
+    pub fn model(self, dt: f64) -> Model {
+        match self {
+            ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
+            ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
+        }
+    }
+
+    /// The name in a scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::DoubleIntegrator => "double_integrator",
+            ModelKind::Quadrotor => "quadrotor",
+        }
+    }
 }
 
 /// A scenario file. See the crate documentation.
@@ -276,7 +335,7 @@ fn default_horizon() -> usize {
     20
 }
 fn default_kappa() -> f64 {
-    5.0
+    SelectionParams::default().kappa
 }
 
 impl Default for PlanningConfig {
@@ -378,53 +437,6 @@ pub struct Overrides {
     pub deadline_ms: Option<u64>,
 }
 
-fn invalid(file: &Path, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
-    ScenarioError::Invalid {
-        file: file.to_path_buf(),
-        field: field.into(),
-        reason: reason.into(),
-    }
-}
-
-fn check_positive(file: &Path, field: &str, v: f64) -> Result<(), ScenarioError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(
-            file,
-            field,
-            format!("must be a finite number > 0, got {v}"),
-        ))
-    }
-}
-
-fn check_weights(
-    file: &Path,
-    field: &str,
-    v: &[f64],
-    len: usize,
-    strict: bool,
-) -> Result<(), ScenarioError> {
-    if v.len() != len {
-        return Err(invalid(
-            file,
-            field,
-            format!("needs {len} entries for this model, got {}", v.len()),
-        ));
-    }
-    for (i, &w) in v.iter().enumerate() {
-        if !w.is_finite() || w < 0.0 || (strict && w == 0.0) {
-            let need = if strict { "> 0" } else { ">= 0" };
-            return Err(invalid(
-                file,
-                format!("{field}[{i}]"),
-                format!("must be finite and {need}, got {w}"),
-            ));
-        }
-    }
-    Ok(())
-}
-
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
@@ -452,26 +464,17 @@ impl Scenario {
 
     /// The model's state dimension `n`.
     pub fn state_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 4,
-            ModelKind::Quadrotor => 12,
-        }
+        self.model().state_dim()
     }
 
     /// The model's control dimension `m`.
     pub fn control_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 2,
-            ModelKind::Quadrotor => 4,
-        }
+        self.model().control_dim()
     }
 
     /// The model's position dimension.
     pub fn pos_dim(&self) -> usize {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => 2,
-            ModelKind::Quadrotor => 3,
-        }
+        self.model().pos_dim()
     }
 
     /// Number of robots `N` (from `[robots]` if present, else from the grid).
@@ -482,293 +485,6 @@ impl Scenario {
             g.size.iter().product()
         } else {
             0
-        }
-    }
-
-    /// Checks every field; errors name `file`, the field and the reason.
-    pub fn validate(&self, file: &Path) -> Result<(), ScenarioError> {
-        if self.name.is_empty()
-            || self.name.len() > 64
-            || !self
-                .name
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
-        {
-            return Err(invalid(
-                file,
-                "name",
-                "must be 1-64 characters of A-Z, a-z, 0-9, '-', '_'",
-            ));
-        }
-        let pd = self.pos_dim();
-        let (n, m) = (self.state_dim(), self.control_dim());
-        debug_assert!(n <= MAX_STATE && m <= MAX_CONTROL);
-
-        // Dynamics.
-        check_positive(file, "dynamics.dt", self.dynamics.dt)?;
-        if !(1..=1000).contains(&self.dynamics.substeps) {
-            return Err(invalid(
-                file,
-                "dynamics.substeps",
-                format!("must be in 1..=1000, got {}", self.dynamics.substeps),
-            ));
-        }
-
-        // Robots.
-        if self.grid.is_none() && self.robots.is_none() {
-            return Err(invalid(
-                file,
-                "grid",
-                "a scenario needs a [grid] or a [robots] section",
-            ));
-        }
-        if let Some(g) = &self.grid {
-            if g.size.len() != pd {
-                return Err(invalid(
-                    file,
-                    "grid.size",
-                    format!(
-                        "needs {pd} entries for the {} model, got {}",
-                        self.model_name(),
-                        g.size.len()
-                    ),
-                ));
-            }
-            if g.size.contains(&0) {
-                return Err(invalid(file, "grid.size", "every entry must be >= 1"));
-            }
-            check_positive(file, "grid.spacing", g.spacing)?;
-            if !(g.jitter.is_finite() && g.jitter >= 0.0 && g.jitter < 0.25 * g.spacing) {
-                return Err(invalid(
-                    file,
-                    "grid.jitter",
-                    format!(
-                        "must be >= 0 and below a quarter of the spacing, got {}",
-                        g.jitter
-                    ),
-                ));
-            }
-            if let Some(o) = &g.origin
-                && (o.len() != pd || o.iter().any(|v| !v.is_finite()))
-            {
-                return Err(invalid(
-                    file,
-                    "grid.origin",
-                    format!("needs {pd} finite numbers"),
-                ));
-            }
-        }
-        let count = self.n_robots();
-        if !(2..=MAX_ROBOTS).contains(&count) {
-            return Err(invalid(
-                file,
-                if self.robots.is_some() {
-                    "robots.start"
-                } else {
-                    "grid.size"
-                },
-                format!("the number of robots must be in 2..={MAX_ROBOTS}, got {count}"),
-            ));
-        }
-        if let Some(r) = &self.robots {
-            if r.goal.len() != r.start.len() {
-                return Err(invalid(
-                    file,
-                    "robots.goal",
-                    format!(
-                        "needs one entry per robot ({}), got {}",
-                        r.start.len(),
-                        r.goal.len()
-                    ),
-                ));
-            }
-            if let Some(g) = &self.grid {
-                let grid_count: usize = g.size.iter().product();
-                if grid_count != count {
-                    return Err(invalid(
-                        file,
-                        "robots.start",
-                        format!("{count} robots but the grid has {grid_count} positions"),
-                    ));
-                }
-            }
-            for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
-                for (i, p) in list.iter().enumerate() {
-                    if p.len() != pd || p.iter().any(|v| !v.is_finite()) {
-                        return Err(invalid(
-                            file,
-                            format!("{field}[{i}]"),
-                            format!("needs {pd} finite coordinates, got {p:?}"),
-                        ));
-                    }
-                }
-            }
-        }
-
-        // Cost.
-        check_weights(file, "cost.q", &self.cost.q, n, false)?;
-        check_weights(file, "cost.qf", &self.cost.qf, n, false)?;
-        check_weights(file, "cost.r", &self.cost.r, m, true)?;
-        if !(self.cost.mu.is_finite() && self.cost.mu >= 0.0) {
-            return Err(invalid(
-                file,
-                "cost.mu",
-                format!("must be finite and >= 0, got {}", self.cost.mu),
-            ));
-        }
-        check_positive(file, "cost.radius", self.cost.radius)?;
-
-        // Planning.
-        let p = &self.planning;
-        if !(1..=MAX_HORIZON).contains(&p.horizon) {
-            return Err(invalid(
-                file,
-                "planning.horizon",
-                format!("must be in 1..={MAX_HORIZON}, got {}", p.horizon),
-            ));
-        }
-        if p.players == 0 {
-            return Err(invalid(
-                file,
-                "planning.players",
-                "p must be >= 1 (method = \"none\" plans without a game)",
-            ));
-        }
-        if p.players + 1 > count {
-            return Err(invalid(
-                file,
-                "planning.players",
-                format!(
-                    "p = {} needs at least {} robots, the scenario has {count}",
-                    p.players,
-                    p.players + 1
-                ),
-            ));
-        }
-        check_positive(file, "planning.kappa", p.kappa)?;
-        if let Some(c) = p.comm_radius {
-            check_positive(file, "planning.comm_radius", c)?;
-        }
-
-        // Solver.
-        let s = &self.solver;
-        if let Some(t) = s.tolerance {
-            check_positive(file, "solver.tolerance", t)?;
-        }
-        if s.max_newton_iterations == Some(0) {
-            return Err(invalid(
-                file,
-                "solver.max_newton_iterations",
-                "must be >= 1",
-            ));
-        }
-        if s.max_outer_iterations == Some(0) {
-            return Err(invalid(file, "solver.max_outer_iterations", "must be >= 1"));
-        }
-        if let Some(t) = s.time_budget_ms {
-            check_positive(file, "solver.time_budget_ms", t)?;
-        }
-
-        // Simulation.
-        let sim = &self.sim;
-        if sim.max_ticks == 0 {
-            return Err(invalid(file, "sim.max_ticks", "must be >= 1"));
-        }
-        check_positive(file, "sim.goal_tolerance", sim.goal_tolerance)?;
-        check_positive(file, "sim.speed_tolerance", sim.speed_tolerance)?;
-        check_positive(file, "sim.collision_radius", sim.collision_radius)?;
-        if sim.collision_radius >= self.cost.radius {
-            return Err(invalid(
-                file,
-                "sim.collision_radius",
-                format!(
-                    "must be below the repulsion radius cost.radius = {} (the collision cost must act before a collision), got {}",
-                    self.cost.radius, sim.collision_radius
-                ),
-            ));
-        }
-        if sim.deadline_ms == 0 {
-            return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
-        }
-        self.validate_positions(file)
-    }
-
-    /// Positions: no two starts (or goals) closer than `sim.collision_radius` (they would
-    /// collide at tick 0 or at their goals), and with both `[grid]` and `[robots]` every
-    /// position inside the grid's bounding box (widened by the jitter).
-    fn validate_positions(&self, file: &Path) -> Result<(), ScenarioError> {
-        let cr = self.sim.collision_radius;
-        if let Some(g) = &self.grid
-            && g.size.iter().any(|&s| s > 1)
-            && g.spacing - 2.0 * g.jitter < cr
-        {
-            return Err(invalid(
-                file,
-                "grid.spacing",
-                format!(
-                    "neighbouring starts would be closer than sim.collision_radius = {cr} (spacing {} minus twice the jitter {})",
-                    g.spacing, g.jitter
-                ),
-            ));
-        }
-        let Some(r) = &self.robots else {
-            return Ok(());
-        };
-        for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
-            for j in 1..list.len() {
-                for i in 0..j {
-                    let d = list[i]
-                        .iter()
-                        .zip(&list[j])
-                        .map(|(a, b)| (a - b).powi(2))
-                        .sum::<f64>()
-                        .sqrt();
-                    if d < cr {
-                        let what = if d == 0.0 {
-                            "duplicate position".to_owned()
-                        } else {
-                            format!("{d:.3} m")
-                        };
-                        return Err(invalid(
-                            file,
-                            format!("{field}[{j}]"),
-                            format!(
-                                "{what}: {:?} is closer than sim.collision_radius = {cr} to {field}[{i}] = {:?}",
-                                list[j], list[i]
-                            ),
-                        ));
-                    }
-                }
-            }
-        }
-        if let Some(g) = &self.grid {
-            let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; g.size.len()]);
-            let slack = g.jitter + 1e-9 * (1.0 + g.spacing);
-            for (field, list) in [("robots.start", &r.start), ("robots.goal", &r.goal)] {
-                for (i, p) in list.iter().enumerate() {
-                    for (a, &v) in p.iter().enumerate() {
-                        let lo = origin[a];
-                        let hi = origin[a] + (g.size[a] - 1) as f64 * g.spacing;
-                        if v < lo - slack || v > hi + slack {
-                            return Err(invalid(
-                                file,
-                                format!("{field}[{i}]"),
-                                format!(
-                                    "{p:?} is outside the grid: coordinate {a} must be in [{lo}, {hi}] (grid.origin, grid.size, grid.spacing, grid.jitter)"
-                                ),
-                            ));
-                        }
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn model_name(&self) -> &'static str {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => "double_integrator",
-            ModelKind::Quadrotor => "quadrotor",
         }
     }
 
@@ -868,10 +584,7 @@ impl Scenario {
     }
 
     fn model_with_dt(&self, dt: f64) -> Model {
-        match self.dynamics.model {
-            ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
-            ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
-        }
+        self.dynamics.model.model(dt)
     }
 
     /// Robot `i`'s player cost (the scenario's weights, its goal state).
@@ -927,6 +640,8 @@ impl Scenario {
         dist2.sqrt() <= self.sim.goal_tolerance && speed2.sqrt() <= self.sim.speed_tolerance
     }
 }
+
+mod validate;
 
 #[cfg(test)]
 mod tests;

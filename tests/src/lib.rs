@@ -12,7 +12,7 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
-use coordinator::metrics::Summary;
+use runlog::Summary;
 
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.
@@ -252,7 +252,7 @@ impl CoordinatorRun {
     pub fn wait_for_ticks(&self, ticks: usize, timeout: Duration) -> Result<()> {
         let start = Instant::now();
         loop {
-            if let Ok(log) = coordinator::log::RunLog::read(&self.out)
+            if let Ok(log) = runlog::RunLog::read(&self.out)
                 && log.ticks.len() >= ticks
             {
                 return Ok(());
@@ -296,7 +296,7 @@ impl FinishedRun {
 
     /// The bytes of `log.bin`.
     pub fn log_bytes(&self) -> Result<Vec<u8>> {
-        std::fs::read(self.out.join(coordinator::log::LOG_FILE)).context("reading log.bin")
+        std::fs::read(self.out.join(runlog::LOG_FILE)).context("reading log.bin")
     }
 
     /// Checks that nothing of the run is left: no iceoryx2 file with the run's prefix (in
@@ -334,4 +334,40 @@ pub fn scenario_variant(
     let path = dir.join(name);
     std::fs::write(&path, s.to_toml()?)?;
     Ok(path)
+}
+
+/// `scenarios/grid3x3.toml` with horizon 10 (fast solves) and, if given, `max_ticks` ticks.
+pub fn short_grid3x3(dir: &Path, max_ticks: Option<u64>) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        if let Some(t) = max_ticks {
+            s.sim.max_ticks = t;
+        }
+    })
+}
+
+/// A 3x3 run that never ends by itself (goal tolerances no robot can meet).
+pub fn endless(dir: &Path) -> Result<PathBuf> {
+    scenario_variant("grid3x3.toml", dir, |s| {
+        s.planning.horizon = 10;
+        s.sim.goal_tolerance = 1e-12;
+        s.sim.speed_tolerance = 1e-12;
+        s.sim.max_ticks = 1_000_000;
+    })
+}
+
+/// Waits until none of `pids` is alive; returns how long that took.
+pub fn wait_dead(pids: &[u32], timeout: Duration) -> Result<Duration> {
+    let start = Instant::now();
+    while pids.iter().any(|&p| process_alive(p)) {
+        ensure!(
+            start.elapsed() < timeout,
+            "processes still alive after {timeout:?}: {:?}",
+            pids.iter()
+                .filter(|&&p| process_alive(p))
+                .collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(start.elapsed())
 }

@@ -1,13 +1,13 @@
 //! `coordinator sweep` and `coordinator plot` end to end: a small sweep (2 methods, p = 1..2,
 //! 2 runs, a short 3x3 scenario), its CSV files, resuming, a failed run, and the figures.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime};
 
 use anyhow::{Context, Result, ensure};
-use coordinator::sweep::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
-use localgames_tests::{ProcessGuard, binary, exclusive, scenario_variant, temp_dir};
+use lab::tables::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
+use localgames_tests::{ProcessGuard, binary, exclusive, short_grid3x3, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 
@@ -63,18 +63,11 @@ fn mtime(path: &Path) -> Result<SystemTime> {
 }
 
 /// scenarios/grid3x3.toml with horizon 10 and at most 80 ticks.
-fn short_grid3x3(dir: &Path) -> Result<PathBuf> {
-    scenario_variant("grid3x3.toml", dir, |s| {
-        s.planning.horizon = 10;
-        s.sim.max_ticks = 80;
-    })
-}
-
 #[test]
 fn sweep_tables_resume_and_figures() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("sweep")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, Some(80))?;
     let sweep = dir.join("sweep");
     let sc = scenario.to_str().context("path")?;
     let out = sweep.to_str().context("path")?;
@@ -192,7 +185,7 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
 fn failed_runs_are_recorded_and_the_sweep_goes_on() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("sweep-fail")?;
-    let scenario = short_grid3x3(&dir)?;
+    let scenario = short_grid3x3(&dir, Some(80))?;
     let sweep = dir.join("sweep");
     let missing = dir.join("no-such-agent");
     let args = [
@@ -238,5 +231,51 @@ fn failed_runs_are_recorded_and_the_sweep_goes_on() -> Result<()> {
         "{srows:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+#[test]
+fn sigint_stops_the_sweep_and_its_runs_which_are_recorded_as_interrupted() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep-sigint")?;
+    let scenario = localgames_tests::endless(&dir)?;
+    let sweep = dir.join("sweep");
+    let options = "--methods nn --players 1 --runs 3 --jobs 2 --no-plot --quiet --out";
+    let mut args = vec!["sweep", scenario.to_str().context("path")?];
+    args.extend(options.split(' '));
+    args.push(sweep.to_str().context("path")?);
+    let child = Command::new(binary("coordinator")?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let mut guard = ProcessGuard::new(child);
+    // Wait until both runs in flight are ticking (their logs have grown past the header).
+    let ticking = |id: &str| {
+        std::fs::metadata(sweep.join("runs").join(id).join("log.bin")).is_ok_and(|m| m.len() > 2000)
+    };
+    let start = std::time::Instant::now();
+    while !(ticking("nn-p1-s1") && ticking("nn-p1-s2")) {
+        ensure!(start.elapsed() < TIMEOUT, "the runs did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let runs = localgames_tests::children_of(guard.pid());
+    ensure!(runs.len() == 2, "runs in flight: {runs:?}");
+    localgames_tests::send_signal(guard.pid(), libc::SIGINT);
+    let status = guard.wait_timeout(Duration::from_secs(30))?;
+    ensure!(status.code() == Some(130), "sweep exit: {status}");
+    localgames_tests::wait_dead(&runs, Duration::from_secs(10))?;
+    // The two interrupted runs are recorded as failed; the third never started.
+    let (_, rows) = csv(&sweep.join("results.csv"))?;
+    ensure!(rows.len() == 2, "rows: {rows:?}");
+    for r in &rows {
+        ensure!(
+            r[4] == "failed" && r.last().is_some_and(|x| x.starts_with("interrupted")),
+            "{r:?}"
+        );
+    }
+    ensure!(!sweep.join("runs").join("nn-p1-s3").exists());
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

@@ -7,16 +7,18 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
+use coordinator::cli::RunFlags;
+use coordinator::{RunOptions, run};
 use scenario::{Overrides, PlanMethod};
 use serde::{Deserialize, Serialize};
 
 use super::figures::{SolvePoint, solve_vs_players};
 use super::{Profile, Quantiles, fmt_us};
-use crate::run::{RunOptions, run};
+use crate::tables::FULL;
 
 /// Options of `coordinator profile`.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SweepOptions {
+pub struct PlayersOptions {
     /// The scenario file.
     pub scenario: PathBuf,
     /// The values of p to run.
@@ -27,23 +29,19 @@ pub struct SweepOptions {
     pub method: Option<PlanMethod>,
     /// Seed.
     pub seed: Option<u64>,
-    /// Tick limit.
-    pub max_ticks: Option<u64>,
     /// Output directory; one run directory per configuration inside it.
     pub out: PathBuf,
-    /// Agent executable.
-    pub agent_bin: Option<PathBuf>,
-    /// No progress line.
-    pub quiet: bool,
+    /// Options of every run.
+    pub run: RunFlags,
 }
 
-/// One configuration of the sweep.
+/// One configuration (one value of `p`, or the full game).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SweepRow {
+pub struct PlayersRow {
     /// `p = 2` or `full`.
     pub label: String,
     /// Selection method.
-    pub method: String,
+    pub method: PlanMethod,
     /// Other players in each game (`N - 1` for the full game).
     pub players: usize,
     /// Robots.
@@ -72,8 +70,9 @@ pub struct SweepRow {
     pub run_dir: PathBuf,
 }
 
-/// Runs the sweep, writes its files into `opts.out` and returns the rows.
-pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
+/// Runs the scenario once per configuration, writes the files into `opts.out` and returns
+/// the rows.
+pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
     ensure!(
         !opts.players.is_empty() || opts.full,
         "nothing to run: give --players or --full"
@@ -86,11 +85,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
         .map(|&p| (format!("p{p}"), opts.method, Some(p)))
         .collect();
     if opts.full {
-        configs.push((
-            "full".to_owned(),
-            Some(PlanMethod::Game(planner::Method::FullGame)),
-            None,
-        ));
+        configs.push(("full".to_owned(), Some(FULL), None));
     }
     let mut rows = Vec::new();
     for (label, method, players) in configs {
@@ -101,26 +96,26 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
                 method,
                 players,
                 seed: opts.seed,
-                max_ticks: opts.max_ticks,
-                ..Default::default()
+                max_ticks: opts.run.max_ticks,
+                deadline_ms: opts.run.deadline_ms,
             },
             out: Some(dir.clone()),
-            quiet: opts.quiet,
-            agent_bin: opts.agent_bin.clone(),
+            quiet: opts.run.quiet,
+            agent_bin: opts.run.agent_bin.clone(),
             ..Default::default()
         };
         let outcome = run(&ro).with_context(|| format!("run {label}"))?;
         let (profile, _) = Profile::from_dir(&outcome.out_dir)?;
         let s = &outcome.summary;
         let q = |name| profile.phase(name).unwrap_or_default();
-        let full = label == "full";
-        rows.push(SweepRow {
+        let full = s.method == FULL;
+        rows.push(PlayersRow {
             label: if full {
                 "full".to_owned()
             } else {
                 format!("p = {}", s.players)
             },
-            method: s.method.clone(),
+            method: s.method,
             players: if full { s.robots - 1 } else { s.players },
             robots: s.robots,
             ticks: s.ticks,
@@ -138,7 +133,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
     }
     if let Some(full) = rows
         .iter()
-        .find(|r| r.label == "full")
+        .find(|r| r.method == FULL)
         .map(|r| r.solve.median_us)
         && full > 0.0
     {
@@ -150,7 +145,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<Vec<SweepRow>> {
     Ok(rows)
 }
 
-fn write_files(rows: &[SweepRow], out: &Path) -> Result<()> {
+fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
     let mut csv = String::from(
         "label,method,players,robots,ticks,simulated_time_s,wall_time_s,solve_median_us,solve_p90_us,solve_p99_us,solve_max_us,solve_cpu_median_us,solve_cpu_p99_us,latency_median_us,latency_p99_us,round_trip_median_us,round_trip_p99_us,ratio_to_full\n",
     );
@@ -189,7 +184,7 @@ fn write_files(rows: &[SweepRow], out: &Path) -> Result<()> {
     let points: Vec<SolvePoint> = rows
         .iter()
         .map(|r| SolvePoint {
-            label: if r.label == "full" {
+            label: if r.method == FULL {
                 format!("full ({})", r.players)
             } else {
                 r.players.to_string()
@@ -206,7 +201,7 @@ fn write_files(rows: &[SweepRow], out: &Path) -> Result<()> {
 }
 
 /// The table printed by `coordinator profile`.
-pub fn table(rows: &[SweepRow]) -> String {
+pub fn table(rows: &[PlayersRow]) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
