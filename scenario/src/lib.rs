@@ -221,9 +221,10 @@ pub struct Scenario {
     /// Player selection and horizon.
     #[serde(default)]
     pub planning: PlanningConfig,
-    /// Game solver settings.
+    /// Game solver settings: the planner's own [`Settings`] (every field optional, defaults
+    /// from [`Settings::default`], unknown fields rejected).
     #[serde(default)]
-    pub solver: SolverConfig,
+    pub solver: Settings,
     /// Simulation limits and metrics.
     #[serde(default)]
     pub sim: SimConfig,
@@ -348,25 +349,6 @@ impl Default for PlanningConfig {
             comm_radius: None,
         }
     }
-}
-
-/// Solver settings; every field defaults to [`planner::Settings::default`].
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SolverConfig {
-    /// Residual tolerance (planner default `1e-6`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tolerance: Option<f64>,
-    /// Newton iterations per outer iteration (planner default `30`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_newton_iterations: Option<usize>,
-    /// Augmented-Lagrangian outer iterations (planner default `8`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_outer_iterations: Option<usize>,
-    /// Wall-clock budget per solve, milliseconds. Default: none. **Setting it makes runs
-    /// timing dependent, i.e. not reproducible.**
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub time_budget_ms: Option<f64>,
 }
 
 /// Simulation limits and metric thresholds.
@@ -611,22 +593,9 @@ impl Scenario {
         }
     }
 
-    /// The solver settings: planner defaults overridden by `[solver]`.
+    /// The solver settings (`[solver]`, planner defaults for what it leaves out).
     pub fn solver_settings(&self) -> Settings {
-        let mut s = Settings::default();
-        if let Some(v) = self.solver.tolerance {
-            s.tolerance = v;
-        }
-        if let Some(v) = self.solver.max_newton_iterations {
-            s.max_newton_iterations = v;
-        }
-        if let Some(v) = self.solver.max_outer_iterations {
-            s.max_outer_iterations = v;
-        }
-        if let Some(v) = self.solver.time_budget_ms {
-            s.time_budget = Some(std::time::Duration::from_secs_f64(v / 1000.0));
-        }
-        s
+        self.solver.clone()
     }
 
     /// Whether robot state `x` counts as at goal `goal` (position and speed tolerances).

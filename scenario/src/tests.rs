@@ -468,3 +468,28 @@ fn every_documented_bad_input_class_is_rejected() {
         "collision_radius",
     );
 }
+
+#[test]
+fn solver_table_is_the_planner_settings() -> Result<(), ScenarioError> {
+    let s = parse(&format!(
+        "{MINIMAL}\n[solver]\nmax_newton_iterations = 40\ndynamics_curvature = \"never\"\ntime_budget_ms = 5.0\n"
+    ))?;
+    let settings = s.solver_settings();
+    assert_eq!(settings.max_newton_iterations, 40);
+    assert_eq!(settings.dynamics_curvature, planner::Curvature::Never);
+    assert_eq!(
+        settings.time_budget,
+        Some(std::time::Duration::from_millis(5))
+    );
+    // Everything left out is the planner's default.
+    assert_eq!(settings.tolerance, Settings::default().tolerance);
+    // Unknown solver fields are errors that name the field, and planner ranges are checked.
+    let e = error_of(&format!("{MINIMAL}\n[solver]\nnewton_iterations = 4\n"));
+    assert!(e.contains("newton_iterations"), "{e}");
+    assert_invalid(
+        &format!("{MINIMAL}\n[solver]\nline_search_beta = 2.0\n"),
+        "solver.line_search_beta",
+        "(0, 1)",
+    );
+    Ok(())
+}

@@ -221,23 +221,16 @@ impl Scenario {
             check_positive(file, "planning.comm_radius", c)?;
         }
 
-        // Solver.
-        let s = &self.solver;
-        if let Some(t) = s.tolerance {
-            check_positive(file, "solver.tolerance", t)?;
-        }
-        if s.max_newton_iterations == Some(0) {
-            return Err(invalid(
-                file,
-                "solver.max_newton_iterations",
-                "must be >= 1",
-            ));
-        }
-        if s.max_outer_iterations == Some(0) {
-            return Err(invalid(file, "solver.max_outer_iterations", "must be >= 1"));
-        }
-        if let Some(t) = s.time_budget_ms {
-            check_positive(file, "solver.time_budget_ms", t)?;
+        // Solver: the planner's own checks, reported with the file's field names.
+        if let Err(e) = self.solver.validate() {
+            let (field, reason) = match &e {
+                planner::PlannerError::InvalidParameter { what, reason } => (
+                    format!("solver.{}", what.trim_start_matches("Settings::")),
+                    reason.clone(),
+                ),
+                other => ("solver".to_string(), other.to_string()),
+            };
+            return Err(invalid(file, field, reason));
         }
 
         // Simulation.

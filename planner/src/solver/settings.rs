@@ -234,16 +234,19 @@ pub(super) fn validate_settings(s: &Settings) -> Result<(), PlannerError> {
         return bad("Settings::tolerance", "must be finite and > 0");
     }
     if s.max_newton_iterations == 0 || s.max_newton_iterations > 100_000 {
-        return bad("Settings::max_newton_iterations", "must be in 1..=100000");
+        return bad(
+            "Settings::max_newton_iterations",
+            "must be >= 1 and <= 100000",
+        );
     }
     if s.max_outer_iterations == 0 || s.max_outer_iterations > 1_000 {
-        return bad("Settings::max_outer_iterations", "must be in 1..=1000");
+        return bad("Settings::max_outer_iterations", "must be >= 1 and <= 1000");
     }
     if !(s.constraint_tolerance.is_finite() && s.constraint_tolerance > 0.0) {
         return bad("Settings::constraint_tolerance", "must be finite and > 0");
     }
     if s.line_search_max_steps == 0 || s.line_search_max_steps > 200 {
-        return bad("Settings::line_search_max_steps", "must be in 1..=200");
+        return bad("Settings::line_search_max_steps", "must be >= 1 and <= 200");
     }
     if !(s.certificate_tolerance >= 0.0 && s.certificate_tolerance < 1.0) {
         return bad("Settings::certificate_tolerance", "must be in [0, 1)");
