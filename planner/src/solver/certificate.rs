@@ -37,7 +37,6 @@
 //! `Phi` decreases by the model `alpha G' du + alpha^2/2 du' H du`, and resumes Newton from
 //! there. Since every accepted step lowers `Phi`, the iteration cannot return to the saddle.
 
-use super::evaluate::evaluate;
 use super::{Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::linalg::{cholesky_factor, cholesky_solve};
@@ -275,15 +274,7 @@ impl<D: Dynamics> Solver<D> {
             for (tu, (u, du)) in self.trial.u.iter_mut().zip(self.cur.u.iter().zip(&self.du)) {
                 *tu = u + alpha * du;
             }
-            evaluate(
-                &self.dynamics,
-                problem,
-                &self.fixed,
-                &self.al,
-                self.horizon,
-                &mut self.trial,
-                &mut self.stage_grad,
-            );
+            self.evaluate_trial(problem, true);
             let model = alpha * slope + 0.5 * alpha * alpha * curv;
             if self.trial.potential.is_finite()
                 && self.trial.norm2.is_finite()

@@ -68,7 +68,7 @@ use crate::dynamics::Dynamics;
 use crate::error::{PlannerError, check_finite, check_len};
 use crate::game::{GameParams, PlayerCost};
 use al::Multipliers;
-use evaluate::evaluate;
+use evaluate::{evaluate, evaluate_potential};
 use nalgebra::{DMatrix, DVector};
 use newton::StepOutcome;
 
@@ -326,15 +326,7 @@ impl<D: Dynamics> Solver<D> {
         self.cur.u.copy_from_slice(controls);
         self.full_step = false;
         self.slow = false;
-        evaluate(
-            &self.dynamics,
-            problem,
-            &self.fixed,
-            &self.al,
-            self.horizon,
-            &mut self.cur,
-            &mut self.stage_grad,
-        );
+        self.evaluate_cur(problem);
         let initial_residual = self.cur.norm_inf;
 
         let mut iterations = 0;
@@ -370,15 +362,7 @@ impl<D: Dynamics> Solver<D> {
                     break SolveStatus::MaxIterations;
                 }
                 self.update_multipliers(problem);
-                evaluate(
-                    &self.dynamics,
-                    problem,
-                    &self.fixed,
-                    &self.al,
-                    self.horizon,
-                    &mut self.cur,
-                    &mut self.stage_grad,
-                );
+                self.evaluate_cur(problem);
                 outer += 1;
                 inner = 0;
                 continue;
@@ -437,11 +421,7 @@ impl<D: Dynamics> Solver<D> {
             sep: Vec::new(),
             rho: 0.0,
         };
-        let unconstrained = GameParams {
-            control_bounds: None,
-            min_separation: None,
-            ..problem.params.clone()
-        };
+        let unconstrained = without_hard_constraints(problem.params);
         let p = Problem {
             params: &unconstrained,
             ..*problem
@@ -477,26 +457,14 @@ impl<D: Dynamics> Solver<D> {
             Some(f) => self.fixed.copy_from_slice(f),
             None => self.fixed.fill(false),
         }
-        let unconstrained = GameParams {
-            control_bounds: None,
-            min_separation: None,
-            ..problem.params.clone()
-        };
+        let unconstrained = without_hard_constraints(problem.params);
         let p = Problem {
             params: &unconstrained,
             ..*problem
         };
         self.al.rho = 0.0;
         self.cur.u.copy_from_slice(controls);
-        evaluate(
-            &self.dynamics,
-            &p,
-            &self.fixed,
-            &self.al,
-            self.horizon,
-            &mut self.cur,
-            &mut self.stage_grad,
-        );
+        self.evaluate_cur(&p);
         let result = self.certify(&p);
         if result.is_certified() {
             direction.fill(0.0);
@@ -520,11 +488,7 @@ impl<D: Dynamics> Solver<D> {
     ) -> Result<bool, PlannerError> {
         let mut g = vec![0.0; controls.len()];
         self.first_order_conditions(problem, controls, &mut g)?;
-        let unconstrained = GameParams {
-            control_bounds: None,
-            min_separation: None,
-            ..problem.params.clone()
-        };
+        let unconstrained = without_hard_constraints(problem.params);
         let p = Problem {
             params: &unconstrained,
             ..*problem
@@ -538,6 +502,44 @@ impl<D: Dynamics> Solver<D> {
         std::mem::swap(&mut self.cur, &mut self.trial);
         out.copy_from_slice(&self.du);
         Ok(ok)
+    }
+
+    /// Evaluates `self.cur` in full (rollout, Jacobians, costates, `G`, potential).
+    fn evaluate_cur(&mut self, problem: &Problem<'_>) {
+        evaluate(
+            &self.dynamics,
+            problem,
+            &self.fixed,
+            &self.al,
+            self.horizon,
+            &mut self.cur,
+            &mut self.stage_grad,
+        );
+    }
+
+    /// Evaluates `self.trial` in full (`derivatives`) or its potential only.
+    fn evaluate_trial(&mut self, problem: &Problem<'_>, derivatives: bool) {
+        if derivatives {
+            evaluate(
+                &self.dynamics,
+                problem,
+                &self.fixed,
+                &self.al,
+                self.horizon,
+                &mut self.trial,
+                &mut self.stage_grad,
+            );
+        } else {
+            evaluate_potential(
+                &self.dynamics,
+                problem,
+                &self.fixed,
+                &self.al,
+                self.horizon,
+                &mut self.trial,
+                &mut self.stage_grad,
+            );
+        }
     }
 
     /// Infinity norm of the stacked first-order conditions of the last evaluated point
@@ -588,6 +590,15 @@ impl<D: Dynamics> Solver<D> {
             check_len("Problem::fixed", np, f.len())?;
         }
         Ok(())
+    }
+}
+
+/// The same game without its hard constraints (whose multipliers only exist inside a solve).
+fn without_hard_constraints(params: &GameParams) -> GameParams {
+    GameParams {
+        control_bounds: None,
+        min_separation: None,
+        ..params.clone()
     }
 }
 

@@ -1,7 +1,6 @@
 //! The Newton step: Hessian blocks at the current point, the time-banded (Riccati)
 //! elimination of the Newton system, and the backtracking line search on the merit.
 
-use super::evaluate::{evaluate, evaluate_potential};
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
@@ -79,37 +78,11 @@ impl<D: Dynamics> Solver<D> {
             }
             if *reg >= reg_max {
                 // Leave `cur` (and its derived quantities) as the best point found.
-                evaluate(
-                    &self.dynamics,
-                    problem,
-                    &self.fixed,
-                    &self.al,
-                    self.horizon,
-                    &mut self.cur,
-                    &mut self.stage_grad,
-                );
+                self.evaluate_cur(problem);
                 return StepOutcome::Stalled;
             }
             *reg = (*reg * 100.0).max(1e-6).min(reg_max);
         }
-    }
-
-    /// Evaluates `self.trial` in full (`derivatives`) or its potential only.
-    fn evaluate_trial(&mut self, problem: &Problem<'_>, derivatives: bool) {
-        let f = if derivatives {
-            evaluate::<D>
-        } else {
-            evaluate_potential::<D>
-        };
-        f(
-            &self.dynamics,
-            problem,
-            &self.fixed,
-            &self.al,
-            self.horizon,
-            &mut self.trial,
-            &mut self.stage_grad,
-        );
     }
 
     /// Builds `M_k` (row block `i`: Hessian of player `i`'s stage cost w.r.t. its own state and
