@@ -17,36 +17,11 @@ pub(super) fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, 
         .max(0.0)
 }
 
-/// Rolls out `pt.u`, evaluates Jacobians (nonlinear dynamics), costates and the stacked
-/// first-order conditions `G` with their norms, and the potential.
-pub(super) fn evaluate<D: Dynamics>(
-    dynamics: &D,
-    problem: &Problem<'_>,
-    fixed: &[bool],
-    al: &Multipliers,
-    t: usize,
-    pt: &mut Point,
-    stage_grad: &mut [f64],
-) {
-    evaluate_impl(dynamics, problem, fixed, al, t, pt, stage_grad, true);
-}
-
-/// Rolls out `pt.u` and evaluates only the potential (no Jacobians, costates or `G`; the
-/// norms are set to NaN): the cheap test of a line-search trial.
-pub(super) fn evaluate_potential<D: Dynamics>(
-    dynamics: &D,
-    problem: &Problem<'_>,
-    fixed: &[bool],
-    al: &Multipliers,
-    t: usize,
-    pt: &mut Point,
-    stage_grad: &mut [f64],
-) {
-    evaluate_impl(dynamics, problem, fixed, al, t, pt, stage_grad, false);
-}
-
+/// Rolls out `pt.u` and evaluates the potential and, with `derivatives`, the Jacobians
+/// (nonlinear dynamics), costates and the stacked first-order conditions `G` with their norms.
+/// Without `derivatives` (the cheap test of a line-search trial) the norms are set to NaN.
 #[allow(clippy::too_many_arguments)]
-fn evaluate_impl<D: Dynamics>(
+pub(super) fn evaluate<D: Dynamics>(
     dynamics: &D,
     problem: &Problem<'_>,
     fixed: &[bool],

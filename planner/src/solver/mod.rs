@@ -68,7 +68,7 @@ use crate::dynamics::Dynamics;
 use crate::error::{PlannerError, check_finite, check_len};
 use crate::game::{GameParams, PlayerCost};
 use al::Multipliers;
-use evaluate::{evaluate, evaluate_potential};
+use evaluate::evaluate;
 use nalgebra::{DMatrix, DVector};
 use newton::StepOutcome;
 
@@ -409,33 +409,13 @@ impl<D: Dynamics> Solver<D> {
         controls: &[f64],
         out: &mut [f64],
     ) -> Result<f64, PlannerError> {
-        self.validate(problem, controls)?;
-        check_len("out", controls.len(), out.len())?;
-        match problem.fixed {
-            Some(f) => self.fixed.copy_from_slice(f),
-            None => self.fixed.fill(false),
-        }
-        let al = Multipliers {
-            upper: Vec::new(),
-            lower: Vec::new(),
-            sep: Vec::new(),
-            rho: 0.0,
-        };
-        let unconstrained = without_hard_constraints(problem.params);
+        let unconstrained = self.prepare_check(problem, controls, "out", out.len())?;
         let p = Problem {
             params: &unconstrained,
             ..*problem
         };
         self.trial.u.copy_from_slice(controls);
-        evaluate(
-            &self.dynamics,
-            &p,
-            &self.fixed,
-            &al,
-            self.horizon,
-            &mut self.trial,
-            &mut self.stage_grad,
-        );
+        self.evaluate_trial(&p, true);
         out.copy_from_slice(&self.trial.g);
         Ok(self.trial.norm_inf)
     }
@@ -451,18 +431,11 @@ impl<D: Dynamics> Solver<D> {
         controls: &[f64],
         direction: &mut [f64],
     ) -> Result<SecondOrder, PlannerError> {
-        self.validate(problem, controls)?;
-        check_len("direction", controls.len(), direction.len())?;
-        match problem.fixed {
-            Some(f) => self.fixed.copy_from_slice(f),
-            None => self.fixed.fill(false),
-        }
-        let unconstrained = without_hard_constraints(problem.params);
+        let unconstrained = self.prepare_check(problem, controls, "direction", direction.len())?;
         let p = Problem {
             params: &unconstrained,
             ..*problem
         };
-        self.al.rho = 0.0;
         self.cur.u.copy_from_slice(controls);
         self.evaluate_cur(&p);
         let result = self.certify(&p);
@@ -504,6 +477,26 @@ impl<D: Dynamics> Solver<D> {
         Ok(ok)
     }
 
+    /// The setting of the point checks: validates `controls` (and an output of `out_len`),
+    /// sets the fixed players, drops the multipliers and returns the game without its hard
+    /// constraints.
+    fn prepare_check(
+        &mut self,
+        problem: &Problem<'_>,
+        controls: &[f64],
+        what: &'static str,
+        out_len: usize,
+    ) -> Result<GameParams, PlannerError> {
+        self.validate(problem, controls)?;
+        check_len(what, controls.len(), out_len)?;
+        match problem.fixed {
+            Some(f) => self.fixed.copy_from_slice(f),
+            None => self.fixed.fill(false),
+        }
+        self.al.rho = 0.0;
+        Ok(without_hard_constraints(problem.params))
+    }
+
     /// Evaluates `self.cur` in full (rollout, Jacobians, costates, `G`, potential).
     fn evaluate_cur(&mut self, problem: &Problem<'_>) {
         evaluate(
@@ -514,32 +507,22 @@ impl<D: Dynamics> Solver<D> {
             self.horizon,
             &mut self.cur,
             &mut self.stage_grad,
+            true,
         );
     }
 
     /// Evaluates `self.trial` in full (`derivatives`) or its potential only.
     fn evaluate_trial(&mut self, problem: &Problem<'_>, derivatives: bool) {
-        if derivatives {
-            evaluate(
-                &self.dynamics,
-                problem,
-                &self.fixed,
-                &self.al,
-                self.horizon,
-                &mut self.trial,
-                &mut self.stage_grad,
-            );
-        } else {
-            evaluate_potential(
-                &self.dynamics,
-                problem,
-                &self.fixed,
-                &self.al,
-                self.horizon,
-                &mut self.trial,
-                &mut self.stage_grad,
-            );
-        }
+        evaluate(
+            &self.dynamics,
+            problem,
+            &self.fixed,
+            &self.al,
+            self.horizon,
+            &mut self.trial,
+            &mut self.stage_grad,
+            derivatives,
+        );
     }
 
     /// Infinity norm of the stacked first-order conditions of the last evaluated point
