@@ -153,8 +153,8 @@ pub struct Solver<D: Dynamics> {
     p: Vec<DMatrix<f64>>,
     s: Vec<DVector<f64>>,
     /// Feedback `K_k` (`Nm x Nn`) and feedforward `d_k` (`Nm`) of the Newton step.
-    kff: Vec<DMatrix<f64>>,
-    dff: Vec<DVector<f64>>,
+    gains: Vec<DMatrix<f64>>,
+    feedforward: Vec<DVector<f64>>,
     /// Stage scratch: `P B`, `P A`, `Quu`, `Qux`, `qu`.
     pb: DMatrix<f64>,
     pa: DMatrix<f64>,
@@ -250,8 +250,8 @@ impl<D: Dynamics> Solver<D> {
             rhat: vec![0.0; n_players * t * m],
             p: vec![DMatrix::zeros(nn, nn); t + 1],
             s: vec![DVector::zeros(nn); t + 1],
-            kff: vec![DMatrix::zeros(nm, nn); t],
-            dff: vec![DVector::zeros(nm); t],
+            gains: vec![DMatrix::zeros(nm, nn); t],
+            feedforward: vec![DVector::zeros(nm); t],
             pb: DMatrix::zeros(nn, nm),
             pa: DMatrix::zeros(nn, nn),
             quu: DMatrix::zeros(nm, nm),

@@ -6,6 +6,17 @@ use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
 use crate::linalg::{lu_factor, lu_solve, lu_solve_vec};
 
+/// A full step that leaves more than this share of the residual norm: Gauss-Newton is
+/// converging only linearly (switches `Curvature::Adaptive` to exact Newton).
+const SLOW_RATIO: f64 = 0.25;
+/// Regularization factor after an accepted step (trust the model more).
+const REG_DECAY: f64 = 0.1;
+/// Regularization factor after a failed line search (move toward gradient play).
+const REG_GROWTH: f64 = 100.0;
+/// Smallest regularization after a failed line search: from the tiny initial value, growth
+/// alone would take several failed searches to matter.
+const REG_RESTART: f64 = 1e-6;
+
 pub(super) enum StepOutcome {
     Accepted,
     Stalled,
@@ -66,11 +77,11 @@ impl<D: Dynamics> Solver<D> {
                         self.full_step = alpha == 1.0;
                         // A full step that removed less than three quarters of the residual:
                         // Gauss-Newton is converging only linearly here.
-                        if self.full_step && self.trial.norm2 > 0.25 * base {
+                        if self.full_step && self.trial.norm2 > SLOW_RATIO * base {
                             self.slow = true;
                         }
                         std::mem::swap(&mut self.cur, &mut self.trial);
-                        *reg = (*reg * 0.1).max(reg_init);
+                        *reg = (*reg * REG_DECAY).max(reg_init);
                         return StepOutcome::Accepted;
                     }
                     alpha *= beta;
@@ -81,7 +92,7 @@ impl<D: Dynamics> Solver<D> {
                 self.evaluate_cur(problem);
                 return StepOutcome::Stalled;
             }
-            *reg = (*reg * 100.0).max(1e-6).min(reg_max);
+            *reg = (*reg * REG_GROWTH).max(REG_RESTART).min(reg_max);
         }
     }
 
@@ -303,11 +314,11 @@ impl<D: Dynamics> Solver<D> {
                 return false;
             }
             // K = -Quu^{-1} Qux, d = -Quu^{-1} qu.
-            let kk = &mut self.kff[k];
+            let kk = &mut self.gains[k];
             kk.copy_from(&self.qux);
             lu_solve(&self.quu, &self.piv_u, kk);
             *kk *= -1.0;
-            let dd = &mut self.dff[k];
+            let dd = &mut self.feedforward[k];
             dd.copy_from(&self.qu);
             lu_solve_vec(&self.quu, &self.piv_u, dd);
             *dd *= -1.0;
@@ -317,10 +328,10 @@ impl<D: Dynamics> Solver<D> {
             // P_k = M_k + blkdiag(L_xx) + A'PA + Qux' K ; s_k = A's + Qux' d.
             let pk = &mut self.p[k];
             pk.copy_from(&self.hess[k]);
-            pk.gemm(1.0, &self.quxt, &self.kff[k], 1.0);
+            pk.gemm(1.0, &self.quxt, &self.gains[k], 1.0);
             let (shead, stail) = self.s.split_at_mut(k + 1);
             let sk = &mut shead[k];
-            sk.gemv(1.0, &self.quxt, &self.dff[k], 0.0);
+            sk.gemv(1.0, &self.quxt, &self.feedforward[k], 0.0);
             for i in 0..np {
                 let at = &self.cur.at[jac(i, k)];
                 pk.rows_mut(i * n, n)
@@ -344,8 +355,8 @@ impl<D: Dynamics> Solver<D> {
         // Forward pass: du_k = K_k dx_k + d_k, dx_{k+1} = A dx_k + B du_k.
         self.dx.fill(0.0);
         for k in 0..t {
-            self.duk.copy_from(&self.dff[k]);
-            self.duk.gemv(1.0, &self.kff[k], &self.dx, 1.0);
+            self.duk.copy_from(&self.feedforward[k]);
+            self.duk.gemv(1.0, &self.gains[k], &self.dx, 1.0);
             for i in 0..np {
                 let ik = i * t + k;
                 self.du[ik * m..(ik + 1) * m].copy_from_slice(self.duk.rows(i * m, m).as_slice());
