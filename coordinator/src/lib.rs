@@ -24,6 +24,7 @@ pub mod cli;
 pub mod faults;
 pub mod ipc;
 pub mod metrics;
+pub mod progress;
 pub mod realtime;
 pub mod run;
 pub mod session;

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use crate::progress::Progress;
 use anyhow::{Context, Result, anyhow, ensure};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use messages::{ControlMsg, PROTOCOL_VERSION, RunId, TickState, iceoryx_config, iceoryx_prefix};
 use planner::Dynamics;
 use runlog::{
@@ -133,24 +133,21 @@ fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<PathBuf> {
     Ok(out_dir)
 }
 
-fn progress_bar(quiet: bool, sc: &Scenario) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::with_draw_target(Some(sc.sim.max_ticks), ProgressDrawTarget::stderr());
-    if let Ok(style) =
-        ProgressStyle::with_template("{prefix} tick {pos}/{len} [{elapsed_precise}] {msg}")
-    {
-        bar.set_style(style);
-    }
-    bar.set_prefix(format!(
-        "{} ({} robots, {})",
-        sc.name,
-        sc.n_robots(),
-        sc.planning.method
-    ));
-    bar.set_message("starting agents");
-    bar
+fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
+    let progress = Progress::new(
+        quiet,
+        sc.sim.max_ticks,
+        "ticks",
+        format!(
+            "{} ({} robots, {})",
+            sc.name,
+            sc.n_robots(),
+            sc.planning.method
+        ),
+        "{prefix} tick {pos}/{len} [{elapsed_precise}] {msg}",
+    );
+    progress.update(0, "starting agents");
+    progress
 }
 
 /// Runs one scenario end to end (see the crate documentation).
@@ -215,7 +212,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         &progress,
         opts.realtime,
     )?;
-    progress.finish_and_clear();
+    progress.finish();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
     let killed = session.close();
     if !killed.is_empty() {
@@ -296,7 +293,7 @@ fn simulate(
     sc: &Scenario,
     session: &mut Session,
     writer: &mut LogWriter,
-    progress: &ProgressBar,
+    progress: &Progress,
     realtime: bool,
 ) -> Result<SimResult> {
     let n = sc.n_robots();
@@ -429,12 +426,14 @@ fn simulate(
         }
         tick += 1;
         safety.observe(tick, sim.states());
-        progress.set_position(tick);
-        progress.set_message(format!(
-            "{} at goal, min d/R {:.2}",
-            reached.iter().filter(|&&r| r).count(),
-            safety.min_distance / sc.cost.radius
-        ));
+        progress.update(
+            tick,
+            format!(
+                "{} at goal, min d/R {:.2}",
+                reached.iter().filter(|&&r| r).count(),
+                safety.min_distance / sc.cost.radius
+            ),
+        );
     };
     if reason != EndReason::AllReached {
         update_reached(tick, &sim, &mut reached, &mut first_reached);

@@ -306,3 +306,30 @@ fn concurrent_runs_do_not_interfere() -> Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn progress_is_printed_when_stderr_is_not_a_terminal() -> Result<()> {
+    // A script or CI captures stderr to a file: the terminal bar would draw nothing there, so
+    // plain progress lines are printed instead (start, at most every 5 s, end).
+    let _lock = exclusive();
+    let dir = temp_dir("progress")?;
+    let scenario = short_grid3x3(&dir, None)?;
+    let out = dir.join("run");
+    let status = std::process::Command::new(localgames_tests::binary("coordinator")?)
+        .arg("run")
+        .arg(&scenario)
+        .args(["--max-ticks", "12", "--out"])
+        .arg(&out)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(dir.join("stderr"))?)
+        .status()?;
+    ensure!(status.success(), "run failed: {status}");
+    let err = std::fs::read_to_string(dir.join("stderr"))?;
+    ensure!(
+        err.contains(" 0/12 ticks, starting agents [elapsed "),
+        "no start line in {err}"
+    );
+    ensure!(err.contains(" 12/12 ticks, "), "no end line in {err}");
+    Ok(())
+}

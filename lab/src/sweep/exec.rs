@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use coordinator::cli::{RunArgs, RunFlags};
-use indicatif::ProgressBar;
+use coordinator::progress::Progress;
 use runlog::SUMMARY_FILE;
 use tokio::process::Command;
 use tokio::signal::unix::{SignalKind, signal};
@@ -157,7 +157,7 @@ pub fn run_all(
     todo: Vec<RunSpec>,
     jobs: usize,
     skipped: usize,
-    progress: &ProgressBar,
+    progress: &Progress,
 ) -> anyhow::Result<Executed> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -212,11 +212,10 @@ pub fn run_all(
                     f.reason.lines().next().unwrap_or("")
                 ));
             }
-            progress.set_message(format!(
+            progress.inc(format!(
                 "last {}; {skipped} skipped, {failed} failed",
                 spec.id()
             ));
-            progress.inc(1);
         }
         Ok(Executed {
             failed,

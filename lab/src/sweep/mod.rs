@@ -34,7 +34,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
 use coordinator::cli::{PlayerList, RunFlags};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use coordinator::progress::Progress;
 use scenario::{PlanMethod, Scenario};
 use serde::{Deserialize, Serialize};
 
@@ -259,20 +259,14 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         .clamp(1, todo.len().max(1));
     let exe = std::env::current_exe().context("locating the coordinator executable")?;
 
-    let progress = if args.run.quiet || todo.is_empty() {
-        ProgressBar::hidden()
-    } else {
-        let bar =
-            ProgressBar::with_draw_target(Some(todo.len() as u64), ProgressDrawTarget::stderr());
-        if let Ok(style) = ProgressStyle::with_template(
-            "{prefix} [{bar:25}] {pos}/{len} runs [{elapsed_precise}, ETA {eta_precise}] {msg}",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar.set_prefix(format!("sweep {}", sc.name));
-        bar.set_message(format!("{} complete runs skipped", done.len()));
-        bar
-    };
+    let progress = Progress::new(
+        args.run.quiet || todo.is_empty(),
+        todo.len() as u64,
+        "runs",
+        format!("sweep {}", sc.name),
+        "{prefix} [{bar:25}] {pos}/{len} runs [{elapsed_precise}, ETA {eta_precise}] {msg}",
+    );
+    progress.update(0, format!("{} complete runs skipped", done.len()));
     let batch = exec::Batch {
         exe,
         scenario: copy.clone(),
@@ -282,7 +276,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     };
     let executed = exec::run_all(batch, todo.clone(), jobs, done.len(), &progress)?;
     let failed = executed.failed;
-    progress.finish_and_clear();
+    progress.finish();
 
     let record = SweepRecord {
         scenario_file: args.scenario.clone(),
