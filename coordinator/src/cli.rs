@@ -98,6 +98,10 @@ pub struct RunArgs {
     /// misses get the fallback. Not reproducible.
     #[arg(long)]
     pub realtime: bool,
+    /// Exit with code 3 (instead of 0) when the run ends with robot pairs closer than the
+    /// collision radius (a WARNING line is printed either way).
+    #[arg(long)]
+    pub fail_on_collision: bool,
     /// Fault injection: SIGKILL this robot's agent right before tick --at-tick.
     #[arg(long, value_name = "ID", help_heading = "Fault injection")]
     pub kill_agent: Option<u32>,
@@ -197,6 +201,7 @@ impl RunArgs {
             ("quiet", self.flags.quiet),
             ("profile", self.profile),
             ("realtime", self.realtime),
+            ("fail-on-collision", self.fail_on_collision),
         ] {
             if on {
                 a.push(format!("--{name}").into());
@@ -256,6 +261,7 @@ mod tests {
         args.slow_agent = Some(2);
         args.slow_ms = Some(40);
         args.fault_ticks = 3;
+        args.fail_on_collision = true;
         for a in [RunArgs::new("t.toml".into()), args] {
             let argv = std::iter::once(OsString::from("coordinator")).chain(a.to_argv());
             let Sub::Run(parsed) = Cmd::try_parse_from(argv)?.run;

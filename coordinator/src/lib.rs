@@ -34,3 +34,5 @@ pub use run::{RunOptions, RunOutcome, run};
 
 /// Exit code of a run ended by SIGINT/SIGTERM (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;
+/// Exit code of `coordinator run --fail-on-collision` when the run ended with collisions.
+pub const EXIT_COLLISION: u8 = 3;

@@ -3,8 +3,8 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use coordinator::EXIT_INTERRUPTED;
 use coordinator::cli::RunArgs;
+use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED};
 
 /// Launches localgames agents, integrates the true dynamics, logs safety metrics.
 #[derive(Debug, Clone, Parser)]
@@ -57,9 +57,24 @@ fn main_run(args: &RunArgs) -> ExitCode {
                 eprintln!("coordinator: error: profile: {e:#}");
                 return ExitCode::FAILURE;
             }
+            let s = &outcome.summary;
+            if s.collisions > 0 {
+                eprintln!(
+                    "coordinator: WARNING: the run ended with {} robot pair(s) closer than the \
+                     collision radius {} m (closest {:.3} m, robots {} and {}, tick {})",
+                    s.collisions,
+                    s.collision_radius,
+                    s.min_distance,
+                    s.min_distance_pair[0],
+                    s.min_distance_pair[1],
+                    s.min_distance_tick
+                );
+            }
             if outcome.interrupted() {
                 eprintln!("coordinator: interrupted; the log is complete up to the last tick");
                 ExitCode::from(EXIT_INTERRUPTED)
+            } else if args.fail_on_collision && s.collisions > 0 {
+                ExitCode::from(EXIT_COLLISION)
             } else {
                 ExitCode::SUCCESS
             }

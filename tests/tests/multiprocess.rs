@@ -333,3 +333,36 @@ fn progress_is_printed_when_stderr_is_not_a_terminal() -> Result<()> {
     ensure!(err.contains(" 12/12 ticks, "), "no end line in {err}");
     Ok(())
 }
+
+#[test]
+fn collisions_warn_and_fail_on_request() -> Result<()> {
+    // The `none` baseline (a PD law per robot, no game) drives robots 3 and 5 of the 3x3 swap
+    // through each other: a WARNING either way, exit 3 only with --fail-on-collision.
+    let _lock = exclusive();
+    let dir = temp_dir("collide")?;
+    let scenario = localgames_tests::workspace_root().join("scenarios/grid3x3.toml");
+    for (flag, code) in [(None, 0), (Some("--fail-on-collision"), 3)] {
+        let out = dir.join(format!("run{code}"));
+        let mut cmd = std::process::Command::new(localgames_tests::binary("coordinator")?);
+        cmd.arg("run")
+            .arg(&scenario)
+            .args(["--method", "none", "--quiet", "--out"])
+            .arg(&out)
+            .args(flag)
+            .stdin(std::process::Stdio::null());
+        let output = cmd.output()?;
+        let err = String::from_utf8_lossy(&output.stderr);
+        ensure!(
+            output.status.code() == Some(code),
+            "exit {:?}, expected {code}: {err}",
+            output.status.code()
+        );
+        ensure!(
+            err.contains(
+                "WARNING: the run ended with 1 robot pair(s) closer than the collision radius 0.2 m"
+            ),
+            "no collision warning in {err}"
+        );
+    }
+    Ok(())
+}
