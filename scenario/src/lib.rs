@@ -514,8 +514,13 @@ impl Scenario {
     /// Fills in `[robots]` when absent: goals are a random permutation of the grid positions
     /// drawn from `seed` (ChaCha8), starts the grid positions moved by the grid's `jitter`
     /// (drawn from the same stream, after the permutation). A scenario with explicit robots
-    /// is returned unchanged, so resolving is idempotent.
+    /// is returned unchanged, so resolving is idempotent. The full game is recorded as what it
+    /// plays: `players = N - 1` (whatever `players` said), so its header, summary and default
+    /// directory name say p = N - 1.
     pub fn resolve(mut self) -> Self {
+        if self.planning.method == PlanMethod::Game(Method::FullGame) {
+            self.planning.players = self.n_robots().saturating_sub(1).max(1);
+        }
         if self.robots.is_none() {
             use rand::{Rng as _, SeedableRng as _};
             let grid = self.grid_positions();

@@ -493,3 +493,17 @@ fn solver_table_is_the_planner_settings() -> Result<(), ScenarioError> {
     );
     Ok(())
 }
+
+#[test]
+fn the_full_game_is_recorded_as_p_equals_n_minus_1() -> Result<(), ScenarioError> {
+    let mut s = parse(MINIMAL)?;
+    s.apply(&Overrides {
+        method: Some(PlanMethod::Game(Method::FullGame)),
+        ..Default::default()
+    })?;
+    assert_eq!(s.planning.players, 2);
+    let r = s.resolve();
+    assert_eq!(r.planning.players, r.n_robots() - 1);
+    assert_eq!(r.clone().resolve(), r);
+    Ok(())
+}
