@@ -430,7 +430,8 @@ pub fn judge_solve(
         return Ok(());
     }
     Err(format!(
-        "{status:?} with residual {residual:.3e}, worse than the warm start's {warm_residual:.3e}"
+        "{} with residual {residual:.3e}, worse than the warm start's {warm_residual:.3e}",
+        status.name()
     ))
 }
 

@@ -279,3 +279,39 @@ fn sigint_stops_the_sweep_and_its_runs_which_are_recorded_as_interrupted() -> Re
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn resuming_with_other_run_options_is_refused_in_plain_words() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep-options")?;
+    let scenario = short_grid3x3(&dir, None)?;
+    let s = scenario.to_string_lossy().to_string();
+    let out = dir.join("sweep").to_string_lossy().to_string();
+    let base = [
+        "sweep",
+        &s,
+        "--methods",
+        "nn",
+        "--players",
+        "1",
+        "--runs",
+        "1",
+        "--quiet",
+        "--no-plot",
+        "--out",
+        &out,
+    ];
+    let (code, _, err) = coordinator(&dir, "first", &[&base[..], &["--max-ticks", "5"]].concat())?;
+    ensure!(code == Some(0), "first sweep failed: {err}");
+    let (code, _, err) = coordinator(&dir, "second", &[&base[..], &["--max-ticks", "6"]].concat())?;
+    ensure!(
+        code == Some(1),
+        "a sweep with other options must be refused: {code:?} {err}"
+    );
+    ensure!(
+        err.contains("--max-ticks 5 --deadline-ms (scenario's); this sweep has --max-ticks 6")
+            && !err.contains("Some("),
+        "{err}"
+    );
+    Ok(())
+}

@@ -236,14 +236,17 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     if let Ok(old) = std::fs::read_to_string(dir.join(SWEEP_FILE))
         && let Ok(old) = serde_json::from_str::<SweepRecord>(&old)
     {
+        let shown =
+            |v: Option<u64>| v.map_or_else(|| "(scenario's)".to_string(), |v| v.to_string());
         ensure!(
             old.max_ticks == args.run.max_ticks && old.deadline_ms == args.run.deadline_ms,
-            "{} was swept with --max-ticks {:?} --deadline-ms {:?}; this sweep has {:?} {:?}",
+            "{} was swept with --max-ticks {} --deadline-ms {}; this sweep has --max-ticks {} \
+             --deadline-ms {} (use the same options to resume, or another --out)",
             dir.display(),
-            old.max_ticks,
-            old.deadline_ms,
-            args.run.max_ticks,
-            args.run.deadline_ms
+            shown(old.max_ticks),
+            shown(old.deadline_ms),
+            shown(args.run.max_ticks),
+            shown(args.run.deadline_ms)
         );
     }
 
