@@ -105,6 +105,25 @@ pub struct Summary {
     pub realtime: Option<RealtimeSummary>,
 }
 
+/// Fewest samples for which a 99th percentile is shown (below it the p99 is the maximum).
+pub const MIN_SAMPLES_FOR_P99: u64 = 100;
+
+/// `median M ms, p99 P ms, max X ms (N <what>)`; the p99 is left out below
+/// [`MIN_SAMPLES_FOR_P99`] samples.
+pub fn latency_text(l: &LatencyStats, what: &str) -> String {
+    if l.count >= MIN_SAMPLES_FOR_P99 {
+        format!(
+            "median {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} {what})",
+            l.median_ms, l.p99_ms, l.max_ms, l.count
+        )
+    } else {
+        format!(
+            "median {:.2} ms, max {:.2} ms ({} {what}, too few for a p99)",
+            l.median_ms, l.max_ms, l.count
+        )
+    }
+}
+
 /// Counts statuses.
 pub fn count_statuses(statuses: impl IntoIterator<Item = AgentStatus>) -> StatusCounts {
     let mut m = StatusCounts::new();
@@ -118,10 +137,14 @@ impl Summary {
     /// The table printed on stdout at the end of a run.
     pub fn table(&self, out_dir: &std::path::Path) -> String {
         let mut t = String::new();
-        let slowest = self
-            .agents
-            .iter()
-            .max_by(|a, b| a.latency.median_ms.total_cmp(&b.latency.median_ms));
+        // The slowest agent is the one with the worst tick (then the worst p99): a median can
+        // hide a max many times the overall median.
+        let slowest = self.agents.iter().max_by(|a, b| {
+            a.latency
+                .max_ms
+                .total_cmp(&b.latency.max_ms)
+                .then(a.latency.p99_ms.total_cmp(&b.latency.p99_ms))
+        });
         let _ = writeln!(
             t,
             "run {} — method {}, p = {}, seed {}",
@@ -164,14 +187,15 @@ impl Summary {
         );
         let _ = writeln!(
             t,
-            "  planning latency          median {:.2} ms, p99 {:.2} ms, max {:.2} ms (all agents)",
-            self.latency.median_ms, self.latency.p99_ms, self.latency.max_ms
+            "  planning latency          {}",
+            latency_text(&self.latency, "agent-ticks")
         );
         if let Some(a) = slowest {
             let _ = writeln!(
                 t,
-                "  slowest agent             robot {}: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-                a.robot, a.latency.median_ms, a.latency.p99_ms, a.latency.max_ms
+                "  slowest agent             robot {}: {}",
+                a.robot,
+                latency_text(&a.latency, "ticks")
             );
         }
         let statuses: Vec<String> = self
@@ -282,5 +306,28 @@ impl Summary {
             .filter(|(s, _)| f(**s))
             .map(|(_, v)| v)
             .sum()
+    }
+}
+
+#[cfg(test)]
+mod latency_text_tests {
+    use super::*;
+
+    #[test]
+    fn p99_only_with_enough_samples() {
+        let l = |count| LatencyStats {
+            count,
+            median_ms: 1.0,
+            p99_ms: 2.0,
+            max_ms: 3.0,
+        };
+        assert_eq!(
+            latency_text(&l(100), "ticks"),
+            "median 1.00 ms, p99 2.00 ms, max 3.00 ms (100 ticks)"
+        );
+        assert_eq!(
+            latency_text(&l(45), "ticks"),
+            "median 1.00 ms, max 3.00 ms (45 ticks, too few for a p99)"
+        );
     }
 }
