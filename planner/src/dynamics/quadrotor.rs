@@ -524,12 +524,29 @@ fn axpy<D: Scalar>(x: &[D; N], h: f64, k: &[D; N]) -> [D; N] {
 /// One classical RK4 step of length `dt` with `u` held constant, generic over the scalar.
 #[inline]
 fn rk4<D: Scalar>(p: &QuadrotorParams, dt: f64, x: &[D; N], u: &[D; M]) -> [D; N] {
-    let k1 = continuous(p, x, u);
-    let k2 = continuous(p, &axpy(x, 0.5 * dt, &k1), u);
-    let k3 = continuous(p, &axpy(x, 0.5 * dt, &k2), u);
-    let k4 = continuous(p, &axpy(x, dt, &k3), u);
+    let ([_, _, _, z4], [k1, k2, k3]) = rk4_stages(p, dt, x, u);
+    let k4 = continuous(p, &z4, u);
     let h = dt / 6.0;
     std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * h)
+}
+
+/// The inputs `z_1..z_4` of the four RK4 stages and the first three stage outputs
+/// `k_1..k_3` (`k_4 = f_c(z_4, u)`): shared by the step and the Hessian's forward pass,
+/// which needs the stage inputs but not `k_4`.
+#[inline]
+fn rk4_stages<D: Scalar>(
+    p: &QuadrotorParams,
+    dt: f64,
+    x: &[D; N],
+    u: &[D; M],
+) -> ([[D; N]; 4], [[D; N]; 3]) {
+    let k1 = continuous(p, x, u);
+    let z2 = axpy(x, 0.5 * dt, &k1);
+    let k2 = continuous(p, &z2, u);
+    let z3 = axpy(x, 0.5 * dt, &k2);
+    let k3 = continuous(p, &z3, u);
+    let z4 = axpy(x, dt, &k3);
+    ([*x, z2, z3, z4], [k1, k2, k3])
 }
 
 impl Dynamics for Quadrotor {
@@ -621,16 +638,8 @@ impl Dynamics for Quadrotor {
         let ud: [Jet; M] = std::array::from_fn(|c| Jet::variable(u[c], control_direction(c)));
         let uf = to_array::<M>(u);
         // Forward: the stage inputs z_1..z_4 with their derivatives.
-        let z1 = xd;
-        let k1 = continuous(p, &z1, &ud);
-        let z2 = axpy(&xd, 0.5 * h, &k1);
-        let k2 = continuous(p, &z2, &ud);
-        let z3 = axpy(&xd, 0.5 * h, &k2);
-        let k3 = continuous(p, &z3, &ud);
-        let z4 = axpy(&xd, h, &k3);
-        let zs = [&z1, &z2, &z3, &z4];
-        let re = |z: &[Jet; N]| -> [f64; N] { std::array::from_fn(|i| z[i].re) };
-        let zf = [re(&z1), re(&z2), re(&z3), re(&z4)];
+        let (zs, _) = rk4_stages(p, h, &xd, &ud);
+        let zf: [[f64; N]; 4] = zs.map(|z| z.map(|v| v.re));
         let lam = to_array::<N>(lambda);
         // Reverse: adjoints of the stage outputs, x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4),
         // z4 = x + h k3, z3 = x + h/2 k2, z2 = x + h/2 k1.
