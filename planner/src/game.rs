@@ -76,6 +76,10 @@ pub struct GameParams {
     /// Optional hard minimum separation `r_min`: `||p_i - p_j|| >= r_min` at every step
     /// (augmented Lagrangian). `None` (off) by default.
     pub min_separation: Option<f64>,
+    /// Optional hard speed limit `v_max`: `||v_i|| <= v_max` at every step of every player
+    /// (augmented Lagrangian on `||v||^2 - v_max^2`, convex in the state). `None` (off) by
+    /// default.
+    pub speed_limit: Option<f64>,
 }
 
 impl GameParams {
@@ -86,6 +90,7 @@ impl GameParams {
             radius,
             control_bounds: None,
             min_separation: None,
+            speed_limit: None,
         }
     }
 
@@ -125,7 +130,20 @@ impl GameParams {
                 reason: format!("must be finite and > 0, got {r}"),
             });
         }
+        if let Some(v) = self.speed_limit
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(PlannerError::InvalidParameter {
+                what: "GameParams::speed_limit",
+                reason: format!("must be finite and > 0, got {v}"),
+            });
+        }
         Ok(())
+    }
+
+    /// Whether the game has hard constraints (handled by the augmented Lagrangian).
+    pub fn is_constrained(&self) -> bool {
+        self.control_bounds.is_some() || self.min_separation.is_some() || self.speed_limit.is_some()
     }
 }
 

@@ -436,6 +436,112 @@ fn hard_minimum_separation_is_respected() {
     );
 }
 
+/// Largest speed over every player and step of a rollout (velocity at `vo..vo + pd`).
+fn max_speed(states: &[f64], np: usize, t: usize, n: usize, vo: usize, pd: usize) -> f64 {
+    let mut best = 0.0_f64;
+    for i in 0..np {
+        for k in 0..=t {
+            let b = (i * (t + 1) + k) * n + vo;
+            best = best.max(states[b..b + pd].iter().map(|v| v * v).sum::<f64>().sqrt());
+        }
+    }
+    best
+}
+
+#[test]
+fn speed_limit_is_respected_double_integrator() {
+    let t = 20;
+    let dynamics = DoubleIntegrator::new(0.1);
+    let (x0, costs, soft) = crossing_game();
+    let np = costs.len();
+    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let mut free = vec![0.0; np * t * 2];
+    let problem = Problem {
+        x0: &x0,
+        costs: &costs,
+        params: &soft,
+        fixed: None,
+    };
+    solver.solve(&problem, &mut free).unwrap();
+    let unlimited = max_speed(solver.states(), np, t, 4, 2, 2);
+    // The start speed is 1 m/s, so a limit of 0.8 binds from the first step on.
+    assert!(unlimited > 1.0, "limit would not bind: {unlimited}");
+    let params = GameParams {
+        speed_limit: Some(0.8),
+        ..soft.clone()
+    };
+    let mut u = vec![0.0; np * t * 2];
+    let report = solver
+        .solve(
+            &Problem {
+                params: &params,
+                ..problem
+            },
+            &mut u,
+        )
+        .unwrap();
+    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    // Step 0 is the given start state (1 m/s); every planned state obeys the limit.
+    let mut later = 0.0_f64;
+    for i in 0..np {
+        for k in 1..=t {
+            let b = (i * (t + 1) + k) * 4 + 2;
+            let x = solver.states();
+            later = later.max((x[b] * x[b] + x[b + 1] * x[b + 1]).sqrt());
+        }
+    }
+    assert!(later <= 0.8 + 1e-4, "speed {later} above the 0.8 m/s limit");
+    assert!(
+        later >= 0.8 - 1e-2,
+        "the limit should bind, max speed {later}"
+    );
+}
+
+#[test]
+fn speed_limit_is_respected_quadrotor() {
+    let t = 15;
+    let dynamics = planner::Quadrotor::new(0.1);
+    let (x0, costs, soft) = quad_crossing();
+    let np = costs.len();
+    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let problem = Problem {
+        x0: &x0,
+        costs: &costs,
+        params: &soft,
+        fixed: None,
+    };
+    let mut free = vec![0.0; np * t * 4];
+    solver.solve(&problem, &mut free).unwrap();
+    let unlimited = max_speed(solver.states(), np, t, 12, 6, 3);
+    // Both start at 1 m/s: a limit just above it is feasible (a quadrotor cannot brake
+    // sideways within one step) and must bind later.
+    let limit = 1.05;
+    assert!(
+        unlimited > limit + 0.05,
+        "limit would not bind: {unlimited}"
+    );
+    let params = GameParams {
+        speed_limit: Some(limit),
+        ..soft.clone()
+    };
+    let mut u = vec![0.0; np * t * 4];
+    let report = solver
+        .solve(
+            &Problem {
+                params: &params,
+                ..problem
+            },
+            &mut u,
+        )
+        .unwrap();
+    assert!(report.status.is_converged(), "{report:?}");
+    let speed = max_speed(solver.states(), np, t, 12, 6, 3);
+    assert!(
+        speed <= limit + 1e-4,
+        "speed {speed} above the {limit} m/s limit"
+    );
+}
+
 #[test]
 fn invalid_input_is_an_error() {
     let dynamics = DoubleIntegrator::new(0.1);

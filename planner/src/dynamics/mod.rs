@@ -55,6 +55,9 @@ pub trait Dynamics {
     }
     /// World-frame linear velocity (length `pos_dim`), written into `out`.
     fn velocity(&self, x: &[f64], out: &mut [f64]);
+    /// Where the world-frame velocity sits in the state: `x[o..o + pos_dim]` (every model
+    /// stores it as state coordinates, so a speed limit is a convex function of the state).
+    fn velocity_offset(&self) -> usize;
     /// World-frame linear acceleration produced by control `u` at state `x` (length `pos_dim`);
     /// the `a^i` of the CBF second derivative `hddot` (Sec. IV-D).
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]);
@@ -117,6 +120,9 @@ impl Dynamics for Model {
     }
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         delegate!(self, velocity(x, out))
+    }
+    fn velocity_offset(&self) -> usize {
+        delegate!(self, velocity_offset())
     }
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
         delegate!(self, acceleration(x, u, out))

@@ -1,4 +1,5 @@
-//! The augmented Lagrangian of the hard constraints (control bounds, minimum separation):
+//! The augmented Lagrangian of the hard constraints (control bounds, minimum separation,
+//! speed limit):
 //! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` in every involved player's cost, with the
 //! outer updates `nu <- max(0, nu + rho c)`, `rho <- growth * rho`.
 
@@ -14,6 +15,8 @@ pub(super) struct Multipliers {
     pub(super) lower: Vec<f64>,
     /// Minimum separation: `[(k - 1) * pairs + pair]` for `k in 1..=T`.
     pub(super) sep: Vec<f64>,
+    /// Speed limit `||v||^2 - v_max^2 <= 0`: `[(k - 1) * players + i]` for `k in 1..=T`.
+    pub(super) speed: Vec<f64>,
     pub(super) rho: f64,
 }
 
@@ -39,6 +42,15 @@ impl<D: Dynamics> Solver<D> {
                         let d = dist(&self.cur.x, i, j, k, t, n, pd);
                         worst = worst.max(rmin - d);
                     }
+                }
+            }
+        }
+        if let Some(vmax) = problem.params.speed_limit {
+            let vo = self.dynamics.velocity_offset();
+            for k in 1..=t {
+                for i in 0..np {
+                    let v = speed2(&self.cur.x, i, k, t, n, vo, pd).sqrt();
+                    worst = worst.max(v - vmax);
                 }
             }
         }
@@ -76,8 +88,32 @@ impl<D: Dynamics> Solver<D> {
                 }
             }
         }
+        if let Some(vmax) = problem.params.speed_limit {
+            let vo = self.dynamics.velocity_offset();
+            for k in 1..=t {
+                for i in 0..np {
+                    let c = speed2(&self.cur.x, i, k, t, n, vo, pd) - vmax * vmax;
+                    let idx = (k - 1) * np + i;
+                    self.al.speed[idx] = (self.al.speed[idx] + rho * c).max(0.0);
+                }
+            }
+        }
         self.al.rho = (rho * self.settings.penalty_growth).min(self.settings.penalty_max);
     }
+}
+
+/// `||v||^2` of player `i` at step `k` (velocity `x[vo..vo + pd]` of its state).
+pub(super) fn speed2(
+    x: &[f64],
+    i: usize,
+    k: usize,
+    t: usize,
+    n: usize,
+    vo: usize,
+    pd: usize,
+) -> f64 {
+    let b = (i * (t + 1) + k) * n + vo;
+    x[b..b + pd].iter().map(|v| v * v).sum()
 }
 
 /// Augmented-Lagrangian term `psi = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` given

@@ -34,6 +34,7 @@ pub(super) fn evaluate<D: Dynamics>(
     let n = dynamics.state_dim();
     let m = dynamics.control_dim();
     let pd = dynamics.pos_dim();
+    let vo = dynamics.velocity_offset();
     let np = problem.costs.len();
     let params = problem.params;
     rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
@@ -64,6 +65,19 @@ pub(super) fn evaluate<D: Dynamics>(
                 let e = pt.x[base + s] - c.goal[s];
                 stage_grad[base + s] = 2.0 * w[s] * e;
                 potential += w[s] * e * e;
+            }
+            if let Some(vmax) = params.speed_limit {
+                // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
+                let vb = base + vo;
+                let v2: f64 = pt.x[vb..vb + pd].iter().map(|v| v * v).sum();
+                let nu = al.speed[(k - 1) * np + i];
+                let lin = nu + al.rho * (v2 - vmax * vmax);
+                potential += al_penalty(nu, lin, al.rho);
+                if lin > 0.0 {
+                    for a in 0..pd {
+                        stage_grad[vb + a] += 2.0 * lin * pt.x[vb + a];
+                    }
+                }
             }
         }
         let mut pair = 0;

@@ -243,6 +243,7 @@ impl<D: Dynamics> Solver<D> {
                 upper: vec![0.0; n_players * t * m],
                 lower: vec![0.0; n_players * t * m],
                 sep: vec![0.0; t * pairs],
+                speed: vec![0.0; t * n_players],
                 rho: 0.0,
             },
             stage_grad: vec![0.0; n_players * (t + 1) * n],
@@ -312,11 +313,11 @@ impl<D: Dynamics> Solver<D> {
             Some(f) => self.fixed.copy_from_slice(f),
             None => self.fixed.fill(false),
         }
-        let constrained =
-            problem.params.control_bounds.is_some() || problem.params.min_separation.is_some();
+        let constrained = problem.params.is_constrained();
         self.al.upper.fill(0.0);
         self.al.lower.fill(0.0);
         self.al.sep.fill(0.0);
+        self.al.speed.fill(0.0);
         self.al.rho = if constrained {
             self.settings.penalty_initial
         } else {
@@ -581,6 +582,7 @@ fn without_hard_constraints(params: &GameParams) -> GameParams {
     GameParams {
         control_bounds: None,
         min_separation: None,
+        speed_limit: None,
         ..params.clone()
     }
 }

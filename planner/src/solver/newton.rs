@@ -146,6 +146,7 @@ impl<D: Dynamics> Solver<D> {
             }
         }
         let pd = self.dynamics.pos_dim();
+        let vo = self.dynamics.velocity_offset();
         let params = problem.params;
         let rho = self.al.rho;
         let mut dvec = [0.0; 3];
@@ -169,6 +170,23 @@ impl<D: Dynamics> Solver<D> {
                 };
                 for sidx in 0..n {
                     mk[(i * n + sidx, i * n + sidx)] = 2.0 * w[sidx];
+                }
+                if let Some(vmax) = params.speed_limit {
+                    // psi(c), c = ||v||^2 - v_max^2: hess = rho 4 v v' + psi' 2 I on the
+                    // velocity block (positive semidefinite: the constraint is convex).
+                    let vb = (i * (t + 1) + k) * n + vo;
+                    let v = &self.cur.x[vb..vb + pd];
+                    let v2: f64 = v.iter().map(|c| c * c).sum();
+                    let lin = self.al.speed[(k - 1) * np + i] + rho * (v2 - vmax * vmax);
+                    if lin > 0.0 {
+                        let o = i * n + vo;
+                        for a in 0..pd {
+                            for b in 0..pd {
+                                mk[(o + a, o + b)] += rho * 4.0 * v[a] * v[b];
+                            }
+                            mk[(o + a, o + a)] += 2.0 * lin;
+                        }
+                    }
                 }
             }
             let mut pair = 0;
