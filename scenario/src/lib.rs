@@ -228,6 +228,12 @@ pub struct Scenario {
     /// Simulation limits and metrics.
     #[serde(default)]
     pub sim: SimConfig,
+    /// Actuator and speed limits (absent: unlimited, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<LimitsConfig>,
+    /// The agents' safety filter (absent: off, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetyConfig>,
 }
 
 /// Robots placed on a regular grid.
@@ -584,9 +590,14 @@ impl Scenario {
         }
     }
 
-    /// The shared game parameters (soft collision cost only).
+    /// The shared game parameters: the soft collision cost, and the hard constraints of
+    /// `[limits]` (control bounds, speed limit, minimum separation) when present.
     pub fn game_params(&self) -> GameParams {
-        GameParams::new(self.cost.mu, self.cost.radius)
+        let mut g = GameParams::new(self.cost.mu, self.cost.radius);
+        g.control_bounds = self.control_bounds();
+        g.speed_limit = self.speed_limit();
+        g.min_separation = self.limits.as_ref().and_then(|l| l.min_separation);
+        g
     }
 
     /// The selection parameters.
@@ -615,7 +626,10 @@ impl Scenario {
     }
 }
 
+mod limits;
 mod validate;
+
+pub use limits::{FilterKind, LimitsConfig, SafetyConfig};
 
 #[cfg(test)]
 mod tests;

@@ -507,3 +507,77 @@ fn the_full_game_is_recorded_as_p_equals_n_minus_1() -> Result<(), ScenarioError
     assert_eq!(r.clone().resolve(), r);
     Ok(())
 }
+
+#[test]
+fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<(), ScenarioError> {
+    // Absent: the paper's unconstrained game.
+    let plain = parse(MINIMAL)?;
+    assert_eq!(plain.game_params().control_bounds, None);
+    assert_eq!(plain.game_params().speed_limit, None);
+    assert!(!plain.filter_on());
+    let with = format!(
+        "{MINIMAL}[limits]\ncontrol_min = [-2.0, -2.0]\ncontrol_max = [2.0, 1.5]\nspeed_max = 1.2\nmin_separation = 0.3\n[safety]\nfilter = \"cbf\"\n"
+    );
+    let s = parse(&with)?;
+    let g = s.game_params();
+    assert_eq!(g.control_bounds, Some((vec![-2.0, -2.0], vec![2.0, 1.5])));
+    assert_eq!(g.speed_limit, Some(1.2));
+    assert_eq!(g.min_separation, Some(0.3));
+    assert!(s.filter_on());
+    assert_eq!(s.safety_config().radius, 0.25);
+    // Round trip through the resolved file the agents read.
+    let back = Scenario::parse(&s.clone().resolve().to_toml()?, Path::new("r.toml"))?;
+    assert_eq!(back.limits, s.limits);
+    assert_eq!(back.safety, s.safety);
+
+    let bad = |from: &str, to: &str| with.replace(from, to);
+    assert_invalid(
+        &bad("control_min = [-2.0, -2.0]", "control_min = [-2.0, nan]"),
+        "limits.control_min[1]",
+        "finite",
+    );
+    assert_invalid(
+        &bad("control_max = [2.0, 1.5]", "control_max = [2.0, -0.5]"),
+        "limits.control_max[1]",
+        ">= 0",
+    );
+    assert_invalid(
+        &bad("control_min = [-2.0, -2.0]", "control_min = [-2.0]"),
+        "limits.control_min",
+        "needs 2 entries",
+    );
+    assert_invalid(
+        &bad("control_max = [2.0, 1.5]", "control_max = [2.0, 0.0]\n")
+            .replace("control_min = [-2.0, -2.0]", "control_min = [-2.0, 0.0]"),
+        "limits.control_min[1]",
+        "below limits.control_max[1]",
+    );
+    assert_invalid(
+        &bad("control_max = [2.0, 1.5]\n", ""),
+        "limits.control_max",
+        "together",
+    );
+    assert_invalid(
+        &bad("speed_max = 1.2", "speed_max = -1.0"),
+        "limits.speed_max",
+        "(0,",
+    );
+    assert_invalid(
+        &bad("speed_max = 1.2", "speed_max = nan"),
+        "limits.speed_max",
+        "finite",
+    );
+    assert_invalid(
+        &bad("min_separation = 0.3", "min_separation = 0.7"),
+        "limits.min_separation",
+        "repulsion radius",
+    );
+    assert_invalid(
+        &format!("{with}radius = 0.1\n"),
+        "safety.radius",
+        "collision_radius",
+    );
+    assert_invalid(&format!("{with}kappa = inf\n"), "safety.kappa", "finite");
+    assert!(error_of(&bad("filter = \"cbf\"", "filter = \"magic\"")).contains("filter"));
+    Ok(())
+}

@@ -254,6 +254,7 @@ impl Scenario {
         if sim.deadline_ms == 0 {
             return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
         }
+        self.validate_limits(file)?;
         self.validate_positions(file)
     }
 
