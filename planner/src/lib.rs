@@ -13,6 +13,9 @@
 //!   elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
 //! - [`selection`]: the player-selection schemes of Sec. IV (nearest neighbour, cost evolution
 //!   eq. `costevo`, Jacobian and Hessian of eq. `colcos`, BF and CBF) plus the full game.
+//! - [`filter`]: the optional safety filter: the minimal change of a control subject to the
+//!   pairwise high-order CBF constraints of Sec. IV-D against every nearby robot (a QP solved
+//!   with Clarabel), a speed barrier and the actuator limits.
 //!
 //! Conventions used throughout: player 0 of a game is the ego robot; controls of a game are
 //! stored player-major, `u[(i * T + k) * m + c]` for player `i`, step `k in 0..T`; states are
@@ -20,6 +23,7 @@
 
 pub mod dynamics;
 pub mod error;
+pub mod filter;
 pub mod game;
 pub mod linalg;
 pub mod selection;
@@ -27,6 +31,7 @@ pub mod solver;
 
 pub use dynamics::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams};
 pub use error::PlannerError;
+pub use filter::{FilterOutcome, FilterParams, FilterReport, SafetyFilter};
 pub use game::{GameParams, PlayerCost};
 pub use selection::{Method, Observation, SelectionParams};
 pub use solver::{Curvature, Merit, Settings, SolveReport, SolveStatus, Solver};

@@ -61,11 +61,15 @@ pub struct SafetyConfig {
     /// control over a tick). Default `0.25`.
     #[serde(default = "default_safety_radius")]
     pub radius: f64,
-    /// Class-K gain `kappa` of the filter's constraint. Default `5.0` (the paper's value).
+    /// Class-K gain `kappa` of the filter's constraint, 1/s. Default `2.0`: the paper's `5.0`
+    /// (a ranking gain there) lets robots close in fast and then asks for more deceleration
+    /// than bounded actuators have, so the QP turns infeasible late in an approach.
     #[serde(default = "default_safety_kappa")]
     pub kappa: f64,
     /// The filter constrains the control against every robot whose position is within this
-    /// distance, metres. Default `2.0`.
+    /// distance, metres. It must be large enough that a robot entering it is still inside the
+    /// barrier's safe set (`hdot + kappa h >= 0`, closing speed at most about
+    /// `kappa * sensing_radius / 2`). Default `4.0`.
     #[serde(default = "default_sensing_radius")]
     pub sensing_radius: f64,
     /// Gain of the filter's speed-limit barrier `h_v = v_max^2 - ||v||^2` (`hdot_v >= -gain
@@ -81,10 +85,10 @@ fn default_safety_radius() -> f64 {
     0.25
 }
 fn default_safety_kappa() -> f64 {
-    5.0
+    2.0
 }
 fn default_sensing_radius() -> f64 {
-    2.0
+    4.0
 }
 fn default_speed_gain() -> f64 {
     5.0
@@ -112,6 +116,21 @@ fn check_range(file: &Path, field: &str, v: f64, max: f64) -> Result<(), Scenari
             field,
             format!("must be a finite number in (0, {max}], got {v}"),
         ))
+    }
+}
+
+impl SafetyConfig {
+    /// The planner's filter parameters for a scenario's limits.
+    pub fn filter_params(&self, limits: Option<&LimitsConfig>) -> planner::FilterParams {
+        planner::FilterParams {
+            radius: self.radius,
+            kappa: self.kappa,
+            sensing_radius: self.sensing_radius,
+            control_bounds: limits
+                .and_then(|l| Some((l.control_min.clone()?, l.control_max.clone()?))),
+            speed_limit: limits.and_then(|l| l.speed_max),
+            speed_gain: self.speed_gain,
+        }
     }
 }
 
