@@ -251,6 +251,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             publish_ns: nanos(publish_start.elapsed()),
             solve_cpu_ns: out.solve_cpu_ns,
             compute_cpu_ns,
+            filter_ns: out.filter_ns,
             received_at_ns,
             sent_at_ns: 0,
         };

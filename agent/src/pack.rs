@@ -1,7 +1,8 @@
 //! The agent's side of the wire format without IPC: what it reads from a [`TickState`] and
 //! the neighbours' [`Broadcast`]s, and how it fills its own [`Broadcast`] and [`ControlMsg`].
 
-use messages::{Broadcast, ControlMsg, PhaseTimings, TickState};
+use messages::{Broadcast, ControlMsg, FilterCode, PhaseTimings, TickState};
+use runlog::FilterRecord;
 
 use crate::planning::TickOutput;
 
@@ -115,6 +116,12 @@ pub fn pack_control(
     c.iterations = out.iterations;
     c.residual = out.residual;
     c.control[..m].copy_from_slice(&out.control);
+    (c.filter, c.filter_change) = match out.filter {
+        FilterRecord::Off => (FilterCode::Off as u32, 0.0),
+        FilterRecord::Unchanged => (FilterCode::Unchanged as u32, 0.0),
+        FilterRecord::Modified { change } => (FilterCode::Modified as u32, change),
+        FilterRecord::Infeasible { change } => (FilterCode::Infeasible as u32, change),
+    };
     c.n_selected = out.selected.len() as u32;
     for (i, &(id, score)) in out.selected.iter().enumerate() {
         c.selected[i] = id;
@@ -145,6 +152,8 @@ mod tests {
             build_ns: 2,
             solve_ns: 3,
             solve_cpu_ns: 4,
+            filter: FilterRecord::Modified { change: 0.125 },
+            filter_ns: 5,
         }
     }
 
@@ -163,6 +172,11 @@ mod tests {
         assert_eq!(c.selected_scores(), [0.5, 0.75]);
         assert_eq!((c.n_candidates, c.n_warm_started, c.latency_ns), (8, 1, 77));
         assert_eq!(c.timings, timings);
+        assert_eq!(c.filter, FilterCode::Modified as u32);
+        assert_eq!(
+            FilterRecord::from_wire(c.filter, c.filter_change),
+            FilterRecord::Modified { change: 0.125 }
+        );
         let mut missed = output();
         missed.status = AgentStatus::Missed;
         pack_control(&mut c, 2, 9, &missed, 77, timings);

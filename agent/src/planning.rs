@@ -1,7 +1,8 @@
 //! One robot's receding-horizon planning step, free of IPC: selection of `p` players among
 //! the robots within the communication radius, the local `(p+1)`-player game with warm start,
-//! the solve, and the fallbacks. [`LocalPlanner::plan`] is deterministic: the same inputs give
-//! the same outputs bit for bit.
+//! the solve, the fallbacks, and (with `[safety] filter = "cbf"`) the safety filter of the
+//! control against every robot within the sensing radius ([`planner::filter`]).
+//! [`LocalPlanner::plan`] is deterministic: the same inputs give the same outputs bit for bit.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -12,7 +13,8 @@ use planner::{
     Dynamics, GameParams, Method, Model, PlannerError, PlayerCost, SelectionParams, Settings,
     SolveStatus, Solver,
 };
-use runlog::AgentStatus;
+use planner::{FilterOutcome, SafetyFilter};
+use runlog::{AgentStatus, FilterRecord};
 use scenario::{PlanMethod, Scenario};
 
 /// Everything the agent knows at tick `k` (slices of all `N` robots, row-major).
@@ -56,6 +58,10 @@ pub struct TickOutput {
     pub solve_ns: u64,
     /// CPU time of this thread during the solve, ns (excludes time preempted).
     pub solve_cpu_ns: u64,
+    /// What the safety filter did ([`FilterRecord::Off`] without a filter).
+    pub filter: FilterRecord,
+    /// Filter time, ns.
+    pub filter_ns: u64,
 }
 
 /// The planning state of one robot, kept across ticks.
@@ -91,6 +97,8 @@ pub struct LocalPlanner {
     /// The current game's robots, ego first.
     ids: Vec<usize>,
     x_me: Vec<f64>,
+    /// The safety filter, when the scenario has one.
+    filter: Option<SafetyFilter>,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -116,7 +124,16 @@ impl LocalPlanner {
         }
         let horizon = scenario.planning.horizon;
         let m = model.control_dim();
+        let filter = if scenario.filter_on() {
+            let fp = scenario
+                .safety_config()
+                .filter_params(scenario.limits.as_ref());
+            Some(SafetyFilter::new(model.clone(), fp)?)
+        } else {
+            None
+        };
         Ok(Self {
+            filter,
             me,
             n_robots,
             n: model.state_dim(),
@@ -179,8 +196,38 @@ impl LocalPlanner {
         d2.sqrt() <= r
     }
 
-    /// One planning step. Returns an error only for inputs of the wrong size.
+    /// One planning step: the game (or the `none` baseline), then the safety filter if the
+    /// scenario has one. Returns an error only for inputs of the wrong size.
     pub fn plan(&mut self, input: &TickInput<'_>) -> Result<TickOutput, PlannerError> {
+        let mut out = self.plan_unfiltered(input)?;
+        if let Some(filter) = &mut self.filter {
+            let start = Instant::now();
+            let mut wanted = [0.0; messages::MAX_CONTROL];
+            let m = out.control.len().min(messages::MAX_CONTROL);
+            wanted[..m].copy_from_slice(&out.control[..m]);
+            let report = filter.filter(self.me, input.states, &wanted[..m], &mut out.control)?;
+            out.filter = match report.outcome {
+                FilterOutcome::Unchanged => FilterRecord::Unchanged,
+                FilterOutcome::Modified => FilterRecord::Modified {
+                    change: report.change,
+                },
+                FilterOutcome::Infeasible => {
+                    tracing::debug!(
+                        tick = input.tick,
+                        neighbours = report.neighbours,
+                        "safety filter infeasible; braking"
+                    );
+                    FilterRecord::Infeasible {
+                        change: report.change,
+                    }
+                }
+            };
+            out.filter_ns = nanos(start);
+        }
+        Ok(out)
+    }
+
+    fn plan_unfiltered(&mut self, input: &TickInput<'_>) -> Result<TickOutput, PlannerError> {
         let (n, m, t, nr) = (self.n, self.m, self.horizon, self.n_robots);
         if input.states.len() != nr * n
             || input.last_controls.len() != nr * m
@@ -322,6 +369,8 @@ impl LocalPlanner {
             build_ns,
             solve_ns,
             solve_cpu_ns,
+            filter: FilterRecord::Off,
+            filter_ns: 0,
         };
         if let Ok(report) = &result {
             out.iterations = u32::try_from(report.iterations).unwrap_or(u32::MAX);
@@ -377,6 +426,8 @@ impl LocalPlanner {
             build_ns: 0,
             solve_ns: nanos(start),
             solve_cpu_ns: messages::clock::thread_cpu_ns().saturating_sub(cpu_start),
+            filter: FilterRecord::Off,
+            filter_ns: 0,
         }
     }
 }

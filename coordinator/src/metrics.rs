@@ -1,5 +1,14 @@
-//! Safety metrics of a run, observed tick by tick: the minimum pairwise distance (the
-//! paper's metric) and collisions.
+//! Safety metrics of a run: the minimum pairwise distance (the paper's metric) and
+//! collisions, both at the tick samples ([`SafetyMetrics`]) and in continuous time, between
+//! the samples ([`ContinuousMetrics`]): two robots can pass through each other within one
+//! tick while both samples show them apart.
+//!
+//! For the double integrator the continuous minimum is exact: over a tick the control is
+//! held, so the relative position `r(t) = r0 + v t + a t^2 / 2` is quadratic in time and the
+//! minimum of `|r(t)|^2` over `[0, dt]` is at an end or at a real root of the cubic
+//! `r(t)'r'(t)`, found by bisection on the cubic's monotone pieces. For the quadrotor the
+//! positions are checked at every integration substep and at a finer sampling of each substep
+//! ([`FINE_SAMPLES`] points, integrated with a step that many times shorter).
 
 use std::collections::BTreeSet;
 
@@ -60,6 +69,183 @@ impl SafetyMetrics {
     }
 }
 
+/// Samples per integration substep of the sampled continuous-time check (quadrotor).
+pub const FINE_SAMPLES: u32 = 8;
+
+/// The continuous-time minimum distance and collisions (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContinuousMetrics {
+    pd: usize,
+    collision_radius: f64,
+    /// Smallest pairwise distance at any time.
+    pub min_distance: f64,
+    /// The pair `(i, j)`, `i < j`, at the minimum.
+    pub min_pair: (u32, u32),
+    /// The tick during which (from its start) the minimum occurred.
+    pub min_tick: u64,
+    /// Time of the minimum, seconds from the start of the run.
+    pub min_time_s: f64,
+    /// Pairs that were ever closer than the collision radius.
+    pub collision_pairs: BTreeSet<(u32, u32)>,
+}
+
+impl ContinuousMetrics {
+    /// For positions of `pd` coordinates.
+    pub fn new(pd: usize, collision_radius: f64) -> Self {
+        Self {
+            pd,
+            collision_radius,
+            min_distance: f64::INFINITY,
+            min_pair: (0, 0),
+            min_tick: 0,
+            min_time_s: 0.0,
+            collision_pairs: BTreeSet::new(),
+        }
+    }
+
+    fn account(&mut self, i: usize, j: usize, d: f64, tick: u64, time_s: f64) {
+        if d < self.min_distance {
+            self.min_distance = d;
+            self.min_pair = (i as u32, j as u32);
+            self.min_tick = tick;
+            self.min_time_s = time_s;
+        }
+        if d < self.collision_radius {
+            self.collision_pairs.insert((i as u32, j as u32));
+        }
+    }
+
+    /// Exact check of one double-integrator tick of length `h` starting at `t0` seconds:
+    /// `pos`, `vel`, `acc` are `N * pd` (robot-major) positions, velocities and the held
+    /// accelerations.
+    pub fn observe_quadratic(
+        &mut self,
+        tick: u64,
+        t0: f64,
+        h: f64,
+        pos: &[f64],
+        vel: &[f64],
+        acc: &[f64],
+    ) {
+        let pd = self.pd;
+        let robots = pos.len() / pd;
+        for i in 0..robots {
+            for j in i + 1..robots {
+                let mut r0 = [0.0; 3];
+                let mut v = [0.0; 3];
+                let mut a = [0.0; 3];
+                for c in 0..pd {
+                    r0[c] = pos[i * pd + c] - pos[j * pd + c];
+                    v[c] = vel[i * pd + c] - vel[j * pd + c];
+                    a[c] = acc[i * pd + c] - acc[j * pd + c];
+                }
+                // Skip pairs that cannot get below both the running minimum and the radius.
+                let bound = norm(&r0[..pd]) - norm(&v[..pd]) * h - 0.5 * norm(&a[..pd]) * h * h;
+                if bound > self.min_distance.max(self.collision_radius) {
+                    continue;
+                }
+                let (d, tau) = min_distance_quadratic(&r0[..pd], &v[..pd], &a[..pd], h);
+                self.account(i, j, d, tick, t0 + tau);
+            }
+        }
+    }
+
+    /// Check of sampled positions (`N * pd`, robot-major) at time `time_s` within `tick`.
+    pub fn observe_positions(&mut self, tick: u64, time_s: f64, pos: &[f64]) {
+        let pd = self.pd;
+        let robots = pos.len() / pd;
+        for i in 0..robots {
+            for j in i + 1..robots {
+                let d = (0..pd)
+                    .map(|c| (pos[i * pd + c] - pos[j * pd + c]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                self.account(i, j, d, tick, time_s);
+            }
+        }
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The minimum of `|r0 + v t + a t^2 / 2|` over `t in [0, h]` and its time: at an end of
+/// the interval or at a real root of `f(t) = r(t)' r'(t)`, the cubic
+/// `(a'a/2) t^3 + (3 v'a/2) t^2 + (v'v + r0'a) t + r0'v`, whose roots are bracketed by the
+/// roots of its derivative and found by bisection to machine precision.
+pub fn min_distance_quadratic(r0: &[f64], v: &[f64], a: &[f64], h: f64) -> (f64, f64) {
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>();
+    let c3 = 0.5 * dot(a, a);
+    let c2 = 1.5 * dot(v, a);
+    let c1 = dot(v, v) + dot(r0, a);
+    let c0 = dot(r0, v);
+    let f = |t: f64| ((c3 * t + c2) * t + c1) * t + c0;
+    let dist = |t: f64| {
+        r0.iter()
+            .zip(v)
+            .zip(a)
+            .map(|((r, v), a)| (r + v * t + 0.5 * a * t * t).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    // Breakpoints: 0, the real roots of f' = 3 c3 t^2 + 2 c2 t + c1 inside (0, h), h.
+    let mut knots = [0.0; 4];
+    let mut count = 1;
+    let (qa, qb, qc) = (3.0 * c3, 2.0 * c2, c1);
+    let mut crit = [f64::NAN; 2];
+    if qa.abs() > 0.0 {
+        let disc = qb * qb - 4.0 * qa * qc;
+        if disc >= 0.0 {
+            let s = disc.sqrt();
+            // Numerically stable pair of roots.
+            let q = -0.5 * (qb + qb.signum() * s);
+            crit = [q / qa, if q != 0.0 { qc / q } else { -qb / (2.0 * qa) }];
+        }
+    } else if qb.abs() > 0.0 {
+        crit[0] = -qc / qb;
+    }
+    crit.sort_by(f64::total_cmp);
+    for c in crit {
+        if c.is_finite() && c > 0.0 && c < h {
+            knots[count] = c;
+            count += 1;
+        }
+    }
+    knots[count] = h;
+    count += 1;
+    let mut best = (dist(0.0), 0.0);
+    let end = dist(h);
+    if end < best.0 {
+        best = (end, h);
+    }
+    for w in knots[..count].windows(2) {
+        let (mut lo, mut hi) = (w[0], w[1]);
+        let (flo, fhi) = (f(lo), f(hi));
+        // A minimum of |r|^2 is where f crosses from negative to positive.
+        if !(flo < 0.0 && fhi > 0.0) {
+            continue;
+        }
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            if f(mid) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let t = 0.5 * (lo + hi);
+        let d = dist(t);
+        if d < best.0 {
+            best = (d, t);
+        }
+    }
+    best
+}
+
 /// Distance between the positions of robots `i` and `j`.
 pub fn pair_distance(states: &[f64], n: usize, pd: usize, i: usize, j: usize) -> f64 {
     (0..pd)
@@ -83,5 +269,89 @@ mod tests {
         assert_eq!(m.min_tick, 1);
         assert_eq!(m.collision_pairs.len(), 1);
         assert_eq!(m.collision_ticks, 1);
+    }
+
+    /// A deterministic stream of numbers in [-1, 1) (no RNG dependency needed).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn exact_minimum_matches_brute_force_fine_sampling() {
+        let mut st = 7_u64;
+        let h = 0.1;
+        let mut below = 0;
+        for case in 0..5000 {
+            let pd = if case % 2 == 0 { 2 } else { 3 };
+            let mut r0 = [0.0; 3];
+            let mut v = [0.0; 3];
+            let mut a = [0.0; 3];
+            for c in 0..pd {
+                r0[c] = 0.5 * lcg(&mut st);
+                v[c] = 6.0 * lcg(&mut st);
+                a[c] = 40.0 * lcg(&mut st);
+            }
+            let (d, tau) = min_distance_quadratic(&r0[..pd], &v[..pd], &a[..pd], h);
+            assert!((0.0..=h).contains(&tau));
+            let at = |t: f64| {
+                (0..pd)
+                    .map(|c| (r0[c] + v[c] * t + 0.5 * a[c] * t * t).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            };
+            assert!((at(tau) - d).abs() < 1e-12);
+            let samples = 20_000;
+            let brute = (0..=samples)
+                .map(|s| at(h * f64::from(s) / f64::from(samples)))
+                .fold(f64::INFINITY, f64::min);
+            // Never above the brute force (beyond roundoff), and below it only by what the
+            // sampling can miss between two samples.
+            assert!(
+                d <= brute + 1e-12,
+                "case {case}: exact {d} > sampled {brute}"
+            );
+            assert!(brute - d < 1e-6, "case {case}: exact {d}, sampled {brute}");
+            if d < 0.9 * at(0.0).min(at(h)) {
+                below += 1;
+            }
+        }
+        // The cases must exercise interior minima, not only the ends.
+        assert!(below > 500, "only {below} interior minima");
+    }
+
+    #[test]
+    fn a_fast_head_on_pass_is_a_collision_the_samples_miss() {
+        // Robots 0.23 m either side of each other at the tick samples, passing through.
+        let mut sampled = SafetyMetrics::new(4, 2, 0.2);
+        let mut cont = ContinuousMetrics::new(2, 0.2);
+        let (h, speed) = (0.1, 2.3);
+        let pos = [-0.115, 0.011, 0.115, 0.0];
+        let vel = [speed, 0.0, -speed, 0.0];
+        let acc = [0.0; 4];
+        sampled.observe(
+            0,
+            &[
+                pos[0], pos[1], vel[0], vel[1], pos[2], pos[3], vel[2], vel[3],
+            ],
+        );
+        cont.observe_quadratic(0, 0.0, h, &pos, &vel, &acc);
+        let end = [pos[0] + speed * h, pos[1], pos[2] - speed * h, pos[3]];
+        sampled.observe(1, &[end[0], end[1], 0.0, 0.0, end[2], end[3], 0.0, 0.0]);
+        assert!(
+            sampled.collision_pairs.is_empty(),
+            "{}",
+            sampled.min_distance
+        );
+        assert!(sampled.min_distance > 0.2);
+        assert_eq!(cont.collision_pairs.len(), 1);
+        assert!(
+            (cont.min_distance - 0.011).abs() < 1e-9,
+            "{}",
+            cont.min_distance
+        );
+        assert!((cont.min_time_s - 0.05).abs() < 1e-9);
     }
 }

@@ -10,9 +10,9 @@ use anyhow::{Context, Result, anyhow, ensure};
 use messages::{ControlMsg, PROTOCOL_VERSION, RunId, TickState, iceoryx_config, iceoryx_prefix};
 use planner::Dynamics;
 use runlog::{
-    AgentStatus, AgentSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog, LogHeader,
-    LogWriter, RealtimeSummary, SUMMARY_FILE, Samples, Summary, TimingHeader, TimingRecord,
-    summary::count_statuses,
+    AgentStatus, AgentSummary, ContinuousSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog,
+    FilterSummary, LogHeader, LogWriter, RealtimeSummary, SUMMARY_FILE, Samples, Summary,
+    TimingHeader, TimingRecord, summary::count_statuses,
 };
 use scenario::{Overrides, Scenario};
 
@@ -20,7 +20,7 @@ use crate::children::Agents;
 use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::{Collected, CoordinatorPorts};
-use crate::metrics::SafetyMetrics;
+use crate::metrics::{ContinuousMetrics, SafetyMetrics};
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
 use crate::sim::{Simulator, TickInputs};
@@ -104,6 +104,10 @@ struct SimResult {
     latency_agent: Vec<Samples>,
     round_trip: Samples,
     realtime: Option<RealtimeSummary>,
+    continuous: ContinuousMetrics,
+    clipped: u64,
+    filter: FilterSummary,
+    compute_cpu: Samples,
 }
 
 /// Creates the run directory: the agents' log directory (emptied) and the resolved
@@ -285,6 +289,27 @@ fn summarize(
         realtime: sim.realtime.clone(),
         fault_counts: fault_log.counts,
         faults: fault_log.records,
+        continuous: Some(ContinuousSummary {
+            method: match scenario.dynamics.model {
+                scenario::ModelKind::DoubleIntegrator => "exact".into(),
+                scenario::ModelKind::Quadrotor => "sampled".into(),
+            },
+            min_distance: sim.continuous.min_distance,
+            min_distance_normalized: sim.continuous.min_distance / scenario.cost.radius,
+            min_distance_pair: [sim.continuous.min_pair.0, sim.continuous.min_pair.1],
+            min_distance_tick: sim.continuous.min_tick,
+            min_distance_time_s: sim.continuous.min_time_s,
+            collisions: sim.continuous.collision_pairs.len(),
+            collision_pairs: sim
+                .continuous
+                .collision_pairs
+                .iter()
+                .map(|&(a, b)| [a, b])
+                .collect(),
+        }),
+        clipped_controls: sim.clipped,
+        filter: scenario.filter_on().then_some(sim.filter),
+        compute_cpu: sim.compute_cpu.stats(),
     }
 }
 
@@ -309,6 +334,8 @@ fn simulate(
     let mut latency_all = Samples::new();
     let mut latency_agent = vec![Samples::new(); n];
     let mut round_trip = Samples::new();
+    let mut filter = FilterSummary::default();
+    let mut compute_cpu = Samples::new();
     let mut ts = Box::new(TickState::zeroed());
     let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
     let mut tick: u64 = 0;
@@ -408,8 +435,10 @@ fn simulate(
             {
                 latency_all.record(t.latency_ns);
                 latency_agent[i].record(t.latency_ns);
+                compute_cpu.record(t.phases.compute_cpu_ns);
             }
             statuses[i].push(step.record.agents[i].status);
+            filter.add(step.record.agents[i].filter);
         }
         writer.tick(
             &step.record,
@@ -456,5 +485,9 @@ fn simulate(
         latency_agent,
         round_trip,
         realtime: clock.map(|c| c.summary()),
+        continuous: sim.continuous().clone(),
+        clipped: sim.clipped_total(),
+        filter,
+        compute_cpu,
     })
 }

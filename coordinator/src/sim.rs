@@ -11,13 +11,26 @@
 //! | a control with a non-finite value | the model's fallback (brake / hover) | `fallback`, fault `solver_fallback` |
 //! | nothing, agent alive | the model's fallback | `missed`, fault `deadline_missed` |
 //! | nothing, agent dead | the model's fallback | `dead` |
+//!
+//! With `[limits]`, the applied control is then saturated as real actuators would: each
+//! input clipped to its bounds (the fallback brake is scaled into the box, keeping its
+//! direction), and for the double integrator the acceleration along the velocity reduced so
+//! that the speed at the end of the tick does not exceed `speed_max`. A changed control is
+//! logged as `clipped` and counted in `summary.json`.
+//!
+//! The simulator also measures the continuous-time safety of every tick
+//! ([`crate::metrics::ContinuousMetrics`]): exactly for the double integrator, at every
+//! substep and a finer sampling for the quadrotor.
 
 use messages::{ControlMsg, TickState};
 use planner::{Dynamics, Model};
 use runlog::{
-    AgentRecord, AgentStatus, AgentTiming, ControlSource, FallbackCause, FaultKind, TickRecord,
+    AgentRecord, AgentStatus, AgentTiming, ControlSource, FallbackCause, FaultKind, FilterRecord,
+    TickRecord,
 };
 use scenario::Scenario;
+
+use crate::metrics::{ContinuousMetrics, FINE_SAMPLES};
 
 /// What arrived for one tick.
 #[derive(Debug, Clone, Copy)]
@@ -74,6 +87,18 @@ pub struct Simulator {
     reported: Vec<bool>,
     goals: Vec<Vec<f64>>,
     scratch: Vec<f64>,
+    bounds: Option<(Vec<f64>, Vec<f64>)>,
+    speed_max: Option<f64>,
+    dt: f64,
+    /// Model with step `dt / (substeps * FINE_SAMPLES)` for the sampled continuous check.
+    fine_model: Model,
+    continuous: ContinuousMetrics,
+    clipped_total: u64,
+    /// Scratch of the continuous-time check: positions, velocities, accelerations (`N * pd`).
+    pos: Vec<f64>,
+    vel: Vec<f64>,
+    acc: Vec<f64>,
+    fine: Vec<f64>,
 }
 
 impl Simulator {
@@ -82,13 +107,31 @@ impl Simulator {
         let n = sc.n_robots();
         let plan_model = sc.model();
         let (nx, m) = (plan_model.state_dim(), plan_model.control_dim());
+        let pd = plan_model.pos_dim();
+        let fine_dt = sc.dynamics.dt / (f64::from(sc.dynamics.substeps) * f64::from(FINE_SAMPLES));
+        let states: Vec<f64> = (0..n).flat_map(|i| sc.start_state(i)).collect();
+        let mut continuous = ContinuousMetrics::new(pd, sc.sim.collision_radius);
+        let pos: Vec<f64> = (0..n)
+            .flat_map(|i| states[i * nx..i * nx + pd].to_vec())
+            .collect();
+        continuous.observe_positions(0, 0.0, &pos);
         Self {
+            bounds: sc.control_bounds(),
+            speed_max: sc.speed_limit(),
+            dt: sc.dynamics.dt,
+            fine_model: sc.dynamics.model.model(fine_dt),
+            continuous,
+            clipped_total: 0,
+            pos,
+            vel: vec![0.0; n * pd],
+            acc: vec![0.0; n * pd],
+            fine: vec![0.0; nx],
             true_model: sc.substep_model(),
             substeps: sc.dynamics.substeps,
             n,
             nx,
             m,
-            states: (0..n).flat_map(|i| sc.start_state(i)).collect(),
+            states,
             controls: vec![0.0; n * m],
             reported: vec![false; n],
             goals: (0..n).map(|i| sc.goal_state(i)).collect(),
@@ -100,6 +143,16 @@ impl Simulator {
     /// True states, `N * n`, robot-major.
     pub fn states(&self) -> &[f64] {
         &self.states
+    }
+
+    /// The continuous-time safety metrics so far.
+    pub fn continuous(&self) -> &ContinuousMetrics {
+        &self.continuous
+    }
+
+    /// Agent-ticks whose control the limits changed.
+    pub fn clipped_total(&self) -> u64 {
+        self.clipped_total
     }
 
     /// Robot `i`'s goal state.
@@ -149,6 +202,8 @@ impl Simulator {
                         scores: msg.selected_scores().to_vec(),
                         candidates: msg.n_candidates,
                         warm_started: msg.n_warm_started,
+                        filter: FilterRecord::from_wire(msg.filter, msg.filter_change),
+                        clipped: false,
                     }
                 }
                 other => {
@@ -168,9 +223,22 @@ impl Simulator {
                         scores: Vec::new(),
                         candidates: 0,
                         warm_started: 0,
+                        filter: FilterRecord::Off,
+                        clipped: false,
                     }
                 }
             };
+            let mut rec = rec;
+            rec.clipped = saturate(
+                &self.plan_model,
+                self.bounds.as_ref(),
+                self.speed_max,
+                x,
+                u,
+                self.dt,
+                accepted[i],
+            );
+            self.clipped_total += u64::from(rec.clipped);
             if let Some(f) = fault_of(rec.status, i as u32, input) {
                 faults.push(f);
             }
@@ -183,6 +251,7 @@ impl Simulator {
             controls: self.controls.clone(),
             agents,
         };
+        self.observe_continuous(input.tick);
         for i in 0..n {
             let x = &mut self.states[i * nx..(i + 1) * nx];
             for _ in 0..self.substeps {
@@ -198,6 +267,91 @@ impl Simulator {
             faults,
         }
     }
+}
+
+impl Simulator {
+    /// The continuous-time check of tick `tick` (states at its start, controls held).
+    fn observe_continuous(&mut self, tick: u64) {
+        let (n, nx, m) = (self.n, self.nx, self.m);
+        let pd = self.plan_model.pos_dim();
+        let t0 = tick as f64 * self.dt;
+        match &self.plan_model {
+            Model::DoubleIntegrator(_) => {
+                for i in 0..n {
+                    let x = &self.states[i * nx..(i + 1) * nx];
+                    self.pos[i * pd..(i + 1) * pd].copy_from_slice(&x[..pd]);
+                    self.plan_model
+                        .velocity(x, &mut self.vel[i * pd..(i + 1) * pd]);
+                    self.plan_model.acceleration(
+                        x,
+                        &self.controls[i * m..(i + 1) * m],
+                        &mut self.acc[i * pd..(i + 1) * pd],
+                    );
+                }
+                self.continuous
+                    .observe_quadratic(tick, t0, self.dt, &self.pos, &self.vel, &self.acc);
+            }
+            Model::Quadrotor(_) => {
+                // Integrate copies with the finer step; sample after every fine step (the
+                // substep ends included, up to the finer integration's accuracy).
+                let steps = self.substeps * FINE_SAMPLES;
+                let h = self.dt / f64::from(steps);
+                let mut sampled = self.states.clone();
+                for s in 1..=steps {
+                    for i in 0..n {
+                        let x = &mut sampled[i * nx..(i + 1) * nx];
+                        self.fine_model
+                            .step(x, &self.controls[i * m..(i + 1) * m], &mut self.fine);
+                        x.copy_from_slice(&self.fine);
+                        self.pos[i * pd..(i + 1) * pd].copy_from_slice(&x[..pd]);
+                    }
+                    self.continuous
+                        .observe_positions(tick, t0 + h * f64::from(s), &self.pos);
+                }
+            }
+        }
+    }
+}
+
+/// Saturates control `u` of a robot at state `x` to the limits; returns whether it changed
+/// it. `own` says the control is the agent's (clipped per input, as an actuator saturates)
+/// rather than the coordinator's fallback (scaled into the box, keeping its braking
+/// direction).
+fn saturate(
+    model: &Model,
+    bounds: Option<&(Vec<f64>, Vec<f64>)>,
+    speed_max: Option<f64>,
+    x: &[f64],
+    u: &mut [f64],
+    dt: f64,
+    own: bool,
+) -> bool {
+    let before: [f64; 4] = std::array::from_fn(|c| u.get(c).copied().unwrap_or(0.0));
+    if let Some((lo, hi)) = bounds {
+        if own {
+            for c in 0..u.len() {
+                u[c] = u[c].clamp(lo[c], hi[c]);
+            }
+        } else {
+            planner::filter::scale_into_box(u, lo, hi);
+        }
+    }
+    if let (Some(vmax), Model::DoubleIntegrator(_)) = (speed_max, model) {
+        // v' = v + a dt; where |v'| > vmax, remove the excess along v' (then the box again).
+        let (vx, vy) = (x[2] + u[0] * dt, x[3] + u[1] * dt);
+        let speed = (vx * vx + vy * vy).sqrt();
+        if speed > vmax {
+            let excess = (speed - vmax) / (speed * dt);
+            u[0] -= excess * vx;
+            u[1] -= excess * vy;
+            if let Some((lo, hi)) = bounds {
+                for c in 0..2 {
+                    u[c] = u[c].clamp(lo[c], hi[c]);
+                }
+            }
+        }
+    }
+    u.iter().zip(before).any(|(a, b)| *a != b)
 }
 
 /// The fault a status shows: a missed deadline, or a solve the agent rejected (the

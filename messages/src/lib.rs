@@ -63,7 +63,7 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 /// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
 pub const MAX_ROBOTS: usize = 128;
 /// Largest state dimension (the quadrotor has 12).
@@ -241,7 +241,7 @@ impl TickCommand {
 /// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.TickState")]
+#[type_name("localgames.v3.TickState")]
 pub struct TickState {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -292,7 +292,7 @@ impl TickState {
 /// Agent → agents, once per tick after solving: what the neighbours need.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.Broadcast")]
+#[type_name("localgames.v3.Broadcast")]
 pub struct Broadcast {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -391,6 +391,33 @@ pub enum ControlStatus {
     Saddle = 7,
 }
 
+/// What the agent's safety filter did ([`ControlMsg::filter`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum FilterCode {
+    /// No filter in this scenario.
+    Off = 0,
+    /// The game's control satisfied every constraint.
+    Unchanged = 1,
+    /// The control is the filter QP's solution.
+    Modified = 2,
+    /// The QP was infeasible: the braking fallback was published.
+    Infeasible = 3,
+}
+
+impl FilterCode {
+    /// Decodes a wire value.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Some(match code {
+            0 => Self::Off,
+            1 => Self::Unchanged,
+            2 => Self::Modified,
+            3 => Self::Infeasible,
+            _ => return None,
+        })
+    }
+}
+
 impl ControlStatus {
     /// Decodes a wire value.
     pub fn from_code(code: u32) -> Option<Self> {
@@ -414,7 +441,7 @@ impl ControlStatus {
     Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
 #[repr(C)]
-#[type_name("localgames.v2.PhaseTimings")]
+#[type_name("localgames.v3.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
@@ -432,8 +459,10 @@ pub struct PhaseTimings {
     /// agents than cores, `solve_ns - solve_cpu_ns` is time spent preempted.
     pub solve_cpu_ns: u64,
     /// CPU time of the agent's thread from reading the [`TickState`] until the control was
-    /// ready (broadcast collection, selection, build, solve).
+    /// ready (broadcast collection, selection, build, solve, filter).
     pub compute_cpu_ns: u64,
+    /// The safety filter (0 when it is off).
+    pub filter_ns: u64,
     /// [`clock::monotonic_ns`] when the agent had read this tick's [`TickState`] (the same
     /// clock as the coordinator's publish time, so their difference is the wake-up latency).
     pub received_at_ns: u64,
@@ -444,7 +473,7 @@ pub struct PhaseTimings {
 /// Agent → coordinator, once per tick: the control to apply and how it was obtained.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.ControlMsg")]
+#[type_name("localgames.v3.ControlMsg")]
 pub struct ControlMsg {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -466,8 +495,12 @@ pub struct ControlMsg {
     pub n_warm_started: u32,
     /// Infinity norm of the first-order conditions at the returned point (0 for `none`).
     pub residual: f64,
-    /// Control to apply over this tick (`control_dim` valid entries).
+    /// Control to apply over this tick (`control_dim` valid entries), after the safety filter.
     pub control: [f64; MAX_CONTROL],
+    /// A [`FilterCode`]: what the safety filter did to the game's control.
+    pub filter: u32,
+    /// `||control - game control||`, the filter's change (0 unless it modified the control).
+    pub filter_change: f64,
     /// Ids of the selected players, most significant first.
     pub selected: [u32; MAX_ROBOTS],
     /// The selection score of each selected player.
@@ -493,6 +526,8 @@ impl ControlMsg {
             n_warm_started: 0,
             residual: 0.0,
             control: [0.0; MAX_CONTROL],
+            filter: FilterCode::Off as u32,
+            filter_change: 0.0,
             selected: [0; MAX_ROBOTS],
             scores: [0.0; MAX_ROBOTS],
             latency_ns: 0,
@@ -542,7 +577,7 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v2/r1/tick"
+            "localgames/v3/r1/tick"
         );
         service_name(&run, Topic::Broadcast)?;
         let cfg = iceoryx_config(&run)?;

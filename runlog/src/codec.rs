@@ -245,8 +245,8 @@ impl RunLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::AgentStatus;
     use crate::records::{AgentRecord, AgentTiming, EndReason};
+    use crate::{AgentStatus, FilterRecord};
     use scenario::Scenario;
 
     fn header() -> Result<LogHeader, Box<dyn std::error::Error>> {
@@ -273,6 +273,8 @@ mod tests {
             scores: vec![0.5, 0.7],
             candidates: 8,
             warm_started: 2,
+            filter: FilterRecord::Modified { change: 0.25 },
+            clipped: k.is_multiple_of(2),
         };
         (
             TickRecord {

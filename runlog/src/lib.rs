@@ -30,12 +30,15 @@ pub mod summary;
 pub use codec::{LogError, LogWriter, RunLog};
 pub use faults::{FaultKind, FaultLog, FaultRecord};
 pub use records::{
-    AgentRecord, AgentTiming, EndReason, EndRecord, LogHeader, LogRecord, TickRecord, TimingHeader,
-    TimingRecord,
+    AgentRecord, AgentTiming, EndReason, EndRecord, FilterRecord, LogHeader, LogRecord, TickRecord,
+    TimingHeader, TimingRecord,
 };
 pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};
-pub use summary::{AgentSummary, RealtimeSummary, SUMMARY_FILE, StatusCounts, Summary};
+pub use summary::{
+    AgentSummary, ContinuousSummary, FilterSummary, RealtimeSummary, SUMMARY_FILE, StatusCounts,
+    Summary,
+};
 
 /// File name of the deterministic log inside a run directory.
 pub const LOG_FILE: &str = "log.bin";
@@ -43,4 +46,4 @@ pub const LOG_FILE: &str = "log.bin";
 pub const TIMINGS_FILE: &str = "timings.bin";
 /// Version of the log format (bump on any change of the records; the order of
 /// [`AgentStatus`]'s variants is part of it).
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;

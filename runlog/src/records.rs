@@ -55,6 +55,51 @@ pub struct AgentRecord {
     pub candidates: u32,
     /// Selected players warm-started from their broadcast plan.
     pub warm_started: u32,
+    /// What the agent's safety filter did to the game's control.
+    pub filter: FilterRecord,
+    /// Whether the coordinator clipped the control to the actuator limits (`[limits]`) or
+    /// reduced it to respect the speed limit before applying it.
+    pub clipped: bool,
+}
+
+/// What the agent's safety filter did (per agent-tick, in [`AgentRecord`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FilterRecord {
+    /// No filter (scenario without `[safety]`, or no control from the agent).
+    Off,
+    /// The game's control satisfied every constraint and was published unchanged.
+    Unchanged,
+    /// The filter's QP changed the control by `change` (Euclidean norm).
+    Modified {
+        /// `||u_published - u_game||`.
+        change: f64,
+    },
+    /// The QP was infeasible: the braking fallback was published, `change` away from the
+    /// game's control.
+    Infeasible {
+        /// `||u_published - u_game||`.
+        change: f64,
+    },
+}
+
+impl FilterRecord {
+    /// From the wire code and change of a control message; an unknown code reads as `Off`.
+    pub fn from_wire(code: u32, change: f64) -> Self {
+        match messages::FilterCode::from_code(code) {
+            Some(messages::FilterCode::Unchanged) => Self::Unchanged,
+            Some(messages::FilterCode::Modified) => Self::Modified { change },
+            Some(messages::FilterCode::Infeasible) => Self::Infeasible { change },
+            Some(messages::FilterCode::Off) | None => Self::Off,
+        }
+    }
+
+    /// The change of the control (0 when unchanged or off).
+    pub fn change(self) -> f64 {
+        match self {
+            Self::Modified { change } | Self::Infeasible { change } => change,
+            Self::Off | Self::Unchanged => 0.0,
+        }
+    }
 }
 
 /// One tick of `log.bin`.

@@ -103,6 +103,81 @@ pub struct Summary {
     /// `--realtime` only: misses, overruns and start lags.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeSummary>,
+    /// Safety in continuous time, between the tick samples (the fields above are at the
+    /// samples). Absent in summaries of older versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub continuous: Option<ContinuousSummary>,
+    /// Agent-ticks whose control the coordinator clipped to `[limits]` before applying it.
+    #[serde(default)]
+    pub clipped_controls: u64,
+    /// What the agents' safety filter did (absent when the scenario has no filter).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter: Option<FilterSummary>,
+    /// CPU time per agent-tick from reading the tick state to the control (selection, game,
+    /// filter), over all agents and ticks with a control.
+    #[serde(default)]
+    pub compute_cpu: LatencyStats,
+}
+
+/// Continuous-time safety of a run (`summary.json` `continuous`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ContinuousSummary {
+    /// `exact` (double integrator: the minimum over each tick in closed form) or `sampled`
+    /// (quadrotor: every substep and a finer sampling).
+    pub method: String,
+    /// Minimum pairwise distance at any time, m.
+    pub min_distance: f64,
+    /// `min_distance / R`.
+    pub min_distance_normalized: f64,
+    /// The pair at the minimum.
+    pub min_distance_pair: [u32; 2],
+    /// The tick during which it occurred.
+    pub min_distance_tick: u64,
+    /// Its time, seconds from the start.
+    pub min_distance_time_s: f64,
+    /// Number of pairs that were ever closer than `collision_radius`.
+    pub collisions: usize,
+    /// Those pairs.
+    pub collision_pairs: Vec<[u32; 2]>,
+}
+
+/// Safety-filter activity over all agent-ticks with a control (`summary.json` `filter`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FilterSummary {
+    /// The game's control was published unchanged.
+    pub unchanged: u64,
+    /// The filter's QP changed it.
+    pub modified: u64,
+    /// The QP was infeasible: braking fallback.
+    pub infeasible: u64,
+    /// Mean `||u_published - u_game||` over the modified and infeasible agent-ticks.
+    pub mean_change: f64,
+    /// Largest change.
+    pub max_change: f64,
+}
+
+impl FilterSummary {
+    /// Accounts for one agent-tick.
+    pub fn add(&mut self, f: crate::FilterRecord) {
+        use crate::FilterRecord as F;
+        let acted = self.modified + self.infeasible;
+        match f {
+            F::Off => return,
+            F::Unchanged => self.unchanged += 1,
+            F::Modified { .. } => self.modified += 1,
+            F::Infeasible { .. } => self.infeasible += 1,
+        }
+        if self.modified + self.infeasible > acted {
+            let c = f.change();
+            self.mean_change += (c - self.mean_change) / (acted + 1) as f64;
+            self.max_change = self.max_change.max(c);
+        }
+    }
+
+    /// Agent-ticks the filter saw.
+    pub fn total(&self) -> u64 {
+        self.unchanged + self.modified + self.infeasible
+    }
 }
 
 /// Fewest samples for which a 99th percentile is shown (below it the p99 is the maximum).
@@ -167,29 +242,79 @@ impl Summary {
             "  goals reached             {}/{}",
             self.goals_reached, self.robots
         );
-        let _ = writeln!(
-            t,
-            "  collisions                {} pair(s) closer than {} m",
-            self.collisions, self.collision_radius
-        );
-        let _ = writeln!(
-            t,
-            "  min pairwise distance     {:.3} m (robots {} and {}, tick {})",
-            self.min_distance,
-            self.min_distance_pair[0],
-            self.min_distance_pair[1],
-            self.min_distance_tick
-        );
-        let _ = writeln!(
-            t,
-            "  min distance / R          {:.3} (R = {} m)",
-            self.min_distance_normalized, self.repulsion_radius
-        );
+        if let Some(c) = &self.continuous {
+            let _ = writeln!(
+                t,
+                "  collisions                {} pair(s) closer than {} m in continuous time ({} at the tick samples)",
+                c.collisions, self.collision_radius, self.collisions
+            );
+            let _ = writeln!(
+                t,
+                "  min pairwise distance     {:.3} m (robots {} and {}, t = {:.2} s; {}; {:.3} m at the samples)",
+                c.min_distance,
+                c.min_distance_pair[0],
+                c.min_distance_pair[1],
+                c.min_distance_time_s,
+                c.method,
+                self.min_distance
+            );
+            let _ = writeln!(
+                t,
+                "  min distance / R          {:.3} (R = {} m; {:.3} at the samples)",
+                c.min_distance_normalized, self.repulsion_radius, self.min_distance_normalized
+            );
+        } else {
+            let _ = writeln!(
+                t,
+                "  collisions                {} pair(s) closer than {} m",
+                self.collisions, self.collision_radius
+            );
+            let _ = writeln!(
+                t,
+                "  min pairwise distance     {:.3} m (robots {} and {}, tick {})",
+                self.min_distance,
+                self.min_distance_pair[0],
+                self.min_distance_pair[1],
+                self.min_distance_tick
+            );
+            let _ = writeln!(
+                t,
+                "  min distance / R          {:.3} (R = {} m)",
+                self.min_distance_normalized, self.repulsion_radius
+            );
+        }
+        if let Some(f) = &self.filter {
+            let total = f.total().max(1) as f64;
+            let _ = writeln!(
+                t,
+                "  safety filter             changed {} of {} controls ({:.1} %, mean change {:.3}, max {:.3}), infeasible {} (braked)",
+                f.modified + f.infeasible,
+                f.total(),
+                100.0 * (f.modified + f.infeasible) as f64 / total,
+                f.mean_change,
+                f.max_change,
+                f.infeasible
+            );
+        }
+        if self.clipped_controls > 0 {
+            let _ = writeln!(
+                t,
+                "  clipped controls          {} agent-ticks clipped to [limits]",
+                self.clipped_controls
+            );
+        }
         let _ = writeln!(
             t,
             "  planning latency          {}",
             latency_text(&self.latency, "agent-ticks")
         );
+        if self.compute_cpu.count > 0 {
+            let _ = writeln!(
+                t,
+                "  planning CPU per tick     {}",
+                latency_text(&self.compute_cpu, "agent-ticks")
+            );
+        }
         if let Some(a) = slowest {
             let _ = writeln!(
                 t,

@@ -595,7 +595,9 @@ impl Scenario {
     pub fn game_params(&self) -> GameParams {
         let mut g = GameParams::new(self.cost.mu, self.cost.radius);
         g.control_bounds = self.control_bounds();
-        g.speed_limit = self.speed_limit();
+        g.speed_limit = self
+            .speed_limit()
+            .filter(|_| self.limits.as_ref().is_some_and(|l| l.game_speed_limit));
         g.min_separation = self.limits.as_ref().and_then(|l| l.min_separation);
         g
     }

@@ -29,10 +29,25 @@ pub struct LimitsConfig {
     /// (by reducing the acceleration along the velocity, counted as a clipping).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_max: Option<f64>,
+    /// Whether the game's planner also constrains the speed (default `true`). With `false`
+    /// the speed limit is left to the safety filter (exact, every tick) and the true
+    /// dynamics: as a constraint of every planned step it is the costliest of the limits
+    /// (`crossing.toml` with the filter: a median of 16 Newton iterations per solve with it,
+    /// 7 without; see EXPERIMENTS.md).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub game_speed_limit: bool,
     /// Hard minimum separation of the planner's game, m (`||p_i - p_j|| >= min_separation` at
     /// every planned step). Off when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_separation: Option<f64>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// The safety filter of the agent.

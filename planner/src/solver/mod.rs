@@ -143,6 +143,8 @@ pub struct Solver<D: Dynamics> {
     cur: Point,
     trial: Point,
     al: Multipliers,
+    /// Whether `al` holds the multipliers of a constrained solve (to warm-start the next).
+    al_warm: bool,
     /// Per-player state-gradient of the stage cost, `[(i*(T+1) + k)*n + s]`.
     stage_grad: Vec<f64>,
     /// Joint-state Hessian `M_k` of the stage potential, `k in 0..=T` (index 0 unused).
@@ -239,6 +241,7 @@ impl<D: Dynamics> Solver<D> {
             m,
             cur: point.clone(),
             trial: point,
+            al_warm: false,
             al: Multipliers {
                 upper: vec![0.0; n_players * t * m],
                 lower: vec![0.0; n_players * t * m],
@@ -314,11 +317,22 @@ impl<D: Dynamics> Solver<D> {
             None => self.fixed.fill(false),
         }
         let constrained = problem.params.is_constrained();
-        self.al.upper.fill(0.0);
-        self.al.lower.fill(0.0);
-        self.al.sep.fill(0.0);
-        self.al.speed.fill(0.0);
-        self.al.rho = if constrained {
+        let warm = constrained && self.settings.warm_multipliers && self.al_warm;
+        let last_rho = self.al.rho;
+        if warm {
+            self.shift_multipliers();
+        } else {
+            self.reset_multipliers();
+        }
+        self.al_warm = constrained;
+        self.al.rho = if warm {
+            // One growth step below the penalty the multipliers came with: restarting from
+            // `penalty_initial` costs an outer iteration per factor `penalty_growth`, keeping
+            // the full penalty makes Newton's iterations harder (a receding-horizon run of
+            // 60 ticks, three players, speed limit active: 382 Newton iterations from
+            // `penalty_initial`, 666 at the full penalty, 282 one step below it).
+            (last_rho / self.settings.penalty_growth).max(self.settings.penalty_initial)
+        } else if constrained {
             self.settings.penalty_initial
         } else {
             0.0
@@ -399,6 +413,32 @@ impl<D: Dynamics> Solver<D> {
             },
             elapsed: started.elapsed(),
         })
+    }
+
+    /// Forgets the augmented-Lagrangian multipliers of earlier solves (see
+    /// [`Settings::warm_multipliers`]).
+    pub fn reset_multipliers(&mut self) {
+        self.al.upper.fill(0.0);
+        self.al.lower.fill(0.0);
+        self.al.sep.fill(0.0);
+        self.al.speed.fill(0.0);
+        self.al_warm = false;
+    }
+
+    /// Shifts every multiplier by one step (step `k + 1` becomes step `k`, the last repeats),
+    /// as the receding horizon shifts the controls.
+    fn shift_multipliers(&mut self) {
+        let (np, t, m) = (self.n_players, self.horizon, self.m);
+        for i in 0..np {
+            for v in [&mut self.al.upper, &mut self.al.lower] {
+                v[i * t * m..(i + 1) * t * m].copy_within(m.., 0);
+            }
+        }
+        let pairs = np * (np - 1) / 2;
+        if pairs > 0 {
+            self.al.sep.copy_within(pairs.., 0);
+        }
+        self.al.speed.copy_within(np.., 0);
     }
 
     /// Evaluates the stacked first-order conditions `G` (layout of the controls) at `controls`

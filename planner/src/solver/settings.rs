@@ -32,6 +32,14 @@ pub struct Settings {
     pub penalty_growth: f64,
     /// Penalty cap. Default `1e8`.
     pub penalty_max: f64,
+    /// Warm-start the augmented-Lagrangian multipliers: a constrained solve that follows a
+    /// constrained solve of the same solver starts from the previous multipliers shifted by
+    /// one step (the receding horizon's shift of the controls), with the penalty reset to
+    /// `penalty_initial`. Default `true`: without it every receding-horizon solve rebuilds
+    /// its multipliers from zero through several outer iterations (on `crossing.toml` with
+    /// `[limits]`: a median of 12 Newton iterations per solve against 1 unconstrained).
+    /// [`crate::Solver::reset_multipliers`] forgets them.
+    pub warm_multipliers: bool,
     /// Backtracking factor of the line search. Default `0.5`.
     pub line_search_beta: f64,
     /// Sufficient-decrease constant on the residual norm. Default `1e-4`.
@@ -80,6 +88,7 @@ impl Default for Settings {
             penalty_initial: 10.0,
             penalty_growth: 10.0,
             penalty_max: 1e8,
+            warm_multipliers: true,
             line_search_beta: 0.5,
             line_search_c: 1e-4,
             line_search_max_steps: 20,
