@@ -528,6 +528,81 @@ mod tests {
         Ok(())
     }
 
+    fn plan_once(
+        s: &Scenario,
+        me: usize,
+        states: &[f64],
+    ) -> Result<TickOutput, Box<dyn std::error::Error>> {
+        let mut lp = LocalPlanner::new(s, me)?;
+        let controls = vec![0.0; s.n_robots() * 2];
+        let plans = vec![None; s.n_robots()];
+        Ok(lp.plan(&TickInput {
+            tick: 0,
+            states,
+            last_controls: &controls,
+            prev_states: None,
+            plans: &plans,
+        })?)
+    }
+
+    #[test]
+    fn control_limits_reach_the_game() -> Result<(), Box<dyn std::error::Error>> {
+        let free = scenario("cbf")?;
+        let states = start_states(&free);
+        // Robot 0's unconstrained first control is well above 0.2 m/s^2 in some axis.
+        let u_free = plan_once(&free, 0, &states)?.control;
+        assert!(u_free.iter().any(|u| u.abs() > 0.3), "{u_free:?}");
+        let mut bounded = free.clone();
+        bounded.limits = Some(scenario::LimitsConfig {
+            control_min: Some(vec![-0.2; 2]),
+            control_max: Some(vec![0.2; 2]),
+            speed_max: None,
+            game_speed_limit: true,
+            min_separation: None,
+        });
+        let out = plan_once(&bounded, 0, &states)?;
+        assert!(
+            out.status.source() != runlog::ControlSource::Fallback(runlog::FallbackCause::Rejected)
+        );
+        // The game's own control respects the bounds (to the augmented Lagrangian's
+        // constraint tolerance), with no filter in between.
+        assert_eq!(out.filter, FilterRecord::Off);
+        for u in &out.control {
+            assert!(u.abs() <= 0.2 + 1e-3, "{:?}", out.control);
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn infeasible_filter_brakes_and_says_so() -> Result<(), Box<dyn std::error::Error>> {
+        let mut s = scenario("none")?;
+        s.limits = Some(scenario::LimitsConfig {
+            control_min: Some(vec![-0.1; 2]),
+            control_max: Some(vec![0.1; 2]),
+            speed_max: None,
+            game_speed_limit: true,
+            min_separation: None,
+        });
+        s.safety = Some(scenario::SafetyConfig {
+            filter: scenario::FilterKind::Cbf,
+            ..scenario::SafetyConfig::default()
+        });
+        // Robot 0 rushes at robot 1, 0.4 m ahead, at 1.5 m/s; 0.1 m/s^2 cannot stop it.
+        let mut states = start_states(&s);
+        states[4] = states[0] + 0.4;
+        states[5] = states[1];
+        states[2] = 1.5;
+        let out = plan_once(&s, 0, &states)?;
+        let FilterRecord::Infeasible { change } = out.filter else {
+            panic!("expected an infeasible filter, got {:?}", out.filter);
+        };
+        assert!(change > 0.0);
+        // Brake: against the velocity, at the largest admissible magnitude.
+        assert!((out.control[0] + 0.1).abs() < 1e-12, "{:?}", out.control);
+        assert!(out.control[1].abs() < 1e-12, "{:?}", out.control);
+        Ok(())
+    }
+
     #[test]
     fn rejects_bad_robot_id() -> Result<(), Box<dyn std::error::Error>> {
         let s = scenario("none")?;

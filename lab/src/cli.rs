@@ -58,22 +58,33 @@ fn main_run(args: &RunArgs) -> ExitCode {
                 return ExitCode::FAILURE;
             }
             let s = &outcome.summary;
-            if s.collisions > 0 {
-                eprintln!(
-                    "coordinator: WARNING: the run ended with {} robot pair(s) closer than the \
-                     collision radius {} m (closest {:.3} m, robots {} and {}, tick {})",
+            // Continuous-time collisions (between the tick samples) where measured.
+            let (collisions, closest, pair, when) = match &s.continuous {
+                Some(c) => (
+                    c.collisions,
+                    c.min_distance,
+                    c.min_distance_pair,
+                    format!("t = {:.2} s", c.min_distance_time_s),
+                ),
+                None => (
                     s.collisions,
-                    s.collision_radius,
                     s.min_distance,
-                    s.min_distance_pair[0],
-                    s.min_distance_pair[1],
-                    s.min_distance_tick
+                    s.min_distance_pair,
+                    format!("tick {}", s.min_distance_tick),
+                ),
+            };
+            if collisions > 0 {
+                eprintln!(
+                    "coordinator: WARNING: the run ended with {collisions} robot pair(s) closer \
+                     than the collision radius {} m (closest {closest:.3} m, robots {} and {}, \
+                     {when})",
+                    s.collision_radius, pair[0], pair[1],
                 );
             }
             if outcome.interrupted() {
                 eprintln!("coordinator: interrupted; the log is complete up to the last tick");
                 ExitCode::from(EXIT_INTERRUPTED)
-            } else if args.fail_on_collision && s.collisions > 0 {
+            } else if args.fail_on_collision && collisions > 0 {
                 ExitCode::from(EXIT_COLLISION)
             } else {
                 ExitCode::SUCCESS

@@ -30,7 +30,10 @@ pub const FULL: PlanMethod = PlanMethod::Game(planner::Method::FullGame);
 
 /// Columns of `results.csv` (`fallbacks` counts the agent-ticks with a fallback control as
 /// `runlog::status` defines it; `non_converged` every status but converged and no game).
-pub const RESULTS_COLUMNS: [&str; 20] = [
+/// `min_distance*` and `collisions` are at the tick samples, `ct_*` in continuous time
+/// (between the samples); `filter_changed` is the fraction of agent-ticks whose control the
+/// safety filter changed (empty without a filter), `filter_infeasible` the braking fallbacks.
+pub const RESULTS_COLUMNS: [&str; 27] = [
     "scenario",
     "method",
     "players",
@@ -50,10 +53,17 @@ pub const RESULTS_COLUMNS: [&str; 20] = [
     "non_converged",
     "fallbacks",
     "wall_time_s",
+    "ct_min_distance",
+    "ct_min_distance_normalized",
+    "ct_collisions",
+    "filter_changed",
+    "filter_infeasible",
+    "clipped_controls",
+    "compute_cpu_median_ms",
     "reason",
 ];
 /// Columns of `summary.csv`.
-pub const SUMMARY_COLUMNS: [&str; 20] = [
+pub const SUMMARY_COLUMNS: [&str; 25] = [
     "scenario",
     "method",
     "players",
@@ -74,6 +84,11 @@ pub const SUMMARY_COLUMNS: [&str; 20] = [
     "latency_p99_ms_mean",
     "non_converged_mean",
     "non_converged_std",
+    "ct_min_distance_normalized_mean",
+    "ct_min_distance_normalized_std",
+    "ct_collisions_mean",
+    "ct_collisions_std",
+    "filter_changed_mean",
 ];
 
 /// One planned run.
@@ -239,6 +254,24 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
                 s.non_converged().to_string(),
                 s.fallbacks().to_string(),
                 num(s.wall_time_s),
+                s.continuous
+                    .as_ref()
+                    .map(|c| num(c.min_distance))
+                    .unwrap_or_default(),
+                s.continuous
+                    .as_ref()
+                    .map(|c| num(c.min_distance_normalized))
+                    .unwrap_or_default(),
+                s.continuous
+                    .as_ref()
+                    .map(|c| c.collisions.to_string())
+                    .unwrap_or_default(),
+                filter_changed(s).map(num).unwrap_or_default(),
+                s.filter
+                    .map(|f| f.infeasible.to_string())
+                    .unwrap_or_default(),
+                s.clipped_controls.to_string(),
+                num(s.compute_cpu.median_ms),
                 String::new(),
             ]),
             (None, failure) => {
@@ -249,6 +282,7 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
                         .map(|x| num(x.wall_time_s))
                         .unwrap_or_default(),
                 );
+                f.extend(std::iter::repeat_n(String::new(), 7));
                 f.push(csv_field(
                     &failure
                         .as_ref()
@@ -261,6 +295,26 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
         t.push('\n');
     }
     t
+}
+
+/// The fraction of agent-ticks whose control the safety filter changed (`None` without a
+/// filter).
+pub fn filter_changed(s: &Summary) -> Option<f64> {
+    let f = s.filter?;
+    (f.total() > 0).then(|| (f.modified + f.infeasible) as f64 / f.total() as f64)
+}
+
+/// Continuous-time min distance / R, falling back to the sampled one for summaries written
+/// before it was measured.
+fn ct_min_normalized(s: &Summary) -> f64 {
+    s.continuous
+        .as_ref()
+        .map_or(s.min_distance_normalized, |c| c.min_distance_normalized)
+}
+
+/// Continuous-time collisions (sampled ones for older summaries).
+fn ct_collisions(s: &Summary) -> usize {
+    s.continuous.as_ref().map_or(s.collisions, |c| c.collisions)
 }
 
 /// Mean and sample standard deviation (0 for one value; NaN for none).
@@ -296,6 +350,12 @@ pub struct SummaryRow {
     pub min_distance: (f64, f64),
     /// Mean and std of the colliding pairs.
     pub collisions: (f64, f64),
+    /// Mean and std of the continuous-time min distance / R.
+    pub ct_min_distance_normalized: (f64, f64),
+    /// Mean and std of the continuous-time colliding pairs.
+    pub ct_collisions: (f64, f64),
+    /// Mean fraction of controls the safety filter changed (NaN without a filter).
+    pub filter_changed: f64,
     /// Mean and std of the robots at their goals.
     pub goals_reached: (f64, f64),
     /// Fraction of runs in which every robot arrived.
@@ -335,6 +395,14 @@ pub fn aggregate(rows: &[ResultRow]) -> Vec<SummaryRow> {
                 min_distance_normalized: mean_std(&col(&|s| s.min_distance_normalized)),
                 min_distance: mean_std(&col(&|s| s.min_distance)),
                 collisions: mean_std(&col(&|s| s.collisions as f64)),
+                ct_min_distance_normalized: mean_std(&col(&ct_min_normalized)),
+                ct_collisions: mean_std(&col(&|s| ct_collisions(s) as f64)),
+                filter_changed: mean_std(
+                    &ok.iter()
+                        .filter_map(|s| filter_changed(s))
+                        .collect::<Vec<_>>(),
+                )
+                .0,
                 goals_reached: mean_std(&col(&|s| s.goals_reached as f64)),
                 all_reached_fraction: if ok.is_empty() {
                     f64::NAN
@@ -357,7 +425,7 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
         let ms = |(m, s): (f64, f64)| format!("{},{}", num(m), num(s));
         let _ = writeln!(
             t,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             csv_field(&r.scenario),
             csv_field(r.method.name()),
             r.players,
@@ -372,6 +440,9 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
             num(r.latency_median_ms),
             num(r.latency_p99_ms),
             ms(r.non_converged),
+            ms(r.ct_min_distance_normalized),
+            ms(r.ct_collisions),
+            num(r.filter_changed),
         );
     }
     t
@@ -433,7 +504,7 @@ pub fn summary_markdown(rows: &[SummaryRow]) -> String {
         }
         t.push('\n');
     }
-    for r in full {
+    for r in &full {
         let _ = writeln!(
             t,
             "| full game (p = {}) | {:.3} ± {:.3} ({:.2}) |{}",
@@ -441,6 +512,45 @@ pub fn summary_markdown(rows: &[SummaryRow]) -> String {
             r.min_distance_normalized.0,
             r.min_distance_normalized.1,
             r.collisions.0,
+            " |".repeat(ps.len().saturating_sub(1))
+        );
+    }
+    // The same in continuous time (between the tick samples), and the filter's activity.
+    let _ = writeln!(
+        t,
+        "\nin continuous time: min distance / R, mean ± std (collisions per run in brackets; \
+         share of controls the safety filter changed after the slash, where it ran)\n"
+    );
+    t += &head;
+    t += "\n";
+    t += &sep;
+    t += "\n";
+    let cell = |r: &SummaryRow| {
+        let mut c = format!(
+            " {:.3} ± {:.3} ({:.2})",
+            r.ct_min_distance_normalized.0, r.ct_min_distance_normalized.1, r.ct_collisions.0
+        );
+        if r.filter_changed.is_finite() {
+            let _ = write!(c, " / {:.0} %", 100.0 * r.filter_changed);
+        }
+        c + " |"
+    };
+    for m in &methods {
+        let _ = write!(t, "| {m} |");
+        for p in &ps {
+            match rows.iter().find(|r| r.method == *m && r.players == *p) {
+                Some(r) => t += &cell(r),
+                None => t += " |",
+            }
+        }
+        t.push('\n');
+    }
+    for r in &full {
+        let _ = writeln!(
+            t,
+            "| full game (p = {}) |{}{}",
+            r.players,
+            cell(r),
             " |".repeat(ps.len().saturating_sub(1))
         );
     }
