@@ -456,3 +456,28 @@ mod latency_text_tests {
         );
     }
 }
+
+#[cfg(test)]
+mod filter_summary_tests {
+    use super::*;
+    use crate::FilterRecord;
+
+    #[test]
+    fn counts_every_outcome_and_averages_the_changes() {
+        let mut f = FilterSummary::default();
+        for r in [
+            FilterRecord::Off,
+            FilterRecord::Unchanged,
+            FilterRecord::Modified { change: 1.0 },
+            FilterRecord::Infeasible { change: 4.0 },
+            FilterRecord::Modified { change: 1.0 },
+            FilterRecord::Unchanged,
+        ] {
+            f.add(r);
+        }
+        assert_eq!((f.unchanged, f.modified, f.infeasible), (2, 2, 1));
+        assert_eq!(f.total(), 5, "`off` is not a filtered agent-tick");
+        assert!((f.mean_change - 2.0).abs() < 1e-12, "{}", f.mean_change);
+        assert_eq!(f.max_change, 4.0);
+    }
+}

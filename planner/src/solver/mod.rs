@@ -53,8 +53,10 @@
 //! merit, the exact Newton direction is used where it descends `Phi` and regularized toward
 //! gradient play where it does not, which makes cold starts of the quadrotor converge, where
 //! the residual merit alternates between growing `Phi` and growing `||G||`. Hard constraints (control bounds, minimum
-//! separation) enter every involved player's cost through an augmented Lagrangian
-//! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)`, with the usual outer updates
+//! separation, speed limit) enter every involved player's cost through an augmented Lagrangian
+//! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)`, with the usual outer updates (and the
+//! multipliers warm-started from the previous solve, shifted, see
+//! [`Settings::warm_multipliers`])
 
 mod al;
 mod certificate;
