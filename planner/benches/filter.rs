@@ -69,7 +69,8 @@ fn main() {
         }
     };
     // (label, neighbours, ring radius, own speed, closing speed, desired control)
-    let cases: [(&str, usize, f64, f64, f64, [f64; 2]); 6] = [
+    type Case = (&'static str, usize, f64, f64, f64, [f64; 2]);
+    let cases: [Case; 6] = [
         ("far (3 at 3.5 m, slow)", 3, 3.5, 0.2, 0.1, [0.5, 0.0]),
         (
             "approach, 3 neighbours at 1 m",
