@@ -28,6 +28,9 @@ pub enum Command {
     Profile(crate::profile::ProfileArgs),
     /// Tick round trip vs N with the trivial planner (method none): the transport's cost.
     BenchTransport(crate::profile::BenchTransportArgs),
+    /// Write a run's (or a sweep's) trajectories, controls, statuses and selections as CSV,
+    /// JSON lines or MCAP (opens in Foxglove).
+    Export(crate::export::ExportArgs),
 }
 
 /// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
@@ -44,6 +47,7 @@ pub fn main_entry() -> ExitCode {
         Command::Plot(args) => exit_of(crate::plot::main_plot(&args)),
         Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
+        Command::Export(args) => exit_of(crate::export::main_export(&args)),
     }
 }
 

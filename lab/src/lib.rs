@@ -6,14 +6,16 @@
 //! - [`sweep`]: the paper's experiments, every (method, p, seed) as a child run, resumable;
 //! - [`tables`]: `results.csv`, `summary.csv`, `summary.md` of a sweep;
 //! - [`plot`]: figures of sweeps and runs, the animated GIF (plotters, gif);
-//! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark.
+//! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark;
+//! - [`export`]: trajectories as CSV, JSON lines or MCAP (Foxglove).
 //!
 //! The `coordinator` binary is this crate's: its [`cli`] dispatches `run` to the runtime
 //! (`coordinator::run`) and every other subcommand here, so that the runtime library links no
-//! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`;
+//! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`; `export -> tables`;
 //! `cli -> everything`; nothing points back.
 
 pub mod cli;
+pub mod export;
 pub mod plot;
 pub mod profile;
 pub mod sweep;

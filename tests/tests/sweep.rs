@@ -177,6 +177,34 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     }
     let gif = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.gif"))?;
     ensure!(gif.starts_with(b"GIF89a"), "not a GIF");
+
+    // `export SWEEP`: every run's trajectories in one file, with the run's method, p, seed.
+    let (code, stdout, stderr) = coordinator(&dir, "export-sweep", &["export", out])?;
+    ensure!(code == Some(0), "export failed: {stdout}\n{stderr}");
+    let (header, rows) = csv(&sweep.join("trajectories.csv"))?;
+    ensure!(
+        header[..6] == ["method", "p", "seed", "tick", "time", "robot"],
+        "{header:?}"
+    );
+    let mut expected = 0;
+    let mut runs = std::collections::BTreeSet::new();
+    for e in std::fs::read_dir(sweep.join("runs"))? {
+        let log = runlog::RunLog::read(&e?.path())?;
+        expected += log.ticks.len() * log.header.n_robots;
+    }
+    for r in &rows {
+        runs.insert((r[0].clone(), r[1].clone(), r[2].clone()));
+    }
+    ensure!(
+        rows.len() == expected,
+        "{} rows, expected {expected}",
+        rows.len()
+    );
+    ensure!(runs.len() == 12, "{runs:?}");
+    ensure!(
+        runs.contains(&("cbf".into(), "2".into(), "3".into())),
+        "{runs:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

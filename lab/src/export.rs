@@ -1,0 +1,643 @@
+//! `coordinator export`: a run's (or a whole sweep's) trajectories in formats other tools
+//! read: CSV (pandas, spreadsheets), JSON lines, and MCAP (Foxglove and other MCAP readers).
+//!
+//! One record per (tick, robot) of `log.bin`: the tick, the simulated time `tick * dt`, the
+//! robot id, the true state at the start of the tick with one named column per state
+//! ([`state_names`]), the control applied over the tick ([`control_names`]), the solver
+//! status name ([`runlog::AgentStatus::name`]), Newton iterations, residual and the selected
+//! players (most significant first; `;`-separated in CSV, an array in JSON). A sweep export
+//! prefixes each record with the run's `method`, `p` and `seed`.
+//!
+//! MCAP: per robot a channel `/robot<i>/pose` with the JSON schema `foxglove.PoseInFrame`
+//! (position; `z = 0` for planar models; orientation from the quadrotor's ZYX Euler angles,
+//! identity for planar models; frame `world`) and a channel `/robot<i>/status` with this
+//! crate's JSON schema `localgames.AgentTick` (the whole record). `log_time` and
+//! `publish_time` are the simulated time in nanoseconds. A sweep's topics are prefixed with
+//! the run directory name (`/cbf-p2-s1/robot0/pose`).
+//!
+//! Nothing here changes a run directory except the one output file, written to a temporary
+//! name first and renamed into place.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail, ensure};
+use clap::{Parser, ValueEnum};
+use runlog::{RunLog, TickRecord};
+use scenario::ModelKind;
+use serde_json::{Map, Value, json};
+
+use crate::tables;
+
+/// `coordinator export` options.
+#[derive(Debug, Clone, Parser)]
+pub struct ExportArgs {
+    /// A run directory (with log.bin) or a sweep directory (with runs/).
+    pub dir: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Csv)]
+    pub format: Format,
+    /// Output file [default: DIR/trajectories.<csv|jsonl|mcap>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Export formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Comma-separated values, one header line.
+    Csv,
+    /// One JSON object per line.
+    Jsonl,
+    /// MCAP with JSON messages (Foxglove schemas for the poses).
+    Mcap,
+}
+
+impl Format {
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Csv => "csv",
+            Format::Jsonl => "jsonl",
+            Format::Mcap => "mcap",
+        }
+    }
+}
+
+/// Base name of the default output file (`trajectories.<ext>`).
+pub const DEFAULT_STEM: &str = "trajectories";
+
+/// The names of a model's state components: the double integrator's `[x, y, vx, vy]`; the
+/// quadrotor's 12 states as `planner::dynamics::quadrotor` defines them (position, ZYX Euler
+/// angles roll/pitch/yaw, world velocity, body rates).
+pub fn state_names(model: ModelKind) -> &'static [&'static str] {
+    match model {
+        ModelKind::DoubleIntegrator => &["x", "y", "vx", "vy"],
+        ModelKind::Quadrotor => &[
+            "x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "wx", "wy", "wz",
+        ],
+    }
+}
+
+/// The names of a model's control components: the double integrator's accelerations
+/// `[ux, uy]`, the quadrotor's four motor inputs relative to hover `[u1, u2, u3, u4]`.
+pub fn control_names(model: ModelKind) -> &'static [&'static str] {
+    match model {
+        ModelKind::DoubleIntegrator => &["ux", "uy"],
+        ModelKind::Quadrotor => &["u1", "u2", "u3", "u4"],
+    }
+}
+
+/// The run-identifying columns of a sweep export.
+pub const RUN_COLUMNS: [&str; 3] = ["method", "p", "seed"];
+
+/// The columns of an export of `model` (with the run columns first for a sweep).
+pub fn columns(model: ModelKind, sweep: bool) -> Vec<&'static str> {
+    let mut c: Vec<&str> = Vec::new();
+    if sweep {
+        c.extend(RUN_COLUMNS);
+    }
+    c.extend(["tick", "time", "robot"]);
+    c.extend(state_names(model));
+    c.extend(control_names(model));
+    c.extend(["status", "iterations", "residual", "selected"]);
+    c
+}
+
+/// `coordinator export`'s `main`.
+pub fn main_export(args: &ExportArgs) -> Result<()> {
+    let (path, rows) = export(args)?;
+    println!("exported  {rows} records to {}", path.display());
+    Ok(())
+}
+
+/// One run to export.
+struct Source {
+    /// Directory (for messages).
+    dir: PathBuf,
+    /// The run's topic prefix in a sweep MCAP (`""` for a single run).
+    topic_prefix: String,
+    /// `(method, p, seed)` in a sweep export.
+    run: Option<(String, usize, u64)>,
+}
+
+/// Writes the export; returns the file written and the number of (tick, robot) records.
+pub fn export(args: &ExportArgs) -> Result<(PathBuf, u64)> {
+    let dir = &args.dir;
+    let sources = if dir.join(runlog::LOG_FILE).is_file() {
+        vec![Source {
+            dir: dir.clone(),
+            topic_prefix: String::new(),
+            run: None,
+        }]
+    } else if tables::is_sweep_dir(dir) {
+        sweep_sources(dir)?
+    } else {
+        bail!(
+            "{} is neither a run directory (log.bin) nor a sweep directory (runs/, sweep.json)",
+            dir.display()
+        )
+    };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("{DEFAULT_STEM}.{}", args.format.extension())));
+    let tmp = tmp_path(&out);
+    let result = write_all(&sources, args.format, &tmp)
+        .with_context(|| format!("cannot write {}", out.display()));
+    match result {
+        Ok(rows) => {
+            std::fs::rename(&tmp, &out).with_context(|| {
+                format!("cannot write {}: renaming {}", out.display(), tmp.display())
+            })?;
+            Ok((out, rows))
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn tmp_path(out: &Path) -> PathBuf {
+    let mut name = out
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_else(|| "export".into());
+    name.push(format!(".tmp-{}", std::process::id()));
+    out.with_file_name(name)
+}
+
+/// The runs of a sweep directory with a log, ordered by method, p, seed.
+fn sweep_sources(dir: &Path) -> Result<Vec<Source>> {
+    let runs = dir.join(tables::RUNS_DIR);
+    let entries =
+        std::fs::read_dir(&runs).with_context(|| format!("cannot read {}", runs.display()))?;
+    let mut found = Vec::new();
+    for e in entries {
+        let e = e.with_context(|| format!("cannot read {}", runs.display()))?;
+        let path = e.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()).map(str::to_owned) else {
+            continue;
+        };
+        let Some(spec) = tables::parse_id(&name) else {
+            continue;
+        };
+        if !path.join(runlog::LOG_FILE).is_file() {
+            continue;
+        }
+        found.push((spec, name, path));
+    }
+    found.sort();
+    ensure!(
+        !found.is_empty(),
+        "{}: no run with a {} to export",
+        runs.display(),
+        runlog::LOG_FILE
+    );
+    Ok(found
+        .into_iter()
+        .map(|(spec, name, path)| Source {
+            dir: path,
+            topic_prefix: format!("/{name}"),
+            run: Some((spec.method.to_string(), spec.players, spec.seed)),
+        })
+        .collect())
+}
+
+/// A run log with the model it was recorded with.
+struct Loaded {
+    log: RunLog,
+    model: ModelKind,
+}
+
+fn load(src: &Source) -> Result<Loaded> {
+    let path = src.dir.join(runlog::LOG_FILE);
+    let log = RunLog::read(&src.dir).with_context(|| format!("cannot read {}", path.display()))?;
+    let scenario = log
+        .header
+        .scenario()
+        .with_context(|| format!("cannot read {}: the scenario in its header", path.display()))?;
+    let model = scenario.dynamics.model;
+    let (n, m) = (state_names(model).len(), control_names(model).len());
+    ensure!(
+        log.header.state_dim == n && log.header.control_dim == m,
+        "cannot read {}: the header says state/control dimensions {}/{}, the {} model has {n}/{m}",
+        path.display(),
+        log.header.state_dim,
+        log.header.control_dim,
+        model.name()
+    );
+    let robots = log.header.n_robots;
+    for t in &log.ticks {
+        ensure!(
+            t.states.len() == robots * n
+                && t.controls.len() == robots * m
+                && t.agents.len() == robots,
+            "cannot read {}: tick {} does not hold {robots} robots",
+            path.display(),
+            t.tick
+        );
+    }
+    Ok(Loaded { log, model })
+}
+
+fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
+    let file =
+        File::create(tmp).with_context(|| format!("creating the temporary {}", tmp.display()))?;
+    let w = BufWriter::new(file);
+    let ctx = || format!("writing the temporary {}", tmp.display());
+    let sweep = sources.iter().any(|s| s.run.is_some());
+    let mut count = 0u64;
+    match format {
+        Format::Csv | Format::Jsonl => {
+            let mut w = w;
+            let mut model_of_file: Option<ModelKind> = None;
+            for src in sources {
+                let l = load(src)?;
+                if let Some(m0) = model_of_file {
+                    ensure!(
+                        m0 == l.model,
+                        "{}: model {} differs from the earlier runs' {}; one file holds one model",
+                        src.dir.display(),
+                        l.model.name(),
+                        m0.name()
+                    );
+                } else {
+                    model_of_file = Some(l.model);
+                    if format == Format::Csv {
+                        writeln!(w, "{}", columns(l.model, sweep).join(",")).with_context(ctx)?;
+                    }
+                }
+                for rec in records(&l, src) {
+                    match format {
+                        Format::Csv => writeln!(w, "{}", rec.csv()).with_context(ctx)?,
+                        _ => writeln!(w, "{}", Value::Object(rec.json())).with_context(ctx)?,
+                    }
+                    count += 1;
+                }
+            }
+            w.flush().with_context(ctx)?;
+        }
+        Format::Mcap => {
+            count = write_mcap(sources, w).with_context(ctx)?;
+        }
+    }
+    Ok(count)
+}
+
+/// One exported record.
+struct Record<'a> {
+    model: ModelKind,
+    run: Option<&'a (String, usize, u64)>,
+    tick: &'a TickRecord,
+    dt: f64,
+    robot: usize,
+}
+
+fn records<'a>(l: &'a Loaded, src: &'a Source) -> impl Iterator<Item = Record<'a>> + 'a {
+    let robots = l.log.header.n_robots;
+    l.log.ticks.iter().flat_map(move |tick| {
+        (0..robots).map(move |robot| Record {
+            model: l.model,
+            run: src.run.as_ref(),
+            tick,
+            dt: l.log.header.dt,
+            robot,
+        })
+    })
+}
+
+/// Shortest round-trip text of a number (scientific notation for very small and very large
+/// magnitudes); pandas reads the `NaN` and `inf` it gives for non-finite values.
+fn float(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+fn json_float(v: f64) -> Value {
+    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+}
+
+impl Record<'_> {
+    fn time(&self) -> f64 {
+        self.tick.tick as f64 * self.dt
+    }
+
+    fn state(&self) -> &[f64] {
+        let n = state_names(self.model).len();
+        &self.tick.states[self.robot * n..(self.robot + 1) * n]
+    }
+
+    fn control(&self) -> &[f64] {
+        let m = control_names(self.model).len();
+        &self.tick.controls[self.robot * m..(self.robot + 1) * m]
+    }
+
+    fn csv(&self) -> String {
+        let a = &self.tick.agents[self.robot];
+        let mut f: Vec<String> = Vec::new();
+        if let Some((method, p, seed)) = self.run {
+            f.extend([method.clone(), p.to_string(), seed.to_string()]);
+        }
+        f.extend([
+            self.tick.tick.to_string(),
+            float(self.time()),
+            self.robot.to_string(),
+        ]);
+        f.extend(self.state().iter().map(|&v| float(v)));
+        f.extend(self.control().iter().map(|&v| float(v)));
+        f.extend([
+            a.status.name().to_string(),
+            a.iterations.to_string(),
+            float(a.residual),
+            a.selected
+                .iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(";"),
+        ]);
+        f.join(",")
+    }
+
+    fn json(&self) -> Map<String, Value> {
+        let a = &self.tick.agents[self.robot];
+        let mut o = Map::new();
+        if let Some((method, p, seed)) = self.run {
+            o.insert("method".into(), json!(method));
+            o.insert("p".into(), json!(p));
+            o.insert("seed".into(), json!(seed));
+        }
+        o.insert("tick".into(), json!(self.tick.tick));
+        o.insert("time".into(), json_float(self.time()));
+        o.insert("robot".into(), json!(self.robot));
+        for (name, &v) in state_names(self.model).iter().zip(self.state()) {
+            o.insert((*name).into(), json_float(v));
+        }
+        for (name, &v) in control_names(self.model).iter().zip(self.control()) {
+            o.insert((*name).into(), json_float(v));
+        }
+        o.insert("status".into(), json!(a.status.name()));
+        o.insert("iterations".into(), json!(a.iterations));
+        o.insert("residual".into(), json_float(a.residual));
+        o.insert("selected".into(), json!(a.selected));
+        o
+    }
+
+    /// The `foxglove.PoseInFrame` message of this record.
+    fn pose(&self) -> Value {
+        let s = self.state();
+        let (position, q) = match self.model {
+            ModelKind::DoubleIntegrator => ([s[0], s[1], 0.0], [0.0, 0.0, 0.0, 1.0]),
+            ModelKind::Quadrotor => ([s[0], s[1], s[2]], quaternion_zyx(s[3], s[4], s[5])),
+        };
+        let (sec, nsec) = split_ns(time_ns(self.time()));
+        json!({
+            "timestamp": { "sec": sec, "nsec": nsec },
+            "frame_id": "world",
+            "pose": {
+                "position": { "x": json_float(position[0]), "y": json_float(position[1]), "z": json_float(position[2]) },
+                "orientation": { "x": q[0], "y": q[1], "z": q[2], "w": q[3] },
+            }
+        })
+    }
+}
+
+/// The quaternion `[x, y, z, w]` of the rotation `Rz(psi) Ry(theta) Rx(phi)` (ZYX Euler
+/// angles roll `phi`, pitch `theta`, yaw `psi`, as the quadrotor model defines them).
+pub fn quaternion_zyx(phi: f64, theta: f64, psi: f64) -> [f64; 4] {
+    let (sr, cr) = (phi / 2.0).sin_cos();
+    let (sp, cp) = (theta / 2.0).sin_cos();
+    let (sy, cy) = (psi / 2.0).sin_cos();
+    let q = [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ];
+    if q.iter().all(|v| v.is_finite()) {
+        q
+    } else {
+        [0.0, 0.0, 0.0, 1.0]
+    }
+}
+
+/// Simulated time in nanoseconds (0 for a negative or non-finite time).
+fn time_ns(t: f64) -> u64 {
+    if t.is_finite() && t > 0.0 {
+        (t * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+fn split_ns(ns: u64) -> (u64, u64) {
+    (ns / 1_000_000_000, ns % 1_000_000_000)
+}
+
+/// Schema name of the pose channels.
+pub const POSE_SCHEMA: &str = "foxglove.PoseInFrame";
+/// Schema name of the status channels.
+pub const STATUS_SCHEMA: &str = "localgames.AgentTick";
+
+/// The JSON schema of `foxglove.PoseInFrame` (as in the foxglove-sdk's `jsonschema`).
+fn pose_schema() -> Value {
+    let num = || json!({ "type": "number" });
+    json!({
+        "title": POSE_SCHEMA,
+        "description": "A timestamped pose for an object or reference frame in 3D space",
+        "type": "object",
+        "properties": {
+            "timestamp": {
+                "type": "object",
+                "title": "time",
+                "properties": {
+                    "sec": { "type": "integer", "minimum": 0 },
+                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999_999_999 }
+                },
+                "description": "Timestamp of pose"
+            },
+            "frame_id": { "type": "string", "description": "Frame of reference for pose position and orientation" },
+            "pose": {
+                "title": "foxglove.Pose",
+                "type": "object",
+                "description": "Pose in 3D space",
+                "properties": {
+                    "position": {
+                        "title": "foxglove.Vector3", "type": "object",
+                        "properties": { "x": num(), "y": num(), "z": num() }
+                    },
+                    "orientation": {
+                        "title": "foxglove.Quaternion", "type": "object",
+                        "properties": { "x": num(), "y": num(), "z": num(), "w": num() }
+                    }
+                }
+            }
+        }
+    })
+}
+
+/// The JSON schema of the status channels: the export record of a model.
+fn status_schema(model: ModelKind, sweep: bool) -> Value {
+    let mut props = Map::new();
+    if sweep {
+        props.insert("method".into(), json!({ "type": "string" }));
+        props.insert("p".into(), json!({ "type": "integer" }));
+        props.insert("seed".into(), json!({ "type": "integer" }));
+    }
+    props.insert("tick".into(), json!({ "type": "integer" }));
+    props.insert(
+        "time".into(),
+        json!({ "type": "number", "description": "simulated time, s" }),
+    );
+    props.insert("robot".into(), json!({ "type": "integer" }));
+    for n in state_names(model).iter().chain(control_names(model)) {
+        props.insert((*n).into(), json!({ "type": ["number", "null"] }));
+    }
+    props.insert(
+        "status".into(),
+        json!({ "type": "string", "description": "solver status of the applied control" }),
+    );
+    props.insert("iterations".into(), json!({ "type": "integer" }));
+    props.insert("residual".into(), json!({ "type": ["number", "null"] }));
+    props.insert(
+        "selected".into(),
+        json!({ "type": "array", "items": { "type": "integer" }, "description": "selected players, most significant first" }),
+    );
+    json!({
+        "title": STATUS_SCHEMA,
+        "description": format!("one robot's tick of a localgames run ({} model)", model.name()),
+        "type": "object",
+        "properties": props
+    })
+}
+
+fn write_mcap<W: Write + std::io::Seek>(sources: &[Source], w: W) -> Result<u64> {
+    let mut writer = mcap::Writer::new(w).context("starting the MCAP file")?;
+    let pose_schema = serde_json::to_vec(&pose_schema())?;
+    let pose_sid = writer.add_schema(POSE_SCHEMA, "jsonschema", &pose_schema)?;
+    let sweep = sources.iter().any(|s| s.run.is_some());
+    let mut status_sids: BTreeMap<&'static str, u16> = BTreeMap::new();
+    let mut count = 0u64;
+    for src in sources {
+        let l = load(src)?;
+        let status_sid = match status_sids.get(l.model.name()) {
+            Some(&id) => id,
+            None => {
+                let schema = serde_json::to_vec(&status_schema(l.model, sweep))?;
+                let id = writer.add_schema(STATUS_SCHEMA, "jsonschema", &schema)?;
+                status_sids.insert(l.model.name(), id);
+                id
+            }
+        };
+        let robots = l.log.header.n_robots;
+        let mut channels = Vec::with_capacity(robots);
+        for r in 0..robots {
+            let pose = writer.add_channel(
+                pose_sid,
+                &format!("{}/robot{r}/pose", src.topic_prefix),
+                "json",
+                &BTreeMap::new(),
+            )?;
+            let status = writer.add_channel(
+                status_sid,
+                &format!("{}/robot{r}/status", src.topic_prefix),
+                "json",
+                &BTreeMap::new(),
+            )?;
+            channels.push((pose, status));
+        }
+        for rec in records(&l, src) {
+            let t = time_ns(rec.time());
+            let seq = u32::try_from(rec.tick.tick).unwrap_or(u32::MAX);
+            let (pose, status) = channels[rec.robot];
+            for (channel_id, msg) in [(pose, rec.pose()), (status, Value::Object(rec.json()))] {
+                writer.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id,
+                        sequence: seq,
+                        log_time: t,
+                        publish_time: t,
+                    },
+                    &serde_json::to_vec(&msg)?,
+                )?;
+            }
+            count += 1;
+        }
+    }
+    writer.finish().context("finishing the MCAP file")?;
+    writer.into_inner().flush()?;
+    Ok(count)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_match_the_model_dimensions() {
+        for kind in ModelKind::ALL {
+            let m = kind.model(0.1);
+            use planner::Dynamics;
+            assert_eq!(state_names(kind).len(), m.state_dim(), "{}", kind.name());
+            assert_eq!(
+                control_names(kind).len(),
+                m.control_dim(),
+                "{}",
+                kind.name()
+            );
+        }
+    }
+
+    #[test]
+    fn quaternion_of_pure_rotations() {
+        let q = quaternion_zyx(0.0, 0.0, 0.0);
+        assert_eq!(q, [0.0, 0.0, 0.0, 1.0]);
+        // Yaw by 90 degrees: rotation about z.
+        let q = quaternion_zyx(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        for (a, b) in q.iter().zip([0.0, 0.0, h, h]) {
+            assert!((a - b).abs() < 1e-12, "{q:?}");
+        }
+        // Roll about x.
+        let q = quaternion_zyx(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
+        for (a, b) in q.iter().zip([h, 0.0, 0.0, h]) {
+            assert!((a - b).abs() < 1e-12, "{q:?}");
+        }
+        // Unit norm for a general rotation.
+        let q = quaternion_zyx(0.3, -0.2, 1.1);
+        let norm: f64 = q.iter().map(|v| v * v).sum();
+        assert!((norm - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn numbers_round_trip_as_text() {
+        for v in [
+            0.0,
+            1.5,
+            -0.25,
+            2.2945062294610352e-8,
+            1e300,
+            -3.0e-12,
+            123456.789,
+        ] {
+            let t = float(v);
+            assert_eq!(t.parse::<f64>().ok(), Some(v), "{t}");
+        }
+        assert_eq!(float(2.5e-8), "2.5e-8");
+        assert_eq!(float(f64::NAN), "NaN");
+    }
+
+    #[test]
+    fn time_in_nanoseconds() {
+        assert_eq!(time_ns(0.1 * 3.0), 300_000_000);
+        assert_eq!(time_ns(f64::NAN), 0);
+        assert_eq!(split_ns(1_500_000_000), (1, 500_000_000));
+    }
+}

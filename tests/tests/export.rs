@@ -1,0 +1,354 @@
+//! `coordinator export` end to end: a short 3x3 run and a tiny quadrotor run exported as CSV,
+//! JSON lines and MCAP (read back with `mcap::MessageStream`), errors naming the file, and
+//! the README's pandas snippet (run with `python3` where pandas and matplotlib are
+//! importable; otherwise a standard-library check of the same columns, with a skip message).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, ensure};
+use lab::export::{POSE_SCHEMA, STATUS_SCHEMA, columns, control_names, state_names};
+use localgames_tests::{
+    ProcessGuard, binary, exclusive, scenario_variant, short_grid3x3, start_run, temp_dir,
+    workspace_root,
+};
+use scenario::ModelKind;
+
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// Runs `coordinator <args>`; returns (exit code, stdout, stderr).
+fn coordinator(dir: &Path, tag: &str, args: &[&str]) -> Result<(Option<i32>, String, String)> {
+    let out = dir.join(format!("{tag}.stdout"));
+    let err = dir.join(format!("{tag}.stderr"));
+    let child = Command::new(binary("coordinator")?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out)?)
+        .stderr(std::fs::File::create(&err)?)
+        .spawn()
+        .context("spawning the coordinator")?;
+    let status = ProcessGuard::new(child).wait_timeout(TIMEOUT)?;
+    Ok((
+        status.code(),
+        std::fs::read_to_string(out)?,
+        std::fs::read_to_string(err)?,
+    ))
+}
+
+fn export(dir: &Path, run: &Path, format: &str) -> Result<()> {
+    let run_s = run.to_str().context("path")?;
+    let (code, stdout, stderr) = coordinator(
+        dir,
+        &format!("export-{format}"),
+        &["export", run_s, "--format", format],
+    )?;
+    ensure!(
+        code == Some(0),
+        "export {format} failed: {stdout}\n{stderr}"
+    );
+    ensure!(stdout.contains("exported"), "{stdout}");
+    Ok(())
+}
+
+/// Messages per topic kind (`pose`, `status`) and per topic of an MCAP file, checking the
+/// schemas and that `log_time` is the simulated time of the message's tick.
+fn read_mcap(path: &Path, dt: f64) -> Result<(BTreeMap<String, usize>, BTreeMap<String, usize>)> {
+    let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
+    let mut kinds = BTreeMap::new();
+    let mut topics = BTreeMap::new();
+    for msg in mcap::MessageStream::new(&bytes)? {
+        let msg = msg?;
+        let topic = msg.channel.topic.clone();
+        let kind = topic.rsplit('/').next().unwrap_or_default().to_string();
+        let schema = msg
+            .channel
+            .schema
+            .as_ref()
+            .context("a channel without schema")?;
+        ensure!(schema.encoding == "jsonschema", "{}", schema.encoding);
+        ensure!(msg.channel.message_encoding == "json");
+        let v: serde_json::Value = serde_json::from_slice(&msg.data)?;
+        match kind.as_str() {
+            "pose" => {
+                ensure!(schema.name == POSE_SCHEMA, "{}", schema.name);
+                let q = &v["pose"]["orientation"];
+                let norm: f64 = ["x", "y", "z", "w"]
+                    .iter()
+                    .map(|k| q[k].as_f64().unwrap_or(f64::NAN).powi(2))
+                    .sum();
+                ensure!(
+                    (norm - 1.0).abs() < 1e-9,
+                    "orientation not a unit quaternion: {v}"
+                );
+                ensure!(v["pose"]["position"]["z"].is_number(), "{v}");
+                ensure!(v["frame_id"] == "world", "{v}");
+            }
+            "status" => {
+                ensure!(schema.name == STATUS_SCHEMA, "{}", schema.name);
+                let tick = v["tick"].as_u64().context("tick")?;
+                let want = (tick as f64 * dt * 1e9).round() as u64;
+                ensure!(
+                    msg.log_time == want,
+                    "log_time {} for tick {tick}",
+                    msg.log_time
+                );
+                ensure!(v["status"].is_string() && v["selected"].is_array(), "{v}");
+            }
+            other => anyhow::bail!("unexpected topic kind {other} ({topic})"),
+        }
+        *kinds.entry(kind).or_insert(0) += 1;
+        *topics.entry(topic).or_insert(0) += 1;
+    }
+    Ok((kinds, topics))
+}
+
+#[test]
+fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("export")?;
+    let scenario = short_grid3x3(&dir, Some(12))?;
+    let run = dir.join("run");
+    start_run(&scenario, &run, &[])?.finish(TIMEOUT)?;
+    let log = runlog::RunLog::read(&run)?;
+    let ticks = log.ticks.len();
+    let robots = log.header.n_robots;
+    ensure!(ticks > 0 && robots == 9);
+    for f in ["csv", "jsonl", "mcap"] {
+        export(&dir, &run, f)?;
+    }
+
+    // CSV: a header of named columns, one row per (tick, robot), values as logged.
+    let text = std::fs::read_to_string(run.join("trajectories.csv"))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty csv")?.split(',').collect();
+    ensure!(
+        header == columns(ModelKind::DoubleIntegrator, false),
+        "{header:?}"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    ensure!(rows.len() == ticks * robots, "{} rows", rows.len());
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .context(name.to_string())
+    };
+    let (tick_c, robot_c, x_c, uy_c, status_c, sel_c) = (
+        col("tick")?,
+        col("robot")?,
+        col("x")?,
+        col("uy")?,
+        col("status")?,
+        col("selected")?,
+    );
+    for row in &rows {
+        ensure!(row.len() == header.len(), "{row:?}");
+        let k: usize = row[tick_c].parse()?;
+        let r: usize = row[robot_c].parse()?;
+        let rec = &log.ticks[k];
+        ensure!(row[x_c].parse::<f64>()? == rec.states[r * 4], "{row:?}");
+        ensure!(
+            row[uy_c].parse::<f64>()? == rec.controls[r * 2 + 1],
+            "{row:?}"
+        );
+        ensure!(row[status_c] == rec.agents[r].status.name(), "{row:?}");
+        let sel: Vec<u32> = if row[sel_c].is_empty() {
+            Vec::new()
+        } else {
+            row[sel_c]
+                .split(';')
+                .map(str::parse)
+                .collect::<Result<_, _>>()?
+        };
+        ensure!(sel == rec.agents[r].selected, "{row:?}");
+    }
+
+    // JSON lines: the same records.
+    let text = std::fs::read_to_string(run.join("trajectories.jsonl"))?;
+    let objs: Vec<serde_json::Value> = text
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()?;
+    ensure!(objs.len() == ticks * robots);
+    for o in &objs {
+        for c in columns(ModelKind::DoubleIntegrator, false) {
+            ensure!(o.get(c).is_some(), "{c} missing in {o}");
+        }
+        let k = o["tick"].as_u64().context("tick")? as usize;
+        let r = o["robot"].as_u64().context("robot")? as usize;
+        // serde_json parses without `float_roundtrip`: equal to the last bits or so.
+        let vy = o["vy"].as_f64().context("vy")?;
+        let want = log.ticks[k].states[r * 4 + 3];
+        ensure!((vy - want).abs() <= 1e-12 * want.abs().max(1.0), "{o}");
+    }
+
+    // MCAP: a pose and a status channel per robot, one message per tick on each.
+    let (kinds, topics) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
+    ensure!(kinds.get("pose") == Some(&(ticks * robots)), "{kinds:?}");
+    ensure!(kinds.get("status") == Some(&(ticks * robots)), "{kinds:?}");
+    ensure!(topics.len() == 2 * robots, "{topics:?}");
+    ensure!(topics.values().all(|&c| c == ticks), "{topics:?}");
+    ensure!(topics.contains_key("/robot8/pose"), "{topics:?}");
+
+    // --out, and errors that name the file and the reason.
+    let custom = dir.join("custom.csv");
+    let (code, _, stderr) = coordinator(
+        &dir,
+        "export-out",
+        &[
+            "export",
+            run.to_str().context("path")?,
+            "--out",
+            custom.to_str().context("path")?,
+        ],
+    )?;
+    ensure!(code == Some(0) && custom.is_file(), "{stderr}");
+    let (code, _, stderr) = coordinator(
+        &dir,
+        "export-bad-out",
+        &[
+            "export",
+            run.to_str().context("path")?,
+            "--out",
+            "/nonexistent/dir/t.csv",
+        ],
+    )?;
+    ensure!(code == Some(1), "{code:?}");
+    ensure!(
+        stderr.contains("cannot write /nonexistent/dir/t.csv")
+            && stderr.contains("No such file or directory"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = coordinator(&dir, "export-nodir", &["export", "/nonexistent"])?;
+    ensure!(
+        code == Some(1) && stderr.contains("/nonexistent is neither"),
+        "{stderr}"
+    );
+    let broken = dir.join("broken");
+    std::fs::create_dir_all(&broken)?;
+    std::fs::write(broken.join("log.bin"), b"not a log")?;
+    let (code, _, stderr) = coordinator(
+        &dir,
+        "export-broken",
+        &["export", broken.to_str().context("path")?],
+    )?;
+    ensure!(
+        code == Some(1) && stderr.contains("cannot read") && stderr.contains("log.bin"),
+        "{stderr}"
+    );
+    ensure!(
+        !broken.join("trajectories.csv").exists(),
+        "a failed export left its file"
+    );
+    let (code, _, stderr) = coordinator(
+        &dir,
+        "export-format",
+        &["export", run.to_str().context("path")?, "--format", "xml"],
+    )?;
+    ensure!(code == Some(2) && stderr.contains("--format"), "{stderr}");
+
+    readme_snippet(&dir, &run.join("trajectories.csv"))?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// The README's pandas snippet, run on `csv` with `python3` when pandas and matplotlib can
+/// be imported; otherwise the columns it uses are checked with Python's `csv` module (or
+/// skipped without `python3`), with a message saying so.
+fn readme_snippet(dir: &Path, csv: &Path) -> Result<()> {
+    let readme = std::fs::read_to_string(workspace_root().join("README.md"))?;
+    let start = readme
+        .find("```python\nimport pandas")
+        .context("README has no pandas snippet")?;
+    let body = &readme[start + "```python\n".len()..];
+    let snippet = &body[..body.find("```").context("unterminated snippet")?];
+    const PATH: &str = "runs/grid3x3-cbf-p2-s1/trajectories.csv";
+    ensure!(snippet.contains(PATH), "the snippet no longer reads {PATH}");
+    let csv_s = csv.to_str().context("path")?;
+    let snippet = snippet.replace(PATH, csv_s);
+    let has = |modules: &str| {
+        Command::new("python3")
+            .args(["-c", &format!("import {modules}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if has("pandas, matplotlib") {
+        let out = Command::new("python3")
+            .args(["-c", &snippet])
+            .current_dir(dir)
+            .env("MPLBACKEND", "Agg")
+            .output()
+            .context("running python3")?;
+        ensure!(
+            out.status.success(),
+            "the README snippet failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        ensure!(dir.join("robot0.png").is_file(), "no robot0.png");
+        return Ok(());
+    }
+    if !has("csv") {
+        eprintln!("SKIPPED: the README's pandas snippet (no python3 on this machine)");
+        return Ok(());
+    }
+    eprintln!(
+        "SKIPPED: running the README's pandas snippet (pandas or matplotlib not importable); \
+         checking its columns with Python's csv module instead"
+    );
+    let check = format!(
+        "import csv\nrows = list(csv.DictReader(open({csv_s:?})))\n\
+         r0 = [r for r in rows if r['robot'] == '0']\n\
+         assert r0, 'no rows of robot 0'\n\
+         [float(r['x']) + float(r['y']) for r in r0]\nprint(len(rows))\n"
+    );
+    let out = Command::new("python3")
+        .args(["-c", &check])
+        .output()
+        .context("running python3")?;
+    ensure!(
+        out.status.success(),
+        "python3 could not read the CSV:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Ok(())
+}
+
+#[test]
+fn a_quadrotor_run_exports_its_twelve_states_and_orientation() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("export-quad")?;
+    let scenario = scenario_variant("grid3x3x3.toml", &dir, |s| {
+        if let Some(g) = s.grid.as_mut() {
+            g.size = vec![2, 1, 1];
+        }
+        s.planning.players = 1;
+        s.planning.horizon = 8;
+        s.sim.max_ticks = 6;
+    })?;
+    let run = dir.join("run");
+    start_run(&scenario, &run, &[])?.finish(TIMEOUT)?;
+    let log = runlog::RunLog::read(&run)?;
+    export(&dir, &run, "csv")?;
+    export(&dir, &run, "mcap")?;
+    let text = std::fs::read_to_string(run.join("trajectories.csv"))?;
+    let header: Vec<&str> = text.lines().next().context("empty")?.split(',').collect();
+    for name in state_names(ModelKind::Quadrotor)
+        .iter()
+        .chain(control_names(ModelKind::Quadrotor))
+    {
+        ensure!(header.contains(name), "{name} missing: {header:?}");
+    }
+    ensure!(header.contains(&"psi") && header.contains(&"u4") && header.contains(&"wz"));
+    ensure!(text.lines().count() == 1 + 2 * log.ticks.len());
+    let (kinds, _) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
+    ensure!(
+        kinds.get("pose") == Some(&(2 * log.ticks.len())),
+        "{kinds:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
