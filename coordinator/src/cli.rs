@@ -84,9 +84,15 @@ pub struct RunArgs {
     /// Seed of the goal permutation.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run directory [default: runs/<name>-<method>-p<p>-s<seed>].
+    /// Run directory [default: runs/<name>-<method>-p<p>-s<seed>, numbered -2, -3, ... when
+    /// that exists]. Must be empty or new unless --force.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Run into a non-empty --out: remove the files a run writes there first (log.bin,
+    /// timings.bin, summary.json, scenario.toml, agents/agent-NNN.log, profile outputs,
+    /// exports, run figures); every other file is kept.
+    #[arg(long)]
+    pub force: bool,
     /// Options of every run.
     #[command(flatten)]
     pub flags: RunFlags,
@@ -167,6 +173,7 @@ impl RunArgs {
                 at_tick: self.at_tick,
                 fault_ticks: self.fault_ticks,
             },
+            force: self.force,
         }
     }
 
@@ -202,6 +209,7 @@ impl RunArgs {
             ("profile", self.profile),
             ("realtime", self.realtime),
             ("fail-on-collision", self.fail_on_collision),
+            ("force", self.force),
         ] {
             if on {
                 a.push(format!("--{name}").into());
@@ -262,6 +270,7 @@ mod tests {
         args.slow_ms = Some(40);
         args.fault_ticks = 3;
         args.fail_on_collision = true;
+        args.force = true;
         for a in [RunArgs::new("t.toml".into()), args] {
             let argv = std::iter::once(OsString::from("coordinator")).chain(a.to_argv());
             let Sub::Run(parsed) = Cmd::try_parse_from(argv)?.run;

@@ -14,6 +14,9 @@
 //!   defined by the `runlog` crate),
 //! - `agents/agent-NNN.log`: each agent's stderr.
 //!
+//! The directory is claimed for the run by [`outdir`] (fresh by default; an explicit `--out`
+//! must be empty unless `--force`, which replaces only a run's own files; locked while in use).
+//!
 //! This crate is the runtime only: the analysis (sweeps, tables, figures, profiles) is the
 //! `lab` crate, which also holds the `coordinator` binary's command line. The wire protocol,
 //! the tick sequence and the determinism rule are documented in the `messages` crate.
@@ -24,6 +27,7 @@ pub mod cli;
 pub mod faults;
 pub mod ipc;
 pub mod metrics;
+pub mod outdir;
 pub mod progress;
 pub mod realtime;
 pub mod run;

@@ -21,6 +21,7 @@ use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::{Collected, CoordinatorPorts};
 use crate::metrics::SafetyMetrics;
+use crate::outdir::{self, OutDir};
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
 use crate::sim::{Simulator, TickInputs};
@@ -37,7 +38,8 @@ pub struct RunOptions {
     pub scenario: PathBuf,
     /// Command-line overrides of the scenario.
     pub overrides: Overrides,
-    /// Run directory; default `runs/<name>-<method>-p<p>-s<seed>`.
+    /// Run directory; default a fresh `runs/<name>-<method>-p<p>-s<seed>` (numbered `-2`,
+    /// `-3`, ... when that exists).
     pub out: Option<PathBuf>,
     /// No progress line.
     pub quiet: bool,
@@ -47,6 +49,8 @@ pub struct RunOptions {
     pub realtime: bool,
     /// Fault injection (`--kill-agent`, `--slow-agent`, `--nan-agent`); none by default.
     pub faults: FaultInjection,
+    /// Run into a non-empty `out`, replacing the files a run writes there (others are kept).
+    pub force: bool,
 }
 
 /// The result of a finished run.
@@ -106,20 +110,13 @@ struct SimResult {
     realtime: Option<RealtimeSummary>,
 }
 
-/// Creates the run directory: the agents' log directory (emptied) and the resolved
-/// scenario the agents read. Returns the absolute directory.
-fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<PathBuf> {
-    let out_dir = opts
-        .out
-        .clone()
-        .unwrap_or_else(|| default_out_dir(scenario));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let out_dir = std::path::absolute(&out_dir).context("absolute run directory")?;
+/// Claims the run directory ([`crate::outdir`]: a fresh default directory, or `--out`,
+/// refused when not empty unless `--force`), creates the agents' log directory and writes
+/// the resolved scenario the agents read. The returned [`OutDir`] holds the directory's lock.
+fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<OutDir> {
+    let out = outdir::claim(opts.out.as_deref(), &default_out_dir(scenario), opts.force)?;
+    let out_dir = &out.path;
     let agent_logs = out_dir.join(AGENT_LOG_DIR);
-    if agent_logs.exists() {
-        std::fs::remove_dir_all(&agent_logs)
-            .with_context(|| format!("clearing {}", agent_logs.display()))?;
-    }
     std::fs::create_dir_all(&agent_logs)
         .with_context(|| format!("creating {}", agent_logs.display()))?;
     let scenario_file = out_dir.join(SCENARIO_FILE);
@@ -130,7 +127,7 @@ fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<PathBuf> {
     );
     std::fs::write(&scenario_file, resolved)
         .with_context(|| format!("writing {}", scenario_file.display()))?;
-    Ok(out_dir)
+    Ok(out)
 }
 
 fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
@@ -159,7 +156,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let n = scenario.n_robots();
     let agent_bin = agent_binary(opts.agent_bin.as_deref())?;
     opts.faults.validate(n)?;
-    let out_dir = prepare_out_dir(opts, &scenario)?;
+    let claimed = prepare_out_dir(opts, &scenario)?;
+    let out_dir = claimed.path.clone();
 
     let run_id = RunId::generate();
     let cfg = iceoryx_config(&run_id)?;

@@ -153,11 +153,21 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     let (_, rows) = csv(&sweep.join("results.csv"))?;
     ensure!(rows.len() == 12, "{} rows after resuming", rows.len());
 
+    let results_time = mtime(&sweep.join("results.csv"))?;
+    std::thread::sleep(Duration::from_millis(20));
     // `plot` regenerates the sweep figure, and draws one run (snapshots with an ego, GIF).
     let figs = dir.join("figs");
     let figs_s = figs.to_str().context("path")?;
     let (code, stdout, stderr) = coordinator(&dir, "plot-sweep", &["plot", out, "--out", figs_s])?;
     ensure!(code == Some(0), "plot failed: {stdout}\n{stderr}");
+    // With --out, the tables go there too and the sweep directory is left alone.
+    for t in ["results.csv", "summary.csv", "summary.md"] {
+        non_empty(&figs.join(t))?;
+    }
+    ensure!(
+        mtime(&sweep.join("results.csv"))? == results_time,
+        "plot --out rewrote the sweep's results.csv"
+    );
     non_empty(&figs.join("grid3x3-min-distance.svg"))?;
     non_empty(&figs.join("grid3x3-min-distance.png"))?;
     let run = sweep.join("runs/cbf-p2-s1");

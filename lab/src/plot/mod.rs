@@ -38,7 +38,8 @@ pub const FIGURES_DIR: &str = "figures";
 pub struct PlotArgs {
     /// A run directory (with log.bin) or a sweep directory (with runs/).
     pub dir: PathBuf,
-    /// Where to write the figures [default: DIR/figures].
+    /// Where to write the figures, and for a sweep also the tables (results.csv, summary.csv,
+    /// summary.md) [default: figures in DIR/figures, a sweep's tables in DIR].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Snapshots from this robot's point of view: ego blue, its selected players red, the
@@ -114,7 +115,12 @@ pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
         plot_run(dir, &out, args)
     } else if tables::is_sweep_dir(dir) {
         let rows = tables::collect(dir)?;
-        tables::write_tables(dir, &rows)?;
+        // With --out everything goes there, the tables too; the sweep directory is not
+        // written to.
+        let tables_dir = args.out.as_deref().unwrap_or(dir);
+        std::fs::create_dir_all(tables_dir)
+            .with_context(|| format!("creating {}", tables_dir.display()))?;
+        tables::write_tables(tables_dir, &rows)?;
         plot_sweep(dir, &out, &rows)
     } else {
         bail!(

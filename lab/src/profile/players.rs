@@ -102,6 +102,8 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
             out: Some(dir.clone()),
             quiet: opts.run.quiet,
             agent_bin: opts.run.agent_bin.clone(),
+            // A sub-directory of this command's own output directory.
+            force: true,
             ..Default::default()
         };
         let outcome = run(&ro).with_context(|| format!("run {label}"))?;

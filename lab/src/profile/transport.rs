@@ -111,6 +111,8 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             out: Some(opts.out.join(format!("n{n}"))),
             quiet: opts.run.quiet,
             agent_bin: opts.run.agent_bin.clone(),
+            // A sub-directory of this command's own output directory.
+            force: true,
             ..Default::default()
         })
         .with_context(|| format!("transport run with {n} robots"))?;

@@ -43,6 +43,9 @@ impl Batch {
         a.players = Some(spec.players);
         a.seed = Some(spec.seed);
         a.out = Some(self.runs_dir.join(spec.id()));
+        // The sweep owns its run directories (and writes stdout.txt/stderr.txt into them
+        // first); an incomplete run is rerun in place, replacing only the run's own files.
+        a.force = true;
         a.flags = RunFlags {
             quiet: true,
             ..self.flags.clone()
