@@ -188,6 +188,10 @@ pub fn run(args: &Args) -> Result<Exit> {
             );
         }
         let k = ts.tick;
+        // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase. Disabled
+        // (the default), each macro is one check of a cached level; nothing is formatted.
+        let _tick_span = tracing::debug_span!("tick", robot = me, tick = k).entered();
+        tracing::debug!(wait_tick_us = wait_tick_ns / 1000, "tick state received");
         let have_prev = last_tick.is_some_and(|t| t + 1 == k);
         inbox.read_tick(ts);
 
@@ -217,6 +221,24 @@ pub fn run(args: &Args) -> Result<Exit> {
             plans: &plans,
         })?;
         let latency_ns = nanos(received.elapsed());
+        tracing::debug!(
+            phase = "selection",
+            us = out.selection_ns / 1000,
+            candidates = out.candidates,
+            selected = ?out.selected.iter().map(|&(j, _)| j).collect::<Vec<_>>(),
+            "players selected"
+        );
+        tracing::debug!(
+            phase = "solve",
+            build_us = out.build_ns / 1000,
+            us = out.solve_ns / 1000,
+            cpu_us = out.solve_cpu_ns / 1000,
+            status = out.status.name(),
+            iterations = out.iterations,
+            residual = out.residual,
+            warm_started = out.warm_started,
+            "game solved"
+        );
         let compute_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_receive);
         if let Some(ms) = args.inject_slow_ms
             && args.fault_ticks().contains(&k)
@@ -257,6 +279,12 @@ pub fn run(args: &Args) -> Result<Exit> {
         pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
         control.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&control)?;
+        tracing::debug!(
+            phase = "publish",
+            us = timings.publish_ns / 1000,
+            latency_us = latency_ns / 1000,
+            "broadcast and control sent"
+        );
         idle_since = Instant::now();
         last_tick = Some(k);
     }
@@ -266,7 +294,9 @@ pub fn run(args: &Args) -> Result<Exit> {
 pub fn main_entry() -> std::process::ExitCode {
     let args = Args::parse();
     init_logging();
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    // iceoryx2's own logging only when asked for (IOX2_LOG_LEVEL); errors reach the user
+    // through this program's messages.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Fatal);
     match run(&args) {
         Ok(Exit::Stopped) | Ok(Exit::Terminated) => std::process::ExitCode::SUCCESS,
         Ok(Exit::ParentGone) => {

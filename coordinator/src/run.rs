@@ -213,12 +213,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     progress.finish();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
     let killed = session.close();
-    if !killed.is_empty() {
-        tracing::warn!(
-            ?killed,
-            "agents did not exit after the stop command and were killed"
-        );
-    }
+    report_killed(&killed, &sim.statuses);
     let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
@@ -228,6 +223,37 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
     Ok(RunOutcome { summary, out_dir })
+}
+
+/// Says why agents had to be killed at the end. An agent reads the stop command between
+/// ticks only, so one whose control of the last tick missed the deadline is usually still
+/// solving that tick (the full game of many robots takes seconds): it is killed after
+/// [`crate::session::STOP_GRACE`], which is expected, not a hang.
+fn report_killed(killed: &[u32], statuses: &[Vec<AgentStatus>]) {
+    if killed.is_empty() {
+        return;
+    }
+    let busy = |r: &u32| {
+        statuses
+            .get(*r as usize)
+            .and_then(|s| s.last())
+            .is_some_and(|&s| s == AgentStatus::Missed)
+    };
+    let (late, hung): (Vec<u32>, Vec<u32>) = killed.iter().partition(|r| busy(r));
+    let grace = crate::session::STOP_GRACE.as_secs();
+    if !late.is_empty() {
+        tracing::warn!(
+            killed = ?late,
+            "agents still computing a control past the last tick's deadline were stopped \
+             (killed after the {grace} s grace; their late controls were not applied)"
+        );
+    }
+    if !hung.is_empty() {
+        tracing::warn!(
+            killed = ?hung,
+            "agents did not exit within {grace} s of the stop command and were killed"
+        );
+    }
 }
 
 fn summarize(
@@ -331,6 +357,9 @@ fn simulate(
             break EndReason::MaxTicks;
         }
 
+        // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase; with
+        // the default level each macro is one check of a cached level, nothing is formatted.
+        let _tick_span = tracing::debug_span!("tick", tick).entered();
         // Publish the true states of tick k.
         sim.pack_tick_state(tick, &mut ts);
         session.last_tick = tick;
@@ -366,9 +395,17 @@ fn simulate(
         }
 
         // Collect the controls of tick k; anything of another tick is discarded.
+        tracing::debug!(phase = "publish", reached_subs, "tick state published");
         let collected = collect_controls(session, tick, tick_deadline, &mut slots)?;
         let rt = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
         round_trip.record(rt);
+        tracing::debug!(
+            phase = "collect",
+            round_trip_us = rt / 1000,
+            controls = slots.iter().filter(|s| s.is_some()).count(),
+            outcome = ?collected,
+            "controls collected"
+        );
         if collected == Collected::Deadline {
             let missing: Vec<usize> = (0..n).filter(|&i| slots[i].is_none()).collect();
             tracing::warn!(
@@ -390,6 +427,11 @@ fn simulate(
             waited_ms: tick_deadline.saturating_duration_since(sent).as_secs_f64() * 1e3,
             deadline_ms: sc.sim.deadline_ms,
         });
+        tracing::debug!(
+            phase = "integrate",
+            faults = step.faults.len(),
+            "controls applied, dynamics integrated"
+        );
         for f in step.faults {
             record_fault(
                 &mut session.fault_log,
@@ -419,6 +461,7 @@ fn simulate(
                 agents: step.timings,
             },
         )?;
+        tracing::debug!(phase = "log", "tick record written");
         if let (Some(c), Some(b)) = (&mut clock, boundary) {
             c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }

@@ -37,7 +37,10 @@ pub enum Command {
 pub fn main_entry() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    // iceoryx2's own logging only when asked for (IOX2_LOG_LEVEL): its warnings (e.g. "No
+    // config file was loaded") are not the user's concern, and errors reach the user
+    // through this program's messages.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Fatal);
     match cli.command {
         Command::Run(args) => main_run(&args),
         Command::Sweep(args) => match crate::sweep::main_sweep(&args) {
