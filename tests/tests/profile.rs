@@ -91,10 +91,13 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
         "{:?}",
         profile.transport
     );
-    for stem in [HIST_FIGURE, lab::profile::SOLVE_VS_P_FIGURE] {
-        for ext in ["svg", "png"] {
-            non_empty(&done.out.join(format!("{stem}.{ext}")))?;
-        }
+    for ext in ["svg", "png"] {
+        non_empty(&done.out.join(format!("{HIST_FIGURE}.{ext}")))?;
+        // Every agent-tick had p = 2 players: no solve-vs-p figure of a single point.
+        let svp = done
+            .out
+            .join(format!("{}.{ext}", lab::profile::SOLVE_VS_P_FIGURE));
+        ensure!(!svp.exists(), "{} drawn for a single p", svp.display());
     }
     done.assert_no_leftovers()?;
     std::fs::remove_dir_all(&dir)?;

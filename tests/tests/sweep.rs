@@ -187,6 +187,11 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     }
     let gif = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.gif"))?;
     ensure!(gif.starts_with(b"GIF89a"), "not a GIF");
+    let apng = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.png"))?;
+    ensure!(
+        apng.starts_with(b"\x89PNG") && apng.windows(4).any(|w| w == b"acTL"),
+        "not an animated PNG"
+    );
 
     // `export SWEEP`: every run's trajectories in one file, with the run's method, p, seed.
     let (code, stdout, stderr) = coordinator(&dir, "export-sweep", &["export", out])?;

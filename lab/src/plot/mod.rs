@@ -1,4 +1,4 @@
-//! `coordinator plot`: figures from saved runs and sweeps (plotters; SVG, PNG and GIF).
+//! `coordinator plot`: figures from saved runs and sweeps (plotters; SVG, PNG, GIF and APNG).
 //!
 //! - A **sweep** directory ([`crate::sweep`], tables from [`crate::tables`]): the tables are rebuilt from the run
 //!   directories, and `<scenario>-min-distance.{svg,png}` shows the mean normalized minimum
@@ -8,7 +8,10 @@
 //!   filled circles of diameter `R`, so two circles touch when the repulsion starts to act;
 //!   the last `--trace` ticks as lines; goals as crosses). With `--ego K` robot `K` is blue,
 //!   the players it selected at that tick red and the ignored ones green (the paper's Fig. 3).
-//!   Quadrotor runs are drawn in a 3-D projected view. `<run>-animation.gif` is the whole run.
+//!   Quadrotor runs are drawn in a 3-D projected view with labelled x/y/z axes. Robots carry
+//!   their ids; without an ego they are coloured from 27 distinct colours; axes are in metres
+//!   and runs of one scenario share their axes. `<run>-animation.gif` (and the same frames as
+//!   an APNG, `<run>-animation.png`) is the whole run.
 //!
 //! Nothing is rerun: everything comes from `summary.json`, `failed.json` and `log.bin`.
 //! Text is rendered with plotters' `ttf` feature, which finds a system sans-serif font through
@@ -49,11 +52,11 @@ pub struct PlotArgs {
     /// Ticks of trace behind each robot.
     #[arg(long, default_value_t = 10)]
     pub trace: usize,
-    /// The four snapshot times in seconds, comma-separated [default: 1/5, 2/5, 3/5, 4/5 of the
-    /// run].
+    /// Up to four snapshot times in seconds, comma-separated, each within the run [default:
+    /// 1/5, 2/5, 3/5, 4/5 of the run].
     #[arg(long)]
     pub times: Option<String>,
-    /// No animated GIF for a run.
+    /// No animation (GIF and APNG) for a run.
     #[arg(long)]
     pub no_animation: bool,
 }
@@ -97,6 +100,26 @@ pub fn method_label(m: PlanMethod) -> &'static str {
         },
         PlanMethod::None => "no game (PD)",
     }
+}
+
+/// The outline (pixel offsets) of marker `kind`: 0 circle, 1 triangle, 2 square, 3 diamond.
+fn marker_shape(kind: usize) -> Vec<(i32, i32)> {
+    let r = 5.5f64;
+    let (n, phase, scale) = match kind % 4 {
+        0 => (16, 0.0, 1.0),
+        1 => (3, -std::f64::consts::FRAC_PI_2, 1.2),
+        2 => (4, std::f64::consts::FRAC_PI_4, 1.15),
+        _ => (4, 0.0, 1.25),
+    };
+    (0..n)
+        .map(|i| {
+            let a = phase + i as f64 * std::f64::consts::TAU / n as f64;
+            (
+                (r * scale * a.cos()).round() as i32,
+                (r * scale * a.sin()).round() as i32,
+            )
+        })
+        .collect()
 }
 
 /// `coordinator plot`'s `main`.
@@ -228,30 +251,85 @@ where
             methods.push(r.method);
         }
     }
+    // The (p, mean, sem) points of each method; methods with exactly the same points are
+    // drawn with different markers and dashes and say so in the legend (otherwise the later
+    // line hides the earlier one).
+    let series: Vec<Vec<(usize, f64, f64)>> = methods
+        .iter()
+        .map(|&m| {
+            lines
+                .iter()
+                .filter(|r| r.method == m)
+                .map(|r| (r.players, r.min_distance_normalized.0, sem(r)))
+                .collect()
+        })
+        .collect();
     for (i, &m) in methods.iter().enumerate() {
         let color = method_color(m);
         // Small horizontal offsets keep the error bars of different methods apart.
         let dx = (i as f64 - (n_lines as f64 - 1.0) / 2.0) * 0.04;
-        let pts: Vec<(f64, f64, f64)> = lines
+        let pts: Vec<(f64, f64, f64)> = series[i]
             .iter()
-            .filter(|r| r.method == m)
-            .map(|r| (r.players as f64 + dx, r.min_distance_normalized.0, sem(r)))
+            .map(|&(p, y, e)| (p as f64 + dx, y, e))
             .collect();
+        let same: Vec<&str> = (0..methods.len())
+            .filter(|&j| j != i && series[j] == series[i])
+            .map(|j| method_label(methods[j]))
+            .collect();
+        let label = if same.is_empty() {
+            method_label(m).to_string()
+        } else {
+            format!("{} (same values as {})", method_label(m), same.join(", "))
+        };
+        let marker = i % 4;
+        let style = color.stroke_width(2);
+        if i % 2 == 0 {
+            chart
+                .draw_series(LineSeries::new(pts.iter().map(|&(x, y, _)| (x, y)), style))
+                .map_err(de)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    EmptyElement::at((0, 0))
+                        + PathElement::new(vec![(x, y), (x + 20, y)], style)
+                        + Polygon::new(
+                            marker_shape(marker)
+                                .into_iter()
+                                .map(|(a, b)| (x + 10 + a, y + b))
+                                .collect::<Vec<_>>(),
+                            color.filled(),
+                        )
+                });
+        } else {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    pts.iter().map(|&(x, y, _)| (x, y)),
+                    7,
+                    4,
+                    style,
+                ))
+                .map_err(de)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    EmptyElement::at((0, 0))
+                        + plotters::element::DashedPathElement::new(
+                            vec![(x, y), (x + 20, y)],
+                            4,
+                            3,
+                            style,
+                        )
+                        + Polygon::new(
+                            marker_shape(marker)
+                                .into_iter()
+                                .map(|(a, b)| (x + 10 + a, y + b))
+                                .collect::<Vec<_>>(),
+                            color.filled(),
+                        )
+                });
+        }
         chart
-            .draw_series(LineSeries::new(
-                pts.iter().map(|&(x, y, _)| (x, y)),
-                color.stroke_width(2),
-            ))
-            .map_err(de)?
-            .label(method_label(m))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        chart
-            .draw_series(
-                pts.iter()
-                    .map(|&(x, y, _)| Circle::new((x, y), 4, color.filled())),
-            )
+            .draw_series(pts.iter().map(|&(x, y, _)| {
+                EmptyElement::at((x, y)) + Polygon::new(marker_shape(marker), color.filled())
+            }))
             .map_err(de)?;
         chart
             .draw_series(pts.iter().map(|&(x, y, e)| {
@@ -279,6 +357,17 @@ where
                 )
             });
     }
+    // What the bars are, as a legend entry of its own.
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(de)?
+        .label("bars: ± 1 standard error of the mean")
+        .legend(|(x, y)| {
+            PathElement::new(
+                vec![(x + 10, y - 6), (x + 10, y + 6)],
+                BLACK.stroke_width(1),
+            )
+        });
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)

@@ -124,23 +124,75 @@ impl RunData {
             Some(e) if e == j => EGO,
             Some(e) if self.selected_at(k, e).contains(&(j as u32)) => SELECTED,
             Some(_) => IGNORED,
-            None => {
-                let c = Palette99::pick(j).to_rgba();
-                RGBColor(c.0, c.1, c.2)
-            }
+            None => robot_color(j),
         }
     }
 
-    /// A square (cube) view around the bounding box with half a radius of margin.
+    /// A square (cube) view: the box of the starts and goals with a margin of a quarter of
+    /// its extent (at least R), grown where the trajectories leave it. Runs of the same
+    /// scenario (e.g. two methods compared side by side) therefore get the same axes unless a
+    /// robot strays beyond that margin.
     fn view(&self) -> ([f64; 3], f64) {
-        let mut c = [0.0; 3];
-        let mut ext: f64 = 0.0;
-        for a in 0..self.dim {
-            c[a] = 0.5 * (self.lo[a] + self.hi[a]);
-            ext = ext.max(self.hi[a] - self.lo[a]);
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in self.goals.iter().chain(self.pos[0].iter()) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
         }
-        (c, 0.5 * ext + self.radius)
+        let ext = (0..self.dim).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+        let margin = (0.25 * ext).max(self.radius);
+        for a in 0..self.dim {
+            lo[a] = (lo[a] - margin).min(self.lo[a] - 0.5 * self.radius);
+            hi[a] = (hi[a] + margin).max(self.hi[a] + 0.5 * self.radius);
+        }
+        let mut c = [0.0; 3];
+        let mut half: f64 = 0.0;
+        for a in 0..self.dim {
+            c[a] = 0.5 * (lo[a] + hi[a]);
+            half = half.max(0.5 * (hi[a] - lo[a]));
+        }
+        (c, half)
     }
+}
+
+/// 27 clearly different colours (Kelly's colours of maximum contrast without white, and six
+/// more), so that a 3x3x3 run repeats none; beyond 27 the robot ids next to the discs tell
+/// robots apart.
+pub const ROBOT_COLORS: [RGBColor; 27] = [
+    RGBColor(0xBE, 0x00, 0x32),
+    RGBColor(0x00, 0x67, 0xA5),
+    RGBColor(0x00, 0x88, 0x56),
+    RGBColor(0xF3, 0x84, 0x00),
+    RGBColor(0x87, 0x56, 0x92),
+    RGBColor(0xF3, 0xC3, 0x00),
+    RGBColor(0x22, 0x22, 0x22),
+    RGBColor(0xA1, 0xCA, 0xF1),
+    RGBColor(0xC2, 0xB2, 0x80),
+    RGBColor(0x84, 0x84, 0x82),
+    RGBColor(0xE6, 0x8F, 0xAC),
+    RGBColor(0xF9, 0x93, 0x79),
+    RGBColor(0x60, 0x4E, 0x97),
+    RGBColor(0xF6, 0xA6, 0x00),
+    RGBColor(0xB3, 0x44, 0x6C),
+    RGBColor(0xDC, 0xD3, 0x00),
+    RGBColor(0x88, 0x2D, 0x17),
+    RGBColor(0x8D, 0xB6, 0x00),
+    RGBColor(0x65, 0x45, 0x22),
+    RGBColor(0xE2, 0x58, 0x22),
+    RGBColor(0x2B, 0x3D, 0x26),
+    RGBColor(0x00, 0x00, 0x80),
+    RGBColor(0x00, 0x9B, 0x9B),
+    RGBColor(0xD4, 0x00, 0xD4),
+    RGBColor(0x5A, 0x5A, 0xFF),
+    RGBColor(0x7F, 0x7F, 0x00),
+    RGBColor(0x00, 0xD0, 0x00),
+];
+
+/// Robot `j`'s colour when no ego is chosen.
+pub fn robot_color(j: usize) -> RGBColor {
+    ROBOT_COLORS[j % ROBOT_COLORS.len()]
 }
 
 /// Drawing options of one panel.
@@ -177,14 +229,17 @@ where
     let mut chart = ChartBuilder::on(area)
         .caption(o.caption, ("sans-serif", o.font))
         .margin(6)
-        .x_label_area_size(o.font + 8)
-        .y_label_area_size(o.font + 16)
+        .x_label_area_size(2 * o.font + 10)
+        .y_label_area_size(2 * o.font + 22)
         .build_cartesian_2d((c[0] - half)..(c[0] + half), (c[1] - half)..(c[1] + half))
         .map_err(de)?;
     chart
         .configure_mesh()
         .x_labels(5)
         .y_labels(5)
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .axis_desc_style(("sans-serif", o.font.saturating_sub(2).max(8)))
         .label_style(("sans-serif", o.font.saturating_sub(4).max(8)))
         .max_light_lines(1)
         .light_line_style(RGBColor(242, 242, 242))
@@ -216,7 +271,21 @@ where
         let p = (d.pos[k][j][0], d.pos[k][j][1]);
         chart.draw_series(robot_disc(p, r_px, color)).map_err(de)?;
     }
+    let font = id_font(o.font);
+    chart
+        .draw_series((0..d.n()).map(|j| {
+            let p = (d.pos[k][j][0], d.pos[k][j][1]);
+            EmptyElement::at(p) + Text::new(j.to_string(), (r_px - 1, -r_px - 4), font.clone())
+        }))
+        .map_err(de)?;
     Ok(())
+}
+
+/// The font of the robot ids.
+fn id_font(panel_font: u32) -> TextStyle<'static> {
+    ("sans-serif", panel_font.saturating_sub(3).max(10))
+        .into_font()
+        .color(&BLACK)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -283,24 +352,67 @@ where
         let p = p3(&d.pos[k][j]);
         chart.draw_series(robot_disc(p, r_px, color)).map_err(de)?;
     }
+    let font = id_font(o.font);
+    chart
+        .draw_series((0..d.n()).map(|j| {
+            EmptyElement::at(p3(&d.pos[k][j]))
+                + Text::new(j.to_string(), (r_px - 1, -r_px - 4), font.clone())
+        }))
+        .map_err(de)?;
+    // Axis names beside the edges that carry the tick labels (with this projection: x along
+    // the lower left edge, y along the lower right one, z up the left one); plotters' 3-D
+    // axes have no descriptions of their own.
+    let axis_font = ("sans-serif", o.font.saturating_sub(2).max(9))
+        .into_font()
+        .color(&BLACK);
+    let (lo, hi) = (|a: usize| c[a] - half, |a: usize| c[a] + half);
+    let fs = o.font as i32;
+    for (name, at, offset) in [
+        ("x [m]", (c[0], lo(2), hi(1)), (-3 * fs, fs + 8)),
+        ("y [m]", (hi(0), lo(2), c[1]), (fs + 8, fs + 8)),
+        ("z [m]", (lo(0), hi(2), hi(1)), (-fs, -fs - 6)),
+    ] {
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at(at) + Text::new(name, offset, axis_font.clone()),
+            ))
+            .map_err(de)?;
+    }
     Ok(())
 }
 
-/// The state indices of the snapshots: `times` in seconds, or 1/5 .. 4/5 of the run.
+/// The most snapshot panels a figure has (`--times`).
+pub const MAX_SNAPSHOTS: usize = 4;
+
+/// The state indices of the snapshots: `times` in seconds (at most [`MAX_SNAPSHOTS`], each
+/// within the run), or 1/5 .. 4/5 of the run.
 fn snapshot_indices(d: &RunData, times: Option<&str>) -> Result<Vec<usize>> {
     let last = d.pos.len() - 1;
+    let duration = last as f64 * d.dt;
     match times {
-        Some(t) => t
-            .split(',')
-            .map(|s| {
-                let v: f64 = s
-                    .trim()
-                    .parse()
-                    .with_context(|| format!("--times: `{s}` is not a number"))?;
-                ensure!(v >= 0.0, "--times: negative time {v}");
-                Ok(((v / d.dt).round() as usize).min(last))
-            })
-            .collect(),
+        Some(t) => {
+            let values: Vec<&str> = t.split(',').map(str::trim).collect();
+            ensure!(
+                values.len() <= MAX_SNAPSHOTS,
+                "--times {t}: at most {MAX_SNAPSHOTS} snapshot times, got {}",
+                values.len()
+            );
+            values
+                .iter()
+                .map(|s| {
+                    let v: f64 = s
+                        .parse()
+                        .ok()
+                        .filter(|v: &f64| v.is_finite())
+                        .with_context(|| format!("--times: '{s}' is not a number"))?;
+                    ensure!(
+                        (0.0..=duration + 1e-9).contains(&v),
+                        "--times: {s} s is outside the run, which lasts 0 to {duration:.1} s"
+                    );
+                    Ok(((v / d.dt).round() as usize).min(last))
+                })
+                .collect()
+        }
         None => Ok((1..=4)
             .map(|i| ((i as f64 * last as f64) / 5.0).round() as usize)
             .collect()),
@@ -328,6 +440,17 @@ where
         title += &format!(" — ego robot {e} (blue), its players (red), ignored (green)");
     }
     let root = root.titled(&title, ("sans-serif", 20)).map_err(de)?;
+    let (legend, root) = root.split_vertically(22);
+    legend
+        .draw_text(
+            &format!(
+                "robots (numbered) as discs of diameter R = {} m; lines: their last {} ticks; crosses: goals",
+                d.radius, args.trace
+            ),
+            &("sans-serif", 14).into_font().color(&RGBColor(90, 90, 90)),
+            (12, 2),
+        )
+        .map_err(de)?;
     let cols = ks.len().clamp(1, 2);
     let rows = ks.len().div_ceil(cols);
     for (area, &k) in root.split_evenly((rows, cols)).iter().zip(ks) {
@@ -363,7 +486,8 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     };
     let svg = out.join(format!("{stem}-snapshots.svg"));
     let png = out.join(format!("{stem}-snapshots.png"));
-    let size = (900, 940);
+    // Two panels per row; one row is half as high.
+    let size = (900, if ks.len() > 2 { 940 } else { 500 });
     draw_snapshots(
         &SVGBackend::new(&svg, size).into_drawing_area(),
         &d,
@@ -378,7 +502,7 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     )?;
     let mut files = vec![svg, png];
     if !args.no_animation {
-        files.push(animate(
+        files.extend(animate(
             &d,
             &out.join(format!("{stem}-animation.gif")),
             args,
@@ -387,11 +511,12 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     Ok(files)
 }
 
-/// The whole run as an animated GIF (real time, at most ~40 frames). The frames share one
+/// The whole run as an animated GIF and the same frames as an APNG beside it (`.png`; real
+/// time, at most ~40 frames); returns both paths. The frames share one
 /// palette (the 255 most frequent colours; anti-aliasing shades map to the nearest), and each
 /// frame after the first stores only the rectangle that changed, with unchanged pixels
 /// transparent: a few hundred kilobytes for a 25-robot run.
-pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<PathBuf> {
+pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>> {
     const W: u32 = 400;
     const H: u32 = 420;
     const TRANSPARENT: u8 = 255;
@@ -465,6 +590,7 @@ pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<PathBuf> {
         gif::Encoder::new(std::io::BufWriter::new(file), W as u16, H as u16, &flat).map_err(de)?;
     enc.set_repeat(gif::Repeat::Infinite).map_err(de)?;
     let mut prev: Option<Vec<u8>> = None;
+    let mut apng_frames: Vec<(Vec<u8>, u32)> = Vec::with_capacity(images.len());
     let n_frames = images.len();
     for (i, img) in images.iter().enumerate() {
         let idx: Vec<u8> = img
@@ -509,10 +635,41 @@ pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<PathBuf> {
         let hold = if i + 1 == n_frames { 1000 } else { 0 };
         frame.delay = ((delay_ms + hold + 5) / 10) as u16;
         enc.write_frame(&frame).map_err(de)?;
+        apng_frames.push((idx.clone(), delay_ms + hold));
         prev = Some(idx);
     }
     drop(enc);
-    Ok(path.to_path_buf())
+    let apng = path.with_extension("png");
+    write_apng(&apng, W, H, &flat, &apng_frames)?;
+    Ok(vec![path.to_path_buf(), apng])
+}
+
+/// The same frames as an animated PNG (APNG, palette colour, full frames; browsers and most
+/// image viewers play it, others show the first frame).
+fn write_apng(
+    path: &Path,
+    w: u32,
+    h: u32,
+    palette: &[u8],
+    frames: &[(Vec<u8>, u32)],
+) -> Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Indexed);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_palette(palette.to_vec());
+    let n = u32::try_from(frames.len()).context("too many frames")?;
+    enc.set_animated(n, 0).map_err(de)?;
+    let mut writer = enc.write_header().map_err(de)?;
+    for (idx, delay_ms) in frames {
+        writer
+            .set_frame_delay(u16::try_from(*delay_ms).unwrap_or(u16::MAX), 1000)
+            .map_err(de)?;
+        writer.write_image_data(idx).map_err(de)?;
+    }
+    writer.finish().map_err(de)?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -544,6 +701,18 @@ mod tests {
     }
 
     #[test]
+    fn robot_colors_do_not_repeat_for_27_robots() {
+        let set: std::collections::HashSet<(u8, u8, u8)> = (0..27)
+            .map(|j| {
+                let c = robot_color(j);
+                (c.0, c.1, c.2)
+            })
+            .collect();
+        assert_eq!(set.len(), 27);
+        assert!(!set.contains(&(255, 255, 255)));
+    }
+
+    #[test]
     fn animation_decodes_frame_by_frame() -> Result<()> {
         let dir = std::env::temp_dir().join(format!("lg-plottest-{}", std::process::id()));
         std::fs::create_dir_all(&dir)?;
@@ -555,7 +724,14 @@ mod tests {
             times: None,
             no_animation: false,
         };
-        let path = animate(&swap(), &dir.join("a.gif"), &args)?;
+        let paths = animate(&swap(), &dir.join("a.gif"), &args)?;
+        let path = paths[0].clone();
+        // The APNG: 31 frames of the same size.
+        let dec = png::Decoder::new(std::fs::File::open(&paths[1])?);
+        let reader = dec.read_info()?;
+        let info = reader.info();
+        assert_eq!((info.width, info.height), (400, 420));
+        assert_eq!(info.animation_control.map(|a| a.num_frames), Some(31));
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::Indexed);
         let mut dec = opts.read_info(std::fs::File::open(&path)?)?;
@@ -574,9 +750,27 @@ mod tests {
         }
         assert!(first_full);
         assert_eq!(frames, 31);
+        // Same starts and goals, different paths inside the margin: the same view.
+        let mut other = swap();
+        for (k, p) in other.pos.iter_mut().enumerate().skip(1) {
+            p[0][1] += 0.2 * (k as f64 / 30.0 * std::f64::consts::PI).sin();
+        }
+        other.hi[1] = 0.3;
+        assert_eq!(other.view(), swap().view());
         let ks = snapshot_indices(&swap(), None)?;
         assert_eq!(ks, vec![6, 12, 18, 24]);
-        assert_eq!(snapshot_indices(&swap(), Some("0.5, 9"))?, vec![5, 30]);
+        assert_eq!(snapshot_indices(&swap(), Some("0.5, 3"))?, vec![5, 30]);
+        let err = |t: &str| {
+            snapshot_indices(&swap(), Some(t))
+                .err()
+                .map(|e| format!("{e:#}"))
+                .unwrap_or_default()
+        };
+        assert!(err("99").contains("99 s is outside the run, which lasts 0 to 3.0 s"));
+        assert!(err("-1").contains("-1 s is outside"));
+        assert!(err("1,2,3,1.5,2.5").contains("at most 4 snapshot times, got 5"));
+        assert!(err("soon").contains("'soon' is not a number"));
+        assert!(err("nan").contains("'nan' is not a number"));
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

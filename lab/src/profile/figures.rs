@@ -50,16 +50,17 @@ fn range(series: &[Vec<(f64, f64)>]) -> (f64, f64, f64) {
     (lo.max(0.01) / 1.5, hi * 1.5, ymax * 1.1)
 }
 
+/// One histogram panel over the latency range `lo..hi` (shared by the panels of a figure, so
+/// that they can be compared) and the shares `0..ymax`.
 fn histogram_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     series: &[(&str, Vec<(f64, f64)>)],
+    (lo, hi, ymax): (f64, f64, f64),
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
-    let data: Vec<Vec<(f64, f64)>> = series.iter().map(|s| s.1.clone()).collect();
-    let (lo, hi, ymax) = range(&data);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 18))
         .margin(12)
@@ -159,6 +160,14 @@ where
     .into_iter()
     .map(|n| (n, phase(n)))
     .collect();
+    let right = vec![
+        ("agent latency", phase("latency")),
+        ("tick round trip", log_bins(&h.round_trip)),
+        ("transport (rt - slowest agent)", log_bins(&h.transport)),
+    ];
+    // One x range (and y range) for both panels.
+    let all: Vec<Vec<(f64, f64)>> = left.iter().chain(&right).map(|s| s.1.clone()).collect();
+    let ranges = range(&all);
     histogram_panel(
         &areas[0],
         &format!(
@@ -166,13 +175,9 @@ where
             p.scenario, p.robots, p.method, p.players
         ),
         &left,
+        ranges,
     )?;
-    let right = vec![
-        ("agent latency", phase("latency")),
-        ("tick round trip", log_bins(&h.round_trip)),
-        ("transport (rt - slowest agent)", log_bins(&h.transport)),
-    ];
-    histogram_panel(&areas[1], "per tick", &right)?;
+    histogram_panel(&areas[1], "per tick", &right, ranges)?;
     Ok(())
 }
 

@@ -535,9 +535,13 @@ pub fn write_run_profile(dir: &Path) -> Result<(Profile, ProfileFiles)> {
         "{} ({} robots, {}): solve time vs players in the game",
         profile.scenario, profile.robots, profile.method
     );
-    match figures::solve_vs_players(&points, &title, &svp) {
-        Ok(f) => files.extend(f),
-        Err(e) => tracing::warn!(error = %format!("{e:#}"), "cannot draw {}", svp.display()),
+    // Solve time versus p only says something for several values of p (a comm_radius lets
+    // the number of players vary; `coordinator profile` runs several p).
+    if points.len() >= 2 {
+        match figures::solve_vs_players(&points, &title, &svp) {
+            Ok(f) => files.extend(f),
+            Err(e) => tracing::warn!(error = %format!("{e:#}"), "cannot draw {}", svp.display()),
+        }
     }
     Ok((
         profile,

@@ -199,6 +199,10 @@ fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
     let title = rows.first().map_or_else(String::new, |r| {
         format!("solve time vs p ({} robots, {})", r.robots, r.method)
     });
+    if points.len() < 2 {
+        // One value of p: a figure of one point says nothing (the table has the numbers).
+        return Ok(());
+    }
     solve_vs_players(&points, &title, &out.join(super::SOLVE_VS_P_FIGURE)).map(|_| ())
 }
 
