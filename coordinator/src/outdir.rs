@@ -159,6 +159,8 @@ fn claim_explicit(dir: &Path, force: bool) -> Result<OutDir> {
     walk(dir, Path::new(""), &mut found)
         .with_context(|| format!("cannot read {}", dir.display()))?;
     found.retain(|(rel, _)| rel != Path::new(LOCK_FILE));
+    // Top-level entries first in the message, then by name.
+    found.sort_by(|a, b| (a.0.components().count(), &a.0).cmp(&(b.0.components().count(), &b.0)));
     if !found.is_empty() && !force {
         let mut names: Vec<String> = found
             .iter()
