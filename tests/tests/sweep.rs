@@ -220,6 +220,27 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
         runs.contains(&("cbf".into(), "2".into(), "3".into())),
         "{runs:?}"
     );
+    // ... and as one MCAP file, the topics prefixed with the run.
+    let (code, stdout, stderr) = coordinator(
+        &dir,
+        "export-sweep-mcap",
+        &["export", out, "--format", "mcap"],
+    )?;
+    ensure!(code == Some(0), "export failed: {stdout}\n{stderr}");
+    let bytes = std::fs::read(sweep.join("trajectories.mcap"))?;
+    let mut topics = std::collections::BTreeSet::new();
+    let mut messages = 0;
+    for m in mcap::MessageStream::new(&bytes)? {
+        topics.insert(m?.channel.topic.clone());
+        messages += 1;
+    }
+    ensure!(
+        messages == 2 * expected,
+        "{messages} messages, expected {}",
+        2 * expected
+    );
+    ensure!(topics.len() == 12 * 9 * 2, "{} topics", topics.len());
+    ensure!(topics.contains("/cbf-p2-s3/robot8/status"), "{topics:?}");
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
