@@ -225,14 +225,19 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     Ok(RunOutcome { summary, out_dir })
 }
 
-/// Says why agents had to be killed at the end. An agent reads the stop command between
-/// ticks only, so one whose control of the last tick missed the deadline is usually still
-/// solving that tick (the full game of many robots takes seconds): it is killed after
-/// [`crate::session::STOP_GRACE`], which is expected, not a hang.
+/// Says why agents had to be killed at the end (see [`killed_messages`]).
 fn report_killed(killed: &[u32], statuses: &[Vec<AgentStatus>]) {
-    if killed.is_empty() {
-        return;
+    for m in killed_messages(killed, statuses) {
+        tracing::warn!("{m}");
     }
+}
+
+/// The warnings about agents killed at the end of a run. An agent reads the stop command
+/// between ticks only, so one whose control of the last tick missed the deadline is usually
+/// still solving that tick (the full game of many robots takes seconds): it is killed after
+/// [`crate::session::STOP_GRACE`], which is expected, not a hang; any other killed agent did
+/// not react to the stop command.
+pub fn killed_messages(killed: &[u32], statuses: &[Vec<AgentStatus>]) -> Vec<String> {
     let busy = |r: &u32| {
         statuses
             .get(*r as usize)
@@ -241,19 +246,20 @@ fn report_killed(killed: &[u32], statuses: &[Vec<AgentStatus>]) {
     };
     let (late, hung): (Vec<u32>, Vec<u32>) = killed.iter().partition(|r| busy(r));
     let grace = crate::session::STOP_GRACE.as_secs();
+    let mut out = Vec::new();
     if !late.is_empty() {
-        tracing::warn!(
-            killed = ?late,
-            "agents still computing a control past the last tick's deadline were stopped \
-             (killed after the {grace} s grace; their late controls were not applied)"
-        );
+        out.push(format!(
+            "agents {late:?} were still computing a control past the last tick's deadline when \
+             the run ended; stopped (killed after the {grace} s grace), their late controls \
+             were not applied"
+        ));
     }
     if !hung.is_empty() {
-        tracing::warn!(
-            killed = ?hung,
-            "agents did not exit within {grace} s of the stop command and were killed"
-        );
+        out.push(format!(
+            "agents {hung:?} did not exit within {grace} s of the stop command and were killed"
+        ));
     }
+    out
 }
 
 fn summarize(
@@ -498,4 +504,34 @@ fn simulate(
         round_trip,
         realtime: clock.map(|c| c.summary()),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn killed_agents_are_explained() {
+        let conv = AgentStatus::Converged;
+        let statuses = vec![
+            vec![conv, AgentStatus::Missed],
+            vec![conv, conv],
+            vec![AgentStatus::Missed, conv],
+        ];
+        assert!(killed_messages(&[], &statuses).is_empty());
+        let m = killed_messages(&[0], &statuses);
+        assert_eq!(m.len(), 1);
+        assert!(
+            m[0].contains(
+                "agents [0] were still computing a control past the last tick's deadline"
+            ),
+            "{m:?}"
+        );
+        let m = killed_messages(&[0, 1, 2], &statuses);
+        assert_eq!(m.len(), 2);
+        assert!(
+            m[1].contains("agents [1, 2] did not exit within 3 s"),
+            "{m:?}"
+        );
+    }
 }
