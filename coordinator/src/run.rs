@@ -21,6 +21,7 @@ use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::{Collected, CoordinatorPorts};
 use crate::metrics::{ContinuousMetrics, SafetyMetrics};
+use crate::outdir::{self, OutDir};
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
 use crate::sim::{Simulator, TickInputs};
@@ -37,7 +38,8 @@ pub struct RunOptions {
     pub scenario: PathBuf,
     /// Command-line overrides of the scenario.
     pub overrides: Overrides,
-    /// Run directory; default `runs/<name>-<method>-p<p>-s<seed>`.
+    /// Run directory; default a fresh `runs/<name>-<method>-p<p>-s<seed>` (numbered `-2`,
+    /// `-3`, ... when that exists).
     pub out: Option<PathBuf>,
     /// No progress line.
     pub quiet: bool,
@@ -47,6 +49,8 @@ pub struct RunOptions {
     pub realtime: bool,
     /// Fault injection (`--kill-agent`, `--slow-agent`, `--nan-agent`); none by default.
     pub faults: FaultInjection,
+    /// Run into a non-empty `out`, replacing the files a run writes there (others are kept).
+    pub force: bool,
 }
 
 /// The result of a finished run.
@@ -110,20 +114,13 @@ struct SimResult {
     compute_cpu: Samples,
 }
 
-/// Creates the run directory: the agents' log directory (emptied) and the resolved
-/// scenario the agents read. Returns the absolute directory.
-fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<PathBuf> {
-    let out_dir = opts
-        .out
-        .clone()
-        .unwrap_or_else(|| default_out_dir(scenario));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let out_dir = std::path::absolute(&out_dir).context("absolute run directory")?;
+/// Claims the run directory ([`crate::outdir`]: a fresh default directory, or `--out`,
+/// refused when not empty unless `--force`), creates the agents' log directory and writes
+/// the resolved scenario the agents read. The returned [`OutDir`] holds the directory's lock.
+fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<OutDir> {
+    let out = outdir::claim(opts.out.as_deref(), &default_out_dir(scenario), opts.force)?;
+    let out_dir = &out.path;
     let agent_logs = out_dir.join(AGENT_LOG_DIR);
-    if agent_logs.exists() {
-        std::fs::remove_dir_all(&agent_logs)
-            .with_context(|| format!("clearing {}", agent_logs.display()))?;
-    }
     std::fs::create_dir_all(&agent_logs)
         .with_context(|| format!("creating {}", agent_logs.display()))?;
     let scenario_file = out_dir.join(SCENARIO_FILE);
@@ -134,7 +131,7 @@ fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<PathBuf> {
     );
     std::fs::write(&scenario_file, resolved)
         .with_context(|| format!("writing {}", scenario_file.display()))?;
-    Ok(out_dir)
+    Ok(out)
 }
 
 fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
@@ -163,7 +160,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let n = scenario.n_robots();
     let agent_bin = agent_binary(opts.agent_bin.as_deref())?;
     opts.faults.validate(n)?;
-    let out_dir = prepare_out_dir(opts, &scenario)?;
+    let claimed = prepare_out_dir(opts, &scenario)?;
+    let out_dir = claimed.path.clone();
 
     let run_id = RunId::generate();
     let cfg = iceoryx_config(&run_id)?;
@@ -219,12 +217,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     progress.finish();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
     let killed = session.close();
-    if !killed.is_empty() {
-        tracing::warn!(
-            ?killed,
-            "agents did not exit after the stop command and were killed"
-        );
-    }
+    report_killed(&killed, &sim.statuses);
     let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
@@ -234,6 +227,43 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
     Ok(RunOutcome { summary, out_dir })
+}
+
+/// Says why agents had to be killed at the end (see [`killed_messages`]).
+fn report_killed(killed: &[u32], statuses: &[Vec<AgentStatus>]) {
+    for m in killed_messages(killed, statuses) {
+        tracing::warn!("{m}");
+    }
+}
+
+/// The warnings about agents killed at the end of a run. An agent reads the stop command
+/// between ticks only, so one whose control of the last tick missed the deadline is usually
+/// still solving that tick (the full game of many robots takes seconds): it is killed after
+/// [`crate::session::STOP_GRACE`], which is expected, not a hang; any other killed agent did
+/// not react to the stop command.
+pub fn killed_messages(killed: &[u32], statuses: &[Vec<AgentStatus>]) -> Vec<String> {
+    let busy = |r: &u32| {
+        statuses
+            .get(*r as usize)
+            .and_then(|s| s.last())
+            .is_some_and(|&s| s == AgentStatus::Missed)
+    };
+    let (late, hung): (Vec<u32>, Vec<u32>) = killed.iter().partition(|r| busy(r));
+    let grace = crate::session::STOP_GRACE.as_secs();
+    let mut out = Vec::new();
+    if !late.is_empty() {
+        out.push(format!(
+            "agents {late:?} were still computing a control past the last tick's deadline when \
+             the run ended; stopped (killed after the {grace} s grace), their late controls \
+             were not applied"
+        ));
+    }
+    if !hung.is_empty() {
+        out.push(format!(
+            "agents {hung:?} did not exit within {grace} s of the stop command and were killed"
+        ));
+    }
+    out
 }
 
 fn summarize(
@@ -360,6 +390,9 @@ fn simulate(
             break EndReason::MaxTicks;
         }
 
+        // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase; with
+        // the default level each macro is one check of a cached level, nothing is formatted.
+        let _tick_span = tracing::debug_span!("tick", tick).entered();
         // Publish the true states of tick k.
         sim.pack_tick_state(tick, &mut ts);
         session.last_tick = tick;
@@ -395,9 +428,17 @@ fn simulate(
         }
 
         // Collect the controls of tick k; anything of another tick is discarded.
+        tracing::debug!(phase = "publish", reached_subs, "tick state published");
         let collected = collect_controls(session, tick, tick_deadline, &mut slots)?;
         let rt = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
         round_trip.record(rt);
+        tracing::debug!(
+            phase = "collect",
+            round_trip_us = rt / 1000,
+            controls = slots.iter().filter(|s| s.is_some()).count(),
+            outcome = ?collected,
+            "controls collected"
+        );
         if collected == Collected::Deadline {
             let missing: Vec<usize> = (0..n).filter(|&i| slots[i].is_none()).collect();
             tracing::warn!(
@@ -419,6 +460,11 @@ fn simulate(
             waited_ms: tick_deadline.saturating_duration_since(sent).as_secs_f64() * 1e3,
             deadline_ms: sc.sim.deadline_ms,
         });
+        tracing::debug!(
+            phase = "integrate",
+            faults = step.faults.len(),
+            "controls applied, dynamics integrated"
+        );
         for f in step.faults {
             record_fault(
                 &mut session.fault_log,
@@ -450,6 +496,7 @@ fn simulate(
                 agents: step.timings,
             },
         )?;
+        tracing::debug!(phase = "log", "tick record written");
         if let (Some(c), Some(b)) = (&mut clock, boundary) {
             c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }
@@ -490,4 +537,34 @@ fn simulate(
         filter,
         compute_cpu,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn killed_agents_are_explained() {
+        let conv = AgentStatus::Converged;
+        let statuses = vec![
+            vec![conv, AgentStatus::Missed],
+            vec![conv, conv],
+            vec![AgentStatus::Missed, conv],
+        ];
+        assert!(killed_messages(&[], &statuses).is_empty());
+        let m = killed_messages(&[0], &statuses);
+        assert_eq!(m.len(), 1);
+        assert!(
+            m[0].contains(
+                "agents [0] were still computing a control past the last tick's deadline"
+            ),
+            "{m:?}"
+        );
+        let m = killed_messages(&[0, 1, 2], &statuses);
+        assert_eq!(m.len(), 2);
+        assert!(
+            m[1].contains("agents [1, 2] did not exit within 3 s"),
+            "{m:?}"
+        );
+    }
 }

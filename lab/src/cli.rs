@@ -28,13 +28,19 @@ pub enum Command {
     Profile(crate::profile::ProfileArgs),
     /// Tick round trip vs N with the trivial planner (method none): the transport's cost.
     BenchTransport(crate::profile::BenchTransportArgs),
+    /// Write a run's (or a sweep's) trajectories, controls, statuses and selections as CSV,
+    /// JSON lines or MCAP (opens in Foxglove).
+    Export(crate::export::ExportArgs),
 }
 
 /// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
 pub fn main_entry() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    // iceoryx2's own logging only when asked for (IOX2_LOG_LEVEL): its warnings (e.g. "No
+    // config file was loaded") are not the user's concern, and errors reach the user
+    // through this program's messages.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Fatal);
     match cli.command {
         Command::Run(args) => main_run(&args),
         Command::Sweep(args) => match crate::sweep::main_sweep(&args) {
@@ -44,6 +50,7 @@ pub fn main_entry() -> ExitCode {
         Command::Plot(args) => exit_of(crate::plot::main_plot(&args)),
         Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
+        Command::Export(args) => exit_of(crate::export::main_export(&args)),
     }
 }
 

@@ -153,11 +153,21 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     let (_, rows) = csv(&sweep.join("results.csv"))?;
     ensure!(rows.len() == 12, "{} rows after resuming", rows.len());
 
+    let results_time = mtime(&sweep.join("results.csv"))?;
+    std::thread::sleep(Duration::from_millis(20));
     // `plot` regenerates the sweep figure, and draws one run (snapshots with an ego, GIF).
     let figs = dir.join("figs");
     let figs_s = figs.to_str().context("path")?;
     let (code, stdout, stderr) = coordinator(&dir, "plot-sweep", &["plot", out, "--out", figs_s])?;
     ensure!(code == Some(0), "plot failed: {stdout}\n{stderr}");
+    // With --out, the tables go there too and the sweep directory is left alone.
+    for t in ["results.csv", "summary.csv", "summary.md"] {
+        non_empty(&figs.join(t))?;
+    }
+    ensure!(
+        mtime(&sweep.join("results.csv"))? == results_time,
+        "plot --out rewrote the sweep's results.csv"
+    );
     non_empty(&figs.join("grid3x3-min-distance.svg"))?;
     non_empty(&figs.join("grid3x3-min-distance.png"))?;
     let run = sweep.join("runs/cbf-p2-s1");
@@ -177,6 +187,60 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     }
     let gif = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.gif"))?;
     ensure!(gif.starts_with(b"GIF89a"), "not a GIF");
+    let apng = std::fs::read(figs.join("grid3x3-cbf-p2-s1-ego4-animation.png"))?;
+    ensure!(
+        apng.starts_with(b"\x89PNG") && apng.windows(4).any(|w| w == b"acTL"),
+        "not an animated PNG"
+    );
+
+    // `export SWEEP`: every run's trajectories in one file, with the run's method, p, seed.
+    let (code, stdout, stderr) = coordinator(&dir, "export-sweep", &["export", out])?;
+    ensure!(code == Some(0), "export failed: {stdout}\n{stderr}");
+    let (header, rows) = csv(&sweep.join("trajectories.csv"))?;
+    ensure!(
+        header[..6] == ["method", "p", "seed", "tick", "time", "robot"],
+        "{header:?}"
+    );
+    let mut expected = 0;
+    let mut runs = std::collections::BTreeSet::new();
+    for e in std::fs::read_dir(sweep.join("runs"))? {
+        let log = runlog::RunLog::read(&e?.path())?;
+        expected += log.ticks.len() * log.header.n_robots;
+    }
+    for r in &rows {
+        runs.insert((r[0].clone(), r[1].clone(), r[2].clone()));
+    }
+    ensure!(
+        rows.len() == expected,
+        "{} rows, expected {expected}",
+        rows.len()
+    );
+    ensure!(runs.len() == 12, "{runs:?}");
+    ensure!(
+        runs.contains(&("cbf".into(), "2".into(), "3".into())),
+        "{runs:?}"
+    );
+    // ... and as one MCAP file, the topics prefixed with the run.
+    let (code, stdout, stderr) = coordinator(
+        &dir,
+        "export-sweep-mcap",
+        &["export", out, "--format", "mcap"],
+    )?;
+    ensure!(code == Some(0), "export failed: {stdout}\n{stderr}");
+    let bytes = std::fs::read(sweep.join("trajectories.mcap"))?;
+    let mut topics = std::collections::BTreeSet::new();
+    let mut messages = 0;
+    for m in mcap::MessageStream::new(&bytes)? {
+        topics.insert(m?.channel.topic.clone());
+        messages += 1;
+    }
+    ensure!(
+        messages == 2 * expected,
+        "{messages} messages, expected {}",
+        2 * expected
+    );
+    ensure!(topics.len() == 12 * 9 * 2, "{} topics", topics.len());
+    ensure!(topics.contains("/cbf-p2-s3/robot8/status"), "{topics:?}");
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

@@ -102,6 +102,8 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
             out: Some(dir.clone()),
             quiet: opts.run.quiet,
             agent_bin: opts.run.agent_bin.clone(),
+            // A sub-directory of this command's own output directory.
+            force: true,
             ..Default::default()
         };
         let outcome = run(&ro).with_context(|| format!("run {label}"))?;
@@ -197,6 +199,10 @@ fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
     let title = rows.first().map_or_else(String::new, |r| {
         format!("solve time vs p ({} robots, {})", r.robots, r.method)
     });
+    if points.len() < 2 {
+        // One value of p: a figure of one point says nothing (the table has the numbers).
+        return Ok(());
+    }
     solve_vs_players(&points, &title, &out.join(super::SOLVE_VS_P_FIGURE)).map(|_| ())
 }
 
