@@ -46,6 +46,19 @@ impl FromStr for PlayerList {
                 .parse::<usize>()
                 .map_err(|_| format!("`{}` is not a number", t.trim()))
         };
+        // p < N <= MAX_ROBOTS: checked before a range is expanded (`1..18446744073709551615`
+        // must not allocate).
+        let max = scenario::MAX_ROBOTS - 1;
+        let number = |t: &str| {
+            let v = number(t)?;
+            if v > max {
+                return Err(format!(
+                    "p = {v} is too large: a scenario has at most {} robots, so p <= {max}",
+                    scenario::MAX_ROBOTS
+                ));
+            }
+            Ok(v)
+        };
         let mut out = Vec::new();
         if let Some((a, b)) = s.split_once("..") {
             let (a, b) = (number(a)?, number(b.strip_prefix('=').unwrap_or(b))?);
@@ -115,7 +128,7 @@ pub struct RunArgs {
     )]
     pub slow_agent: Option<u32>,
     /// How long the slow agent sleeps, ms.
-    #[arg(long, value_name = "MS", requires = "slow_agent", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Fault injection")]
+    #[arg(long, value_name = "MS", requires = "slow_agent", value_parser = clap::value_parser!(u64).range(1..=3_600_000), help_heading = "Fault injection")]
     pub slow_ms: Option<u64>,
     /// Fault injection: this robot's solver returns NaN at the faulty ticks.
     #[arg(long, value_name = "ID", help_heading = "Fault injection")]
@@ -236,6 +249,9 @@ mod tests {
         assert_eq!(p("4,2,2"), Ok(vec![2, 4]));
         assert_eq!(p("3"), Ok(vec![3]));
         assert!(p("0..2").is_err());
+        assert!(p("1..18446744073709551615").is_err());
+        assert!(p("128").is_err());
+        assert_eq!(p("127").map(|v| v.len()), Ok(1));
         assert!(p("3..1").is_err());
         assert!(p("x").is_err());
         assert!(p("").is_err());

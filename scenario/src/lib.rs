@@ -33,6 +33,8 @@ use thiserror::Error;
 pub const MAX_ROBOTS: usize = 128;
 /// Largest planning horizon `T` of a scenario (a broadcast plan carries `T` controls).
 pub const MAX_HORIZON: usize = 40;
+/// Largest scenario file [`Scenario::load`] reads (1 MiB; the shipped ones are below 4 KiB).
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 
 /// Errors of loading or validating a scenario.
 #[derive(Debug, Error)]
@@ -62,6 +64,16 @@ pub enum ScenarioError {
         /// The field, as a dotted TOML path.
         field: String,
         /// Why it is invalid.
+        reason: String,
+    },
+    /// The path is not a regular file, or the file is larger than [`MAX_SCENARIO_BYTES`]
+    /// (a FIFO, a device such as `/dev/zero`, a directory, a huge file): refused before
+    /// anything is read from it.
+    #[error("cannot read scenario {}: {reason}", file.display())]
+    File {
+        /// The file.
+        file: PathBuf,
+        /// Why it is refused.
         reason: String,
     },
     /// The scenario could not be serialized (should not happen).
@@ -421,11 +433,13 @@ pub struct Overrides {
 
 impl Scenario {
     /// Reads, parses and validates a scenario file.
+    ///
+    /// The path must name a regular file of at most [`MAX_SCENARIO_BYTES`]: it is opened
+    /// without blocking (a FIFO without a writer does not hang), checked with `fstat` on the
+    /// opened file, and read with a bound (a file that grows while it is read is cut off and
+    /// refused, never read to its end).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| ScenarioError::Io {
-            file: path.to_path_buf(),
-            cause,
-        })?;
+        let text = read_bounded(path)?;
         Self::parse(&text, path)
     }
 
@@ -464,7 +478,7 @@ impl Scenario {
         if let Some(r) = &self.robots {
             r.start.len()
         } else if let Some(g) = &self.grid {
-            g.size.iter().product()
+            grid_count(&g.size)
         } else {
             0
         }
@@ -496,7 +510,7 @@ impl Scenario {
             return Vec::new();
         };
         let pd = g.size.len();
-        let count: usize = g.size.iter().product();
+        let count = grid_count(&g.size);
         let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; pd]);
         (0..count)
             .map(|mut idx| {
@@ -615,7 +629,77 @@ impl Scenario {
     }
 }
 
+/// The number of points of a grid of `size` (checked: `usize::MAX` when the product
+/// overflows, which validation then rejects as too many robots).
+pub fn grid_count(size: &[usize]) -> usize {
+    size.iter()
+        .try_fold(1usize, |acc, &s| acc.checked_mul(s))
+        .unwrap_or(usize::MAX)
+}
+
+/// Reads a scenario file: a regular file of at most [`MAX_SCENARIO_BYTES`], read with a bound.
+fn read_bounded(path: &Path) -> Result<String, ScenarioError> {
+    use std::io::Read as _;
+    use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
+    let io = |cause| ScenarioError::Io {
+        file: path.to_path_buf(),
+        cause,
+    };
+    let refuse = |reason: String| ScenarioError::File {
+        file: path.to_path_buf(),
+        reason,
+    };
+    // O_NONBLOCK: opening a FIFO for reading must not wait for a writer.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    let ft = meta.file_type();
+    if !ft.is_file() {
+        let what = if ft.is_dir() {
+            "a directory"
+        } else if ft.is_fifo() {
+            "a FIFO (named pipe)"
+        } else if ft.is_char_device() {
+            "a character device"
+        } else if ft.is_block_device() {
+            "a block device"
+        } else if ft.is_socket() {
+            "a socket"
+        } else {
+            "not a regular file"
+        };
+        return Err(refuse(format!("{what}; a scenario must be a regular file")));
+    }
+    let limit = MAX_SCENARIO_BYTES;
+    if meta.len() > limit {
+        return Err(refuse(format!(
+            "{} bytes; a scenario may have at most {limit} bytes (1 MiB)",
+            meta.len()
+        )));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
+    file.take(limit + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(refuse(format!(
+            "grew beyond {limit} bytes (1 MiB) while it was read"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        refuse(format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })
+}
+
 mod validate;
+pub use validate::{
+    MAX_COORDINATE, MAX_DEADLINE_MS, MAX_DISTANCE, MAX_DT, MAX_KAPPA, MAX_SOLVER_VALUE,
+    MAX_SPACING, MAX_TICKS, MAX_WEIGHT, MIN_DT,
+};
 
 #[cfg(test)]
 mod tests;

@@ -507,3 +507,232 @@ fn the_full_game_is_recorded_as_p_equals_n_minus_1() -> Result<(), ScenarioError
     assert_eq!(r.clone().resolve(), r);
     Ok(())
 }
+
+/// Issue 11: every numeric field has a physical range, and counts are derived with checked
+/// arithmetic (a grid whose size product wraps around, or `p` near `usize::MAX`, is refused).
+#[test]
+fn out_of_range_values_and_wrapping_counts_are_rejected() {
+    let planning = |extra: &str| format!("{MINIMAL}\n[planning]\n{extra}\n");
+    let sim = |extra: &str| format!("{MINIMAL}\n[sim]\n{extra}\n");
+    let cases: Vec<(String, &str, &str)> = vec![
+        (
+            MINIMAL.replace("dt = 0.1", "dt = 1e300"),
+            "dynamics.dt",
+            "at most 10 s",
+        ),
+        (
+            MINIMAL.replace("dt = 0.1", "dt = 11.0"),
+            "dynamics.dt",
+            "at most 10 s",
+        ),
+        (
+            MINIMAL.replace("dt = 0.1", "dt = 1e-300"),
+            "dynamics.dt",
+            "at least",
+        ),
+        (
+            MINIMAL.replace("dt = 0.1", "dt = 0.001\nsubsteps = 1000"),
+            "dynamics.dt",
+            "dt / substeps",
+        ),
+        (
+            MINIMAL.replace("spacing = 1.0", "spacing = 1e308"),
+            "grid.spacing",
+            "at most 1000 m",
+        ),
+        (
+            MINIMAL.replace("size = [2, 2]", "size = [4611686018427387905, 4]"),
+            "grid.size",
+            "<= 128",
+        ),
+        (
+            MINIMAL.replace("size = [2, 2]", "size = [128, 128]"),
+            "grid.size",
+            "2..=128, got 16384",
+        ),
+        (
+            MINIMAL.replace("spacing = 1.0", "spacing = 1.0\norigin = [9999.5, 0.0]"),
+            "grid.origin",
+            "within +-10000 m",
+        ),
+        (
+            MINIMAL.replace("q = [1.0, 1.0, 0.1, 0.1]", "q = [1.0, 1e7, 0.1, 0.1]"),
+            "cost.q[1]",
+            "at most 1000000",
+        ),
+        (
+            MINIMAL.replace("r = [0.1, 0.1]", "r = [0.1, 1e300]"),
+            "cost.r[1]",
+            "at most",
+        ),
+        (
+            MINIMAL.replace("mu = 30.0", "mu = 1e12"),
+            "cost.mu",
+            "at most",
+        ),
+        (
+            MINIMAL.replace("radius = 0.6", "radius = 1e300"),
+            "cost.radius",
+            "at most 10000 m",
+        ),
+        (
+            planning("players = 18446744073709551615"),
+            "planning.players",
+            "at least 18446744073709551615 robots",
+        ),
+        (planning("kappa = 1e300"), "planning.kappa", "at most"),
+        (
+            planning("comm_radius = 1e300"),
+            "planning.comm_radius",
+            "at most",
+        ),
+        (
+            sim("max_ticks = 18446744073709551615"),
+            "sim.max_ticks",
+            "at most 10000000",
+        ),
+        (
+            sim("deadline_ms = 18446744073709551615"),
+            "sim.deadline_ms",
+            "at most 3600000",
+        ),
+        (
+            sim("goal_tolerance = 1e300"),
+            "sim.goal_tolerance",
+            "at most",
+        ),
+        (sim("speed_tolerance = inf"), "sim.speed_tolerance", "> 0"),
+        (
+            format!("{MINIMAL}\n[solver]\nregularization_max = inf\n"),
+            "solver.regularization_max",
+            "> 0",
+        ),
+        (
+            format!("{MINIMAL}\n[solver]\npenalty_max = 1e300\n"),
+            "solver.penalty_max",
+            "at most",
+        ),
+        (
+            format!("{MINIMAL}\n[solver]\ntolerance = 1e300\n"),
+            "solver.tolerance",
+            "at most",
+        ),
+    ];
+    for (text, field, reason) in &cases {
+        assert_invalid(text, field, reason);
+    }
+    // Explicit positions far away.
+    let far = MINIMAL.replace("[grid]\nsize = [2, 2]\nspacing = 1.0\n", "");
+    assert_invalid(
+        &format!(
+            "{far}\n[robots]\nstart = [[0.0, 0.0], [1e300, 0.0], [3.0, 0.0], [4.0, 0.0]]\ngoal = [[4.0, 0.0], [3.0, 0.0], [0.0, 0.0], [1.0, 0.0]]\n"
+        ),
+        "robots.start[1]",
+        "within +-10000 m",
+    );
+    // The solver's budget is bounded by the planner's own deserializer (a parse error that
+    // names the file and the line).
+    let msg = error_of(&format!("{MINIMAL}\n[solver]\ntime_budget_ms = 1e300\n"));
+    assert!(
+        msg.contains("test.toml") && msg.contains("time_budget_ms") && msg.contains("3600000"),
+        "{msg}"
+    );
+    // The largest values inside the ranges are accepted.
+    let edge = MINIMAL
+        .replace("dt = 0.1", "dt = 10.0")
+        .replace("mu = 30.0", "mu = 1e6");
+    assert!(
+        parse(&format!(
+            "{edge}\n[sim]\nmax_ticks = 10000000\ndeadline_ms = 3600000\n"
+        ))
+        .is_ok()
+    );
+}
+
+#[test]
+fn overrides_with_huge_counts_are_rejected() -> Result<(), ScenarioError> {
+    let mut s = parse(MINIMAL)?;
+    let e = s
+        .apply(&Overrides {
+            players: Some(usize::MAX),
+            ..Overrides::default()
+        })
+        .map(|_| ())
+        .map_err(|e| e.to_string());
+    let msg = e.err().unwrap_or_default();
+    assert!(
+        msg.contains("<command line overrides>") && msg.contains("planning.players"),
+        "{msg}"
+    );
+    let mut s = parse(MINIMAL)?;
+    assert!(
+        s.apply(&Overrides {
+            max_ticks: Some(u64::MAX),
+            ..Overrides::default()
+        })
+        .is_err()
+    );
+    assert_eq!(grid_count(&[4_611_686_018_427_387_905, 4]), usize::MAX);
+    assert_eq!(grid_count(&[3, 3, 3]), 27);
+    Ok(())
+}
+
+/// A unique scratch directory below the system temp directory.
+fn scratch(name: &str) -> std::io::Result<PathBuf> {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let dir = std::env::temp_dir().join(format!(
+        "scenario-test-{name}-{}-{nanos}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
+
+/// Issue 11: a scenario must be a regular file below 1 MiB; a FIFO, `/dev/urandom`,
+/// `/dev/zero` and a directory are refused at once (the FIFO without a writer: opening it
+/// must not block), and a file above the limit is never read to its end.
+#[test]
+fn only_regular_files_below_the_size_limit_are_read() -> std::io::Result<()> {
+    let dir = scratch("files")?;
+    let fifo = dir.join("fifo.toml");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status()?;
+    assert!(made.success(), "mkfifo failed");
+    let big = dir.join("big.toml");
+    std::fs::write(&big, vec![b'#'; (MAX_SCENARIO_BYTES + 1) as usize])?;
+    let cases: [(&Path, &str); 5] = [
+        (&fifo, "a FIFO"),
+        (Path::new("/dev/urandom"), "a character device"),
+        (Path::new("/dev/zero"), "a character device"),
+        (&dir, "a directory"),
+        (&big, "at most 1048576 bytes"),
+    ];
+    for (path, want) in cases {
+        let start = std::time::Instant::now();
+        let msg = match Scenario::load(path) {
+            Ok(_) => panic!("{} was accepted", path.display()),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            msg.contains(&path.display().to_string()) && msg.contains(want),
+            "{}: {msg}",
+            path.display()
+        );
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(2),
+            "{} took {:?}",
+            path.display(),
+            start.elapsed()
+        );
+    }
+    // Exactly at the limit: read (and then a parse error, not a size error).
+    let edge = dir.join("edge.toml");
+    let mut text = MINIMAL.as_bytes().to_vec();
+    text.resize(MAX_SCENARIO_BYTES as usize, b' ');
+    std::fs::write(&edge, &text)?;
+    assert!(Scenario::load(&edge).is_ok());
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}

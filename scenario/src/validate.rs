@@ -17,6 +17,32 @@ pub(crate) fn invalid(
     }
 }
 
+// Physical ranges of the numeric fields (issue 11): a value outside them is a typo or an
+// attack, never an experiment, and each bound keeps every derived quantity finite (positions,
+// durations, tick counts). docs/errors.md lists them.
+
+/// Longest time step, s (`dynamics.dt`).
+pub const MAX_DT: f64 = 10.0;
+/// Shortest time step, s (`dynamics.dt`; also the shortest substep `dt / substeps`).
+pub const MIN_DT: f64 = 1e-4;
+/// Largest absolute position coordinate, m (origin, grid extent, explicit positions).
+pub const MAX_COORDINATE: f64 = 1e4;
+/// Largest grid spacing, m.
+pub const MAX_SPACING: f64 = 1e3;
+/// Largest cost weight (`cost.q`, `cost.qf`, `cost.r`, `cost.mu`).
+pub const MAX_WEIGHT: f64 = 1e6;
+/// Largest distance of a radius or tolerance, m (`cost.radius`, `planning.comm_radius`,
+/// `sim.goal_tolerance`, `sim.speed_tolerance` in m/s).
+pub const MAX_DISTANCE: f64 = 1e4;
+/// Largest selection gain `planning.kappa`.
+pub const MAX_KAPPA: f64 = 1e6;
+/// Largest tick limit `sim.max_ticks`.
+pub const MAX_TICKS: u64 = 10_000_000;
+/// Longest per-tick deadline `sim.deadline_ms` (one hour).
+pub const MAX_DEADLINE_MS: u64 = 3_600_000;
+/// Largest value of the solver's tolerances and regularization / penalty bounds.
+pub const MAX_SOLVER_VALUE: f64 = 1e15;
+
 fn check_positive(file: &Path, field: &str, v: f64) -> Result<(), ScenarioError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
@@ -27,6 +53,25 @@ fn check_positive(file: &Path, field: &str, v: f64) -> Result<(), ScenarioError>
             format!("must be a finite number > 0, got {v}"),
         ))
     }
+}
+
+/// `v` finite, `> 0` and at most `max` (`unit` names the unit in the message).
+fn check_positive_max(
+    file: &Path,
+    field: &str,
+    v: f64,
+    max: f64,
+    unit: &str,
+) -> Result<(), ScenarioError> {
+    check_positive(file, field, v)?;
+    if v > max {
+        return Err(invalid(
+            file,
+            field,
+            format!("must be at most {max}{unit}, got {v}"),
+        ));
+    }
+    Ok(())
 }
 
 fn check_weights(
@@ -50,6 +95,13 @@ fn check_weights(
                 file,
                 format!("{field}[{i}]"),
                 format!("must be finite and {need}, got {w}"),
+            ));
+        }
+        if w > MAX_WEIGHT {
+            return Err(invalid(
+                file,
+                format!("{field}[{i}]"),
+                format!("must be at most {MAX_WEIGHT}, got {w}"),
             ));
         }
     }
@@ -76,12 +128,22 @@ impl Scenario {
         let (n, m) = (self.state_dim(), self.control_dim());
 
         // Dynamics.
-        check_positive(file, "dynamics.dt", self.dynamics.dt)?;
+        check_positive_max(file, "dynamics.dt", self.dynamics.dt, MAX_DT, " s")?;
         if !(1..=1000).contains(&self.dynamics.substeps) {
             return Err(invalid(
                 file,
                 "dynamics.substeps",
                 format!("must be in 1..=1000, got {}", self.dynamics.substeps),
+            ));
+        }
+        if self.dynamics.dt / f64::from(self.dynamics.substeps) < MIN_DT {
+            return Err(invalid(
+                file,
+                "dynamics.dt",
+                format!(
+                    "dt / substeps must be at least {MIN_DT} s, got {} / {}",
+                    self.dynamics.dt, self.dynamics.substeps
+                ),
             ));
         }
 
@@ -108,7 +170,16 @@ impl Scenario {
             if g.size.contains(&0) {
                 return Err(invalid(file, "grid.size", "every entry must be >= 1"));
             }
-            check_positive(file, "grid.spacing", g.spacing)?;
+            if let Some(&big) = g.size.iter().find(|&&s| s > MAX_ROBOTS) {
+                return Err(invalid(
+                    file,
+                    "grid.size",
+                    format!(
+                        "every entry must be <= {MAX_ROBOTS} (the number of robots is at most {MAX_ROBOTS}), got {big}"
+                    ),
+                ));
+            }
+            check_positive_max(file, "grid.spacing", g.spacing, MAX_SPACING, " m")?;
             if !(g.jitter.is_finite() && g.jitter >= 0.0 && g.jitter < 0.25 * g.spacing) {
                 return Err(invalid(
                     file,
@@ -127,6 +198,19 @@ impl Scenario {
                     "grid.origin",
                     format!("needs {pd} finite numbers"),
                 ));
+            }
+            let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; pd]);
+            for (a, (&o, &s)) in origin.iter().zip(&g.size).enumerate() {
+                let far = o + (s - 1) as f64 * g.spacing;
+                if o.abs() > MAX_COORDINATE || far.abs() > MAX_COORDINATE {
+                    return Err(invalid(
+                        file,
+                        "grid.origin",
+                        format!(
+                            "the grid spans [{o}, {far}] m along axis {a}; coordinates must be within +-{MAX_COORDINATE} m"
+                        ),
+                    ));
+                }
             }
         }
         let count = self.n_robots();
@@ -154,7 +238,7 @@ impl Scenario {
                 ));
             }
             if let Some(g) = &self.grid {
-                let grid_count: usize = g.size.iter().product();
+                let grid_count = crate::grid_count(&g.size);
                 if grid_count != count {
                     return Err(invalid(
                         file,
@@ -172,6 +256,13 @@ impl Scenario {
                             format!("needs {pd} finite coordinates, got {p:?}"),
                         ));
                     }
+                    if p.iter().any(|v| v.abs() > MAX_COORDINATE) {
+                        return Err(invalid(
+                            file,
+                            format!("{field}[{i}]"),
+                            format!("coordinates must be within +-{MAX_COORDINATE} m, got {p:?}"),
+                        ));
+                    }
                 }
             }
         }
@@ -187,7 +278,14 @@ impl Scenario {
                 format!("must be finite and >= 0, got {}", self.cost.mu),
             ));
         }
-        check_positive(file, "cost.radius", self.cost.radius)?;
+        if self.cost.mu > MAX_WEIGHT {
+            return Err(invalid(
+                file,
+                "cost.mu",
+                format!("must be at most {MAX_WEIGHT}, got {}", self.cost.mu),
+            ));
+        }
+        check_positive_max(file, "cost.radius", self.cost.radius, MAX_DISTANCE, " m")?;
 
         // Planning.
         let p = &self.planning;
@@ -205,20 +303,20 @@ impl Scenario {
                 "p must be >= 1 (method = \"none\" plans without a game)",
             ));
         }
-        if p.players + 1 > count {
+        if p.players >= count {
             return Err(invalid(
                 file,
                 "planning.players",
                 format!(
                     "p = {} needs at least {} robots, the scenario has {count}",
                     p.players,
-                    p.players + 1
+                    p.players.saturating_add(1)
                 ),
             ));
         }
-        check_positive(file, "planning.kappa", p.kappa)?;
+        check_positive_max(file, "planning.kappa", p.kappa, MAX_KAPPA, "")?;
         if let Some(c) = p.comm_radius {
-            check_positive(file, "planning.comm_radius", c)?;
+            check_positive_max(file, "planning.comm_radius", c, MAX_DISTANCE, " m")?;
         }
 
         // Solver: the planner's own checks, reported with the file's field names.
@@ -232,14 +330,45 @@ impl Scenario {
             };
             return Err(invalid(file, field, reason));
         }
+        let sv = &self.solver;
+        for (field, v) in [
+            ("solver.tolerance", sv.tolerance),
+            ("solver.constraint_tolerance", sv.constraint_tolerance),
+            ("solver.penalty_initial", sv.penalty_initial),
+            ("solver.penalty_growth", sv.penalty_growth),
+            ("solver.penalty_max", sv.penalty_max),
+            ("solver.regularization_initial", sv.regularization_initial),
+            ("solver.regularization_max", sv.regularization_max),
+        ] {
+            check_positive_max(file, field, v, MAX_SOLVER_VALUE, "")?;
+        }
 
         // Simulation.
         let sim = &self.sim;
         if sim.max_ticks == 0 {
             return Err(invalid(file, "sim.max_ticks", "must be >= 1"));
         }
-        check_positive(file, "sim.goal_tolerance", sim.goal_tolerance)?;
-        check_positive(file, "sim.speed_tolerance", sim.speed_tolerance)?;
+        if sim.max_ticks > MAX_TICKS {
+            return Err(invalid(
+                file,
+                "sim.max_ticks",
+                format!("must be at most {MAX_TICKS}, got {}", sim.max_ticks),
+            ));
+        }
+        check_positive_max(
+            file,
+            "sim.goal_tolerance",
+            sim.goal_tolerance,
+            MAX_DISTANCE,
+            " m",
+        )?;
+        check_positive_max(
+            file,
+            "sim.speed_tolerance",
+            sim.speed_tolerance,
+            MAX_DISTANCE,
+            " m/s",
+        )?;
         check_positive(file, "sim.collision_radius", sim.collision_radius)?;
         if sim.collision_radius >= self.cost.radius {
             return Err(invalid(
@@ -253,6 +382,16 @@ impl Scenario {
         }
         if sim.deadline_ms == 0 {
             return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
+        }
+        if sim.deadline_ms > MAX_DEADLINE_MS {
+            return Err(invalid(
+                file,
+                "sim.deadline_ms",
+                format!(
+                    "must be at most {MAX_DEADLINE_MS} (one hour), got {}",
+                    sim.deadline_ms
+                ),
+            ));
         }
         self.validate_positions(file)
     }

@@ -499,6 +499,32 @@ fn bad_files_and_options_exit_nonzero_and_spawn_nothing() -> Result<()> {
         &good_text.replace("players = 2", "players = 9"),
     )?;
     let dt = write("dt.toml", &good_text.replace("dt = 0.1", "dt = 0.0"))?;
+    // Issue 11: values that used to get through (NaN states, panics, wrap-around), and
+    // files that blocked or read forever.
+    let dt_huge = write("dt-huge.toml", &good_text.replace("dt = 0.1", "dt = 1e300"))?;
+    let budget = write(
+        "budget.toml",
+        &good_text.replace("[solver]", "[solver]\ntime_budget_ms = 1e300"),
+    )?;
+    let spacing = write(
+        "spacing.toml",
+        &good_text.replace("spacing = 1.0", "spacing = 1e308"),
+    )?;
+    let wrap = write(
+        "wrap.toml",
+        &good_text.replace("size = [3, 3]", "size = [4611686018427387905, 4]"),
+    )?;
+    ensure!(
+        [&budget, &wrap, &spacing, &dt_huge]
+            .iter()
+            .all(|p| std::fs::read_to_string(p).is_ok_and(|t| t != good_text)),
+        "the test's replacements did not apply"
+    );
+    let fifo = dir.join("fifo.toml");
+    ensure!(
+        Command::new("mkfifo").arg(&fifo).status()?.success(),
+        "mkfifo failed"
+    );
     let s = |p: &Path| p.display().to_string();
     // (arguments, exit code, what stderr must contain)
     let cases: Vec<(Vec<String>, i32, Vec<String>)> = vec![
@@ -543,9 +569,73 @@ fn bad_files_and_options_exit_nonzero_and_spawn_nothing() -> Result<()> {
             1,
             vec!["planning.players".into(), ">= 1".into()],
         ),
+        (
+            vec![s(&dt_huge)],
+            1,
+            vec![s(&dt_huge), "dynamics.dt".into(), "at most 10 s".into()],
+        ),
+        (
+            vec![s(&dt_huge), "--realtime".into()],
+            1,
+            vec![s(&dt_huge), "dynamics.dt".into()],
+        ),
+        (
+            vec![s(&budget)],
+            1,
+            vec![s(&budget), "time_budget_ms".into(), "3600000".into()],
+        ),
+        (
+            vec![s(&spacing)],
+            1,
+            vec![s(&spacing), "grid.spacing".into(), "at most 1000 m".into()],
+        ),
+        (
+            vec![s(&wrap)],
+            1,
+            vec![s(&wrap), "grid.size".into(), "<= 128".into()],
+        ),
+        (
+            vec![s(&good), "--players".into(), "18446744073709551615".into()],
+            1,
+            vec!["planning.players".into(), "command line".into()],
+        ),
+        (
+            vec![
+                s(&good),
+                "--max-ticks".into(),
+                "18446744073709551615".into(),
+            ],
+            1,
+            vec!["sim.max_ticks".into(), "at most".into()],
+        ),
+        (
+            vec![
+                s(&good),
+                "--deadline-ms".into(),
+                "18446744073709551615".into(),
+            ],
+            1,
+            vec!["sim.deadline_ms".into(), "at most".into()],
+        ),
+        (
+            vec![s(&fifo)],
+            1,
+            vec![s(&fifo), "a FIFO".into(), "regular file".into()],
+        ),
+        (
+            vec!["/dev/urandom".into()],
+            1,
+            vec!["/dev/urandom".into(), "character device".into()],
+        ),
+        (
+            vec!["/dev/zero".into()],
+            1,
+            vec!["/dev/zero".into(), "character device".into()],
+        ),
     ];
     for (k, (args, code, wants)) in cases.iter().enumerate() {
         let out_dir = dir.join(format!("out-{k}"));
+        let started = std::time::Instant::now();
         let out = Command::new(binary("coordinator")?)
             .arg("run")
             .args(args)
@@ -553,6 +643,12 @@ fn bad_files_and_options_exit_nonzero_and_spawn_nothing() -> Result<()> {
             .arg("--out")
             .arg(&out_dir)
             .output()?;
+        // Refused at once: nothing blocks on a FIFO or reads a device to its end.
+        ensure!(
+            started.elapsed() < std::time::Duration::from_secs(10),
+            "{args:?}: took {:?}",
+            started.elapsed()
+        );
         let err = String::from_utf8_lossy(&out.stderr);
         ensure!(
             out.status.code() == Some(*code),
