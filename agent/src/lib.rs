@@ -64,6 +64,11 @@ pub struct Args {
     /// at each faulty tick.
     #[arg(long, hide = true)]
     pub inject_nan: bool,
+    /// Fault injection (tests of the coordinator's boundary checks): send this value (e.g.
+    /// `nan`, `1e124`) as every control entry at each faulty tick, bypassing the agent's own
+    /// checks.
+    #[arg(long, hide = true, value_name = "V")]
+    pub inject_control: Option<f64>,
     /// First faulty tick of the injected faults.
     #[arg(long, hide = true, value_name = "K", default_value_t = 0)]
     pub inject_at_tick: u64,
@@ -255,6 +260,13 @@ pub fn run(args: &Args) -> Result<Exit> {
             sent_at_ns: 0,
         };
         pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
+        if let Some(v) = args.inject_control
+            && args.fault_ticks().contains(&k)
+        {
+            tracing::warn!(tick = k, v, "fault injection: raw control value sent");
+            let m = out.control.len().min(control.control.len());
+            control.control[..m].fill(v);
+        }
         control.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&control)?;
         idle_since = Instant::now();

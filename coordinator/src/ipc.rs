@@ -16,6 +16,7 @@ use messages::{
     Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
     service_name,
 };
+use runlog::{RejectKind, Rejections};
 
 /// Longest single event wait: a safety net against a missed wake-up, and the period at which
 /// signals and child processes are checked while waiting.
@@ -45,6 +46,8 @@ pub struct CoordinatorPorts {
     n_robots: usize,
     /// Late or stray messages discarded so far.
     pub discarded: u64,
+    /// Messages rejected so far (foreign, forged, invalid), per kind; never fatal.
+    pub rejected: Rejections,
     interrupted: bool,
 }
 
@@ -144,6 +147,7 @@ impl CoordinatorPorts {
             node,
             n_robots: n,
             discarded: 0,
+            rejected: Rejections::default(),
             interrupted: false,
         })
     }
@@ -206,7 +210,7 @@ impl CoordinatorPorts {
     pub fn collect(
         &mut self,
         deadline: Instant,
-        accept: impl FnMut(&ControlMsg) -> bool,
+        accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
         mut on_idle: impl FnMut() -> Result<()>,
     ) -> Result<Collected> {
         self.collect_checked(deadline, accept, || on_idle().map(|()| false), WAIT_SLICE)
@@ -215,10 +219,14 @@ impl CoordinatorPorts {
     /// Like [`CoordinatorPorts::collect`], but `check` runs at least every `period` while
     /// waiting (not only after a silent slice) and may itself complete the collection by
     /// returning `true` (e.g. when it found that an awaited agent died).
+    ///
+    /// Before `accept` sees a message it is checked here: a message of another protocol
+    /// version, of an unknown kind or naming a robot outside the run is rejected (counted in
+    /// [`CoordinatorPorts::rejected`], never fatal, never blamed on the robot it names).
     pub fn collect_checked(
         &mut self,
         deadline: Instant,
-        mut accept: impl FnMut(&ControlMsg) -> bool,
+        mut accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
         mut check: impl FnMut() -> Result<bool>,
         period: Duration,
     ) -> Result<Collected> {
@@ -226,14 +234,11 @@ impl CoordinatorPorts {
         let mut last_check = Instant::now();
         loop {
             while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
-                if sample.protocol != PROTOCOL_VERSION {
-                    bail!(
-                        "protocol version mismatch: agent {} sent v{}, the coordinator speaks v{PROTOCOL_VERSION}",
-                        sample.robot,
-                        sample.protocol
-                    );
+                if let Some(kind) = self.screen(&sample) {
+                    self.reject(kind, &sample);
+                    continue;
                 }
-                done = accept(&sample);
+                done = accept(&sample, &mut self.rejected);
             }
             if done {
                 return Ok(Collected::Complete);
@@ -259,14 +264,48 @@ impl CoordinatorPorts {
                     while let Some(sample) =
                         self.control_sub.receive().context("receiving controls")?
                     {
-                        if sample.protocol == PROTOCOL_VERSION {
-                            accept(&sample);
+                        if let Some(kind) = self.screen(&sample) {
+                            self.reject(kind, &sample);
+                        } else {
+                            accept(&sample, &mut self.rejected);
                         }
                     }
                     return Ok(Collected::Complete);
                 }
             }
         }
+    }
+
+    /// Why a received message is rejected before it is looked at, if it is.
+    fn screen(&self, msg: &ControlMsg) -> Option<RejectKind> {
+        if msg.protocol != PROTOCOL_VERSION {
+            Some(RejectKind::WrongProtocol)
+        } else if msg.kind().is_none() {
+            Some(RejectKind::UnknownKind)
+        } else if msg.robot as usize >= self.n_robots {
+            Some(RejectKind::BadRobot)
+        } else {
+            None
+        }
+    }
+
+    /// Counts a rejected message (and says so at debug level; the first of each kind at warn).
+    fn reject(&mut self, kind: RejectKind, msg: &ControlMsg) {
+        if self.rejected.get(kind) == 0 {
+            tracing::warn!(
+                kind = kind.name(),
+                protocol = msg.protocol,
+                claimed_robot = msg.robot,
+                "rejected a control-service message (counted in summary.json rejected_messages; further ones of this kind are logged at debug level)"
+            );
+        } else {
+            tracing::debug!(
+                kind = kind.name(),
+                claimed_robot = msg.robot,
+                "rejected a message"
+            );
+        }
+        self.rejected.count(kind);
     }
 
     /// Waits until every robot `0..n` has sent its ready message.
@@ -281,11 +320,13 @@ impl CoordinatorPorts {
         let mut discarded = 0;
         let r = self.collect(
             deadline,
-            |msg| {
+            |msg, rejected| {
                 let id = msg.robot as usize;
                 if msg.kind() == Some(ControlKind::Ready) && id < n && !ready[id] {
                     ready[id] = true;
                     count += 1;
+                } else if msg.kind() == Some(ControlKind::Ready) {
+                    rejected.count(RejectKind::DuplicateReady);
                 } else {
                     discarded += 1;
                 }

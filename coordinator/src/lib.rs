@@ -36,3 +36,7 @@ pub use run::{RunOptions, RunOutcome, run};
 pub const EXIT_INTERRUPTED: u8 = 130;
 /// Exit code of `coordinator run --fail-on-collision` when the run ended with collisions.
 pub const EXIT_COLLISION: u8 = 3;
+/// Exit code of a run stopped because a robot's true state became non-finite.
+pub const EXIT_NON_FINITE: u8 = 4;
+/// Exit code of a run that ended because no agent process was alive any more.
+pub const EXIT_NO_AGENT: u8 = 5;

@@ -56,6 +56,9 @@ pub struct RunOutcome {
     pub summary: Summary,
     /// The run directory.
     pub out_dir: PathBuf,
+    /// Why the run failed although its files are complete (a non-finite true state, no
+    /// agent alive): the command line prints it and exits non-zero.
+    pub error: Option<String>,
 }
 
 impl RunOutcome {
@@ -104,6 +107,7 @@ struct SimResult {
     latency_agent: Vec<Samples>,
     round_trip: Samples,
     realtime: Option<RealtimeSummary>,
+    error: Option<String>,
 }
 
 /// Creates the run directory: the agents' log directory (emptied) and the resolved
@@ -175,6 +179,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         last_tick: 0,
         faults: opts.faults.clone(),
         live: vec![true; n],
+        control_dim: scenario.control_dim(),
         fault_log: FaultLog::default(),
         killed_at: None,
     };
@@ -214,6 +219,11 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     )?;
     progress.finish();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
+    let rejected = session
+        .ports
+        .as_ref()
+        .map(|p| p.rejected.to_counts())
+        .unwrap_or_default();
     let killed = session.close();
     if !killed.is_empty() {
         tracing::warn!(
@@ -224,12 +234,17 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
-    let summary = summarize(&scenario, &sim, fault_log, discarded, &run_id, wall);
+    let mut summary = summarize(&scenario, &sim, fault_log, discarded, &run_id, wall);
+    summary.rejected_messages = rejected;
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     let summary_path = out_dir.join(SUMMARY_FILE);
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
-    Ok(RunOutcome { summary, out_dir })
+    Ok(RunOutcome {
+        summary,
+        out_dir,
+        error: sim.error,
+    })
 }
 
 fn summarize(
@@ -268,6 +283,7 @@ fn summarize(
         min_distance_normalized: sim.safety.min_distance / scenario.cost.radius,
         statuses: count_statuses(sim.statuses.iter().flatten().copied()),
         discarded_messages: discarded,
+        rejected_messages: Default::default(),
         latency: sim.latency_all.stats(),
         tick_round_trip: sim.round_trip.stats(),
         agents: (0..n)
@@ -313,6 +329,7 @@ fn simulate(
     let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
     let mut tick: u64 = 0;
     let mut clock = realtime.then(|| RealtimeClock::new(sc.dynamics.dt, deadline));
+    let mut error = None;
 
     let update_reached =
         |tick: u64, sim: &Simulator, reached: &mut [bool], first: &mut [Option<u64>]| {
@@ -331,6 +348,12 @@ fn simulate(
         }
         if tick >= sc.sim.max_ticks {
             break EndReason::MaxTicks;
+        }
+        if !session.live.iter().any(|&l| l) {
+            error = Some(format!(
+                "every agent process has exited (by tick {tick}): nothing plans any more; see the faults in summary.json and the agents' logs"
+            ));
+            break EndReason::NoAgentAlive;
         }
 
         // Publish the true states of tick k.
@@ -425,6 +448,15 @@ fn simulate(
             c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }
         tick += 1;
+        // Values checked at the boundary: a non-finite true state ends the run (its metrics
+        // would be meaningless: NaN distances count as no collision).
+        if let Some(detail) = non_finite_states(sim.states(), nx) {
+            error = Some(format!(
+                "the true state became non-finite after tick {}: {detail}; the run was stopped (log.bin holds the ticks up to it)",
+                tick - 1
+            ));
+            break EndReason::NonFiniteState;
+        }
         safety.observe(tick, sim.states());
         progress.update(
             tick,
@@ -456,5 +488,34 @@ fn simulate(
         latency_agent,
         round_trip,
         realtime: clock.map(|c| c.summary()),
+        error,
     })
+}
+
+/// `None` when every state is finite, else which robots are not (for the error message).
+fn non_finite_states(states: &[f64], nx: usize) -> Option<String> {
+    if states.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let bad: Vec<usize> = states
+        .chunks(nx.max(1))
+        .enumerate()
+        .filter(|(_, x)| x.iter().any(|v| !v.is_finite()))
+        .map(|(i, _)| i)
+        .collect();
+    Some(format!("robot(s) {bad:?}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::non_finite_states;
+
+    #[test]
+    fn non_finite_true_states_are_found_and_named() {
+        assert_eq!(non_finite_states(&[0.0, 1.0, 2.0, 3.0], 2), None);
+        assert_eq!(
+            non_finite_states(&[0.0, 1.0, f64::NAN, 3.0, 4.0, f64::INFINITY], 2),
+            Some("robot(s) [1, 2]".to_owned())
+        );
+    }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
 use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId};
-use runlog::{FaultKind, FaultLog};
+use runlog::{FaultKind, FaultLog, MAX_CONTROL_MAGNITUDE, RejectKind};
 
 use crate::children::Agents;
 use crate::cleanup;
@@ -60,8 +60,11 @@ pub struct Session {
     pub last_tick: u64,
     /// Injected faults of this run.
     pub faults: FaultInjection,
-    /// `live[i]`: robot `i`'s agent process is still running.
+    /// `live[i]`: robot `i`'s agent process is still running. Once `false` it stays so: a
+    /// dead robot is never revived (its controls are rejected as `dead_robot`).
     pub live: Vec<bool>,
+    /// The model's control dimension `m` (the valid entries of a control).
+    pub control_dim: usize,
     /// The faults noticed so far.
     pub fault_log: FaultLog,
     /// When the injected kill was sent (to measure its detection latency).
@@ -200,25 +203,42 @@ pub fn collect_controls(
         live,
         fault_log,
         killed_at,
+        control_dim,
         ..
     } = session;
+    let m = (*control_dim).min(messages::MAX_CONTROL);
+    let live = std::cell::RefCell::new(live);
     let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
     let got = std::cell::Cell::new(0usize);
-    let expected = std::cell::Cell::new(live.iter().filter(|&&l| l).count());
+    let expected = std::cell::Cell::new(live.borrow().iter().filter(|&&l| l).count());
     let slots = std::cell::RefCell::new(slots);
     let mut discarded = 0;
     let mut died = false;
     let result = ports.collect_checked(
         deadline,
-        |msg| {
+        |msg, rejected| {
             let id = msg.robot as usize;
             let mut slots = slots.borrow_mut();
-            if msg.kind() == Some(ControlKind::Control)
+            if msg.kind() == Some(ControlKind::Ready) {
+                rejected.count(RejectKind::DuplicateReady);
+            } else if id < n && !live.borrow()[id] {
+                rejected.count(RejectKind::DeadRobot);
+            } else if msg.kind() == Some(ControlKind::Control)
                 && msg.tick == tick
                 && id < n
                 && slots[id].is_none()
             {
-                slots[id] = Some(Box::new(*msg));
+                let mut msg = Box::new(*msg);
+                // Values checked at the boundary: a non-finite or absurd control gets the
+                // fallback (the simulator applies it for any non-finite entry).
+                let u = &mut msg.control[..m];
+                if u.iter().any(|v| !v.is_finite()) {
+                    rejected.count(RejectKind::NonFiniteControl);
+                } else if u.iter().any(|v| v.abs() > MAX_CONTROL_MAGNITUDE) {
+                    rejected.count(RejectKind::ControlOutOfRange);
+                    u.fill(f64::NAN);
+                }
+                slots[id] = Some(msg);
                 got.set(got.get() + 1);
             } else {
                 discarded += 1;
@@ -226,6 +246,7 @@ pub fn collect_controls(
             got.get() >= expected.get()
         },
         || {
+            let mut live = live.borrow_mut();
             for (robot, status) in agents.poll() {
                 let r = robot as usize;
                 if r >= n || !live[r] {

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use coordinator::cli::RunArgs;
-use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED};
+use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED, EXIT_NO_AGENT, EXIT_NON_FINITE};
 
 /// Launches localgames agents, integrates the true dynamics, logs safety metrics.
 #[derive(Debug, Clone, Parser)]
@@ -69,6 +69,13 @@ fn main_run(args: &RunArgs) -> ExitCode {
                     s.min_distance_pair[1],
                     s.min_distance_tick
                 );
+            }
+            if let Some(e) = &outcome.error {
+                eprintln!("coordinator: error: {e}");
+                return ExitCode::from(match s.end_reason {
+                    runlog::EndReason::NoAgentAlive => EXIT_NO_AGENT,
+                    _ => EXIT_NON_FINITE,
+                });
             }
             if outcome.interrupted() {
                 eprintln!("coordinator: interrupted; the log is complete up to the last tick");

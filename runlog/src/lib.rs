@@ -35,7 +35,10 @@ pub use records::{
 };
 pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};
-pub use summary::{AgentSummary, RealtimeSummary, SUMMARY_FILE, StatusCounts, Summary};
+pub use summary::{
+    AgentSummary, MAX_CONTROL_MAGNITUDE, RealtimeSummary, RejectCounts, RejectKind, Rejections,
+    SUMMARY_FILE, StatusCounts, Summary,
+};
 
 /// File name of the deterministic log inside a run directory.
 pub const LOG_FILE: &str = "log.bin";

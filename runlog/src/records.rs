@@ -78,8 +78,14 @@ pub enum EndReason {
     AllReached,
     /// The tick limit was reached.
     MaxTicks,
-    /// SIGINT/SIGTERM.
+    /// SIGINT/SIGTERM/SIGHUP.
     Interrupted,
+    /// Every agent process had exited: nothing was planning any more (appended after the
+    /// earlier variants, so their encoding in `log.bin` is unchanged).
+    NoAgentAlive,
+    /// A robot's true state became non-finite (NaN or infinite): the run was stopped, its
+    /// metrics are those of the ticks before (the coordinator exits non-zero).
+    NonFiniteState,
 }
 
 /// Last frame of `log.bin`.

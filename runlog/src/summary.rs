@@ -78,6 +78,10 @@ pub struct Summary {
     pub statuses: StatusCounts,
     /// Late or stray control messages the coordinator discarded.
     pub discarded_messages: u64,
+    /// Messages the coordinator rejected, per [`RejectKind`] (kinds with a count only):
+    /// foreign, forged, of another protocol version, non-finite. Never blamed on a robot.
+    #[serde(default)]
+    pub rejected_messages: RejectCounts,
     /// Planning latency over all agents and ticks.
     pub latency: LatencyStats,
     /// Coordinator round trip per tick (publish → all controls in).
@@ -103,6 +107,100 @@ pub struct Summary {
     /// `--realtime` only: misses, overruns and start lags.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeSummary>,
+}
+
+/// Why the coordinator rejected a message (`summary.json` `rejected_messages`). Rejected
+/// messages are never applied and never fatal; they are not faults of any robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RejectKind {
+    /// A protocol version other than the coordinator's.
+    WrongProtocol,
+    /// The run's secret was missing or wrong (a process outside the run).
+    BadSecret,
+    /// Sent by a publisher that did not register at the startup handshake, or a control for
+    /// a robot from another robot's publisher.
+    UnknownPublisher,
+    /// A robot id outside the run.
+    BadRobot,
+    /// A control for a robot already declared dead (a dead robot stays dead).
+    DeadRobot,
+    /// An unknown message kind code.
+    UnknownKind,
+    /// A second ready message for a robot (or one after startup).
+    DuplicateReady,
+    /// A control with a NaN or infinite value (the fallback is applied instead).
+    NonFiniteControl,
+    /// A control with an entry beyond [`MAX_CONTROL_MAGNITUDE`] (the fallback is applied).
+    ControlOutOfRange,
+}
+
+/// Largest absolute control entry the coordinator accepts from an agent; larger (garbage)
+/// values get the fallback (actuator limits proper are the scenario's business).
+pub const MAX_CONTROL_MAGNITUDE: f64 = 1e6;
+
+impl RejectKind {
+    /// Every kind, in order.
+    pub const ALL: [RejectKind; 9] = [
+        RejectKind::WrongProtocol,
+        RejectKind::BadSecret,
+        RejectKind::UnknownPublisher,
+        RejectKind::BadRobot,
+        RejectKind::DeadRobot,
+        RejectKind::UnknownKind,
+        RejectKind::DuplicateReady,
+        RejectKind::NonFiniteControl,
+        RejectKind::ControlOutOfRange,
+    ];
+
+    /// The name in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectKind::WrongProtocol => "wrong_protocol",
+            RejectKind::BadSecret => "bad_secret",
+            RejectKind::UnknownPublisher => "unknown_publisher",
+            RejectKind::BadRobot => "bad_robot",
+            RejectKind::DeadRobot => "dead_robot",
+            RejectKind::UnknownKind => "unknown_kind",
+            RejectKind::DuplicateReady => "duplicate_ready",
+            RejectKind::NonFiniteControl => "non_finite_control",
+            RejectKind::ControlOutOfRange => "control_out_of_range",
+        }
+    }
+}
+
+/// Rejected messages per kind (`summary.json`: the kind names as keys).
+pub type RejectCounts = BTreeMap<RejectKind, u64>;
+
+/// Fixed-size rejection counters for the hot path (no allocation per message).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rejections([u64; RejectKind::ALL.len()]);
+
+impl Rejections {
+    /// Counts one rejected message.
+    pub fn count(&mut self, kind: RejectKind) {
+        let i = kind as usize;
+        self.0[i] = self.0[i].saturating_add(1);
+    }
+
+    /// The count of one kind.
+    pub fn get(&self, kind: RejectKind) -> u64 {
+        self.0[kind as usize]
+    }
+
+    /// The total.
+    pub fn total(&self) -> u64 {
+        self.0.iter().fold(0u64, |a, &b| a.saturating_add(b))
+    }
+
+    /// The kinds with a count, for `summary.json`.
+    pub fn to_counts(&self) -> RejectCounts {
+        RejectKind::ALL
+            .into_iter()
+            .filter(|&k| self.get(k) > 0)
+            .map(|k| (k, self.get(k)))
+            .collect()
+    }
 }
 
 /// Fewest samples for which a 99th percentile is shown (below it the p99 is the maximum).
@@ -160,6 +258,8 @@ impl Summary {
                 EndReason::AllReached => "all robots at their goals",
                 EndReason::MaxTicks => "tick limit",
                 EndReason::Interrupted => "interrupted",
+                EndReason::NoAgentAlive => "no agent alive",
+                EndReason::NonFiniteState => "a true state became non-finite",
             }
         );
         let _ = writeln!(
@@ -224,6 +324,18 @@ impl Summary {
                 rt.ticks_with_misses,
                 rt.overruns,
                 rt.start_lag.p99_ms
+            );
+        }
+        if !self.rejected_messages.is_empty() {
+            let counts: Vec<String> = self
+                .rejected_messages
+                .iter()
+                .map(|(k, v)| format!("{} {v}", k.name()))
+                .collect();
+            let _ = writeln!(
+                t,
+                "  rejected messages         {} (foreign or invalid; none applied)",
+                counts.join(", ")
             );
         }
         if self.fault_counts.is_empty() {
