@@ -277,18 +277,38 @@ pub fn run(args: &Args) -> Result<Exit> {
 /// The agent's `main`: parses the command line, sets up logging, runs, maps the exit.
 pub fn main_entry() -> std::process::ExitCode {
     let args = Args::parse();
+    ignore_sighup();
     init_logging();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
     match run(&args) {
         Ok(Exit::Stopped) | Ok(Exit::Terminated) => std::process::ExitCode::SUCCESS,
         Ok(Exit::ParentGone) => {
-            eprintln!("agent {}: the coordinator is gone, exiting", args.robot);
+            say(&format!(
+                "agent {}: the coordinator is gone, exiting",
+                args.robot
+            ));
             std::process::ExitCode::FAILURE
         }
         Err(e) => {
-            eprintln!("agent {}: error: {e:#}", args.robot);
+            say(&format!("agent {}: error: {e:#}", args.robot));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.
+fn say(line: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// SIGHUP (a closed terminal reaches the whole process group) is ignored: the coordinator
+/// handles it like SIGTERM and stops the agents itself.
+#[allow(unsafe_code)]
+fn ignore_sighup() {
+    // SAFETY: setting a signal's disposition to SIG_IGN passes no pointers.
+    unsafe {
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
     }
 }
 
@@ -300,5 +320,8 @@ fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        // The agent's stderr is a file in the run directory: on a full disk its writes fail,
+        // which must not turn into a panic (exit 101); the agent goes on without its log.
+        .log_internal_errors(false)
         .try_init();
 }

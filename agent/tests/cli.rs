@@ -111,3 +111,25 @@ fn without_a_coordinator_the_services_cannot_be_opened() -> std::io::Result<()> 
     );
     Ok(())
 }
+
+/// Issue 11: on a full disk the agent's stderr (a file in the run directory) fails; its error
+/// line must not turn into a panic (exit 101). `/dev/full` fails every write with ENOSPC.
+#[test]
+fn a_failing_stderr_is_no_panic() -> std::io::Result<()> {
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full")?;
+    let status = agent()
+        .args([
+            "--run-id",
+            "cli-test",
+            "--robot",
+            "0",
+            "--scenario",
+            &scenario(),
+            "--protocol",
+            "999",
+        ])
+        .stderr(full)
+        .status()?;
+    assert_eq!(status.code(), Some(1), "{status}");
+    Ok(())
+}

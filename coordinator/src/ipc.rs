@@ -152,13 +152,15 @@ impl CoordinatorPorts {
         })
     }
 
-    /// Whether SIGINT/SIGTERM arrived (latched).
+    /// Whether SIGINT/SIGTERM/SIGHUP arrived (latched): iceoryx2's capture or the
+    /// coordinator's own handler ([`crate::signals`]).
     pub fn interrupted(&mut self) -> bool {
         if !self.interrupted
-            && matches!(
-                self.node.wait(Duration::ZERO),
-                Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
-            )
+            && (crate::signals::requested().is_some()
+                || matches!(
+                    self.node.wait(Duration::ZERO),
+                    Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
+                ))
         {
             self.interrupted = true;
         }

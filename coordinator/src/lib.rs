@@ -28,6 +28,7 @@ pub mod progress;
 pub mod realtime;
 pub mod run;
 pub mod session;
+pub mod signals;
 pub mod sim;
 
 pub use run::{RunOptions, RunOutcome, run};

@@ -157,6 +157,7 @@ fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
 /// Runs one scenario end to end (see the crate documentation).
 pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let wall = Instant::now();
+    crate::signals::install().context("installing the signal handlers")?;
     let mut scenario = Scenario::load(&opts.scenario)?;
     scenario.apply(&opts.overrides)?;
     let scenario = scenario.resolve();
@@ -349,6 +350,9 @@ fn simulate(
         if tick >= sc.sim.max_ticks {
             break EndReason::MaxTicks;
         }
+        if session.ports()?.interrupted() {
+            break EndReason::Interrupted;
+        }
         if !session.live.iter().any(|&l| l) {
             error = Some(format!(
                 "every agent process has exited (by tick {tick}): nothing plans any more; see the faults in summary.json and the agents' logs"
@@ -434,8 +438,9 @@ fn simulate(
             }
             statuses[i].push(step.record.agents[i].status);
         }
-        writer.tick(
-            &step.record,
+        writer
+            .tick(
+                &step.record,
             &TimingRecord {
                 tick,
                 round_trip_ns: rt,
@@ -443,7 +448,8 @@ fn simulate(
                 start_lag_ns,
                 agents: step.timings,
             },
-        )?;
+        )
+        .context("writing the run log (the run was stopped; log.bin is readable up to the last complete tick)")?;
         if let (Some(c), Some(b)) = (&mut clock, boundary) {
             c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }
@@ -470,13 +476,15 @@ fn simulate(
     if reason != EndReason::AllReached {
         update_reached(tick, &sim, &mut reached, &mut first_reached);
     }
-    writer.end(&EndRecord {
-        ticks: tick,
-        final_states: sim.states().to_vec(),
-        reached: reached.clone(),
-        first_reached: first_reached.clone(),
-        reason,
-    })?;
+    writer
+        .end(&EndRecord {
+            ticks: tick,
+            final_states: sim.states().to_vec(),
+            reached: reached.clone(),
+            first_reached: first_reached.clone(),
+            reason,
+        })
+        .context("closing the run log")?;
     Ok(SimResult {
         ticks: tick,
         reason,

@@ -168,7 +168,12 @@ impl Session {
                 "not all {n} agents reported ready within {} s",
                 STARTUP_TIMEOUT.as_secs()
             ),
-            Collected::Interrupted => bail!("interrupted during startup"),
+            // Not an error: the tick loop sees the latched signal before its first tick and
+            // ends the run as interrupted (log closed, summary written, exit 130).
+            Collected::Interrupted => {
+                tracing::warn!("interrupted during startup");
+                return Ok(());
+            }
         }
         let counts = ports.port_counts();
         if counts != (n, n, n, n) {

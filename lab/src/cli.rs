@@ -48,6 +48,11 @@ pub fn main_entry() -> ExitCode {
 }
 
 fn main_run(args: &RunArgs) -> ExitCode {
+    // First of all: a signal from now on ends the run cleanly (exit 130), even during startup.
+    if let Err(e) = coordinator::signals::install() {
+        eprintln!("coordinator: error: {e}");
+        return ExitCode::FAILURE;
+    }
     match coordinator::run(&args.options()) {
         Ok(outcome) => {
             print!("{}", outcome.summary.table(&outcome.out_dir));
@@ -111,5 +116,7 @@ fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        // A failing stderr (a full disk) must not turn into a panic.
+        .log_internal_errors(false)
         .try_init();
 }

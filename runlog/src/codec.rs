@@ -24,12 +24,12 @@ const MAX_FRAME: u32 = 256 << 20;
 #[derive(Debug, Error)]
 pub enum LogError {
     /// File-system error.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Not a log of this format.
     #[error("{}: {reason}", path.display())]
@@ -55,9 +55,9 @@ struct FrameWriter {
 
 impl FrameWriter {
     fn create(path: PathBuf, magic: &[u8; 8]) -> Result<Self, LogError> {
-        let io = |source| LogError::Io {
+        let io = |cause| LogError::Io {
             path: path.clone(),
-            source,
+            cause,
         };
         let file = File::create(&path).map_err(io)?;
         let mut w = BufWriter::new(file);
@@ -74,9 +74,9 @@ impl FrameWriter {
                 path: self.path.clone(),
                 reason: "record too large".into(),
             })?;
-        let io = |source| LogError::Io {
+        let io = |cause| LogError::Io {
             path: self.path.clone(),
-            source,
+            cause,
         };
         self.w.write_all(&len.to_le_bytes()).map_err(io)?;
         self.w.write_all(&bytes).map_err(io)?;
@@ -126,9 +126,9 @@ fn read_frames(path: &Path, magic: &[u8; 8]) -> Result<(Vec<Vec<u8>>, bool), Log
     let mut bytes = Vec::new();
     File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|source| LogError::Io {
+        .map_err(|cause| LogError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
     if bytes.len() < 8 || &bytes[..8] != magic {
         return Err(LogError::Format {
