@@ -3,7 +3,10 @@
 
 use std::time::{Duration, Instant};
 
+use std::cell::Cell;
+
 use anyhow::{Context, Result, bail};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -11,8 +14,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
-    iceoryx_config, service_name,
+    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
+    Topic, iceoryx_config, service_name,
 };
 
 /// Longest single event wait; between waits the agent checks for signals and for its parent.
@@ -42,6 +45,12 @@ pub struct AgentPorts {
     bcast_sub: Subscriber<ipc::Service, Broadcast, ()>,
     robot: u32,
     parent_pid: Option<u32>,
+    secret: RunSecret,
+    /// The coordinator's tick publisher: the first tick-service sample with the run's secret
+    /// binds it; tick states from any other publisher are discarded.
+    coordinator: Cell<Option<UniquePublisherId>>,
+    /// Tick states and broadcasts discarded so far (reported in every control message).
+    rejected: Cell<u32>,
 }
 
 impl std::fmt::Debug for AgentPorts {
@@ -54,7 +63,12 @@ impl std::fmt::Debug for AgentPorts {
 
 impl AgentPorts {
     /// Opens the run's services (created by the coordinator) and creates all ports.
-    pub fn open(run: &RunId, robot: u32, parent_pid: Option<u32>) -> Result<Self> {
+    pub fn open(
+        run: &RunId,
+        robot: u32,
+        parent_pid: Option<u32>,
+        secret: RunSecret,
+    ) -> Result<Self> {
         let cfg = iceoryx_config(run)?;
         let node_name = NodeName::new(&format!("agent-{robot}")).context("node name")?;
         let node = NodeBuilder::new()
@@ -128,7 +142,24 @@ impl AgentPorts {
             node,
             robot,
             parent_pid,
+            secret,
+            coordinator: Cell::new(None),
+            rejected: Cell::new(0),
         })
+    }
+
+    /// Messages discarded so far.
+    pub fn rejected(&self) -> u32 {
+        self.rejected.get()
+    }
+
+    fn reject(&self, what: &str) {
+        if self.rejected.get() == 0 {
+            tracing::warn!(
+                "discarded a {what} (no run secret, another protocol or a foreign publisher); counted"
+            );
+        }
+        self.rejected.set(self.rejected.get().saturating_add(1));
     }
 
     /// Announces that every port exists.
@@ -142,8 +173,11 @@ impl AgentPorts {
 
     /// Publishes a control message and wakes the coordinator.
     pub fn send_control(&self, msg: &ControlMsg) -> Result<()> {
+        let mut msg = *msg;
+        msg.secret = self.secret.0;
+        msg.rejected_inputs = self.rejected.get();
         self.control_pub
-            .send_copy(*msg)
+            .send_copy(msg)
             .context("publishing the control")?;
         self.control_notifier
             .notify()
@@ -153,8 +187,10 @@ impl AgentPorts {
 
     /// Publishes this agent's broadcast.
     pub fn send_broadcast(&self, msg: &Broadcast) -> Result<()> {
+        let mut msg = *msg;
+        msg.secret = self.secret.0;
         self.bcast_pub
-            .send_copy(*msg)
+            .send_copy(msg)
             .context("publishing the broadcast")?;
         Ok(())
     }
@@ -166,8 +202,14 @@ impl AgentPorts {
     /// a fast neighbour's broadcast of `k`.
     pub fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
         while let Some(sample) = self.bcast_sub.receive().context("receiving broadcasts")? {
-            let idx = 2 * sample.robot as usize + (sample.tick % 2) as usize;
-            if sample.protocol != PROTOCOL_VERSION || idx >= slots.len() {
+            let idx = (sample.robot as usize)
+                .saturating_mul(2)
+                .saturating_add((sample.tick % 2) as usize);
+            if sample.protocol != PROTOCOL_VERSION
+                || !self.secret.matches(&sample.secret)
+                || idx >= slots.len()
+            {
+                self.reject("broadcast");
                 continue;
             }
             match &mut slots[idx] {
@@ -210,12 +252,16 @@ impl AgentPorts {
         let mut have_new = false;
         loop {
             while let Some(sample) = self.tick_sub.receive().context("receiving the tick")? {
-                if sample.protocol != PROTOCOL_VERSION {
-                    bail!(
-                        "protocol version mismatch: coordinator sent v{}, this agent speaks v{PROTOCOL_VERSION}",
-                        sample.protocol
-                    );
+                // Provenance: the run's secret, then the publisher that first sent it.
+                let origin = sample.origin();
+                if sample.protocol != PROTOCOL_VERSION
+                    || !self.secret.matches(&sample.secret)
+                    || self.coordinator.get().is_some_and(|c| c != origin)
+                {
+                    self.reject("tick state");
+                    continue;
                 }
+                self.coordinator.set(Some(origin));
                 match sample.command() {
                     Some(TickCommand::Stop) => return Ok(Wake::Stop),
                     Some(TickCommand::Tick) => {
@@ -226,7 +272,7 @@ impl AgentPorts {
                             have_new = true;
                         }
                     }
-                    None => bail!("unknown tick command {}", sample.command),
+                    None => self.reject("tick state"),
                 }
             }
             if have_new {

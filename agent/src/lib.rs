@@ -23,7 +23,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use messages::{Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, TickState};
+use messages::{
+    Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState,
+};
 use scenario::Scenario;
 
 use crate::ipc::{AgentPorts, Wake};
@@ -56,6 +58,10 @@ pub struct Args {
     /// The coordinator's pid: the agent exits when its parent is no longer this process.
     #[arg(long)]
     pub parent_pid: Option<u32>,
+    /// Read the run's secret (32 hex digits) from stdin, a pipe the coordinator writes. Without
+    /// it the agent has no secret and the coordinator discards all its messages.
+    #[arg(long)]
+    pub secret_stdin: bool,
     /// Fault injection (tests, `coordinator run --slow-agent`): sleep this long before
     /// publishing the control of each faulty tick.
     #[arg(long, hide = true, value_name = "MS")]
@@ -155,7 +161,13 @@ pub fn run(args: &Args) -> Result<Exit> {
         planner.inject_non_finite(args.fault_ticks());
     }
 
-    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid)?;
+    let secret = if args.secret_stdin {
+        read_secret()?
+    } else {
+        tracing::warn!("no --secret-stdin: the coordinator will discard this agent's messages");
+        RunSecret::default()
+    };
+    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret)?;
     ports.send_ready()?;
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
 
@@ -294,6 +306,20 @@ pub fn main_entry() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The run secret from stdin: at most 64 bytes are read (a line of 32 hex digits).
+fn read_secret() -> Result<RunSecret> {
+    use std::io::Read as _;
+    let mut buf = Vec::with_capacity(64);
+    std::io::stdin()
+        .lock()
+        .take(64)
+        .read_to_end(&mut buf)
+        .context("reading the run secret from stdin")?;
+    let text = std::str::from_utf8(&buf)
+        .map_err(|_| anyhow::anyhow!("the run secret on stdin is not text"))?;
+    RunSecret::from_hex(text).context("the run secret on stdin (--secret-stdin)")
 }
 
 /// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.

@@ -37,20 +37,32 @@ impl Agents {
         Self::default()
     }
 
-    /// Spawns `bin args...` for `robot`, stdin/stdout null, stderr into `stderr`, in its own
+    /// Spawns `bin args...` for `robot`, stdout null, stderr into `stderr`, in its own
     /// process group (a terminal's Ctrl-C reaches the coordinator only, which then stops the
-    /// agents in order).
+    /// agents in order). `stdin_data` (the run secret) is written into a pipe that becomes
+    /// the child's stdin (then closed): only the child can read it; without it stdin is null.
     pub fn spawn(
         &mut self,
         robot: u32,
         bin: &Path,
         args: &[OsString],
         stderr: &Path,
+        stdin_data: Option<&[u8]>,
     ) -> Result<()> {
         let err = File::create(stderr).with_context(|| format!("creating {}", stderr.display()))?;
+        let stdin = match stdin_data {
+            Some(data) => {
+                let (reader, mut writer) = std::io::pipe().context("creating the secret pipe")?;
+                // A few bytes: far below the pipe's capacity, so this never blocks.
+                std::io::Write::write_all(&mut writer, data).context("writing the secret pipe")?;
+                drop(writer);
+                Stdio::from(reader)
+            }
+            None => Stdio::null(),
+        };
         let child = Command::new(bin)
             .args(args)
-            .stdin(Stdio::null())
+            .stdin(stdin)
             .stdout(Stdio::null())
             .stderr(err)
             .process_group(0)

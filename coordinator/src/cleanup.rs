@@ -69,7 +69,7 @@ pub fn remove_run_files(prefix: &str, root: &Path) -> Vec<PathBuf> {
 }
 
 /// The coordinator pid encoded in a run id made by [`messages::RunId::generate`]
-/// (`<pid hex>-<time hex>`).
+/// (`<pid hex>-<random hex>`).
 fn run_pid(run: &str) -> Option<u32> {
     let (pid, rest) = run.split_once('-')?;
     if rest.is_empty() || !rest.bytes().all(|b| b.is_ascii_hexdigit()) {
@@ -132,7 +132,7 @@ mod tests {
 
     #[test]
     fn run_ids_encode_the_coordinator_pid() -> Result<(), messages::MessagesError> {
-        let id = messages::RunId::generate();
+        let id = messages::RunId::generate()?;
         assert_eq!(run_pid(id.as_str()), Some(std::process::id()));
         assert_eq!(run_pid("no-such-run"), None);
         assert_eq!(run_pid("cli-test"), None);

@@ -5,6 +5,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -13,14 +14,20 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
-    service_name,
+    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
+    Topic, service_name,
 };
 use runlog::{RejectKind, Rejections};
 
 /// Longest single event wait: a safety net against a missed wake-up, and the period at which
 /// signals and child processes are checked while waiting.
 pub const WAIT_SLICE: Duration = Duration::from_millis(100);
+
+/// Ports (and nodes) every service has room for beyond the run's own: a foreign process that
+/// opens a run's service (a monitoring tool, or a hostile one of the same user; other users
+/// cannot open the owner-only files at all) takes a spare slot instead of an agent's, so it
+/// cannot make the startup fail. More than this many foreign ports per service can.
+pub const SPARE_PORTS: usize = 8;
 
 /// How a wait for agent messages ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,6 +55,14 @@ pub struct CoordinatorPorts {
     pub discarded: u64,
     /// Messages rejected so far (foreign, forged, invalid), per kind; never fatal.
     pub rejected: Rejections,
+    /// Per robot: the latest count of messages its agent discarded (`rejected_inputs`).
+    pub agent_rejected: Vec<u32>,
+    secret: RunSecret,
+    /// Per robot: the control publisher that sent its (first) ready message with the run's
+    /// secret; only its controls are accepted.
+    bound: Vec<Option<UniquePublisherId>>,
+    /// Whether ready messages may still bind a publisher (until startup is complete).
+    binding_open: bool,
     interrupted: bool,
 }
 
@@ -62,7 +77,7 @@ impl std::fmt::Debug for CoordinatorPorts {
 impl CoordinatorPorts {
     /// Creates the node and every service of run `run` for `n` robots (capacities for `n`
     /// agents plus one spare node/subscriber for tools), and the coordinator's ports.
-    pub fn create(run: &RunId, cfg: &Config, n: usize) -> Result<Self> {
+    pub fn create(run: &RunId, cfg: &Config, n: usize, secret: RunSecret) -> Result<Self> {
         let node = NodeBuilder::new()
             .name(&NodeName::new("coordinator").context("node name")?)
             .config(cfg)
@@ -70,14 +85,16 @@ impl CoordinatorPorts {
             .context("creating the coordinator's iceoryx2 node")?;
         // Install iceoryx2's SIGINT/SIGTERM capture now so that Ctrl-C ends the run cleanly.
         let _ = node.wait(Duration::ZERO);
-        let nodes = n + 2;
+        close_global_segment(&messages::iceoryx_prefix(run));
+        let spare = SPARE_PORTS;
+        let nodes = n + 2 + spare;
         let name = |t| service_name(run, t);
 
         let tick_service = node
             .service_builder(&name(Topic::Tick)?)
             .publish_subscribe::<TickState>()
             .max_publishers(1)
-            .max_subscribers(n + 1)
+            .max_subscribers(n + 1 + spare)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(2)
             .history_size(0)
@@ -88,15 +105,15 @@ impl CoordinatorPorts {
             .service_builder(&name(Topic::Tick)?)
             .event()
             .max_notifiers(1)
-            .max_listeners(n + 1)
+            .max_listeners(n + 1 + spare)
             .max_nodes(nodes)
             .create()
             .context("creating the tick event")?;
         let control_service = node
             .service_builder(&name(Topic::Control)?)
             .publish_subscribe::<ControlMsg>()
-            .max_publishers(n)
-            .max_subscribers(2)
+            .max_publishers(n + spare)
+            .max_subscribers(2 + spare)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(4)
             .history_size(0)
@@ -106,16 +123,16 @@ impl CoordinatorPorts {
         let control_event = node
             .service_builder(&name(Topic::Control)?)
             .event()
-            .max_notifiers(n)
-            .max_listeners(2)
+            .max_notifiers(n + spare)
+            .max_listeners(2 + spare)
             .max_nodes(nodes)
             .create()
             .context("creating the control event")?;
         let bcast_service = node
             .service_builder(&name(Topic::Broadcast)?)
             .publish_subscribe::<Broadcast>()
-            .max_publishers(n)
-            .max_subscribers(n + 1)
+            .max_publishers(n + spare)
+            .max_subscribers(n + 1 + spare)
             .max_nodes(nodes)
             // Ticks k-1 and k can be pending; two more for a late neighbour.
             .subscriber_max_buffer_size(4)
@@ -148,6 +165,10 @@ impl CoordinatorPorts {
             n_robots: n,
             discarded: 0,
             rejected: Rejections::default(),
+            agent_rejected: vec![0; n],
+            secret,
+            bound: vec![None; n],
+            binding_open: true,
             interrupted: false,
         })
     }
@@ -167,8 +188,10 @@ impl CoordinatorPorts {
         self.interrupted
     }
 
-    /// Publishes a tick state and wakes the agents; returns the number of subscribers reached.
-    pub fn publish_tick(&self, ts: &TickState) -> Result<usize> {
+    /// Publishes a tick state (with the run's secret) and wakes the agents; returns the number
+    /// of subscribers reached.
+    pub fn publish_tick(&self, ts: &mut TickState) -> Result<usize> {
+        ts.secret = self.secret.0;
         let reached = self
             .tick_pub
             .send_copy(*ts)
@@ -185,7 +208,7 @@ impl CoordinatorPorts {
         ts.command = TickCommand::Stop as u32;
         ts.tick = tick;
         ts.n_robots = self.n_robots as u32;
-        self.publish_tick(&ts).map(|_| ())
+        self.publish_tick(&mut ts).map(|_| ())
     }
 
     /// Removes the resources of dead nodes (e.g. a killed agent) so that the counts of the
@@ -236,7 +259,7 @@ impl CoordinatorPorts {
         let mut last_check = Instant::now();
         loop {
             while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
-                if let Some(kind) = self.screen(&sample) {
+                if let Some(kind) = self.screen(&sample, sample.origin()) {
                     self.reject(kind, &sample);
                     continue;
                 }
@@ -266,7 +289,7 @@ impl CoordinatorPorts {
                     while let Some(sample) =
                         self.control_sub.receive().context("receiving controls")?
                     {
-                        if let Some(kind) = self.screen(&sample) {
+                        if let Some(kind) = self.screen(&sample, sample.origin()) {
                             self.reject(kind, &sample);
                         } else {
                             accept(&sample, &mut self.rejected);
@@ -278,17 +301,47 @@ impl CoordinatorPorts {
         }
     }
 
-    /// Why a received message is rejected before it is looked at, if it is.
-    fn screen(&self, msg: &ControlMsg) -> Option<RejectKind> {
+    /// Why a received message is rejected before it is looked at, if it is (provenance):
+    /// another protocol version, no run secret, an unknown kind, a robot outside the run, a
+    /// second ready message, or a control from another publisher than the one that sent the
+    /// robot's ready message. A ready message with the secret binds its publisher to its
+    /// robot, once, during startup.
+    fn screen(&mut self, msg: &ControlMsg, origin: UniquePublisherId) -> Option<RejectKind> {
         if msg.protocol != PROTOCOL_VERSION {
-            Some(RejectKind::WrongProtocol)
-        } else if msg.kind().is_none() {
-            Some(RejectKind::UnknownKind)
-        } else if msg.robot as usize >= self.n_robots {
-            Some(RejectKind::BadRobot)
-        } else {
-            None
+            return Some(RejectKind::WrongProtocol);
         }
+        if !self.secret.matches(&msg.secret) {
+            return Some(RejectKind::BadSecret);
+        }
+        let Some(kind) = msg.kind() else {
+            return Some(RejectKind::UnknownKind);
+        };
+        let id = msg.robot as usize;
+        if id >= self.n_robots {
+            return Some(RejectKind::BadRobot);
+        }
+        match kind {
+            ControlKind::Ready => {
+                if self.binding_open && self.bound[id].is_none() {
+                    self.bound[id] = Some(origin);
+                    None
+                } else {
+                    Some(RejectKind::DuplicateReady)
+                }
+            }
+            ControlKind::Control => {
+                if self.bound[id] != Some(origin) {
+                    return Some(RejectKind::UnknownPublisher);
+                }
+                self.agent_rejected[id] = msg.rejected_inputs;
+                None
+            }
+        }
+    }
+
+    /// Ends the startup handshake: no ready message binds a publisher any more.
+    pub fn close_binding(&mut self) {
+        self.binding_open = false;
     }
 
     /// Counts a rejected message (and says so at debug level; the first of each kind at warn).
@@ -337,6 +390,32 @@ impl CoordinatorPorts {
             on_idle,
         );
         self.discarded += discarded;
+        if matches!(r, Ok(Collected::Complete)) {
+            self.close_binding();
+        }
         r
+    }
+}
+
+/// iceoryx2 creates the `<prefix>…global_mgmt` segment world-writable (0666) by design; a
+/// write into it by another user corrupts the node counter every new node of the run reads,
+/// and aborted runs. The coordinator creates it (with its node, before any agent exists) and
+/// makes it owner-only right away; the agents run as the same user and still open it.
+/// Failures are logged, not fatal (the run works, it is just not closed to others).
+pub fn close_global_segment(prefix: &str) {
+    use std::os::unix::fs::PermissionsExt as _;
+    let Ok(entries) = std::fs::read_dir(crate::cleanup::SHM_DIR) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) && name.ends_with("global_mgmt") {
+            let path = e.path();
+            if let Err(err) =
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+            {
+                tracing::warn!(path = %path.display(), error = %err, "cannot make the global management segment owner-only");
+            }
+        }
     }
 }

@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 
 use crate::progress::Progress;
 use anyhow::{Context, Result, anyhow, ensure};
-use messages::{ControlMsg, PROTOCOL_VERSION, RunId, TickState, iceoryx_config, iceoryx_prefix};
+use messages::{
+    ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickState, iceoryx_config, iceoryx_prefix,
+};
 use planner::Dynamics;
 use runlog::{
     AgentStatus, AgentSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog, LogHeader,
@@ -166,7 +168,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     opts.faults.validate(n)?;
     let out_dir = prepare_out_dir(opts, &scenario)?;
 
-    let run_id = RunId::generate();
+    let run_id = RunId::generate()?;
+    let secret = RunSecret::generate()?;
     let cfg = iceoryx_config(&run_id)?;
     let stale = cleanup::remove_stale_runs(&cleanup::root_path(&cfg));
     if !stale.is_empty() {
@@ -184,7 +187,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         fault_log: FaultLog::default(),
         killed_at: None,
     };
-    session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n)?);
+    session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n, secret)?);
 
     let model = scenario.model();
     let header = LogHeader {
@@ -209,6 +212,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         &agent_bin,
         &out_dir.join(SCENARIO_FILE),
         &out_dir.join(AGENT_LOG_DIR),
+        &secret,
     )?;
     let progress = progress_bar(opts.quiet, &scenario);
     let sim = simulate(
@@ -223,7 +227,14 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let rejected = session
         .ports
         .as_ref()
-        .map(|p| p.rejected.to_counts())
+        .map(|p| {
+            let mut counts = p.rejected.to_counts();
+            let by_agents: u64 = p.agent_rejected.iter().map(|&c| u64::from(c)).sum();
+            if by_agents > 0 {
+                counts.insert(runlog::RejectKind::ByAgents, by_agents);
+            }
+            counts
+        })
         .unwrap_or_default();
     let killed = session.close();
     if !killed.is_empty() {
@@ -385,7 +396,7 @@ fn simulate(
             tracing::warn!(robot, tick, "fault injection: SIGKILL sent to the agent");
             session.killed_at = Some((robot, Instant::now()));
         }
-        let reached_subs = session.ports()?.publish_tick(&ts)?;
+        let reached_subs = session.ports()?.publish_tick(&mut ts)?;
         if reached_subs < n {
             tracing::warn!(
                 tick,

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
-use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId};
+use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret};
 use runlog::{FaultKind, FaultLog, MAX_CONTROL_MAGNITUDE, RejectKind};
 
 use crate::children::Agents;
@@ -132,6 +132,7 @@ impl Session {
         agent_bin: &Path,
         scenario_file: &Path,
         agent_logs: &Path,
+        secret: &RunSecret,
     ) -> Result<()> {
         let n = self.live.len();
         let parent = std::process::id().to_string();
@@ -147,12 +148,15 @@ impl Session {
                 PROTOCOL_VERSION.to_string().into(),
                 "--parent-pid".into(),
                 parent.clone().into(),
+                "--secret-stdin".into(),
             ]
             .into_iter()
             .chain(self.faults.agent_args(robot))
             .collect();
             let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
-            self.agents.spawn(robot, agent_bin, &args, &stderr)?;
+            let stdin = format!("{}\n", secret.to_hex());
+            self.agents
+                .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
         }
         let Session { ports, agents, .. } = self;
         let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;

@@ -17,7 +17,7 @@
 //! | [`Topic::Broadcast`] | publish-subscribe | N agents → N agents | [`Broadcast`] |
 //!
 //! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
-//! keeps messaging patterns apart). Names look like `localgames/v2/<run-id>/tick`, and the
+//! keeps messaging patterns apart). Names look like `localgames/v3/<run-id>/tick`, and the
 //! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
 //! never see each other's traffic and a run's shared-memory files can be found (and removed)
 //! by prefix.
@@ -63,7 +63,7 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 /// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
 pub const MAX_ROBOTS: usize = 128;
 /// Largest state dimension (the quadrotor has 12).
@@ -86,6 +86,12 @@ pub enum MessagesError {
         /// Why.
         reason: &'static str,
     },
+    /// The OS random source failed.
+    #[error("cannot read the OS random source: {0}")]
+    Random(String),
+    /// A run secret was not 32 hex digits.
+    #[error("invalid run secret: {0}")]
+    InvalidSecret(&'static str),
     /// iceoryx2 rejected a name built from a valid run id (should not happen).
     #[error("iceoryx2 rejected the name {name:?}: {reason}")]
     InvalidName {
@@ -123,23 +129,17 @@ impl RunId {
         Ok(Self(id.to_owned()))
     }
 
-    /// A fresh id for this process: its pid and the current time (`<pid>-<nanos>` in hex),
-    /// unique on one machine.
-    pub fn generate() -> Self {
-        use std::sync::atomic::{AtomicU32, Ordering};
-        static COUNTER: AtomicU32 = AtomicU32::new(0);
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0);
-        let count = COUNTER.fetch_add(1, Ordering::Relaxed);
-        // pid (<= 8 hex) + '-' + 12 hex of nanoseconds + counter: well below 32 characters.
-        Self(format!(
-            "{:x}-{:012x}{:x}",
+    /// A fresh, unguessable id for this process: its pid (so that the files of a dead run
+    /// can be attributed to it) and 64 bits from the OS random source (`<pid>-<random>` in
+    /// hex, at most 25 characters). Nobody can create a run's files before the run does.
+    pub fn generate() -> Result<Self, MessagesError> {
+        let mut bytes = [0u8; 8];
+        getrandom::fill(&mut bytes).map_err(|e| MessagesError::Random(e.to_string()))?;
+        Ok(Self(format!(
+            "{:x}-{:016x}",
             std::process::id(),
-            nanos & 0xffff_ffff_ffff,
-            count
-        ))
+            u64::from_le_bytes(bytes)
+        )))
     }
 
     /// The id as a string.
@@ -151,6 +151,61 @@ impl RunId {
 impl fmt::Display for RunId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.0)
+    }
+}
+
+/// The per-run secret: 128 bits from the OS random source, drawn by the coordinator, handed
+/// to each agent through its stdin (an inherited pipe: not in argv or the environment, which
+/// other processes can read in `/proc`), and carried in every message of the run. A message
+/// without it is from outside the run and is discarded (and counted).
+#[derive(Clone, Copy, PartialEq, Eq, Default)]
+pub struct RunSecret(pub [u64; 2]);
+
+impl fmt::Debug for RunSecret {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        // Never printed.
+        f.write_str("RunSecret(..)")
+    }
+}
+
+impl RunSecret {
+    /// Length of [`RunSecret::to_hex`].
+    pub const HEX_LEN: usize = 32;
+
+    /// A fresh secret from the OS random source.
+    pub fn generate() -> Result<Self, MessagesError> {
+        let mut bytes = [0u8; 16];
+        getrandom::fill(&mut bytes).map_err(|e| MessagesError::Random(e.to_string()))?;
+        let (a, b) = bytes.split_at(8);
+        let word = |s: &[u8]| {
+            let mut w = [0u8; 8];
+            w.copy_from_slice(s);
+            u64::from_le_bytes(w)
+        };
+        Ok(Self([word(a), word(b)]))
+    }
+
+    /// 32 lower-case hex digits (what the coordinator writes into an agent's stdin).
+    pub fn to_hex(&self) -> String {
+        format!("{:016x}{:016x}", self.0[0], self.0[1])
+    }
+
+    /// Parses [`RunSecret::to_hex`] (surrounding whitespace ignored).
+    pub fn from_hex(s: &str) -> Result<Self, MessagesError> {
+        let s = s.trim();
+        if s.len() != Self::HEX_LEN || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(MessagesError::InvalidSecret("needs exactly 32 hex digits"));
+        }
+        let word = |t: &str| {
+            u64::from_str_radix(t, 16).map_err(|_| MessagesError::InvalidSecret("not hex"))
+        };
+        Ok(Self([word(&s[..16])?, word(&s[16..])?]))
+    }
+
+    /// Whether `wire` (a message's `secret` field) is this secret (compared without an early
+    /// exit).
+    pub fn matches(&self, wire: &[u64; 2]) -> bool {
+        ((self.0[0] ^ wire[0]) | (self.0[1] ^ wire[1])) == 0
     }
 }
 
@@ -241,7 +296,7 @@ impl TickCommand {
 /// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.TickState")]
+#[type_name("localgames.v3.TickState")]
 pub struct TickState {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -257,6 +312,8 @@ pub struct TickState {
     pub control_dim: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The run's [`RunSecret`] (agents discard a tick state without it).
+    pub secret: [u64; 2],
     /// `reported[j] == 1` when the coordinator accepted robot `j`'s control for tick `k-1`
     /// (so its [`Broadcast`] of tick `k-1` exists and may be used). All zero at tick 0.
     pub reported: [u8; MAX_ROBOTS],
@@ -277,6 +334,7 @@ impl TickState {
             state_dim: 0,
             control_dim: 0,
             reserved: 0,
+            secret: [0; 2],
             reported: [0; MAX_ROBOTS],
             states: [[0.0; MAX_STATE]; MAX_ROBOTS],
             last_controls: [[0.0; MAX_CONTROL]; MAX_ROBOTS],
@@ -292,7 +350,7 @@ impl TickState {
 /// Agent → agents, once per tick after solving: what the neighbours need.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.Broadcast")]
+#[type_name("localgames.v3.Broadcast")]
 pub struct Broadcast {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -308,6 +366,8 @@ pub struct Broadcast {
     pub plan_len: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The run's [`RunSecret`] (agents discard a broadcast without it).
+    pub secret: [u64; 2],
     /// The sender's true state at this tick (as received from the coordinator).
     pub state: [f64; MAX_STATE],
     /// The sender's goal state.
@@ -329,6 +389,7 @@ impl Broadcast {
             control_dim: 0,
             plan_len: 0,
             reserved: 0,
+            secret: [0; 2],
             state: [0.0; MAX_STATE],
             goal: [0.0; MAX_STATE],
             control: [0.0; MAX_CONTROL],
@@ -414,7 +475,7 @@ impl ControlStatus {
     Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
 #[repr(C)]
-#[type_name("localgames.v2.PhaseTimings")]
+#[type_name("localgames.v3.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
@@ -444,7 +505,7 @@ pub struct PhaseTimings {
 /// Agent → coordinator, once per tick: the control to apply and how it was obtained.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v2.ControlMsg")]
+#[type_name("localgames.v3.ControlMsg")]
 pub struct ControlMsg {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -456,6 +517,14 @@ pub struct ControlMsg {
     pub status: u32,
     /// Tick the control belongs to; the coordinator discards a control of any other tick.
     pub tick: u64,
+    /// The run's [`RunSecret`] (the coordinator discards a message without it).
+    pub secret: [u64; 2],
+    /// Messages this agent has discarded so far (tick states and broadcasts without the
+    /// run's secret or from another publisher than the coordinator's); the coordinator adds
+    /// the last count of each agent to `summary.json` `rejected_messages`.
+    pub rejected_inputs: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
     /// Newton iterations of the solve.
     pub iterations: u32,
     /// Number of valid entries in [`ControlMsg::selected`] / [`ControlMsg::scores`].
@@ -487,6 +556,9 @@ impl ControlMsg {
             robot: 0,
             status: ControlStatus::Fallback as u32,
             tick: 0,
+            secret: [0; 2],
+            rejected_inputs: 0,
+            reserved: 0,
             iterations: 0,
             n_selected: 0,
             n_candidates: 0,
@@ -532,9 +604,9 @@ mod tests {
         assert!(RunId::new("ABC").is_err());
         assert!(RunId::new("a/b").is_err());
         assert!(RunId::new(&"a".repeat(33)).is_err());
-        let generated = RunId::generate();
+        let generated = RunId::generate().expect("OS random source");
         assert!(RunId::new(generated.as_str()).is_ok(), "{generated}");
-        assert_ne!(RunId::generate(), RunId::generate());
+        assert_ne!(RunId::generate().ok(), RunId::generate().ok());
     }
 
     #[test]
@@ -542,11 +614,25 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v2/r1/tick"
+            "localgames/v3/r1/tick"
         );
         service_name(&run, Topic::Broadcast)?;
         let cfg = iceoryx_config(&run)?;
         assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
+        Ok(())
+    }
+
+    #[test]
+    fn secrets_are_random_and_round_trip_through_hex() -> Result<(), MessagesError> {
+        let a = RunSecret::generate()?;
+        let b = RunSecret::generate()?;
+        assert_ne!(a, b);
+        assert_ne!(a, RunSecret::default());
+        assert_eq!(RunSecret::from_hex(&format!("{}\n", a.to_hex()))?, a);
+        assert!(a.matches(&a.0) && !a.matches(&b.0) && !a.matches(&[0, 0]));
+        assert!(RunSecret::from_hex("abc").is_err());
+        assert!(RunSecret::from_hex(&"g".repeat(32)).is_err());
+        assert_eq!(format!("{a:?}"), "RunSecret(..)");
         Ok(())
     }
 

@@ -133,6 +133,9 @@ pub enum RejectKind {
     NonFiniteControl,
     /// A control with an entry beyond [`MAX_CONTROL_MAGNITUDE`] (the fallback is applied).
     ControlOutOfRange,
+    /// Tick states and broadcasts the agents discarded (without the run's secret, or a tick
+    /// state from another publisher than the coordinator's), as they last reported.
+    ByAgents,
 }
 
 /// Largest absolute control entry the coordinator accepts from an agent; larger (garbage)
@@ -141,7 +144,7 @@ pub const MAX_CONTROL_MAGNITUDE: f64 = 1e6;
 
 impl RejectKind {
     /// Every kind, in order.
-    pub const ALL: [RejectKind; 9] = [
+    pub const ALL: [RejectKind; 10] = [
         RejectKind::WrongProtocol,
         RejectKind::BadSecret,
         RejectKind::UnknownPublisher,
@@ -151,6 +154,7 @@ impl RejectKind {
         RejectKind::DuplicateReady,
         RejectKind::NonFiniteControl,
         RejectKind::ControlOutOfRange,
+        RejectKind::ByAgents,
     ];
 
     /// The name in `summary.json`.
@@ -165,6 +169,7 @@ impl RejectKind {
             RejectKind::DuplicateReady => "duplicate_ready",
             RejectKind::NonFiniteControl => "non_finite_control",
             RejectKind::ControlOutOfRange => "control_out_of_range",
+            RejectKind::ByAgents => "by_agents",
         }
     }
 }

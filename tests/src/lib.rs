@@ -14,6 +14,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail, ensure};
 use runlog::Summary;
 
+pub mod foreign;
+
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.
 pub fn bin_dir() -> Result<PathBuf> {

@@ -1,0 +1,201 @@
+//! A foreign iceoryx2 client built against `messages`, for the hostile-process tests: it
+//! finds a running run's id the way any local process can (in an agent's command line), opens
+//! the run's services and injects forged controls, garbage, messages of another protocol
+//! version and forged broadcasts, and reads tick states. It has no run secret.
+
+use anyhow::{Context, Result, anyhow};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use messages::{
+    Broadcast, ControlKind, ControlMsg, MAX_CONTROL, PROTOCOL_VERSION, RunId, TickState, Topic,
+    iceoryx_config, service_name,
+};
+
+/// The `--run-id` of the first agent of coordinator `pid` (from `/proc/PID/cmdline`).
+pub fn run_id_of(coordinator: u32) -> Result<RunId> {
+    for pid in crate::children_of(coordinator) {
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let args: Vec<&[u8]> = cmd.split(|&b| b == 0).collect();
+        if let Some(w) = args.windows(2).find(|w| w[0] == b"--run-id") {
+            return Ok(RunId::new(&String::from_utf8_lossy(w[1]))?);
+        }
+    }
+    Err(anyhow!(
+        "no agent of coordinator {coordinator} with a --run-id"
+    ))
+}
+
+/// A deterministic generator of garbage (SplitMix64).
+#[derive(Debug, Clone)]
+pub struct Garbage(pub u64);
+
+impl Garbage {
+    /// The next 64 random bits.
+    pub fn bits(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+}
+
+/// Ports of a foreign process on a run's services.
+pub struct ForeignClient {
+    control_pub: Publisher<ipc::Service, ControlMsg, ()>,
+    control_notifier: Notifier<ipc::Service>,
+    bcast_pub: Publisher<ipc::Service, Broadcast, ()>,
+    tick_sub: Subscriber<ipc::Service, TickState, ()>,
+    // Declared last: dropped after its ports.
+    _node: Node<ipc::Service>,
+    /// Messages sent so far: forged controls, garbage, other protocol, broadcasts.
+    pub sent: [u64; 4],
+}
+
+impl std::fmt::Debug for ForeignClient {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ForeignClient")
+            .field("sent", &self.sent)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ForeignClient {
+    /// Opens run `run`'s control, broadcast and tick services (as a publisher, a publisher and
+    /// a subscriber).
+    pub fn open(run: &RunId) -> Result<Self> {
+        let cfg = iceoryx_config(run)?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("intruder").context("node name")?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .context("foreign node")?;
+        let control = node
+            .service_builder(&service_name(run, Topic::Control)?)
+            .publish_subscribe::<ControlMsg>()
+            .open()
+            .context("opening the control service")?;
+        let control_event = node
+            .service_builder(&service_name(run, Topic::Control)?)
+            .event()
+            .open()
+            .context("opening the control event")?;
+        let bcast = node
+            .service_builder(&service_name(run, Topic::Broadcast)?)
+            .publish_subscribe::<Broadcast>()
+            .open()
+            .context("opening the broadcast service")?;
+        let tick = node
+            .service_builder(&service_name(run, Topic::Tick)?)
+            .publish_subscribe::<TickState>()
+            .open()
+            .context("opening the tick service")?;
+        Ok(Self {
+            control_pub: control
+                .publisher_builder()
+                .create()
+                .context("foreign control publisher")?,
+            control_notifier: control_event
+                .notifier_builder()
+                .create()
+                .context("foreign control notifier")?,
+            bcast_pub: bcast
+                .publisher_builder()
+                .create()
+                .context("foreign broadcast publisher")?,
+            tick_sub: tick
+                .subscriber_builder()
+                .create()
+                .context("foreign tick subscriber")?,
+            _node: node,
+            sent: [0; 4],
+        })
+    }
+
+    fn send(&mut self, msg: ControlMsg, which: usize) -> Result<()> {
+        self.control_pub.send_copy(msg).context("sending")?;
+        self.control_notifier.notify().context("notifying")?;
+        self.sent[which] += 1;
+        Ok(())
+    }
+
+    /// A well-formed control of this protocol for `robot` at `tick` (everything right but
+    /// the run's secret, which a foreign process does not have): `u` on every entry.
+    pub fn forge_control(&mut self, robot: u32, tick: u64, u: f64) -> Result<()> {
+        let mut c = ControlMsg::zeroed();
+        c.kind = ControlKind::Control as u32;
+        c.robot = robot;
+        c.tick = tick;
+        c.control = [u; MAX_CONTROL];
+        self.send(c, 0)
+    }
+
+    /// A forged ready message for `robot`.
+    pub fn forge_ready(&mut self, robot: u32) -> Result<()> {
+        let mut c = ControlMsg::zeroed();
+        c.kind = ControlKind::Ready as u32;
+        c.robot = robot;
+        c.tick = u64::MAX;
+        self.send(c, 0)
+    }
+
+    /// Random bytes behind a valid header (this protocol, kind control, a robot id of the
+    /// run, a plausible tick), including a random secret and controls such as 1.9e124.
+    pub fn garbage(&mut self, rng: &mut Garbage, n_robots: u32, tick: u64) -> Result<()> {
+        let mut c = ControlMsg::zeroed();
+        c.kind = ControlKind::Control as u32;
+        c.robot = (rng.bits() % u64::from(n_robots.max(1))) as u32;
+        c.tick = tick;
+        c.status = rng.bits() as u32;
+        c.iterations = rng.bits() as u32;
+        c.n_selected = rng.bits() as u32;
+        c.residual = f64::from_bits(rng.bits());
+        c.secret = [rng.bits(), rng.bits()];
+        for v in &mut c.control {
+            *v = f64::from_bits(rng.bits());
+        }
+        for v in &mut c.selected {
+            *v = rng.bits() as u32;
+        }
+        c.latency_ns = rng.bits();
+        self.send(c, 1)
+    }
+
+    /// A message claiming protocol version `version` for `robot`.
+    pub fn other_protocol(&mut self, version: u32, robot: u32, tick: u64) -> Result<()> {
+        let mut c = ControlMsg::zeroed();
+        c.protocol = version;
+        c.robot = robot;
+        c.tick = tick;
+        c.control = [50.0; MAX_CONTROL];
+        self.send(c, 2)
+    }
+
+    /// A forged broadcast of `robot` for `tick` with a plan of `u` everywhere.
+    pub fn forge_broadcast(&mut self, robot: u32, tick: u64, u: f64) -> Result<()> {
+        let mut b = Broadcast::zeroed();
+        b.robot = robot;
+        b.tick = tick;
+        b.plan_len = 10;
+        b.control = [u; MAX_CONTROL];
+        b.plan = [[u; MAX_CONTROL]; messages::MAX_HORIZON];
+        self.bcast_pub.send_copy(b).context("sending a broadcast")?;
+        self.sent[3] += 1;
+        Ok(())
+    }
+
+    /// Tick states read so far by this foreign subscriber (a local process of the same user
+    /// can read them; other users cannot open the owner-only files).
+    pub fn read_ticks(&self) -> Result<Vec<u64>> {
+        let mut out = Vec::new();
+        while let Some(s) = self.tick_sub.receive().context("receiving a tick")? {
+            if s.protocol == PROTOCOL_VERSION {
+                out.push(s.tick);
+            }
+        }
+        Ok(out)
+    }
+}
