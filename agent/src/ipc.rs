@@ -75,7 +75,12 @@ impl AgentPorts {
             .name(&node_name)
             .config(&cfg)
             .create::<ipc::Service>()
-            .context("creating the iceoryx2 node")?;
+            .with_context(|| {
+                format!(
+                    "creating the iceoryx2 node (if iceoryx2 cannot generate a node id, the run's /dev/shm/{}…global_mgmt segment was modified by another process)",
+                    messages::iceoryx_prefix(run)
+                )
+            })?;
         // Installs iceoryx2's SIGINT/SIGTERM capture now, so that a termination request
         // (e.g. the parent-death signal) is seen by `wait_tick` instead of killing the process
         // with its shared-memory resources still registered.

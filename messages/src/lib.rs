@@ -24,9 +24,17 @@
 //!
 //! ## Lockstep tick protocol
 //!
-//! 1. **Startup.** The coordinator creates every service (sized for the run's N robots),
-//!    then spawns the agents. Each agent opens the services, creates all its ports and sends
-//!    one [`ControlMsg`] of kind [`ControlKind::Ready`]; the coordinator waits for N of them.
+//! 1. **Startup.** The coordinator draws the run's [`RunSecret`], creates every service
+//!    (sized for the run's N robots plus spare ports for foreign tools), then spawns the
+//!    agents, writing the secret into each agent's stdin. Each agent opens the services,
+//!    creates all its ports and sends one [`ControlMsg`] of kind [`ControlKind::Ready`]; the
+//!    coordinator waits for N of them and binds each robot to the publisher its ready
+//!    message came from (`Sample::origin()`).
+//!
+//! **Provenance.** Every message carries the run's secret; a message without it, of another
+//! protocol version, or (a control) from another publisher than its robot's bound one is
+//! discarded and counted, never applied and never fatal. Agents take tick states only from
+//! the publisher of the first tick state with the secret (the coordinator's).
 //! 2. **Tick `k`.** The coordinator publishes a [`TickState`] (command
 //!    [`TickCommand::Tick`]) holding every robot's true state at tick `k`, the control applied
 //!    to every robot over tick `k-1`, and a flag per robot saying whether its tick-`k-1`
