@@ -53,6 +53,15 @@ fn attach(run: &localgames_tests::CoordinatorRun, ticks: usize) -> Result<messag
     run_id_of(run.guard.pid())
 }
 
+/// Tick records compared as they are written (bit for bit; `==` would call the NaN residual
+/// of a dead robot's record different from itself).
+fn same_ticks(a: &[runlog::TickRecord], b: &[runlog::TickRecord]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| format!("{x:?}") == format!("{y:?}"))
+}
+
 fn rejected(s: &runlog::Summary, k: RejectKind) -> u64 {
     s.rejected_messages.get(&k).copied().unwrap_or(0)
 }
@@ -61,9 +70,9 @@ fn rejected(s: &runlog::Summary, k: RejectKind) -> u64 {
 fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Result<()> {
     let _x = exclusive();
     let dir = temp_dir("hostile-inject")?;
-    let scenario = fixed_ticks(&dir, 150)?;
-    let clean = clean_run(&scenario, &dir.join("clean"), &[])?;
-
+    // The attacked run goes on until SIGINT after the attack (opening the foreign ports may
+    // take a while on a loaded machine); the clean run then runs as many ticks.
+    let scenario = fixed_ticks(&dir, 1_000_000)?;
     let run = start_run(&scenario, &dir.join("attacked"), &[])?;
     let id = attach(&run, 3)?;
     let mut intruder = ForeignClient::open(&id)?;
@@ -86,8 +95,17 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
     }
     let sent = intruder.sent;
     drop(intruder);
-    let done = run.finish(TIMEOUT)?;
-    same_log(&done, &clean)?;
+    let after = RunLog::read(&run.out)?.ticks.len();
+    run.wait_for_ticks(after + 3, TIMEOUT)?;
+    localgames_tests::send_signal(run.guard.pid(), libc::SIGINT);
+    let done = run.finish_with(TIMEOUT, Some(i32::from(coordinator::EXIT_INTERRUPTED)))?;
+    let attacked = RunLog::read(&done.out)?;
+    let ticks = attacked.ticks.len().to_string();
+    let clean = clean_run(&scenario, &dir.join("clean"), &["--max-ticks", &ticks])?;
+    ensure!(
+        same_ticks(&attacked.ticks, &RunLog::read(&clean.out)?.ticks),
+        "the attacked run's {ticks} ticks differ from the clean run's: something foreign was applied"
+    );
     let s = done.summary()?;
     // Forged controls and ready messages have no secret; the garbage has a random one. (Not
     // every message sent is received: a publisher's queue to the coordinator holds 4, and
@@ -115,7 +133,7 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
     ensure!(s.fault_counts.is_empty(), "faults: {:?}", s.fault_counts);
     done.assert_no_leftovers()?;
     println!(
-        "foreign publisher: {} forged controls/readies, {} garbage, {} v999, {} broadcasts sent, {seen_ticks} tick states read; log identical to the clean run; rejected {:?}",
+        "foreign publisher: {} forged controls/readies, {} garbage, {} v999, {} broadcasts sent, {seen_ticks} tick states read; all {ticks} ticks identical to a clean run; rejected {:?}",
         sent[0], sent[1], sent[2], sent[3], s.rejected_messages
     );
     std::fs::remove_dir_all(&dir)?;
@@ -128,13 +146,13 @@ fn foreign_ports_grabbed_during_startup_do_not_abort_the_run() -> Result<()> {
     let dir = temp_dir("hostile-startup")?;
     let scenario = fixed_ticks(&dir, 20)?;
     let clean = clean_run(&scenario, &dir.join("clean"), &[])?;
-    // Robot 0's agent starts 1.5 s late (an `--agent-bin` wrapper), so that the startup is
+    // Robot 0's agent starts 3 s late (an `--agent-bin` wrapper), so that the startup is
     // still going on when the foreign ports are grabbed.
     let wrapper = dir.join("slow-agent.sh");
     std::fs::write(
         &wrapper,
         format!(
-            "#!/bin/sh\ncase \" $* \" in *\" --robot 0 \"*) sleep 1.5 ;; esac\nexec '{}' \"$@\"\n",
+            "#!/bin/sh\ncase \" $* \" in *\" --robot 0 \"*) sleep 3 ;; esac\nexec '{}' \"$@\"\n",
             binary("agent")?.display()
         ),
     )?;
@@ -208,9 +226,9 @@ fn hand_started_agent(
 fn hand_started_agents_for_a_live_and_a_dead_robot_are_ignored() -> Result<()> {
     let _x = exclusive();
     let dir = temp_dir("hostile-agents")?;
-    let scenario = fixed_ticks(&dir, 200)?;
+    // Goes on until SIGINT; the clean run then runs as many ticks.
+    let scenario = fixed_ticks(&dir, 1_000_000)?;
     let kill = ["--kill-agent", "4", "--at-tick", "3"];
-    let clean = clean_run(&scenario, &dir.join("clean"), &kill)?;
     let run = start_run(&scenario, &dir.join("attacked"), &kill)?;
     let id = attach(&run, 6)?;
     let resolved = run.out.join("scenario.toml");
@@ -219,23 +237,36 @@ fn hand_started_agents_for_a_live_and_a_dead_robot_are_ignored() -> Result<()> {
     let guess = "0123456789abcdef0123456789abcdef";
     let mut dead = hand_started_agent(&id, 4, &resolved, Some(guess), &dir.join("fake-4.log"))?;
     let mut live = hand_started_agent(&id, 2, &resolved, None, &dir.join("fake-2.log"))?;
-    // Until the intruder without a secret has seen (and discarded) tick states, at most 10 s.
+    // Until both intruders have sent their ready message and seen (and discarded) tick
+    // states, at most 20 s.
     let fake_log = dir.join("fake-2.log");
+    let discarded = |p: &Path| {
+        std::fs::read_to_string(p)
+            .unwrap_or_default()
+            .contains("discarded a tick state")
+    };
     let start = Instant::now();
-    while !std::fs::read_to_string(&fake_log)
-        .unwrap_or_default()
-        .contains("discarded a tick state")
-        && start.elapsed() < Duration::from_secs(10)
+    while !(discarded(&fake_log) && discarded(&dir.join("fake-4.log")))
+        && start.elapsed() < Duration::from_secs(20)
     {
         std::thread::sleep(Duration::from_millis(10));
     }
-    let during = RunLog::read(&run.out)?.ticks.len();
     dead.kill();
     live.kill();
-    let done = run.finish(TIMEOUT)?;
-    same_log(&done, &clean)?;
+    let after = RunLog::read(&run.out)?.ticks.len();
+    run.wait_for_ticks(after + 3, TIMEOUT)?;
+    localgames_tests::send_signal(run.guard.pid(), libc::SIGINT);
+    let done = run.finish_with(TIMEOUT, Some(i32::from(coordinator::EXIT_INTERRUPTED)))?;
     let s = done.summary()?;
     let log = RunLog::read(&done.out)?;
+    let ticks = log.ticks.len().to_string();
+    let mut clean_args = kill.to_vec();
+    clean_args.extend(["--max-ticks", ticks.as_str()]);
+    let clean = clean_run(&scenario, &dir.join("clean"), &clean_args)?;
+    ensure!(
+        same_ticks(&log.ticks, &RunLog::read(&clean.out)?.ticks),
+        "the attacked run's {ticks} ticks differ from the clean run's"
+    );
     for t in log.ticks.iter().filter(|t| t.tick >= 3) {
         ensure!(
             t.agents[4].status == AgentStatus::Dead,
@@ -258,12 +289,12 @@ fn hand_started_agents_for_a_live_and_a_dead_robot_are_ignored() -> Result<()> {
     );
     let fake_log = std::fs::read_to_string(&fake_log)?;
     ensure!(
-        fake_log.contains("discarded a tick state") && during < 200,
-        "the intruder agent did not see (and discard) the run's tick states while it ran ({during} ticks logged then): {fake_log}"
+        fake_log.contains("discarded a tick state"),
+        "the intruder agent did not see (and discard) the run's tick states: {fake_log}"
     );
     done.assert_no_leftovers()?;
     println!(
-        "hand-started agents for dead robot 4 (guessed secret) and live robot 2 (none): ignored, robot 4 stayed dead, log identical; rejected {:?}",
+        "hand-started agents for dead robot 4 (guessed secret) and live robot 2 (none): ignored, robot 4 stayed dead, all {ticks} ticks identical to a clean run; rejected {:?}",
         s.rejected_messages
     );
     std::fs::remove_dir_all(&dir)?;
@@ -429,7 +460,7 @@ fn a_second_user_cannot_open_the_run_s_shared_memory() -> Result<()> {
         "the run did not go on after the attempts"
     );
     ensure!(
-        a.ticks[..k] == b.ticks[..k],
+        same_ticks(&a.ticks[..k], &b.ticks[..k]),
         "ticks differ from the clean run"
     );
     done.assert_no_leftovers()?;
