@@ -46,8 +46,11 @@ pub struct AgentPorts {
     robot: u32,
     parent_pid: Option<u32>,
     secret: RunSecret,
+    /// The coordinator's tick publisher id, as the coordinator sent it with the secret.
+    coordinator_id: Option<u128>,
     /// The coordinator's tick publisher: the first tick-service sample with the run's secret
-    /// binds it; tick states from any other publisher are discarded.
+    /// (from `coordinator_id`, when known) binds it; tick states from any other publisher are
+    /// discarded.
     coordinator: Cell<Option<UniquePublisherId>>,
     /// Tick states and broadcasts discarded so far (reported in every control message).
     rejected: Cell<u32>,
@@ -68,6 +71,7 @@ impl AgentPorts {
         robot: u32,
         parent_pid: Option<u32>,
         secret: RunSecret,
+        coordinator_id: Option<u128>,
     ) -> Result<Self> {
         let cfg = iceoryx_config(run)?;
         let node_name = NodeName::new(&format!("agent-{robot}")).context("node name")?;
@@ -148,6 +152,7 @@ impl AgentPorts {
             robot,
             parent_pid,
             secret,
+            coordinator_id,
             coordinator: Cell::new(None),
             rejected: Cell::new(0),
         })
@@ -261,6 +266,7 @@ impl AgentPorts {
                 let origin = sample.origin();
                 if sample.protocol != PROTOCOL_VERSION
                     || !self.secret.matches(&sample.secret)
+                    || self.coordinator_id.is_some_and(|id| id != origin.value())
                     || self.coordinator.get().is_some_and(|c| c != origin)
                 {
                     self.reject("tick state");

@@ -161,13 +161,13 @@ pub fn run(args: &Args) -> Result<Exit> {
         planner.inject_non_finite(args.fault_ticks());
     }
 
-    let secret = if args.secret_stdin {
+    let (secret, coordinator) = if args.secret_stdin {
         read_secret()?
     } else {
         tracing::warn!("no --secret-stdin: the coordinator will discard this agent's messages");
-        RunSecret::default()
+        (RunSecret::default(), None)
     };
-    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret)?;
+    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret, coordinator)?;
     ports.send_ready()?;
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
 
@@ -308,18 +308,28 @@ pub fn main_entry() -> std::process::ExitCode {
     }
 }
 
-/// The run secret from stdin: at most 64 bytes are read (a line of 32 hex digits).
-fn read_secret() -> Result<RunSecret> {
+/// The run secret from stdin: at most 128 bytes are read (a line of 32 hex digits, the secret,
+/// and, after a space, the id of the coordinator's tick publisher (32 hex digits), whose tick
+/// states alone the agent accepts.
+fn read_secret() -> Result<(RunSecret, Option<u128>)> {
     use std::io::Read as _;
-    let mut buf = Vec::with_capacity(64);
+    let mut buf = Vec::with_capacity(128);
     std::io::stdin()
         .lock()
-        .take(64)
+        .take(128)
         .read_to_end(&mut buf)
         .context("reading the run secret from stdin")?;
     let text = std::str::from_utf8(&buf)
         .map_err(|_| anyhow::anyhow!("the run secret on stdin is not text"))?;
-    RunSecret::from_hex(text).context("the run secret on stdin (--secret-stdin)")
+    let mut words = text.split_whitespace();
+    let secret = RunSecret::from_hex(words.next().unwrap_or_default())
+        .context("the run secret on stdin (--secret-stdin)")?;
+    let publisher = words
+        .next()
+        .map(|w| u128::from_str_radix(w, 16))
+        .transpose()
+        .context("the coordinator's publisher id on stdin (--secret-stdin)")?;
+    Ok((secret, publisher))
 }
 
 /// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.

@@ -173,6 +173,12 @@ impl CoordinatorPorts {
         })
     }
 
+    /// The id of the tick publisher (handed to the agents with the secret: they accept tick
+    /// states from it only).
+    pub fn tick_publisher_id(&self) -> u128 {
+        self.tick_pub.id().value()
+    }
+
     /// Whether SIGINT/SIGTERM/SIGHUP arrived (latched): iceoryx2's capture or the
     /// coordinator's own handler ([`crate::signals`]).
     pub fn interrupted(&mut self) -> bool {

@@ -136,6 +136,12 @@ impl Session {
     ) -> Result<()> {
         let n = self.live.len();
         let parent = std::process::id().to_string();
+        // The secret and the tick publisher's id, on each agent's stdin.
+        let stdin = format!(
+            "{} {:032x}\n",
+            secret.to_hex(),
+            self.ports()?.tick_publisher_id()
+        );
         for robot in 0..n as u32 {
             let args: Vec<OsString> = vec![
                 "--run-id".into(),
@@ -154,7 +160,6 @@ impl Session {
             .chain(self.faults.agent_args(robot))
             .collect();
             let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
-            let stdin = format!("{}\n", secret.to_hex());
             self.agents
                 .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
         }

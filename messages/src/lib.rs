@@ -34,7 +34,8 @@
 //! **Provenance.** Every message carries the run's secret; a message without it, of another
 //! protocol version, or (a control) from another publisher than its robot's bound one is
 //! discarded and counted, never applied and never fatal. Agents take tick states only from
-//! the publisher of the first tick state with the secret (the coordinator's).
+//! the coordinator's tick publisher, whose id the coordinator writes into their stdin after
+//! the secret (`<secret hex> <publisher id hex>`).
 //! 2. **Tick `k`.** The coordinator publishes a [`TickState`] (command
 //!    [`TickCommand::Tick`]) holding every robot's true state at tick `k`, the control applied
 //!    to every robot over tick `k-1`, and a flag per robot saying whether its tick-`k-1`
