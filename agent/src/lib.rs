@@ -23,7 +23,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use messages::{Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, TickState};
+use messages::{
+    Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState,
+};
 use scenario::Scenario;
 
 use crate::ipc::{AgentPorts, Wake};
@@ -56,6 +58,10 @@ pub struct Args {
     /// The coordinator's pid: the agent exits when its parent is no longer this process.
     #[arg(long)]
     pub parent_pid: Option<u32>,
+    /// Read the run's secret (32 hex digits) from stdin, a pipe the coordinator writes. Without
+    /// it the agent has no secret and the coordinator discards all its messages.
+    #[arg(long)]
+    pub secret_stdin: bool,
     /// Fault injection (tests, `coordinator run --slow-agent`): sleep this long before
     /// publishing the control of each faulty tick.
     #[arg(long, hide = true, value_name = "MS")]
@@ -64,6 +70,11 @@ pub struct Args {
     /// at each faulty tick.
     #[arg(long, hide = true)]
     pub inject_nan: bool,
+    /// Fault injection (tests of the coordinator's boundary checks): send this value (e.g.
+    /// `nan`, `1e124`) as every control entry at each faulty tick, bypassing the agent's own
+    /// checks.
+    #[arg(long, hide = true, value_name = "V")]
+    pub inject_control: Option<f64>,
     /// First faulty tick of the injected faults.
     #[arg(long, hide = true, value_name = "K", default_value_t = 0)]
     pub inject_at_tick: u64,
@@ -150,7 +161,13 @@ pub fn run(args: &Args) -> Result<Exit> {
         planner.inject_non_finite(args.fault_ticks());
     }
 
-    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid)?;
+    let (secret, coordinator) = if args.secret_stdin {
+        read_secret()?
+    } else {
+        tracing::warn!("no --secret-stdin: the coordinator will discard this agent's messages");
+        (RunSecret::default(), None)
+    };
+    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret, coordinator)?;
     ports.send_ready()?;
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
 
@@ -278,6 +295,13 @@ pub fn run(args: &Args) -> Result<Exit> {
             sent_at_ns: 0,
         };
         pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
+        if let Some(v) = args.inject_control
+            && args.fault_ticks().contains(&k)
+        {
+            tracing::warn!(tick = k, v, "fault injection: raw control value sent");
+            let m = out.control.len().min(control.control.len());
+            control.control[..m].fill(v);
+        }
         control.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&control)?;
         tracing::debug!(
@@ -294,6 +318,7 @@ pub fn run(args: &Args) -> Result<Exit> {
 /// The agent's `main`: parses the command line, sets up logging, runs, maps the exit.
 pub fn main_entry() -> std::process::ExitCode {
     let args = Args::parse();
+    ignore_sighup();
     init_logging();
     // iceoryx2's own logging only when asked for (IOX2_LOG_LEVEL); errors reach the user
     // through this program's messages.
@@ -301,13 +326,56 @@ pub fn main_entry() -> std::process::ExitCode {
     match run(&args) {
         Ok(Exit::Stopped) | Ok(Exit::Terminated) => std::process::ExitCode::SUCCESS,
         Ok(Exit::ParentGone) => {
-            eprintln!("agent {}: the coordinator is gone, exiting", args.robot);
+            say(&format!(
+                "agent {}: the coordinator is gone, exiting",
+                args.robot
+            ));
             std::process::ExitCode::FAILURE
         }
         Err(e) => {
-            eprintln!("agent {}: error: {e:#}", args.robot);
+            say(&format!("agent {}: error: {e:#}", args.robot));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// The run secret from stdin: at most 128 bytes are read (a line of 32 hex digits, the secret,
+/// and, after a space, the id of the coordinator's tick publisher (32 hex digits), whose tick
+/// states alone the agent accepts.
+fn read_secret() -> Result<(RunSecret, Option<u128>)> {
+    use std::io::Read as _;
+    let mut buf = Vec::with_capacity(128);
+    std::io::stdin()
+        .lock()
+        .take(128)
+        .read_to_end(&mut buf)
+        .context("reading the run secret from stdin")?;
+    let text = std::str::from_utf8(&buf)
+        .map_err(|_| anyhow::anyhow!("the run secret on stdin is not text"))?;
+    let mut words = text.split_whitespace();
+    let secret = RunSecret::from_hex(words.next().unwrap_or_default())
+        .context("the run secret on stdin (--secret-stdin)")?;
+    let publisher = words
+        .next()
+        .map(|w| u128::from_str_radix(w, 16))
+        .transpose()
+        .context("the coordinator's publisher id on stdin (--secret-stdin)")?;
+    Ok((secret, publisher))
+}
+
+/// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.
+fn say(line: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// SIGHUP (a closed terminal reaches the whole process group) is ignored: the coordinator
+/// handles it like SIGTERM and stops the agents itself.
+#[allow(unsafe_code)]
+fn ignore_sighup() {
+    // SAFETY: setting a signal's disposition to SIG_IGN passes no pointers.
+    unsafe {
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
     }
 }
 
@@ -319,5 +387,8 @@ fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        // The agent's stderr is a file in the run directory: on a full disk its writes fail,
+        // which must not turn into a panic (exit 101); the agent goes on without its log.
+        .log_internal_errors(false)
         .try_init();
 }

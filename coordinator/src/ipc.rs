@@ -5,6 +5,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -13,13 +14,20 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, TickCommand, TickState, Topic,
-    service_name,
+    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
+    Topic, service_name,
 };
+use runlog::{RejectKind, Rejections};
 
 /// Longest single event wait: a safety net against a missed wake-up, and the period at which
 /// signals and child processes are checked while waiting.
 pub const WAIT_SLICE: Duration = Duration::from_millis(100);
+
+/// Ports (and nodes) every service has room for beyond the run's own: a foreign process that
+/// opens a run's service (a monitoring tool, or a hostile one of the same user; other users
+/// cannot open the owner-only files at all) takes a spare slot instead of an agent's, so it
+/// cannot make the startup fail. More than this many foreign ports per service can.
+pub const SPARE_PORTS: usize = 8;
 
 /// How a wait for agent messages ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,6 +53,16 @@ pub struct CoordinatorPorts {
     n_robots: usize,
     /// Late or stray messages discarded so far.
     pub discarded: u64,
+    /// Messages rejected so far (foreign, forged, invalid), per kind; never fatal.
+    pub rejected: Rejections,
+    /// Per robot: the latest count of messages its agent discarded (`rejected_inputs`).
+    pub agent_rejected: Vec<u32>,
+    secret: RunSecret,
+    /// Per robot: the control publisher that sent its (first) ready message with the run's
+    /// secret; only its controls are accepted.
+    bound: Vec<Option<UniquePublisherId>>,
+    /// Whether ready messages may still bind a publisher (until startup is complete).
+    binding_open: bool,
     interrupted: bool,
 }
 
@@ -59,7 +77,7 @@ impl std::fmt::Debug for CoordinatorPorts {
 impl CoordinatorPorts {
     /// Creates the node and every service of run `run` for `n` robots (capacities for `n`
     /// agents plus one spare node/subscriber for tools), and the coordinator's ports.
-    pub fn create(run: &RunId, cfg: &Config, n: usize) -> Result<Self> {
+    pub fn create(run: &RunId, cfg: &Config, n: usize, secret: RunSecret) -> Result<Self> {
         let node = NodeBuilder::new()
             .name(&NodeName::new("coordinator").context("node name")?)
             .config(cfg)
@@ -67,14 +85,16 @@ impl CoordinatorPorts {
             .context("creating the coordinator's iceoryx2 node")?;
         // Install iceoryx2's SIGINT/SIGTERM capture now so that Ctrl-C ends the run cleanly.
         let _ = node.wait(Duration::ZERO);
-        let nodes = n + 2;
+        close_global_segment(&messages::iceoryx_prefix(run));
+        let spare = SPARE_PORTS;
+        let nodes = n + 2 + spare;
         let name = |t| service_name(run, t);
 
         let tick_service = node
             .service_builder(&name(Topic::Tick)?)
             .publish_subscribe::<TickState>()
             .max_publishers(1)
-            .max_subscribers(n + 1)
+            .max_subscribers(n + 1 + spare)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(2)
             .history_size(0)
@@ -85,15 +105,15 @@ impl CoordinatorPorts {
             .service_builder(&name(Topic::Tick)?)
             .event()
             .max_notifiers(1)
-            .max_listeners(n + 1)
+            .max_listeners(n + 1 + spare)
             .max_nodes(nodes)
             .create()
             .context("creating the tick event")?;
         let control_service = node
             .service_builder(&name(Topic::Control)?)
             .publish_subscribe::<ControlMsg>()
-            .max_publishers(n)
-            .max_subscribers(2)
+            .max_publishers(n + spare)
+            .max_subscribers(2 + spare)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(4)
             .history_size(0)
@@ -103,16 +123,16 @@ impl CoordinatorPorts {
         let control_event = node
             .service_builder(&name(Topic::Control)?)
             .event()
-            .max_notifiers(n)
-            .max_listeners(2)
+            .max_notifiers(n + spare)
+            .max_listeners(2 + spare)
             .max_nodes(nodes)
             .create()
             .context("creating the control event")?;
         let bcast_service = node
             .service_builder(&name(Topic::Broadcast)?)
             .publish_subscribe::<Broadcast>()
-            .max_publishers(n)
-            .max_subscribers(n + 1)
+            .max_publishers(n + spare)
+            .max_subscribers(n + 1 + spare)
             .max_nodes(nodes)
             // Ticks k-1 and k can be pending; two more for a late neighbour.
             .subscriber_max_buffer_size(4)
@@ -144,25 +164,40 @@ impl CoordinatorPorts {
             node,
             n_robots: n,
             discarded: 0,
+            rejected: Rejections::default(),
+            agent_rejected: vec![0; n],
+            secret,
+            bound: vec![None; n],
+            binding_open: true,
             interrupted: false,
         })
     }
 
-    /// Whether SIGINT/SIGTERM arrived (latched).
+    /// The id of the tick publisher (handed to the agents with the secret: they accept tick
+    /// states from it only).
+    pub fn tick_publisher_id(&self) -> u128 {
+        self.tick_pub.id().value()
+    }
+
+    /// Whether SIGINT/SIGTERM/SIGHUP arrived (latched): iceoryx2's capture or the
+    /// coordinator's own handler ([`crate::signals`]).
     pub fn interrupted(&mut self) -> bool {
         if !self.interrupted
-            && matches!(
-                self.node.wait(Duration::ZERO),
-                Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
-            )
+            && (crate::signals::requested().is_some()
+                || matches!(
+                    self.node.wait(Duration::ZERO),
+                    Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
+                ))
         {
             self.interrupted = true;
         }
         self.interrupted
     }
 
-    /// Publishes a tick state and wakes the agents; returns the number of subscribers reached.
-    pub fn publish_tick(&self, ts: &TickState) -> Result<usize> {
+    /// Publishes a tick state (with the run's secret) and wakes the agents; returns the number
+    /// of subscribers reached.
+    pub fn publish_tick(&self, ts: &mut TickState) -> Result<usize> {
+        ts.secret = self.secret.0;
         let reached = self
             .tick_pub
             .send_copy(*ts)
@@ -179,7 +214,7 @@ impl CoordinatorPorts {
         ts.command = TickCommand::Stop as u32;
         ts.tick = tick;
         ts.n_robots = self.n_robots as u32;
-        self.publish_tick(&ts).map(|_| ())
+        self.publish_tick(&mut ts).map(|_| ())
     }
 
     /// Removes the resources of dead nodes (e.g. a killed agent) so that the counts of the
@@ -206,7 +241,7 @@ impl CoordinatorPorts {
     pub fn collect(
         &mut self,
         deadline: Instant,
-        accept: impl FnMut(&ControlMsg) -> bool,
+        accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
         mut on_idle: impl FnMut() -> Result<()>,
     ) -> Result<Collected> {
         self.collect_checked(deadline, accept, || on_idle().map(|()| false), WAIT_SLICE)
@@ -215,10 +250,14 @@ impl CoordinatorPorts {
     /// Like [`CoordinatorPorts::collect`], but `check` runs at least every `period` while
     /// waiting (not only after a silent slice) and may itself complete the collection by
     /// returning `true` (e.g. when it found that an awaited agent died).
+    ///
+    /// Before `accept` sees a message it is checked here: a message of another protocol
+    /// version, of an unknown kind or naming a robot outside the run is rejected (counted in
+    /// [`CoordinatorPorts::rejected`], never fatal, never blamed on the robot it names).
     pub fn collect_checked(
         &mut self,
         deadline: Instant,
-        mut accept: impl FnMut(&ControlMsg) -> bool,
+        mut accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
         mut check: impl FnMut() -> Result<bool>,
         period: Duration,
     ) -> Result<Collected> {
@@ -226,14 +265,11 @@ impl CoordinatorPorts {
         let mut last_check = Instant::now();
         loop {
             while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
-                if sample.protocol != PROTOCOL_VERSION {
-                    bail!(
-                        "protocol version mismatch: agent {} sent v{}, the coordinator speaks v{PROTOCOL_VERSION}",
-                        sample.robot,
-                        sample.protocol
-                    );
+                if let Some(kind) = self.screen(&sample, sample.origin()) {
+                    self.reject(kind, &sample);
+                    continue;
                 }
-                done = accept(&sample);
+                done = accept(&sample, &mut self.rejected);
             }
             if done {
                 return Ok(Collected::Complete);
@@ -259,14 +295,78 @@ impl CoordinatorPorts {
                     while let Some(sample) =
                         self.control_sub.receive().context("receiving controls")?
                     {
-                        if sample.protocol == PROTOCOL_VERSION {
-                            accept(&sample);
+                        if let Some(kind) = self.screen(&sample, sample.origin()) {
+                            self.reject(kind, &sample);
+                        } else {
+                            accept(&sample, &mut self.rejected);
                         }
                     }
                     return Ok(Collected::Complete);
                 }
             }
         }
+    }
+
+    /// Why a received message is rejected before it is looked at, if it is (provenance):
+    /// another protocol version, no run secret, an unknown kind, a robot outside the run, a
+    /// second ready message, or a control from another publisher than the one that sent the
+    /// robot's ready message. A ready message with the secret binds its publisher to its
+    /// robot, once, during startup.
+    fn screen(&mut self, msg: &ControlMsg, origin: UniquePublisherId) -> Option<RejectKind> {
+        if msg.protocol != PROTOCOL_VERSION {
+            return Some(RejectKind::WrongProtocol);
+        }
+        if !self.secret.matches(&msg.secret) {
+            return Some(RejectKind::BadSecret);
+        }
+        let Some(kind) = msg.kind() else {
+            return Some(RejectKind::UnknownKind);
+        };
+        let id = msg.robot as usize;
+        if id >= self.n_robots {
+            return Some(RejectKind::BadRobot);
+        }
+        match kind {
+            ControlKind::Ready => {
+                if self.binding_open && self.bound[id].is_none() {
+                    self.bound[id] = Some(origin);
+                    None
+                } else {
+                    Some(RejectKind::DuplicateReady)
+                }
+            }
+            ControlKind::Control => {
+                if self.bound[id] != Some(origin) {
+                    return Some(RejectKind::UnknownPublisher);
+                }
+                self.agent_rejected[id] = msg.rejected_inputs;
+                None
+            }
+        }
+    }
+
+    /// Ends the startup handshake: no ready message binds a publisher any more.
+    pub fn close_binding(&mut self) {
+        self.binding_open = false;
+    }
+
+    /// Counts a rejected message (and says so at debug level; the first of each kind at warn).
+    fn reject(&mut self, kind: RejectKind, msg: &ControlMsg) {
+        if self.rejected.get(kind) == 0 {
+            tracing::warn!(
+                kind = kind.name(),
+                protocol = msg.protocol,
+                claimed_robot = msg.robot,
+                "rejected a control-service message (counted in summary.json rejected_messages; further ones of this kind are logged at debug level)"
+            );
+        } else {
+            tracing::debug!(
+                kind = kind.name(),
+                claimed_robot = msg.robot,
+                "rejected a message"
+            );
+        }
+        self.rejected.count(kind);
     }
 
     /// Waits until every robot `0..n` has sent its ready message.
@@ -281,11 +381,13 @@ impl CoordinatorPorts {
         let mut discarded = 0;
         let r = self.collect(
             deadline,
-            |msg| {
+            |msg, rejected| {
                 let id = msg.robot as usize;
                 if msg.kind() == Some(ControlKind::Ready) && id < n && !ready[id] {
                     ready[id] = true;
                     count += 1;
+                } else if msg.kind() == Some(ControlKind::Ready) {
+                    rejected.count(RejectKind::DuplicateReady);
                 } else {
                     discarded += 1;
                 }
@@ -294,6 +396,32 @@ impl CoordinatorPorts {
             on_idle,
         );
         self.discarded += discarded;
+        if matches!(r, Ok(Collected::Complete)) {
+            self.close_binding();
+        }
         r
+    }
+}
+
+/// iceoryx2 creates the `<prefix>…global_mgmt` segment world-writable (0666) by design; a
+/// write into it by another user corrupts the node counter every new node of the run reads,
+/// and aborted runs. The coordinator creates it (with its node, before any agent exists) and
+/// makes it owner-only right away; the agents run as the same user and still open it.
+/// Failures are logged, not fatal (the run works, it is just not closed to others).
+pub fn close_global_segment(prefix: &str) {
+    use std::os::unix::fs::PermissionsExt as _;
+    let Ok(entries) = std::fs::read_dir(crate::cleanup::SHM_DIR) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) && name.ends_with("global_mgmt") {
+            let path = e.path();
+            if let Err(err) =
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+            {
+                tracing::warn!(path = %path.display(), error = %err, "cannot make the global management segment owner-only");
+            }
+        }
     }
 }

@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 
 use crate::progress::Progress;
 use anyhow::{Context, Result, anyhow, ensure};
-use messages::{ControlMsg, PROTOCOL_VERSION, RunId, TickState, iceoryx_config, iceoryx_prefix};
+use messages::{
+    ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickState, iceoryx_config, iceoryx_prefix,
+};
 use planner::Dynamics;
 use runlog::{
     AgentStatus, AgentSummary, ContinuousSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog,
@@ -60,6 +62,9 @@ pub struct RunOutcome {
     pub summary: Summary,
     /// The run directory.
     pub out_dir: PathBuf,
+    /// Why the run failed although its files are complete (a non-finite true state, no
+    /// agent alive): the command line prints it and exits non-zero.
+    pub error: Option<String>,
 }
 
 impl RunOutcome {
@@ -112,6 +117,7 @@ struct SimResult {
     clipped: u64,
     filter: FilterSummary,
     compute_cpu: Samples,
+    error: Option<String>,
 }
 
 /// Claims the run directory ([`crate::outdir`]: a fresh default directory, or `--out`,
@@ -154,6 +160,7 @@ fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
 /// Runs one scenario end to end (see the crate documentation).
 pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let wall = Instant::now();
+    crate::signals::install().context("installing the signal handlers")?;
     let mut scenario = Scenario::load(&opts.scenario)?;
     scenario.apply(&opts.overrides)?;
     let scenario = scenario.resolve();
@@ -163,7 +170,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let claimed = prepare_out_dir(opts, &scenario)?;
     let out_dir = claimed.path.clone();
 
-    let run_id = RunId::generate();
+    let run_id = RunId::generate()?;
+    let secret = RunSecret::generate()?;
     let cfg = iceoryx_config(&run_id)?;
     let stale = cleanup::remove_stale_runs(&cleanup::root_path(&cfg));
     if !stale.is_empty() {
@@ -177,10 +185,11 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         last_tick: 0,
         faults: opts.faults.clone(),
         live: vec![true; n],
+        control_dim: scenario.control_dim(),
         fault_log: FaultLog::default(),
         killed_at: None,
     };
-    session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n)?);
+    session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n, secret)?);
 
     let model = scenario.model();
     let header = LogHeader {
@@ -205,6 +214,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         &agent_bin,
         &out_dir.join(SCENARIO_FILE),
         &out_dir.join(AGENT_LOG_DIR),
+        &secret,
     )?;
     let progress = progress_bar(opts.quiet, &scenario);
     let sim = simulate(
@@ -216,17 +226,34 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     )?;
     progress.finish();
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
+    let rejected = session
+        .ports
+        .as_ref()
+        .map(|p| {
+            let mut counts = p.rejected.to_counts();
+            let by_agents: u64 = p.agent_rejected.iter().map(|&c| u64::from(c)).sum();
+            if by_agents > 0 {
+                counts.insert(runlog::RejectKind::ByAgents, by_agents);
+            }
+            counts
+        })
+        .unwrap_or_default();
     let killed = session.close();
     report_killed(&killed, &sim.statuses);
     let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
-    let summary = summarize(&scenario, &sim, fault_log, discarded, &run_id, wall);
+    let mut summary = summarize(&scenario, &sim, fault_log, discarded, &run_id, wall);
+    summary.rejected_messages = rejected;
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     let summary_path = out_dir.join(SUMMARY_FILE);
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
-    Ok(RunOutcome { summary, out_dir })
+    Ok(RunOutcome {
+        summary,
+        out_dir,
+        error: sim.error,
+    })
 }
 
 /// Says why agents had to be killed at the end (see [`killed_messages`]).
@@ -302,6 +329,7 @@ fn summarize(
         min_distance_normalized: sim.safety.min_distance / scenario.cost.radius,
         statuses: count_statuses(sim.statuses.iter().flatten().copied()),
         discarded_messages: discarded,
+        rejected_messages: Default::default(),
         latency: sim.latency_all.stats(),
         tick_round_trip: sim.round_trip.stats(),
         agents: (0..n)
@@ -370,6 +398,7 @@ fn simulate(
     let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
     let mut tick: u64 = 0;
     let mut clock = realtime.then(|| RealtimeClock::new(sc.dynamics.dt, deadline));
+    let mut error = None;
 
     let update_reached =
         |tick: u64, sim: &Simulator, reached: &mut [bool], first: &mut [Option<u64>]| {
@@ -388,6 +417,15 @@ fn simulate(
         }
         if tick >= sc.sim.max_ticks {
             break EndReason::MaxTicks;
+        }
+        if session.ports()?.interrupted() {
+            break EndReason::Interrupted;
+        }
+        if !session.live.iter().any(|&l| l) {
+            error = Some(format!(
+                "every agent process has exited (by tick {tick}): nothing plans any more; see the faults in summary.json and the agents' logs"
+            ));
+            break EndReason::NoAgentAlive;
         }
 
         // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase; with
@@ -418,7 +456,7 @@ fn simulate(
             tracing::warn!(robot, tick, "fault injection: SIGKILL sent to the agent");
             session.killed_at = Some((robot, Instant::now()));
         }
-        let reached_subs = session.ports()?.publish_tick(&ts)?;
+        let reached_subs = session.ports()?.publish_tick(&mut ts)?;
         if reached_subs < n {
             tracing::warn!(
                 tick,
@@ -486,8 +524,9 @@ fn simulate(
             statuses[i].push(step.record.agents[i].status);
             filter.add(step.record.agents[i].filter);
         }
-        writer.tick(
-            &step.record,
+        writer
+            .tick(
+                &step.record,
             &TimingRecord {
                 tick,
                 round_trip_ns: rt,
@@ -495,12 +534,22 @@ fn simulate(
                 start_lag_ns,
                 agents: step.timings,
             },
-        )?;
+        )
+        .context("writing the run log (the run was stopped; log.bin is readable up to the last complete tick)")?;
         tracing::debug!(phase = "log", "tick record written");
         if let (Some(c), Some(b)) = (&mut clock, boundary) {
             c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
         }
         tick += 1;
+        // Values checked at the boundary: a non-finite true state ends the run (its metrics
+        // would be meaningless: NaN distances count as no collision).
+        if let Some(detail) = non_finite_states(sim.states(), nx) {
+            error = Some(format!(
+                "the true state became non-finite after tick {}: {detail}; the run was stopped (log.bin holds the ticks up to it)",
+                tick - 1
+            ));
+            break EndReason::NonFiniteState;
+        }
         safety.observe(tick, sim.states());
         progress.update(
             tick,
@@ -514,13 +563,15 @@ fn simulate(
     if reason != EndReason::AllReached {
         update_reached(tick, &sim, &mut reached, &mut first_reached);
     }
-    writer.end(&EndRecord {
-        ticks: tick,
-        final_states: sim.states().to_vec(),
-        reached: reached.clone(),
-        first_reached: first_reached.clone(),
-        reason,
-    })?;
+    writer
+        .end(&EndRecord {
+            ticks: tick,
+            final_states: sim.states().to_vec(),
+            reached: reached.clone(),
+            first_reached: first_reached.clone(),
+            reason,
+        })
+        .context("closing the run log")?;
     Ok(SimResult {
         ticks: tick,
         reason,
@@ -536,12 +587,36 @@ fn simulate(
         clipped: sim.clipped_total(),
         filter,
         compute_cpu,
+        error,
     })
+}
+
+/// `None` when every state is finite, else which robots are not (for the error message).
+fn non_finite_states(states: &[f64], nx: usize) -> Option<String> {
+    if states.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let bad: Vec<usize> = states
+        .chunks(nx.max(1))
+        .enumerate()
+        .filter(|(_, x)| x.iter().any(|v| !v.is_finite()))
+        .map(|(i, _)| i)
+        .collect();
+    Some(format!("robot(s) {bad:?}"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn non_finite_true_states_are_found_and_named() {
+        assert_eq!(non_finite_states(&[0.0, 1.0, 2.0, 3.0], 2), None);
+        assert_eq!(
+            non_finite_states(&[0.0, 1.0, f64::NAN, 3.0, 4.0, f64::INFINITY], 2),
+            Some("robot(s) [1, 2]".to_owned())
+        );
+    }
 
     #[test]
     fn killed_agents_are_explained() {

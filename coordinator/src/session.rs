@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
-use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId};
-use runlog::{FaultKind, FaultLog};
+use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret};
+use runlog::{FaultKind, FaultLog, MAX_CONTROL_MAGNITUDE, RejectKind};
 
 use crate::children::Agents;
 use crate::cleanup;
@@ -60,8 +60,11 @@ pub struct Session {
     pub last_tick: u64,
     /// Injected faults of this run.
     pub faults: FaultInjection,
-    /// `live[i]`: robot `i`'s agent process is still running.
+    /// `live[i]`: robot `i`'s agent process is still running. Once `false` it stays so: a
+    /// dead robot is never revived (its controls are rejected as `dead_robot`).
     pub live: Vec<bool>,
+    /// The model's control dimension `m` (the valid entries of a control).
+    pub control_dim: usize,
     /// The faults noticed so far.
     pub fault_log: FaultLog,
     /// When the injected kill was sent (to measure its detection latency).
@@ -129,9 +132,16 @@ impl Session {
         agent_bin: &Path,
         scenario_file: &Path,
         agent_logs: &Path,
+        secret: &RunSecret,
     ) -> Result<()> {
         let n = self.live.len();
         let parent = std::process::id().to_string();
+        // The secret and the tick publisher's id, on each agent's stdin.
+        let stdin = format!(
+            "{} {:032x}\n",
+            secret.to_hex(),
+            self.ports()?.tick_publisher_id()
+        );
         for robot in 0..n as u32 {
             let args: Vec<OsString> = vec![
                 "--run-id".into(),
@@ -144,12 +154,14 @@ impl Session {
                 PROTOCOL_VERSION.to_string().into(),
                 "--parent-pid".into(),
                 parent.clone().into(),
+                "--secret-stdin".into(),
             ]
             .into_iter()
             .chain(self.faults.agent_args(robot))
             .collect();
             let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
-            self.agents.spawn(robot, agent_bin, &args, &stderr)?;
+            self.agents
+                .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
         }
         let Session { ports, agents, .. } = self;
         let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
@@ -165,7 +177,12 @@ impl Session {
                 "not all {n} agents reported ready within {} s",
                 STARTUP_TIMEOUT.as_secs()
             ),
-            Collected::Interrupted => bail!("interrupted during startup"),
+            // Not an error: the tick loop sees the latched signal before its first tick and
+            // ends the run as interrupted (log closed, summary written, exit 130).
+            Collected::Interrupted => {
+                tracing::warn!("interrupted during startup");
+                return Ok(());
+            }
         }
         let counts = ports.port_counts();
         if counts != (n, n, n, n) {
@@ -200,25 +217,42 @@ pub fn collect_controls(
         live,
         fault_log,
         killed_at,
+        control_dim,
         ..
     } = session;
+    let m = (*control_dim).min(messages::MAX_CONTROL);
+    let live = std::cell::RefCell::new(live);
     let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
     let got = std::cell::Cell::new(0usize);
-    let expected = std::cell::Cell::new(live.iter().filter(|&&l| l).count());
+    let expected = std::cell::Cell::new(live.borrow().iter().filter(|&&l| l).count());
     let slots = std::cell::RefCell::new(slots);
     let mut discarded = 0;
     let mut died = false;
     let result = ports.collect_checked(
         deadline,
-        |msg| {
+        |msg, rejected| {
             let id = msg.robot as usize;
             let mut slots = slots.borrow_mut();
-            if msg.kind() == Some(ControlKind::Control)
+            if msg.kind() == Some(ControlKind::Ready) {
+                rejected.count(RejectKind::DuplicateReady);
+            } else if id < n && !live.borrow()[id] {
+                rejected.count(RejectKind::DeadRobot);
+            } else if msg.kind() == Some(ControlKind::Control)
                 && msg.tick == tick
                 && id < n
                 && slots[id].is_none()
             {
-                slots[id] = Some(Box::new(*msg));
+                let mut msg = Box::new(*msg);
+                // Values checked at the boundary: a non-finite or absurd control gets the
+                // fallback (the simulator applies it for any non-finite entry).
+                let u = &mut msg.control[..m];
+                if u.iter().any(|v| !v.is_finite()) {
+                    rejected.count(RejectKind::NonFiniteControl);
+                } else if u.iter().any(|v| v.abs() > MAX_CONTROL_MAGNITUDE) {
+                    rejected.count(RejectKind::ControlOutOfRange);
+                    u.fill(f64::NAN);
+                }
+                slots[id] = Some(msg);
                 got.set(got.get() + 1);
             } else {
                 discarded += 1;
@@ -226,6 +260,7 @@ pub fn collect_controls(
             got.get() >= expected.get()
         },
         || {
+            let mut live = live.borrow_mut();
             for (robot, status) in agents.poll() {
                 let r = robot as usize;
                 if r >= n || !live[r] {

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use coordinator::cli::RunArgs;
-use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED};
+use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED, EXIT_NO_AGENT, EXIT_NON_FINITE};
 
 /// Launches localgames agents, integrates the true dynamics, logs safety metrics.
 #[derive(Debug, Clone, Parser)]
@@ -55,6 +55,11 @@ pub fn main_entry() -> ExitCode {
 }
 
 fn main_run(args: &RunArgs) -> ExitCode {
+    // First of all: a signal from now on ends the run cleanly (exit 130), even during startup.
+    if let Err(e) = coordinator::signals::install() {
+        eprintln!("coordinator: error: {e}");
+        return ExitCode::FAILURE;
+    }
     match coordinator::run(&args.options()) {
         Ok(outcome) => {
             print!("{}", outcome.summary.table(&outcome.out_dir));
@@ -87,6 +92,13 @@ fn main_run(args: &RunArgs) -> ExitCode {
                      {when})",
                     s.collision_radius, pair[0], pair[1],
                 );
+            }
+            if let Some(e) = &outcome.error {
+                eprintln!("coordinator: error: {e}");
+                return ExitCode::from(match s.end_reason {
+                    runlog::EndReason::NoAgentAlive => EXIT_NO_AGENT,
+                    _ => EXIT_NON_FINITE,
+                });
             }
             if outcome.interrupted() {
                 eprintln!("coordinator: interrupted; the log is complete up to the last tick");
@@ -122,5 +134,7 @@ fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        // A failing stderr (a full disk) must not turn into a panic.
+        .log_internal_errors(false)
         .try_init();
 }
