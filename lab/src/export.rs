@@ -4,8 +4,9 @@
 //! One record per (tick, robot) of `log.bin`: the tick, the simulated time `tick * dt`, the
 //! robot id, the true state at the start of the tick with one named column per state
 //! ([`state_names`]), the control applied over the tick ([`control_names`]), the solver
-//! status name ([`runlog::AgentStatus::name`]), Newton iterations, residual and the selected
-//! players (most significant first; `;`-separated in CSV, an array in JSON). A sweep export
+//! status name ([`runlog::AgentStatus::name`]), Newton iterations, residual, the selected
+//! players (most significant first; `;`-separated in CSV, an array in JSON), the safety
+//! filter's outcome and change, and whether the control was clipped to `[limits]`. A sweep export
 //! prefixes each record with the run's `method`, `p` and `seed`.
 //!
 //! MCAP: per robot a channel `/robot<i>/pose` with the JSON schema `foxglove.PoseInFrame`
@@ -103,6 +104,7 @@ pub fn columns(model: ModelKind, sweep: bool) -> Vec<&'static str> {
     c.extend(state_names(model));
     c.extend(control_names(model));
     c.extend(["status", "iterations", "residual", "selected"]);
+    c.extend(["filter", "filter_change", "clipped"]);
     c
 }
 
@@ -362,6 +364,9 @@ impl Record<'_> {
                 .map(u32::to_string)
                 .collect::<Vec<_>>()
                 .join(";"),
+            a.filter.name().to_string(),
+            float(a.filter.change()),
+            a.clipped.to_string(),
         ]);
         f.join(",")
     }
@@ -387,6 +392,9 @@ impl Record<'_> {
         o.insert("iterations".into(), json!(a.iterations));
         o.insert("residual".into(), json_float(a.residual));
         o.insert("selected".into(), json!(a.selected));
+        o.insert("filter".into(), json!(a.filter.name()));
+        o.insert("filter_change".into(), json_float(a.filter.change()));
+        o.insert("clipped".into(), json!(a.clipped));
         o
     }
 
@@ -509,6 +517,18 @@ fn status_schema(model: ModelKind, sweep: bool) -> Value {
     props.insert(
         "selected".into(),
         json!({ "type": "array", "items": { "type": "integer" }, "description": "selected players, most significant first" }),
+    );
+    props.insert(
+        "filter".into(),
+        json!({ "type": "string", "description": "safety filter: off, unchanged, modified or infeasible (braked)" }),
+    );
+    props.insert(
+        "filter_change".into(),
+        json!({ "type": ["number", "null"], "description": "norm of the filter's change of the control" }),
+    );
+    props.insert(
+        "clipped".into(),
+        json!({ "type": "boolean", "description": "control clipped to the [limits]" }),
     );
     json!({
         "title": STATUS_SCHEMA,

@@ -93,6 +93,16 @@ impl FilterRecord {
         }
     }
 
+    /// `off`, `unchanged`, `modified` or `infeasible`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Off => "off",
+            Self::Unchanged => "unchanged",
+            Self::Modified { .. } => "modified",
+            Self::Infeasible { .. } => "infeasible",
+        }
+    }
+
     /// The change of the control (0 when unchanged or off).
     pub fn change(self) -> f64 {
         match self {
