@@ -1,8 +1,7 @@
 //! The agent's side of the wire format without IPC: what it reads from a [`TickState`] and
 //! the neighbours' [`Broadcast`]s, and how it fills its own [`Broadcast`] and [`ControlMsg`].
 
-use messages::{Broadcast, ControlMsg, FilterCode, PhaseTimings, TickState};
-use runlog::FilterRecord;
+use messages::{Broadcast, ControlMsg, PhaseTimings, TickState};
 
 use crate::planning::TickOutput;
 
@@ -116,12 +115,7 @@ pub fn pack_control(
     c.iterations = out.iterations;
     c.residual = out.residual;
     c.control[..m].copy_from_slice(&out.control);
-    (c.filter, c.filter_change) = match out.filter {
-        FilterRecord::Off => (FilterCode::Off as u32, 0.0),
-        FilterRecord::Unchanged => (FilterCode::Unchanged as u32, 0.0),
-        FilterRecord::Modified { change } => (FilterCode::Modified as u32, change),
-        FilterRecord::Infeasible { change } => (FilterCode::Infeasible as u32, change),
-    };
+    (c.filter, c.filter_change) = out.filter.to_wire();
     c.n_selected = out.selected.len() as u32;
     for (i, &(id, score)) in out.selected.iter().enumerate() {
         c.selected[i] = id;
@@ -136,8 +130,8 @@ pub fn pack_control(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use messages::ControlStatus;
-    use runlog::AgentStatus;
+    use messages::{ControlStatus, FilterCode};
+    use runlog::{AgentStatus, FilterRecord};
 
     fn output() -> TickOutput {
         TickOutput {

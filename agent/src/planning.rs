@@ -125,10 +125,7 @@ impl LocalPlanner {
         let horizon = scenario.planning.horizon;
         let m = model.control_dim();
         let filter = if scenario.filter_on() {
-            let fp = scenario
-                .safety_config()
-                .filter_params(scenario.limits.as_ref());
-            Some(SafetyFilter::new(model.clone(), fp)?)
+            Some(SafetyFilter::new(model.clone(), scenario.filter_params())?)
         } else {
             None
         };

@@ -156,10 +156,7 @@ impl ContinuousMetrics {
         let robots = pos.len() / pd;
         for i in 0..robots {
             for j in i + 1..robots {
-                let d = (0..pd)
-                    .map(|c| (pos[i * pd + c] - pos[j * pd + c]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
+                let d = pair_distance(pos, pd, pd, i, j);
                 self.account(i, j, d, tick, time_s);
             }
         }

@@ -99,6 +99,8 @@ pub struct Simulator {
     vel: Vec<f64>,
     acc: Vec<f64>,
     fine: Vec<f64>,
+    /// Copies of the states integrated with the finer step (quadrotor check), `N * n`.
+    fine_states: Vec<f64>,
 }
 
 impl Simulator {
@@ -126,6 +128,7 @@ impl Simulator {
             vel: vec![0.0; n * pd],
             acc: vec![0.0; n * pd],
             fine: vec![0.0; nx],
+            fine_states: vec![0.0; n * nx],
             true_model: sc.substep_model(),
             substeps: sc.dynamics.substeps,
             n,
@@ -188,7 +191,7 @@ impl Simulator {
             let u = &mut self.controls[i * m..(i + 1) * m];
             let msg = input.controls[i].as_deref();
             timings.push(msg.map(AgentTiming::from));
-            let rec = match msg {
+            let mut rec = match msg {
                 Some(msg) if msg.control[..m].iter().all(|v| v.is_finite()) => {
                     u.copy_from_slice(&msg.control[..m]);
                     accepted[i] = true;
@@ -228,7 +231,6 @@ impl Simulator {
                     }
                 }
             };
-            let mut rec = rec;
             rec.clipped = saturate(
                 &self.plan_model,
                 self.bounds.as_ref(),
@@ -296,10 +298,10 @@ impl Simulator {
                 // substep ends included, up to the finer integration's accuracy).
                 let steps = self.substeps * FINE_SAMPLES;
                 let h = self.dt / f64::from(steps);
-                let mut sampled = self.states.clone();
+                self.fine_states.copy_from_slice(&self.states);
                 for s in 1..=steps {
                     for i in 0..n {
-                        let x = &mut sampled[i * nx..(i + 1) * nx];
+                        let x = &mut self.fine_states[i * nx..(i + 1) * nx];
                         self.fine_model
                             .step(x, &self.controls[i * m..(i + 1) * m], &mut self.fine);
                         x.copy_from_slice(&self.fine);

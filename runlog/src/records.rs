@@ -93,6 +93,18 @@ impl FilterRecord {
         }
     }
 
+    /// The wire code and change of a control message ([`FilterRecord::from_wire`]'s inverse).
+    pub fn to_wire(self) -> (u32, f64) {
+        use messages::FilterCode as C;
+        let code = match self {
+            Self::Off => C::Off,
+            Self::Unchanged => C::Unchanged,
+            Self::Modified { .. } => C::Modified,
+            Self::Infeasible { .. } => C::Infeasible,
+        };
+        (code as u32, self.change())
+    }
+
     /// `off`, `unchanged`, `modified` or `infeasible`.
     pub fn name(self) -> &'static str {
         match self {

@@ -134,21 +134,6 @@ fn check_range(file: &Path, field: &str, v: f64, max: f64) -> Result<(), Scenari
     }
 }
 
-impl SafetyConfig {
-    /// The planner's filter parameters for a scenario's limits.
-    pub fn filter_params(&self, limits: Option<&LimitsConfig>) -> planner::FilterParams {
-        planner::FilterParams {
-            radius: self.radius,
-            kappa: self.kappa,
-            sensing_radius: self.sensing_radius,
-            control_bounds: limits
-                .and_then(|l| Some((l.control_min.clone()?, l.control_max.clone()?))),
-            speed_limit: limits.and_then(|l| l.speed_max),
-            speed_gain: self.speed_gain,
-        }
-    }
-}
-
 impl Scenario {
     /// The control bounds `(lower, upper)` of `[limits]`, if any.
     pub fn control_bounds(&self) -> Option<(Vec<f64>, Vec<f64>)> {
@@ -164,6 +149,20 @@ impl Scenario {
     /// The `[safety]` section (defaults, filter off, when absent).
     pub fn safety_config(&self) -> SafetyConfig {
         self.safety.clone().unwrap_or_default()
+    }
+
+    /// The planner's safety-filter parameters: `[safety]` (defaults when absent) with the
+    /// control bounds and speed limit of `[limits]`.
+    pub fn filter_params(&self) -> planner::FilterParams {
+        let s = self.safety_config();
+        planner::FilterParams {
+            radius: s.radius,
+            kappa: s.kappa,
+            sensing_radius: s.sensing_radius,
+            control_bounds: self.control_bounds(),
+            speed_limit: self.speed_limit(),
+            speed_gain: s.speed_gain,
+        }
     }
 
     /// Whether the agents run the safety filter.

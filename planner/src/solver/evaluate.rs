@@ -1,7 +1,7 @@
 //! Evaluation of a primal point: rollout, Jacobians, costates, the stacked first-order
 //! conditions `G` and the potential `Phi`.
 
-use super::al::{Multipliers, al_penalty};
+use super::al::{Multipliers, al_penalty, speed2};
 use super::{Point, Problem};
 use crate::dynamics::Dynamics;
 use crate::game::{MIN_DIST, collision_derivatives, collision_penalty, rollout};
@@ -69,7 +69,7 @@ pub(super) fn evaluate<D: Dynamics>(
             if let Some(vmax) = params.speed_limit {
                 // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
                 let vb = base + vo;
-                let v2: f64 = pt.x[vb..vb + pd].iter().map(|v| v * v).sum();
+                let v2 = speed2(&pt.x, i, k, t, n, vo, pd);
                 let nu = al.speed[(k - 1) * np + i];
                 let lin = nu + al.rho * (v2 - vmax * vmax);
                 potential += al_penalty(nu, lin, al.rho);

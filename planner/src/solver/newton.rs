@@ -1,6 +1,7 @@
 //! The Newton step: Hessian blocks at the current point, the time-banded (Riccati)
 //! elimination of the Newton system, and the backtracking line search on the merit.
 
+use super::al::speed2;
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
@@ -176,7 +177,7 @@ impl<D: Dynamics> Solver<D> {
                     // velocity block (positive semidefinite: the constraint is convex).
                     let vb = (i * (t + 1) + k) * n + vo;
                     let v = &self.cur.x[vb..vb + pd];
-                    let v2: f64 = v.iter().map(|c| c * c).sum();
+                    let v2 = speed2(&self.cur.x, i, k, t, n, vo, pd);
                     let lin = self.al.speed[(k - 1) * np + i] + rho * (v2 - vmax * vmax);
                     if lin > 0.0 {
                         let o = i * n + vo;
