@@ -1,7 +1,7 @@
-//! The agent's iceoryx2 ports. All of them live on the agent's one thread (`ipc::Service`
-//! ports are `!Send`).
+//! The agent's iceoryx2 ports, the shared-memory [`AgentTransport`]. All of them live on
+//! the agent's one thread (`ipc::Service` ports are `!Send`).
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use std::cell::Cell;
 
@@ -18,21 +18,11 @@ use messages::{
     Topic, iceoryx_config, service_name,
 };
 
+pub use crate::transport::Wake;
+use crate::transport::{AgentTransport, store_broadcast};
+
 /// Longest single event wait; between waits the agent checks for signals and for its parent.
 const WAIT_SLICE: Duration = Duration::from_millis(200);
-
-/// Why [`AgentPorts::wait_tick`] returned without a tick.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wake {
-    /// A new tick is in the buffer.
-    Tick,
-    /// The coordinator asked to stop.
-    Stop,
-    /// SIGINT/SIGTERM (e.g. the parent-death signal).
-    Terminated,
-    /// The parent process is gone.
-    ParentGone,
-}
 
 /// The ports of one agent.
 pub struct AgentPorts {
@@ -205,42 +195,17 @@ impl AgentPorts {
         Ok(())
     }
 
-    /// Moves every pending broadcast into `slots`: two slots per robot, indexed by tick
-    /// parity (`slots[2 * robot + tick % 2]`). While an agent handles tick `k` only
-    /// broadcasts of ticks `k-1` and `k` can be in flight (tick `k+1` is not published before
-    /// this agent's control of tick `k`), so the broadcast of `k-1` is never overwritten by
-    /// a fast neighbour's broadcast of `k`.
+    /// Moves every pending broadcast into `slots` ([`store_broadcast`]).
     pub fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
         while let Some(sample) = self.bcast_sub.receive().context("receiving broadcasts")? {
-            let idx = (sample.robot as usize)
-                .saturating_mul(2)
-                .saturating_add((sample.tick % 2) as usize);
             if sample.protocol != PROTOCOL_VERSION
                 || !self.secret.matches(&sample.secret)
-                || idx >= slots.len()
+                || !store_broadcast(slots, &sample)
             {
                 self.reject("broadcast");
-                continue;
-            }
-            match &mut slots[idx] {
-                Some(b) if b.tick >= sample.tick => {}
-                Some(b) => **b = *sample,
-                slot @ None => *slot = Some(Box::new(*sample)),
             }
         }
         Ok(())
-    }
-
-    /// The broadcast of robot `robot` for tick `tick`, if it is in `slots`.
-    pub fn broadcast_of(
-        slots: &[Option<Box<Broadcast>>],
-        robot: usize,
-        tick: u64,
-    ) -> Option<&Broadcast> {
-        slots
-            .get(2 * robot + (tick % 2) as usize)?
-            .as_deref()
-            .filter(|b| b.tick == tick)
     }
 
     /// Whether SIGINT/SIGTERM arrived (checked without sleeping).
@@ -301,27 +266,36 @@ impl AgentPorts {
             }
         }
     }
+}
 
-    /// Drains broadcasts until every robot `j` with `expected(j)` has one of tick `tick`, or
-    /// `grace` has passed (by the protocol they are already there; the grace period only
-    /// guards against a protocol violation). Returns the number still missing.
-    pub fn collect_broadcasts(
-        &self,
-        slots: &mut [Option<Box<Broadcast>>],
-        tick: u64,
-        expected: impl Fn(usize) -> bool,
-        grace: Duration,
-    ) -> Result<usize> {
-        let start = Instant::now();
-        loop {
-            self.drain_broadcasts(slots)?;
-            let missing = (0..slots.len() / 2)
-                .filter(|&j| expected(j) && Self::broadcast_of(slots, j, tick).is_none())
-                .count();
-            if missing == 0 || start.elapsed() >= grace {
-                return Ok(missing);
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
+impl AgentTransport for AgentPorts {
+    fn send_ready(&self) -> Result<()> {
+        AgentPorts::send_ready(self)
+    }
+
+    fn wait_tick(&self, after: Option<u64>, buf: &mut TickState) -> Result<Wake> {
+        AgentPorts::wait_tick(self, after, buf)
+    }
+
+    fn send_broadcast(&self, msg: &Broadcast) -> Result<()> {
+        AgentPorts::send_broadcast(self, msg)
+    }
+
+    fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
+        AgentPorts::drain_broadcasts(self, slots)
+    }
+
+    fn send_control(&self, msg: &ControlMsg) -> Result<()> {
+        AgentPorts::send_control(self, msg)
+    }
+
+    fn rejected(&self) -> u32 {
+        AgentPorts::rejected(self)
+    }
+
+    fn broadcast_grace(&self) -> Duration {
+        // iceoryx2 delivers into every queue inside `send()`: the broadcasts are there when
+        // the tick is; this only guards against a protocol violation.
+        Duration::from_millis(50)
     }
 }

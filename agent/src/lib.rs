@@ -17,6 +17,9 @@
 pub mod ipc;
 pub mod pack;
 pub mod planning;
+pub mod signals;
+pub mod transport;
+pub mod zenoh;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -28,12 +31,31 @@ use messages::{
 };
 use scenario::Scenario;
 
-use crate::ipc::{AgentPorts, Wake};
+use crate::ipc::AgentPorts;
 use crate::pack::{Inbox, pack_broadcast, pack_control};
 use crate::planning::{LocalPlanner, TickInput};
+use crate::transport::{AgentTransport, Wake, broadcast_of};
+use crate::zenoh::{Connect, ZenohAgent};
 
-/// How long an agent waits for a broadcast that the protocol says is already there.
-const BROADCAST_GRACE: Duration = Duration::from_millis(50);
+/// The transport between this agent and its coordinator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// iceoryx2 shared memory (same machine; zero-copy).
+    #[default]
+    Shm,
+    /// Zenoh over the network (`--connect`).
+    Zenoh,
+}
+
+impl Transport {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Shm => "shm",
+            Self::Zenoh => "zenoh",
+        }
+    }
+}
 
 /// Command line of the agent (normally written by the coordinator).
 #[derive(Debug, Clone, Parser)]
@@ -43,8 +65,8 @@ const BROADCAST_GRACE: Duration = Duration::from_millis(50);
     about = "One localgames robot (started by `coordinator run`)."
 )]
 pub struct Args {
-    /// Run id chosen by the coordinator (selects the run's iceoryx2 services).
-    #[arg(long)]
+    /// Run id chosen by the coordinator (selects the run's services or Zenoh keys).
+    #[arg(long, visible_alias = "run")]
     pub run_id: String,
     /// This robot's id, `0..N`.
     #[arg(long)]
@@ -60,8 +82,22 @@ pub struct Args {
     pub parent_pid: Option<u32>,
     /// Read the run's secret (32 hex digits) from stdin, a pipe the coordinator writes. Without
     /// it the agent has no secret and the coordinator discards all its messages.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "secret_file")]
     pub secret_stdin: bool,
+    /// Read the run's secret (32 hex digits) from this file, which must be readable by its
+    /// owner only (mode 0600 or 0400): for agents on other hosts, which get the file
+    /// `agent-secret` of the coordinator's run directory from their launcher (scp, ssh).
+    #[arg(long, value_name = "FILE")]
+    pub secret_file: Option<PathBuf>,
+    /// `shm` (iceoryx2, same machine) or `zenoh` (network; needs `--connect`).
+    #[arg(long, value_enum, default_value_t = Transport::Shm)]
+    pub transport: Transport,
+    /// The coordinator's Zenoh endpoint (`--transport zenoh`), e.g. `tcp/192.168.1.5:7447`.
+    #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
+    pub connect: Option<String>,
+    /// How long a Zenoh agent keeps trying to reach its coordinator before it gives up.
+    #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
+    pub connect_timeout: f64,
     /// Fault injection (tests, `coordinator run --slow-agent`): sleep this long before
     /// publishing the control of each faulty tick.
     #[arg(long, hide = true, value_name = "MS")]
@@ -163,13 +199,44 @@ pub fn run(args: &Args) -> Result<Exit> {
 
     let (secret, coordinator) = if args.secret_stdin {
         read_secret()?
+    } else if let Some(path) = &args.secret_file {
+        (read_secret_file(path)?, None)
     } else {
-        tracing::warn!("no --secret-stdin: the coordinator will discard this agent's messages");
+        tracing::warn!(
+            "no --secret-stdin or --secret-file: the coordinator will discard this agent's messages"
+        );
         (RunSecret::default(), None)
     };
-    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret, coordinator)?;
+    let ports: Box<dyn AgentTransport> = match args.transport {
+        Transport::Shm => Box::new(AgentPorts::open(
+            &run_id,
+            args.robot,
+            args.parent_pid,
+            secret,
+            coordinator,
+        )?),
+        Transport::Zenoh => {
+            signals::install().context("installing the signal handlers")?;
+            ensure!(
+                args.connect_timeout.is_finite() && args.connect_timeout >= 0.0,
+                "--connect-timeout {}: must be a non-negative number of seconds",
+                args.connect_timeout
+            );
+            let connect = Connect {
+                endpoint: args.connect.clone().unwrap_or_default(),
+                timeout: Duration::from_secs_f64(args.connect_timeout),
+            };
+            Box::new(ZenohAgent::open(
+                &run_id,
+                args.robot,
+                args.parent_pid,
+                secret,
+                &connect,
+            )?)
+        }
+    };
     ports.send_ready()?;
-    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
+    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
 
     let mut tick_state = Box::new(TickState::zeroed());
     let mut slots: Vec<Option<Box<Broadcast>>> = vec![None; 2 * n_robots];
@@ -214,8 +281,7 @@ pub fn run(args: &Args) -> Result<Exit> {
 
         // Neighbours' broadcasts of tick k-1, only from robots whose control was accepted.
         let reported = |j: usize| j != me && k > 0 && ts.reported[j] == 1;
-        let missing =
-            ports.collect_broadcasts(&mut slots, k.wrapping_sub(1), reported, BROADCAST_GRACE)?;
+        let missing = ports.collect_broadcasts(&mut slots, k.wrapping_sub(1), &reported)?;
         if missing > 0 {
             tracing::warn!(
                 tick = k,
@@ -224,7 +290,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             );
         }
         for j in 0..n_robots {
-            let b = AgentPorts::broadcast_of(&slots, j, k.wrapping_sub(1)).filter(|_| reported(j));
+            let b = broadcast_of(&slots, j, k.wrapping_sub(1)).filter(|_| reported(j));
             inbox.read_plan(j, b);
         }
         let plans: Vec<Option<&[f64]>> = (0..n_robots).map(|j| inbox.plan(j)).collect();
@@ -361,6 +427,32 @@ fn read_secret() -> Result<(RunSecret, Option<u128>)> {
         .transpose()
         .context("the coordinator's publisher id on stdin (--secret-stdin)")?;
     Ok((secret, publisher))
+}
+
+/// The run secret from `path` (`--secret-file`): the file must not be readable by group or
+/// others (it authenticates every message of the run), and holds 32 hex digits.
+fn read_secret_file(path: &std::path::Path) -> Result<RunSecret> {
+    use std::io::Read as _;
+    use std::os::unix::fs::PermissionsExt as _;
+    let file = std::fs::File::open(path)
+        .with_context(|| format!("opening the secret file {}", path.display()))?;
+    let mode = file
+        .metadata()
+        .with_context(|| format!("reading the mode of {}", path.display()))?
+        .permissions()
+        .mode();
+    ensure!(
+        mode & 0o077 == 0,
+        "the secret file {} is readable by others (mode {:o}); make it owner-only with `chmod 600`",
+        path.display(),
+        mode & 0o777
+    );
+    let mut text = String::new();
+    file.take(128)
+        .read_to_string(&mut text)
+        .with_context(|| format!("reading the secret file {}", path.display()))?;
+    RunSecret::from_hex(text.split_whitespace().next().unwrap_or_default())
+        .with_context(|| format!("the secret file {}", path.display()))
 }
 
 /// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.

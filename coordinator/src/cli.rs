@@ -11,6 +11,7 @@ use scenario::{Overrides, PlanMethod};
 
 use crate::faults::FaultInjection;
 use crate::run::RunOptions;
+use crate::transport::{TransportKind, TransportOptions};
 
 /// Default of `--at-tick`: the first faulty tick of an injected fault.
 pub const DEFAULT_AT_TICK: u64 = 5;
@@ -150,6 +151,22 @@ pub struct RunArgs {
     /// Number of faulty ticks of --slow-agent and --nan-agent.
     #[arg(long, value_name = "C", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..), help_heading = "Fault injection")]
     pub fault_ticks: u64,
+    /// Transport between coordinator and agents: shm (iceoryx2 shared memory, this machine)
+    /// or zenoh (TCP; agents may run on other hosts).
+    #[arg(long, value_enum, default_value_t = TransportKind::Shm, help_heading = "Transport")]
+    pub transport: TransportKind,
+    /// Zenoh endpoint the coordinator listens on [default: tcp/127.0.0.1:7447]; use
+    /// tcp/0.0.0.0:PORT (or this host's address) for agents on other hosts.
+    #[arg(long, value_name = "ENDPOINT", help_heading = "Transport")]
+    pub listen: Option<String>,
+    /// Start no agents: write agent-secret and agent-commands.txt into the run directory and
+    /// wait for the N agents to connect (started by hand, ssh or a launcher).
+    #[arg(long, help_heading = "Transport")]
+    pub remote_agents: bool,
+    /// How long all agents together may take to report ready, s [default: 60]; the error
+    /// names the missing robots.
+    #[arg(long, value_name = "SECONDS", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Transport")]
+    pub startup_timeout: Option<u64>,
 }
 
 impl RunArgs {
@@ -187,6 +204,12 @@ impl RunArgs {
                 fault_ticks: self.fault_ticks,
             },
             force: self.force,
+            transport: TransportOptions {
+                kind: self.transport,
+                listen: self.listen.clone(),
+                remote_agents: self.remote_agents,
+                startup_timeout: self.startup_timeout.map(std::time::Duration::from_secs),
+            },
         }
     }
 
@@ -211,6 +234,12 @@ impl RunArgs {
         opt("nan-agent", self.nan_agent.map(|r| r.to_string()));
         opt("at-tick", Some(self.at_tick.to_string()));
         opt("fault-ticks", Some(self.fault_ticks.to_string()));
+        opt("transport", Some(self.transport.name().to_owned()));
+        opt("listen", self.listen.clone());
+        opt(
+            "startup-timeout",
+            self.startup_timeout.map(|t| t.to_string()),
+        );
         for (name, path) in [("out", &self.out), ("agent-bin", &self.flags.agent_bin)] {
             if let Some(p) = path {
                 a.push(format!("--{name}").into());
@@ -223,6 +252,7 @@ impl RunArgs {
             ("realtime", self.realtime),
             ("fail-on-collision", self.fail_on_collision),
             ("force", self.force),
+            ("remote-agents", self.remote_agents),
         ] {
             if on {
                 a.push(format!("--{name}").into());
@@ -287,6 +317,10 @@ mod tests {
         args.fault_ticks = 3;
         args.fail_on_collision = true;
         args.force = true;
+        args.transport = TransportKind::Zenoh;
+        args.listen = Some("tcp/0.0.0.0:7448".into());
+        args.remote_agents = true;
+        args.startup_timeout = Some(90);
         for a in [RunArgs::new("t.toml".into()), args] {
             let argv = std::iter::once(OsString::from("coordinator")).chain(a.to_argv());
             let Sub::Run(parsed) = Cmd::try_parse_from(argv)?.run;

@@ -1,11 +1,11 @@
-//! The coordinator's iceoryx2 side: it creates every service of the run (sized for N robots),
-//! publishes tick states and collects controls, event driven and with deadlines. All ports
-//! live on the coordinator's main thread.
+//! The coordinator's ports: [`CoordinatorPorts`] publishes tick states and collects
+//! controls, event driven and with deadlines, with the provenance checks, over a
+//! [`CoordinatorLink`]; [`ShmLink`] is the iceoryx2 link, which creates every service of the
+//! run (sized for N robots). All ports live on the coordinator's main thread.
 
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -18,6 +18,8 @@ use messages::{
     Topic, service_name,
 };
 use runlog::{RejectKind, Rejections};
+
+use crate::transport::{CoordinatorLink, Incoming};
 
 /// Longest single event wait: a safety net against a missed wake-up, and the period at which
 /// signals and child processes are checked while waiting.
@@ -40,8 +42,8 @@ pub enum Collected {
     Interrupted,
 }
 
-/// The coordinator's ports.
-pub struct CoordinatorPorts {
+/// The iceoryx2 ports and services of the coordinator (the shared-memory link).
+pub struct ShmLink {
     tick_pub: Publisher<ipc::Service, TickState, ()>,
     tick_notifier: Notifier<ipc::Service>,
     control_sub: Subscriber<ipc::Service, ControlMsg, ()>,
@@ -50,6 +52,23 @@ pub struct CoordinatorPorts {
     control_service: PubSubFactory<ipc::Service, ControlMsg, ()>,
     bcast_service: PubSubFactory<ipc::Service, Broadcast, ()>,
     node: Node<ipc::Service>,
+}
+
+/// Who may send controls: the robot each sender is bound to by its ready message.
+#[derive(Debug)]
+struct Binding {
+    n_robots: usize,
+    secret: RunSecret,
+    /// Per robot: the sender (publisher id) of its (first) ready message with the run's
+    /// secret; only its controls are accepted.
+    bound: Vec<Option<u128>>,
+    /// Whether ready messages may still bind a sender (until startup is complete).
+    open: bool,
+}
+
+/// The coordinator's ports.
+pub struct CoordinatorPorts {
+    link: Box<dyn CoordinatorLink>,
     n_robots: usize,
     /// Late or stray messages discarded so far.
     pub discarded: u64,
@@ -58,26 +77,57 @@ pub struct CoordinatorPorts {
     /// Per robot: the latest count of messages its agent discarded (`rejected_inputs`).
     pub agent_rejected: Vec<u32>,
     secret: RunSecret,
-    /// Per robot: the control publisher that sent its (first) ready message with the run's
-    /// secret; only its controls are accepted.
-    bound: Vec<Option<UniquePublisherId>>,
-    /// Whether ready messages may still bind a publisher (until startup is complete).
-    binding_open: bool,
+    binding: Binding,
+    /// Robots whose ready message has arrived.
+    ready: Vec<bool>,
+    /// Robots the link saw disappear, not yet handed to a `check`.
+    gone: Vec<u32>,
     interrupted: bool,
-}
-
-impl std::fmt::Debug for CoordinatorPorts {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CoordinatorPorts")
-            .field("n_robots", &self.n_robots)
-            .finish_non_exhaustive()
-    }
 }
 
 impl CoordinatorPorts {
     /// Creates the node and every service of run `run` for `n` robots (capacities for `n`
-    /// agents plus one spare node/subscriber for tools), and the coordinator's ports.
+    /// agents plus spare ports for tools), and the coordinator's shared-memory ports.
     pub fn create(run: &RunId, cfg: &Config, n: usize, secret: RunSecret) -> Result<Self> {
+        Ok(Self::over(
+            Box::new(ShmLink::create(run, cfg, n)?),
+            n,
+            secret,
+        ))
+    }
+
+    /// The ports of a run of `n` robots over `link`.
+    pub fn over(link: Box<dyn CoordinatorLink>, n: usize, secret: RunSecret) -> Self {
+        Self {
+            link,
+            n_robots: n,
+            discarded: 0,
+            rejected: Rejections::default(),
+            agent_rejected: vec![0; n],
+            secret,
+            binding: Binding {
+                n_robots: n,
+                secret,
+                bound: vec![None; n],
+                open: true,
+            },
+            ready: vec![false; n],
+            gone: Vec::new(),
+            interrupted: false,
+        }
+    }
+
+    /// The robots whose ready message has not arrived (yet).
+    pub fn missing_ready(&self) -> Vec<u32> {
+        (0..self.n_robots as u32)
+            .filter(|&r| !self.ready[r as usize])
+            .collect()
+    }
+}
+
+impl ShmLink {
+    /// Creates the node and every service of run `run` for `n` robots.
+    pub fn create(run: &RunId, cfg: &Config, n: usize) -> Result<Self> {
         let node = NodeBuilder::new()
             .name(&NodeName::new("coordinator").context("node name")?)
             .config(cfg)
@@ -141,7 +191,7 @@ impl CoordinatorPorts {
             .create()
             .context("creating the broadcast service")?;
 
-        Ok(Self {
+        Ok(ShmLink {
             tick_pub: tick_service
                 .publisher_builder()
                 .create()
@@ -162,42 +212,12 @@ impl CoordinatorPorts {
             control_service,
             bcast_service,
             node,
-            n_robots: n,
-            discarded: 0,
-            rejected: Rejections::default(),
-            agent_rejected: vec![0; n],
-            secret,
-            bound: vec![None; n],
-            binding_open: true,
-            interrupted: false,
         })
     }
+}
 
-    /// The id of the tick publisher (handed to the agents with the secret: they accept tick
-    /// states from it only).
-    pub fn tick_publisher_id(&self) -> u128 {
-        self.tick_pub.id().value()
-    }
-
-    /// Whether SIGINT/SIGTERM/SIGHUP arrived (latched): iceoryx2's capture or the
-    /// coordinator's own handler ([`crate::signals`]).
-    pub fn interrupted(&mut self) -> bool {
-        if !self.interrupted
-            && (crate::signals::requested().is_some()
-                || matches!(
-                    self.node.wait(Duration::ZERO),
-                    Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
-                ))
-        {
-            self.interrupted = true;
-        }
-        self.interrupted
-    }
-
-    /// Publishes a tick state (with the run's secret) and wakes the agents; returns the number
-    /// of subscribers reached.
-    pub fn publish_tick(&self, ts: &mut TickState) -> Result<usize> {
-        ts.secret = self.secret.0;
+impl CoordinatorLink for ShmLink {
+    fn publish_tick(&mut self, ts: &TickState) -> Result<usize> {
         let reached = self
             .tick_pub
             .send_copy(*ts)
@@ -208,8 +228,77 @@ impl CoordinatorPorts {
         Ok(reached)
     }
 
+    fn drain_controls(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<()> {
+        while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
+            f(Incoming::Msg(&sample, sample.origin().value()));
+        }
+        Ok(())
+    }
+
+    fn wait_controls(&mut self, slice: Duration) -> Result<usize> {
+        match self.control_listener.timed_wait(|_| {}, slice) {
+            Ok(events) => Ok(usize::try_from(events).unwrap_or(usize::MAX)),
+            Err(ListenerWaitError::InterruptSignal) => Ok(1),
+            Err(e) => bail!("waiting for the control event: {e:?}"),
+        }
+    }
+
+    fn signal_seen(&self) -> bool {
+        matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest)
+        )
+    }
+
+    /// Removes the resources of dead nodes (e.g. a killed agent) so that the counts of the
+    /// services are right again.
+    fn cleanup_dead(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    fn port_counts(&self) -> Option<(usize, usize, usize, usize)> {
+        Some((
+            self.tick_service.dynamic_config().number_of_subscribers(),
+            self.control_service.dynamic_config().number_of_publishers(),
+            self.bcast_service.dynamic_config().number_of_publishers(),
+            self.bcast_service.dynamic_config().number_of_subscribers(),
+        ))
+    }
+
+    fn gone_robots(&mut self) -> Vec<u32> {
+        Vec::new()
+    }
+
+    fn tick_publisher_id(&self) -> u128 {
+        self.tick_pub.id().value()
+    }
+}
+
+impl CoordinatorPorts {
+    /// The id of the tick publisher (handed to the agents with the secret: they accept tick
+    /// states from it only).
+    pub fn tick_publisher_id(&self) -> u128 {
+        self.link.tick_publisher_id()
+    }
+
+    /// Whether SIGINT/SIGTERM/SIGHUP arrived (latched): iceoryx2's capture or the
+    /// coordinator's own handler ([`crate::signals`]).
+    pub fn interrupted(&mut self) -> bool {
+        if !self.interrupted && (crate::signals::requested().is_some() || self.link.signal_seen()) {
+            self.interrupted = true;
+        }
+        self.interrupted
+    }
+
+    /// Publishes a tick state (with the run's secret) and wakes the agents; returns the number
+    /// of subscribers reached.
+    pub fn publish_tick(&mut self, ts: &mut TickState) -> Result<usize> {
+        ts.secret = self.secret.0;
+        self.link.publish_tick(ts)
+    }
+
     /// Publishes the stop command.
-    pub fn publish_stop(&self, tick: u64) -> Result<()> {
+    pub fn publish_stop(&mut self, tick: u64) -> Result<()> {
         let mut ts = Box::new(TickState::zeroed());
         ts.command = TickCommand::Stop as u32;
         ts.tick = tick;
@@ -220,18 +309,20 @@ impl CoordinatorPorts {
     /// Removes the resources of dead nodes (e.g. a killed agent) so that the counts of the
     /// services are right again; returns the number of nodes cleaned up.
     pub fn cleanup_dead_nodes(&self) -> u64 {
-        self.node.try_cleanup_dead_nodes().cleanups
+        self.link.cleanup_dead()
     }
 
     /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
-    /// broadcast subscribers)`.
-    pub fn port_counts(&self) -> (usize, usize, usize, usize) {
-        (
-            self.tick_service.dynamic_config().number_of_subscribers(),
-            self.control_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_subscribers(),
-        )
+    /// broadcast subscribers)`, when the transport counts ports.
+    pub fn port_counts(&self) -> Option<(usize, usize, usize, usize)> {
+        self.link.port_counts()
+    }
+
+    /// Robots whose agent the transport saw disappear (and that no `check` was told about
+    /// yet); see [`CoordinatorLink::gone_robots`].
+    pub fn take_gone(&mut self) -> Vec<u32> {
+        self.gone.extend(self.link.gone_robots());
+        std::mem::take(&mut self.gone)
     }
 
     /// Waits (event driven) until `accept` has taken every expected message or `deadline`
@@ -244,7 +335,20 @@ impl CoordinatorPorts {
         accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
         mut on_idle: impl FnMut() -> Result<()>,
     ) -> Result<Collected> {
-        self.collect_checked(deadline, accept, || on_idle().map(|()| false), WAIT_SLICE)
+        // Robots the link saw go are kept for the next `collect_checked` (the tick loop's
+        // liveness check), not dropped here.
+        let mut gone = Vec::new();
+        let r = self.collect_checked(
+            deadline,
+            accept,
+            |g| {
+                gone.extend_from_slice(g);
+                on_idle().map(|()| false)
+            },
+            WAIT_SLICE,
+        );
+        self.gone.extend(gone);
+        r
     }
 
     /// Like [`CoordinatorPorts::collect`], but `check` runs at least every `period` while
@@ -258,19 +362,13 @@ impl CoordinatorPorts {
         &mut self,
         deadline: Instant,
         mut accept: impl FnMut(&ControlMsg, &mut Rejections) -> bool,
-        mut check: impl FnMut() -> Result<bool>,
+        mut check: impl FnMut(&[u32]) -> Result<bool>,
         period: Duration,
     ) -> Result<Collected> {
         let mut done = false;
         let mut last_check = Instant::now();
         loop {
-            while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
-                if let Some(kind) = self.screen(&sample, sample.origin()) {
-                    self.reject(kind, &sample);
-                    continue;
-                }
-                done = accept(&sample, &mut self.rejected);
-            }
+            self.drain(&mut |msg, rejected| done = accept(msg, rejected))?;
             if done {
                 return Ok(Collected::Complete);
             }
@@ -283,90 +381,49 @@ impl CoordinatorPorts {
                 return Ok(Collected::Deadline);
             }
             let slice = (deadline - now).min(WAIT_SLICE).min(period);
-            let woke = match self.control_listener.timed_wait(|_| {}, slice) {
-                Ok(events) => events,
-                Err(ListenerWaitError::InterruptSignal) => 1,
-                Err(e) => bail!("waiting for the control event: {e:?}"),
-            };
+            let woke = self.link.wait_controls(slice)?;
             if woke == 0 || last_check.elapsed() >= period {
                 last_check = Instant::now();
-                if check()? {
+                let gone = self.take_gone();
+                if check(&gone)? {
                     // Drain what arrived meanwhile; `check` says nothing more is awaited.
-                    while let Some(sample) =
-                        self.control_sub.receive().context("receiving controls")?
-                    {
-                        if let Some(kind) = self.screen(&sample, sample.origin()) {
-                            self.reject(kind, &sample);
-                        } else {
-                            accept(&sample, &mut self.rejected);
-                        }
-                    }
+                    self.drain(&mut |msg, rejected| {
+                        accept(msg, rejected);
+                    })?;
                     return Ok(Collected::Complete);
                 }
             }
         }
     }
 
-    /// Why a received message is rejected before it is looked at, if it is (provenance):
-    /// another protocol version, no run secret, an unknown kind, a robot outside the run, a
-    /// second ready message, or a control from another publisher than the one that sent the
-    /// robot's ready message. A ready message with the secret binds its publisher to its
-    /// robot, once, during startup.
-    fn screen(&mut self, msg: &ControlMsg, origin: UniquePublisherId) -> Option<RejectKind> {
-        if msg.protocol != PROTOCOL_VERSION {
-            return Some(RejectKind::WrongProtocol);
-        }
-        if !self.secret.matches(&msg.secret) {
-            return Some(RejectKind::BadSecret);
-        }
-        let Some(kind) = msg.kind() else {
-            return Some(RejectKind::UnknownKind);
-        };
-        let id = msg.robot as usize;
-        if id >= self.n_robots {
-            return Some(RejectKind::BadRobot);
-        }
-        match kind {
-            ControlKind::Ready => {
-                if self.binding_open && self.bound[id].is_none() {
-                    self.bound[id] = Some(origin);
-                    None
-                } else {
-                    Some(RejectKind::DuplicateReady)
+    /// Screens every pending control message and hands the accepted ones to `accept`.
+    fn drain(&mut self, accept: &mut dyn FnMut(&ControlMsg, &mut Rejections)) -> Result<()> {
+        let Self {
+            link,
+            binding,
+            rejected,
+            agent_rejected,
+            ..
+        } = self;
+        link.drain_controls(&mut |incoming| match incoming {
+            Incoming::Msg(msg, origin) => match binding.screen(msg, origin, agent_rejected) {
+                Some(kind) => reject(rejected, kind, msg),
+                None => accept(msg, rejected),
+            },
+            Incoming::Undecodable => {
+                if rejected.get(RejectKind::WrongProtocol) == 0 {
+                    tracing::warn!(
+                        "rejected bytes on the control topic that are not a control message of this protocol (counted in summary.json rejected_messages)"
+                    );
                 }
+                rejected.count(RejectKind::WrongProtocol);
             }
-            ControlKind::Control => {
-                if self.bound[id] != Some(origin) {
-                    return Some(RejectKind::UnknownPublisher);
-                }
-                self.agent_rejected[id] = msg.rejected_inputs;
-                None
-            }
-        }
+        })
     }
 
     /// Ends the startup handshake: no ready message binds a publisher any more.
     pub fn close_binding(&mut self) {
-        self.binding_open = false;
-    }
-
-    /// Counts a rejected message (and says so at debug level; the first of each kind at warn).
-    fn reject(&mut self, kind: RejectKind, msg: &ControlMsg) {
-        if self.rejected.get(kind) == 0 {
-            tracing::warn!(
-                kind = kind.name(),
-                protocol = msg.protocol,
-                claimed_robot = msg.robot,
-                "rejected a control-service message (counted in summary.json rejected_messages; further ones of this kind are logged at debug level)"
-            );
-        } else {
-            tracing::debug!(
-                kind = kind.name(),
-                claimed_robot = msg.robot,
-                "rejected a message"
-            );
-        }
-        self.rejected.count(kind);
+        self.binding.open = false;
     }
 
     /// Waits until every robot `0..n` has sent its ready message.
@@ -375,8 +432,8 @@ impl CoordinatorPorts {
         deadline: Instant,
         on_idle: impl FnMut() -> Result<()>,
     ) -> Result<Collected> {
-        let mut ready = vec![false; self.n_robots];
-        let mut count = 0;
+        let mut ready = std::mem::take(&mut self.ready);
+        let mut count = ready.iter().filter(|&&r| r).count();
         let n = self.n_robots;
         let mut discarded = 0;
         let r = self.collect(
@@ -395,12 +452,77 @@ impl CoordinatorPorts {
             },
             on_idle,
         );
+        self.ready = ready;
         self.discarded += discarded;
         if matches!(r, Ok(Collected::Complete)) {
             self.close_binding();
         }
         r
     }
+}
+
+impl Binding {
+    /// Why a received message is rejected before it is looked at, if it is (provenance):
+    /// another protocol version, no run secret, an unknown kind, a robot outside the run, a
+    /// second ready message, or a control from another publisher than the one that sent the
+    /// robot's ready message. A ready message with the secret binds its publisher to its
+    /// robot, once, during startup.
+    fn screen(
+        &mut self,
+        msg: &ControlMsg,
+        origin: u128,
+        agent_rejected: &mut [u32],
+    ) -> Option<RejectKind> {
+        if msg.protocol != PROTOCOL_VERSION {
+            return Some(RejectKind::WrongProtocol);
+        }
+        if !self.secret.matches(&msg.secret) {
+            return Some(RejectKind::BadSecret);
+        }
+        let Some(kind) = msg.kind() else {
+            return Some(RejectKind::UnknownKind);
+        };
+        let id = msg.robot as usize;
+        if id >= self.n_robots {
+            return Some(RejectKind::BadRobot);
+        }
+        match kind {
+            ControlKind::Ready => {
+                if self.open && self.bound[id].is_none() {
+                    self.bound[id] = Some(origin);
+                    None
+                } else {
+                    Some(RejectKind::DuplicateReady)
+                }
+            }
+            ControlKind::Control => {
+                if self.bound[id] != Some(origin) {
+                    return Some(RejectKind::UnknownPublisher);
+                }
+                agent_rejected[id] = msg.rejected_inputs;
+                None
+            }
+        }
+    }
+}
+
+/// Counts a rejected message (and says so at debug level; the first of each kind at warn).
+fn reject(rejected: &mut Rejections, kind: RejectKind, msg: &ControlMsg) {
+    if rejected.get(kind) == 0 {
+        tracing::warn!(
+            kind = kind.name(),
+            protocol = msg.protocol,
+            claimed_robot = msg.robot,
+            "rejected a control-service message (counted in summary.json rejected_messages; further ones of this kind are logged at debug level)"
+        );
+    } else {
+        tracing::debug!(
+            kind = kind.name(),
+            claimed_robot = msg.robot,
+            "rejected a message"
+        );
+    }
+    rejected.count(kind);
 }
 
 /// iceoryx2 creates the `<prefix>…global_mgmt` segment world-writable (0666) by design; a

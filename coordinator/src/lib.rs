@@ -1,7 +1,9 @@
 //! # coordinator — the runtime of a localgames run
 //!
 //! [`run`] reads and validates the scenario (command-line options override it), creates the
-//! run's iceoryx2 services, spawns one `agent` process per robot, waits until all are ready,
+//! run's transport ([`transport`]: iceoryx2 shared memory by default, or a Zenoh router with
+//! `--transport zenoh`, [`zenoh`]), spawns one `agent` process per robot (or, with
+//! `--remote-agents`, lets them be started on other hosts), waits until all are ready,
 //! and then runs lockstep ticks: publish the true states, wait (event driven, with a
 //! per-tick deadline) for all N controls, apply them with the fallback policy and integrate
 //! the true dynamics ([`sim::Simulator`], free of processes), record, until every robot is at
@@ -34,6 +36,8 @@ pub mod run;
 pub mod session;
 pub mod signals;
 pub mod sim;
+pub mod transport;
+pub mod zenoh;
 
 pub use run::{RunOptions, RunOutcome, run};
 

@@ -27,6 +27,7 @@ use crate::outdir::{self, OutDir};
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
 use crate::sim::{Simulator, TickInputs};
+use crate::transport::{TransportKind, TransportOptions};
 
 /// Name of the resolved scenario inside the run directory.
 pub const SCENARIO_FILE: &str = "scenario.toml";
@@ -53,6 +54,8 @@ pub struct RunOptions {
     pub faults: FaultInjection,
     /// Run into a non-empty `out`, replacing the files a run writes there (others are kept).
     pub force: bool,
+    /// The transport (`--transport`, `--listen`, `--remote-agents`, `--startup-timeout`).
+    pub transport: TransportOptions,
 }
 
 /// The result of a finished run.
@@ -99,6 +102,27 @@ pub fn agent_binary(explicit: Option<&Path>) -> Result<PathBuf> {
         path.display()
     );
     Ok(path)
+}
+
+/// Options that only make sense with Zenoh, and faults that need local agents.
+fn validate_transport(t: &TransportOptions, faults: &FaultInjection) -> Result<()> {
+    if t.kind != TransportKind::Zenoh {
+        ensure!(
+            t.listen.is_none() && !t.remote_agents,
+            "--listen and --remote-agents need --transport zenoh"
+        );
+    }
+    ensure!(
+        !t.remote_agents
+            || (faults.kill_agent.is_none()
+                && faults.slow_agent.is_none()
+                && faults.nan_agent.is_none()),
+        "fault injection (--kill-agent, --slow-agent, --nan-agent) needs agents this coordinator starts, not --remote-agents"
+    );
+    if let Some(d) = t.startup_timeout {
+        ensure!(!d.is_zero(), "--startup-timeout must be positive");
+    }
+    Ok(())
 }
 
 /// What the tick loop produced.
@@ -167,6 +191,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let n = scenario.n_robots();
     let agent_bin = agent_binary(opts.agent_bin.as_deref())?;
     opts.faults.validate(n)?;
+    validate_transport(&opts.transport, &opts.faults)?;
     let claimed = prepare_out_dir(opts, &scenario)?;
     let out_dir = claimed.path.clone();
 
@@ -188,8 +213,16 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         control_dim: scenario.control_dim(),
         fault_log: FaultLog::default(),
         killed_at: None,
+        transport: opts.transport.clone(),
     };
-    session.ports = Some(CoordinatorPorts::create(&run_id, &cfg, n, secret)?);
+    session.ports = Some(match opts.transport.kind {
+        TransportKind::Shm => CoordinatorPorts::create(&run_id, &cfg, n, secret)?,
+        TransportKind::Zenoh => {
+            let link = crate::zenoh::ZenohLink::create(&run_id, opts.transport.listen(), n)?;
+            tracing::info!(listen = opts.transport.listen(), zid = %link.zid(), "Zenoh router open");
+            CoordinatorPorts::over(Box::new(link), n, secret)
+        }
+    });
 
     let model = scenario.model();
     let header = LogHeader {

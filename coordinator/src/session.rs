@@ -14,6 +14,7 @@ use crate::children::Agents;
 use crate::cleanup;
 use crate::faults::{FaultInjection, LIVENESS_PERIOD};
 use crate::ipc::{Collected, CoordinatorPorts};
+use crate::transport::{TransportKind, TransportOptions};
 
 /// How long all agents together may take to start and report ready.
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
@@ -69,12 +70,14 @@ pub struct Session {
     pub fault_log: FaultLog,
     /// When the injected kill was sent (to measure its detection latency).
     pub killed_at: Option<(u32, Instant)>,
+    /// The transport and where the agents run.
+    pub transport: TransportOptions,
 }
 
 impl Session {
     /// Idempotent teardown; returns the robots that had to be killed.
     pub fn close(&mut self) -> Vec<u32> {
-        if let Some(p) = &self.ports
+        if let Some(p) = &mut self.ports
             && let Err(e) = p.publish_stop(self.last_tick)
         {
             tracing::warn!(error = %e, "cannot publish the stop command");
@@ -125,7 +128,8 @@ fn agent_died(
 
 impl Session {
     /// Spawns one agent per robot (`agent --run-id R --robot I --scenario FILE ...`, stderr
-    /// into `agent_logs`) and waits until all of them reported ready.
+    /// into `agent_logs`; with `--remote-agents` none: their command lines go into
+    /// `agent-commands.txt`) and waits until all of them reported ready.
     pub fn start_agents(
         &mut self,
         run_id: &RunId,
@@ -142,30 +146,53 @@ impl Session {
             secret.to_hex(),
             self.ports()?.tick_publisher_id()
         );
-        for robot in 0..n as u32 {
-            let args: Vec<OsString> = vec![
-                "--run-id".into(),
-                run_id.as_str().into(),
-                "--robot".into(),
-                robot.to_string().into(),
-                "--scenario".into(),
-                scenario_file.into(),
-                "--protocol".into(),
-                PROTOCOL_VERSION.to_string().into(),
-                "--parent-pid".into(),
-                parent.clone().into(),
-                "--secret-stdin".into(),
-            ]
-            .into_iter()
-            .chain(self.faults.agent_args(robot))
-            .collect();
-            let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
-            self.agents
-                .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
+        let zenoh_args: Vec<OsString> = match self.transport.kind {
+            TransportKind::Shm => Vec::new(),
+            TransportKind::Zenoh => vec![
+                "--transport".into(),
+                "zenoh".into(),
+                "--connect".into(),
+                crate::zenoh::local_connect_endpoint(self.transport.listen()).into(),
+            ],
+        };
+        if self.transport.remote_agents {
+            let run_dir = scenario_file.parent().unwrap_or(Path::new("."));
+            write_remote_launch(
+                run_dir,
+                run_id,
+                scenario_file,
+                secret,
+                self.transport.listen(),
+                n,
+            )?;
+        } else {
+            for robot in 0..n as u32 {
+                let args: Vec<OsString> = vec![
+                    "--run-id".into(),
+                    run_id.as_str().into(),
+                    "--robot".into(),
+                    robot.to_string().into(),
+                    "--scenario".into(),
+                    scenario_file.into(),
+                    "--protocol".into(),
+                    PROTOCOL_VERSION.to_string().into(),
+                    "--parent-pid".into(),
+                    parent.clone().into(),
+                    "--secret-stdin".into(),
+                ]
+                .into_iter()
+                .chain(zenoh_args.iter().cloned())
+                .chain(self.faults.agent_args(robot))
+                .collect();
+                let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
+                self.agents
+                    .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
+            }
         }
+        let timeout = self.transport.startup_timeout.unwrap_or(STARTUP_TIMEOUT);
         let Session { ports, agents, .. } = self;
         let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;
-        let ready = ports.wait_ready(Instant::now() + STARTUP_TIMEOUT, || {
+        let ready = ports.wait_ready(Instant::now() + timeout, || {
             if let Some((robot, status)) = agents.poll().into_iter().next() {
                 return Err(agent_died(agents, robot, status, "during startup"));
             }
@@ -174,8 +201,9 @@ impl Session {
         match ready {
             Collected::Complete => {}
             Collected::Deadline => bail!(
-                "not all {n} agents reported ready within {} s",
-                STARTUP_TIMEOUT.as_secs()
+                "not all {n} agents reported ready within {} s; missing robots: {}",
+                timeout.as_secs_f64(),
+                robot_list(&ports.missing_ready())
             ),
             // Not an error: the tick loop sees the latched signal before its first tick and
             // ends the run as interrupted (log closed, summary written, exit 130).
@@ -184,12 +212,73 @@ impl Session {
                 return Ok(());
             }
         }
-        let counts = ports.port_counts();
-        if counts != (n, n, n, n) {
+        // Robots seen gone during startup are reported by the first tick's check.
+        if let Some(counts) = ports.port_counts()
+            && counts != (n, n, n, n)
+        {
             tracing::warn!(?counts, "unexpected port counts after startup");
         }
         Ok(())
     }
+}
+
+/// `0, 3, 7` (at most 20 ids, then `... (N in all)`).
+fn robot_list(robots: &[u32]) -> String {
+    let mut s: Vec<String> = robots.iter().take(20).map(u32::to_string).collect();
+    if robots.len() > 20 {
+        s.push(format!("... ({} in all)", robots.len()));
+    }
+    s.join(", ")
+}
+
+/// Name of the secret file a `--remote-agents` run writes into its run directory.
+pub const SECRET_FILE: &str = "agent-secret";
+/// Name of the file with one agent command line per robot (`--remote-agents`).
+pub const COMMANDS_FILE: &str = "agent-commands.txt";
+
+/// For agents started elsewhere: writes the run's secret into `<run dir>/agent-secret`
+/// (owner-only, created with mode 0600 so it is never readable by others, not even
+/// briefly) and one command line per robot into `<run dir>/agent-commands.txt`, and says so
+/// on stderr. A launcher copies `scenario.toml` and `agent-secret` to each host (e.g. with
+/// scp) and runs the robot's line there; `HOST` in the lines is this machine's address.
+fn write_remote_launch(
+    run_dir: &Path,
+    run_id: &RunId,
+    scenario_file: &Path,
+    secret: &RunSecret,
+    listen: &str,
+    n: usize,
+) -> Result<()> {
+    use std::io::Write as _;
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let secret_path = run_dir.join(SECRET_FILE);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&secret_path)
+        .map_err(|e| anyhow!("creating {}: {e}", secret_path.display()))?;
+    writeln!(f, "{}", secret.to_hex())
+        .map_err(|e| anyhow!("writing {}: {e}", secret_path.display()))?;
+    let connect = crate::zenoh::local_connect_endpoint(listen);
+    let lines: String = (0..n)
+        .map(|robot| {
+            format!(
+                "agent --transport zenoh --connect {connect} --run {run_id} --robot {robot} --protocol {PROTOCOL_VERSION} --scenario {} --secret-file {}\n",
+                scenario_file.display(),
+                secret_path.display()
+            )
+        })
+        .collect();
+    let commands = run_dir.join(COMMANDS_FILE);
+    std::fs::write(&commands, lines).map_err(|e| anyhow!("writing {}: {e}", commands.display()))?;
+    eprintln!(
+        "waiting for {n} agents of run {run_id} on {listen}: start them with the lines of {} (on another host, copy {} and {} there and replace the address by this host's)",
+        commands.display(),
+        scenario_file.display(),
+        secret_path.display()
+    );
+    Ok(())
 }
 
 /// The per-tick deadline of the tick loop: collects the controls of tick `tick` into
@@ -259,9 +348,13 @@ pub fn collect_controls(
             }
             got.get() >= expected.get()
         },
-        || {
+        |gone: &[u32]| {
             let mut live = live.borrow_mut();
-            for (robot, status) in agents.poll() {
+            let exited = agents.poll().into_iter().map(|(r, st)| (r, format!("agent process exited ({st})")));
+            let vanished = gone
+                .iter()
+                .map(|&r| (r, "agent disconnected (its Zenoh liveliness token is gone: process, host or network)".to_owned()));
+            for (robot, what) in exited.chain(vanished) {
                 let r = robot as usize;
                 if r >= n || !live[r] {
                     continue;
@@ -280,7 +373,7 @@ pub fn collect_controls(
                     FaultKind::AgentExited,
                     robot,
                     tick,
-                    format!("agent process exited ({status}); brake/hover fallback from now on; its stderr: {stderr}"),
+                    format!("{what}; brake/hover fallback from now on; its stderr: {stderr}"),
                     latency,
                 );
                 // A control of this tick that arrived before the exit still counts.

@@ -66,6 +66,7 @@
 use core::fmt;
 
 pub mod clock;
+pub mod wire;
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
@@ -257,6 +258,28 @@ pub fn service_name(run: &RunId, topic: Topic) -> Result<ServiceName, MessagesEr
         name,
         reason: format!("{e:?}"),
     })
+}
+
+/// The Zenoh key of a topic's messages from robot `robot` (`.../control/3`,
+/// `.../broadcast/3`), or, for `None`, the topic's key (`.../tick`) and, with `/*`, the
+/// wildcard that matches every robot's. Built from [`service_name_string`], so both
+/// transports name a run's traffic the same way.
+pub fn zenoh_key(run: &RunId, topic: Topic, robot: Option<u32>) -> String {
+    let base = service_name_string(run, topic);
+    match robot {
+        Some(r) => format!("{base}/{r}"),
+        None => base,
+    }
+}
+
+/// The Zenoh liveliness token of robot `robot`'s agent (`Some`) or of the coordinator
+/// (`None`): `localgames/v4/<run-id>/alive/agent/3`, `.../alive/coordinator`.
+pub fn zenoh_alive_key(run: &RunId, robot: Option<u32>) -> String {
+    let base = format!("localgames/v{PROTOCOL_VERSION}/{}/alive", run.as_str());
+    match robot {
+        Some(r) => format!("{base}/agent/{r}"),
+        None => format!("{base}/coordinator"),
+    }
 }
 
 /// The iceoryx2 file prefix of run `run`: `lg_<run>_`. Every shared-memory segment of the run
@@ -663,6 +686,19 @@ mod tests {
         service_name(&run, Topic::Broadcast)?;
         let cfg = iceoryx_config(&run)?;
         assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
+        assert_eq!(
+            zenoh_key(&run, Topic::Control, Some(3)),
+            "localgames/v4/r1/control/3"
+        );
+        assert_eq!(zenoh_key(&run, Topic::Tick, None), "localgames/v4/r1/tick");
+        assert_eq!(
+            zenoh_alive_key(&run, Some(2)),
+            "localgames/v4/r1/alive/agent/2"
+        );
+        assert_eq!(
+            zenoh_alive_key(&run, None),
+            "localgames/v4/r1/alive/coordinator"
+        );
         Ok(())
     }
 

@@ -157,6 +157,8 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
             "4,6",
             "--ticks",
             "40",
+            "--transports",
+            "shm,zenoh",
             "--quiet",
             "--out",
         ])
@@ -174,11 +176,15 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    ensure!(rows.len() == 2, "{csv}");
-    for (r, n) in rows.iter().zip(["4", "6"]) {
-        ensure!(r[0] == n && r[1] == "40", "{r:?}");
-        let median: f64 = r[2].parse()?;
+    ensure!(rows.len() == 4, "{csv}");
+    let expected = [("4", "shm"), ("4", "zenoh"), ("6", "shm"), ("6", "zenoh")];
+    for (r, (n, link)) in rows.iter().zip(expected) {
+        ensure!(r[0] == n && r[1] == link && r[2] == "40", "{r:?}");
+        let median: f64 = r[3].parse()?;
         ensure!(median > 0.0, "{r:?}");
+        // The share of a 100 ms tick is the transport median over 100 ms.
+        let (transport, share): (f64, f64) = (r[5].parse()?, r[7].parse()?);
+        ensure!((share - transport / 1000.0).abs() < 0.01, "{r:?}");
     }
     std::fs::remove_dir_all(&dir)?;
     Ok(())

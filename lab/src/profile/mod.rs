@@ -587,6 +587,9 @@ pub struct BenchTransportArgs {
     /// Ticks per run (the generated scenario's sim.max_ticks; --max-ticks overrides it).
     #[arg(long, default_value_t = 500)]
     pub ticks: u64,
+    /// Transports to measure at every N, comma separated (shm, zenoh).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "shm")]
+    pub transports: Vec<coordinator::transport::TransportKind>,
     /// Output directory.
     #[arg(long, default_value = "runs/bench-transport")]
     pub out: PathBuf,
@@ -635,6 +638,7 @@ pub fn main_bench_transport(args: &BenchTransportArgs) -> Result<()> {
     let rows = transport::bench(&transport::BenchOptions {
         robots: args.robots.clone(),
         ticks: args.ticks,
+        transports: args.transports.clone(),
         out: args.out.clone(),
         run: args.run.clone(),
     })?;

@@ -1,6 +1,8 @@
 //! `coordinator bench-transport`: tick round trip versus N with a trivial planner (method
 //! `none`: a PD law, about a microsecond of compute), so that the transport's share of a tick
-//! is known. Each N runs a generated double-integrator grid scenario whose goal tolerances
+//! is known; with `--transports shm,zenoh` every N runs over both transports, one after the
+//! other in one invocation (Zenoh over loopback TCP on a free port), so the two are measured
+//! side by side on the same machine state. Each N runs a generated double-integrator grid scenario whose goal tolerances
 //! are so small that no run ends early: every run has exactly `ticks` ticks.
 
 use std::fmt::Write as _;
@@ -8,6 +10,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 use coordinator::cli::RunFlags;
+use coordinator::transport::{TransportKind, TransportOptions};
 use coordinator::{RunOptions, run};
 use scenario::Overrides;
 use serde::{Deserialize, Serialize};
@@ -21,6 +24,8 @@ pub struct BenchOptions {
     pub robots: Vec<usize>,
     /// Ticks per run.
     pub ticks: u64,
+    /// Transports, each measured at every N.
+    pub transports: Vec<TransportKind>,
     /// Output directory.
     pub out: PathBuf,
     /// Options of every run.
@@ -32,6 +37,8 @@ pub struct BenchOptions {
 pub struct BenchRow {
     /// Robots.
     pub robots: usize,
+    /// The transport (`shm`, `zenoh`).
+    pub link: String,
     /// Ticks.
     pub ticks: u64,
     /// The per-tick transport numbers.
@@ -91,6 +98,7 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
     ensure!(!opts.robots.is_empty(), "no robot counts");
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
+    ensure!(!opts.transports.is_empty(), "no transports");
     let mut rows = Vec::new();
     for &n in &opts.robots {
         ensure!(
@@ -101,43 +109,57 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
         let file = opts.out.join(format!("transport-{n}.toml"));
         std::fs::write(&file, scenario_text(n, opts.ticks))
             .with_context(|| format!("writing {}", file.display()))?;
-        let outcome = run(&RunOptions {
-            scenario: file,
-            overrides: Overrides {
-                max_ticks: opts.run.max_ticks,
-                deadline_ms: opts.run.deadline_ms,
-                ..Overrides::default()
-            },
-            out: Some(opts.out.join(format!("n{n}"))),
-            quiet: opts.run.quiet,
-            agent_bin: opts.run.agent_bin.clone(),
-            // A sub-directory of this command's own output directory.
-            force: true,
-            ..Default::default()
-        })
-        .with_context(|| format!("transport run with {n} robots"))?;
-        let (profile, _) = Profile::from_dir(&outcome.out_dir)?;
-        rows.push(BenchRow {
-            robots: n,
-            ticks: outcome.summary.ticks,
-            transport: profile.transport,
-            wall_time_s: outcome.summary.wall_time_s,
-        });
+        for &kind in &opts.transports {
+            let listen = match kind {
+                TransportKind::Shm => None,
+                TransportKind::Zenoh => Some(format!("tcp/127.0.0.1:{}", free_local_port()?)),
+            };
+            let outcome = run(&RunOptions {
+                scenario: file.clone(),
+                overrides: Overrides {
+                    max_ticks: opts.run.max_ticks,
+                    deadline_ms: opts.run.deadline_ms,
+                    ..Overrides::default()
+                },
+                out: Some(opts.out.join(format!("n{n}-{}", kind.name()))),
+                quiet: opts.run.quiet,
+                agent_bin: opts.run.agent_bin.clone(),
+                // A sub-directory of this command's own output directory.
+                force: true,
+                transport: TransportOptions {
+                    kind,
+                    listen,
+                    ..TransportOptions::default()
+                },
+                ..Default::default()
+            })
+            .with_context(|| format!("{} transport run with {n} robots", kind.name()))?;
+            let (profile, _) = Profile::from_dir(&outcome.out_dir)?;
+            rows.push(BenchRow {
+                robots: n,
+                link: kind.name().to_owned(),
+                ticks: outcome.summary.ticks,
+                transport: profile.transport,
+                wall_time_s: outcome.summary.wall_time_s,
+            });
+        }
     }
     let mut csv = String::from(
-        "robots,ticks,round_trip_median_us,round_trip_p99_us,transport_median_us,transport_p99_us,first_wake_median_us,last_wake_median_us,last_wake_p99_us,collection_median_us,slowest_compute_median_us\n",
+        "robots,transport,ticks,round_trip_median_us,round_trip_p99_us,transport_median_us,transport_p99_us,share_of_100ms_tick_pct,first_wake_median_us,last_wake_median_us,last_wake_p99_us,collection_median_us,slowest_compute_median_us\n",
     );
     for r in &rows {
         let t = &r.transport;
         let _ = writeln!(
             csv,
-            "{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}",
+            "{},{},{},{:.1},{:.1},{:.1},{:.1},{:.2},{:.1},{:.1},{:.1},{:.1},{:.1}",
             r.robots,
+            r.link,
             r.ticks,
             t.round_trip.median_us,
             t.round_trip.p99_us,
             t.transport.median_us,
             t.transport.p99_us,
+            share_of_tick_pct(t.transport.median_us),
             t.publish_to_first_wake.median_us,
             t.publish_to_last_wake.median_us,
             t.publish_to_last_wake.p99_us,
@@ -154,18 +176,32 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
     Ok(rows)
 }
 
+/// The transport time as a share of a 100 ms tick (`dt` of the paper's scenarios), %.
+pub fn share_of_tick_pct(transport_us: f64) -> f64 {
+    transport_us / 100_000.0 * 100.0
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (the OS picks it; a Zenoh run binds it
+/// right after, so a collision needs another process to grab the same port in between).
+pub fn free_local_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free local port")?;
+    Ok(l.local_addr().context("finding a free local port")?.port())
+}
+
 /// The table printed by `coordinator bench-transport`.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "  {:>5}{:>7}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+        "  {:>5}{:>7}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
         "N",
+        "link",
         "ticks",
         "rt med",
         "rt p99",
         "transp med",
         "transp p99",
+        "% 100ms",
         "1st wake",
         "last wake",
         "collect",
@@ -175,13 +211,15 @@ pub fn table(rows: &[BenchRow]) -> String {
         let x = &r.transport;
         let _ = writeln!(
             t,
-            "  {:>5}{:>7}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+            "  {:>5}{:>7}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
             r.robots,
+            r.link,
             r.ticks,
             fmt_us(x.round_trip.median_us),
             fmt_us(x.round_trip.p99_us),
             fmt_us(x.transport.median_us),
             fmt_us(x.transport.p99_us),
+            format!("{:.2}", share_of_tick_pct(x.transport.median_us)),
             fmt_us(x.publish_to_first_wake.median_us),
             fmt_us(x.publish_to_last_wake.median_us),
             fmt_us(x.collection.median_us),

@@ -1,0 +1,102 @@
+//! The coordinator's side of the lockstep protocol behind one small interface,
+//! [`CoordinatorLink`], with two implementations: iceoryx2 shared memory
+//! ([`crate::ipc::ShmLink`], the default, zero-copy) and Zenoh ([`crate::zenoh::ZenohLink`],
+//! `--transport zenoh`, agents on other hosts). What is the same for both — the provenance
+//! checks, the startup handshake, the per-tick collection with deadlines — is
+//! [`crate::ipc::CoordinatorPorts`], written once over a link.
+//!
+//! The operations: publish a tick state (or the stop command), hand over the pending
+//! controls, wait until more may have arrived, and report agents the transport saw go away.
+//! The agents' broadcasts go from agent to agent; the coordinator never touches them.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use messages::{ControlMsg, TickState};
+
+/// One message taken from the control topic.
+#[derive(Debug, Clone, Copy)]
+pub enum Incoming<'a> {
+    /// A control message and the id of the sender the transport names (iceoryx2: its
+    /// publisher id; Zenoh: derived from the per-robot key it was published on).
+    Msg(&'a ControlMsg, u128),
+    /// Bytes that are not a control message of this protocol (Zenoh only).
+    Undecodable,
+}
+
+/// The transport of the coordinator. All methods run on the coordinator's main thread.
+pub trait CoordinatorLink {
+    /// Publishes `ts` (secret already set) to every agent and wakes them; returns the number
+    /// of agents reached when the transport knows it.
+    fn publish_tick(&mut self, ts: &TickState) -> Result<usize>;
+
+    /// Hands every pending control message to `f`, without waiting.
+    fn drain_controls(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<()>;
+
+    /// Waits up to `slice` until control messages may have arrived; returns `0` when the
+    /// slice passed silently.
+    fn wait_controls(&mut self, slice: Duration) -> Result<usize>;
+
+    /// Whether the transport itself captured SIGINT/SIGTERM (iceoryx2's node does).
+    fn signal_seen(&self) -> bool;
+
+    /// Removes the resources of dead agents; returns how many were cleaned up.
+    fn cleanup_dead(&self) -> u64;
+
+    /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
+    /// broadcast subscribers)`, when the transport counts ports.
+    fn port_counts(&self) -> Option<(usize, usize, usize, usize)>;
+
+    /// Robots whose agent the transport saw disappear since the last call (Zenoh: a dropped
+    /// liveliness token, e.g. its host went away). Shared memory reports none: the
+    /// coordinator sees its child processes exit.
+    fn gone_robots(&mut self) -> Vec<u32>;
+
+    /// The id agents accept tick states from (written into their stdin with the secret).
+    fn tick_publisher_id(&self) -> u128;
+}
+
+/// Which transport a run uses (`coordinator run --transport`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum TransportKind {
+    /// iceoryx2 shared memory: every agent on this machine, zero-copy.
+    #[default]
+    Shm,
+    /// Zenoh over TCP: the coordinator is a Zenoh router, agents connect to it.
+    Zenoh,
+}
+
+impl TransportKind {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Shm => "shm",
+            Self::Zenoh => "zenoh",
+        }
+    }
+}
+
+/// How a run's agents are reached.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TransportOptions {
+    /// The transport.
+    pub kind: TransportKind,
+    /// Zenoh: the endpoint the router listens on ([`crate::zenoh::DEFAULT_LISTEN`] when
+    /// `None`).
+    pub listen: Option<String>,
+    /// Zenoh: spawn no agents; they are started elsewhere (see `agent-commands.txt` in the
+    /// run directory) and connect to `listen`.
+    pub remote_agents: bool,
+    /// How long all agents together may take to report ready ([`crate::session::STARTUP_TIMEOUT`]
+    /// when `None`).
+    pub startup_timeout: Option<Duration>,
+}
+
+impl TransportOptions {
+    /// The listen endpoint of a Zenoh run.
+    pub fn listen(&self) -> &str {
+        self.listen
+            .as_deref()
+            .unwrap_or(crate::zenoh::DEFAULT_LISTEN)
+    }
+}

@@ -1,0 +1,526 @@
+//! The payloads as bytes, for transports that cannot share memory (`--transport zenoh`).
+//!
+//! Shared memory hands the `#[repr(C)]` structs over as they are. A network transport needs
+//! bytes, and the structs cannot simply be reinterpreted as bytes: [`ControlMsg`] has padding
+//! (after `filter`), whose bytes are undefined, and the workspace denies `unsafe`. So every
+//! field is written explicitly, little-endian, in declaration order, after a 16-byte header:
+//!
+//! | bytes | field |
+//! |---|---|
+//! | 0..4 | magic `LGW1` |
+//! | 4..8 | [`PROTOCOL_VERSION`] (u32) |
+//! | 8..12 | payload kind ([`WireKind`], u32) |
+//! | 12..16 | length of the body in bytes (u32) |
+//!
+//! Decoding checks the magic, the version, the kind and that the body has exactly the
+//! announced length and exactly the length the kind needs; anything else is a [`WireError`]
+//! (the receiver counts it as a rejected message). Decoding reproduces every field the
+//! sender wrote, so a decoded payload equals the one shared memory would have delivered.
+//!
+//! A [`TickState`] carries its per-robot arrays only for its `n_robots` robots (entries
+//! beyond them are zero in every tick state the coordinator sends, and decoded as zero);
+//! at N = 9 that is 1.3 KB instead of 16.5 KB per agent and tick.
+
+use thiserror::Error;
+
+use crate::{
+    Broadcast, ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE, PROTOCOL_VERSION,
+    PhaseTimings, TickState,
+};
+
+/// The first four bytes of every encoded payload.
+pub const MAGIC: [u8; 4] = *b"LGW1";
+/// Length of the header before the body.
+pub const HEADER_LEN: usize = 16;
+
+/// Which payload an encoding holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum WireKind {
+    /// A [`TickState`].
+    TickState = 1,
+    /// A [`ControlMsg`].
+    Control = 2,
+    /// A [`Broadcast`].
+    Broadcast = 3,
+}
+
+/// Why bytes are not a payload of this protocol.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum WireError {
+    /// Shorter than the header, or not starting with [`MAGIC`].
+    #[error("not a localgames payload (no LGW1 header)")]
+    NotAPayload,
+    /// Another protocol version.
+    #[error("protocol version {0}, expected {PROTOCOL_VERSION}")]
+    Version(u32),
+    /// Another payload kind than expected.
+    #[error("payload kind {got}, expected {expected}")]
+    Kind {
+        /// The kind in the header.
+        got: u32,
+        /// The kind the receiver expects.
+        expected: u32,
+    },
+    /// The body does not have the length the header or the kind says.
+    #[error("body of {got} bytes, expected {expected}")]
+    Length {
+        /// Bytes present.
+        got: usize,
+        /// Bytes needed.
+        expected: usize,
+    },
+    /// A tick state claims more robots than the wire format holds.
+    #[error("{0} robots, at most {MAX_ROBOTS}")]
+    TooManyRobots(u32),
+}
+
+/// A payload that has a byte encoding.
+pub trait Wire: Sized {
+    /// The kind in the header.
+    const KIND: WireKind;
+    /// Appends the header and the body to `out` (cleared first).
+    fn encode(&self, out: &mut Vec<u8>);
+    /// Decodes `bytes` (header and body) into `self`, overwriting every field.
+    fn decode_into(bytes: &[u8], into: &mut Self) -> Result<(), WireError>;
+}
+
+fn header(out: &mut Vec<u8>, kind: WireKind) {
+    out.clear();
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    out.extend_from_slice(&(kind as u32).to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes());
+}
+
+/// Writes the body length into the header.
+fn finish(out: &mut [u8]) {
+    let body = u32::try_from(out.len() - HEADER_LEN).unwrap_or(u32::MAX);
+    out[12..16].copy_from_slice(&body.to_le_bytes());
+}
+
+/// Checks the header; returns the body.
+fn open(bytes: &[u8], kind: WireKind) -> Result<&[u8], WireError> {
+    if bytes.len() < HEADER_LEN || bytes[..4] != MAGIC {
+        return Err(WireError::NotAPayload);
+    }
+    let word = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    if word(4) != PROTOCOL_VERSION {
+        return Err(WireError::Version(word(4)));
+    }
+    if word(8) != kind as u32 {
+        return Err(WireError::Kind {
+            got: word(8),
+            expected: kind as u32,
+        });
+    }
+    let body = &bytes[HEADER_LEN..];
+    if body.len() != word(12) as usize {
+        return Err(WireError::Length {
+            got: body.len(),
+            expected: word(12) as usize,
+        });
+    }
+    Ok(body)
+}
+
+/// Little-endian field writer.
+struct W<'a>(&'a mut Vec<u8>);
+
+impl W<'_> {
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        // Bit pattern, so NaN payloads (the fault injection sends them) survive unchanged.
+        self.u64(v.to_bits());
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        v.iter().for_each(|&x| self.f64(x));
+    }
+}
+
+/// Little-endian field reader over a body whose length was checked beforehand.
+struct R<'a>(&'a [u8]);
+
+impl R<'_> {
+    fn take<const K: usize>(&mut self) -> [u8; K] {
+        let mut a = [0u8; K];
+        a.copy_from_slice(&self.0[..K]);
+        self.0 = &self.0[K..];
+        a
+    }
+    fn u8(&mut self) -> u8 {
+        self.take::<1>()[0]
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_bits(self.u64())
+    }
+    fn f64s(&mut self, v: &mut [f64]) {
+        v.iter_mut().for_each(|x| *x = self.f64());
+    }
+}
+
+fn expect_len(body: &[u8], expected: usize) -> Result<(), WireError> {
+    if body.len() == expected {
+        Ok(())
+    } else {
+        Err(WireError::Length {
+            got: body.len(),
+            expected,
+        })
+    }
+}
+
+/// Fixed part of an encoded [`TickState`] body (before the per-robot arrays).
+const TICK_FIXED: usize = 4 + 4 + 8 + 4 * 4 + 16;
+/// Bytes per robot in an encoded [`TickState`] body.
+const TICK_PER_ROBOT: usize = 1 + 8 * (MAX_STATE + MAX_CONTROL);
+
+impl Wire for TickState {
+    const KIND: WireKind = WireKind::TickState;
+
+    fn encode(&self, out: &mut Vec<u8>) {
+        header(out, Self::KIND);
+        let n = (self.n_robots as usize).min(MAX_ROBOTS);
+        let mut w = W(out);
+        w.u32(self.protocol);
+        w.u32(self.command);
+        w.u64(self.tick);
+        w.u32(self.n_robots.min(MAX_ROBOTS as u32));
+        w.u32(self.state_dim);
+        w.u32(self.control_dim);
+        w.u32(self.reserved);
+        w.u64(self.secret[0]);
+        w.u64(self.secret[1]);
+        for i in 0..n {
+            w.u8(self.reported[i]);
+            w.f64s(&self.states[i]);
+            w.f64s(&self.last_controls[i]);
+        }
+        finish(out);
+    }
+
+    fn decode_into(bytes: &[u8], ts: &mut Self) -> Result<(), WireError> {
+        let body = open(bytes, Self::KIND)?;
+        if body.len() < TICK_FIXED {
+            return Err(WireError::Length {
+                got: body.len(),
+                expected: TICK_FIXED,
+            });
+        }
+        let mut r = R(body);
+        let (protocol, command, tick, n_robots) = (r.u32(), r.u32(), r.u64(), r.u32());
+        if n_robots as usize > MAX_ROBOTS {
+            return Err(WireError::TooManyRobots(n_robots));
+        }
+        let n = n_robots as usize;
+        expect_len(body, TICK_FIXED + n * TICK_PER_ROBOT)?;
+        ts.protocol = protocol;
+        ts.command = command;
+        ts.tick = tick;
+        ts.n_robots = n_robots;
+        ts.state_dim = r.u32();
+        ts.control_dim = r.u32();
+        ts.reserved = r.u32();
+        ts.secret = [r.u64(), r.u64()];
+        for i in 0..MAX_ROBOTS {
+            if i < n {
+                ts.reported[i] = r.u8();
+                r.f64s(&mut ts.states[i]);
+                r.f64s(&mut ts.last_controls[i]);
+            } else {
+                ts.reported[i] = 0;
+                ts.states[i] = [0.0; MAX_STATE];
+                ts.last_controls[i] = [0.0; MAX_CONTROL];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Length of an encoded [`Broadcast`] body.
+const BROADCAST_LEN: usize =
+    4 + 4 + 8 + 4 * 4 + 16 + 8 * (2 * MAX_STATE + MAX_CONTROL + MAX_CONTROL * MAX_HORIZON);
+
+impl Wire for Broadcast {
+    const KIND: WireKind = WireKind::Broadcast;
+
+    fn encode(&self, out: &mut Vec<u8>) {
+        header(out, Self::KIND);
+        let mut w = W(out);
+        w.u32(self.protocol);
+        w.u32(self.robot);
+        w.u64(self.tick);
+        w.u32(self.state_dim);
+        w.u32(self.control_dim);
+        w.u32(self.plan_len);
+        w.u32(self.reserved);
+        w.u64(self.secret[0]);
+        w.u64(self.secret[1]);
+        w.f64s(&self.state);
+        w.f64s(&self.goal);
+        w.f64s(&self.control);
+        self.plan.iter().for_each(|u| w.f64s(u));
+        finish(out);
+    }
+
+    fn decode_into(bytes: &[u8], b: &mut Self) -> Result<(), WireError> {
+        let body = open(bytes, Self::KIND)?;
+        expect_len(body, BROADCAST_LEN)?;
+        let mut r = R(body);
+        b.protocol = r.u32();
+        b.robot = r.u32();
+        b.tick = r.u64();
+        b.state_dim = r.u32();
+        b.control_dim = r.u32();
+        b.plan_len = r.u32();
+        b.reserved = r.u32();
+        b.secret = [r.u64(), r.u64()];
+        r.f64s(&mut b.state);
+        r.f64s(&mut b.goal);
+        r.f64s(&mut b.control);
+        b.plan.iter_mut().for_each(|u| r.f64s(u));
+        Ok(())
+    }
+}
+
+/// Length of an encoded [`ControlMsg`] body.
+const CONTROL_LEN: usize =
+    4 * 4 + 8 + 16 + 6 * 4 + 8 + 8 * MAX_CONTROL + 4 + 8 + 12 * MAX_ROBOTS + 8 + 8 * 11;
+
+impl Wire for ControlMsg {
+    const KIND: WireKind = WireKind::Control;
+
+    fn encode(&self, out: &mut Vec<u8>) {
+        header(out, Self::KIND);
+        let mut w = W(out);
+        w.u32(self.protocol);
+        w.u32(self.kind);
+        w.u32(self.robot);
+        w.u32(self.status);
+        w.u64(self.tick);
+        w.u64(self.secret[0]);
+        w.u64(self.secret[1]);
+        w.u32(self.rejected_inputs);
+        w.u32(self.reserved);
+        w.u32(self.iterations);
+        w.u32(self.n_selected);
+        w.u32(self.n_candidates);
+        w.u32(self.n_warm_started);
+        w.f64(self.residual);
+        w.f64s(&self.control);
+        w.u32(self.filter);
+        w.f64(self.filter_change);
+        self.selected.iter().for_each(|&s| w.u32(s));
+        w.f64s(&self.scores);
+        w.u64(self.latency_ns);
+        let t = &self.timings;
+        for v in [
+            t.wait_tick_ns,
+            t.wait_neighbours_ns,
+            t.selection_ns,
+            t.build_ns,
+            t.solve_ns,
+            t.publish_ns,
+            t.solve_cpu_ns,
+            t.compute_cpu_ns,
+            t.filter_ns,
+            t.received_at_ns,
+            t.sent_at_ns,
+        ] {
+            w.u64(v);
+        }
+        finish(out);
+    }
+
+    fn decode_into(bytes: &[u8], c: &mut Self) -> Result<(), WireError> {
+        let body = open(bytes, Self::KIND)?;
+        expect_len(body, CONTROL_LEN)?;
+        let mut r = R(body);
+        c.protocol = r.u32();
+        c.kind = r.u32();
+        c.robot = r.u32();
+        c.status = r.u32();
+        c.tick = r.u64();
+        c.secret = [r.u64(), r.u64()];
+        c.rejected_inputs = r.u32();
+        c.reserved = r.u32();
+        c.iterations = r.u32();
+        c.n_selected = r.u32();
+        c.n_candidates = r.u32();
+        c.n_warm_started = r.u32();
+        c.residual = r.f64();
+        r.f64s(&mut c.control);
+        c.filter = r.u32();
+        c.filter_change = r.f64();
+        c.selected.iter_mut().for_each(|s| *s = r.u32());
+        r.f64s(&mut c.scores);
+        c.latency_ns = r.u64();
+        c.timings = PhaseTimings {
+            wait_tick_ns: r.u64(),
+            wait_neighbours_ns: r.u64(),
+            selection_ns: r.u64(),
+            build_ns: r.u64(),
+            solve_ns: r.u64(),
+            publish_ns: r.u64(),
+            solve_cpu_ns: r.u64(),
+            compute_cpu_ns: r.u64(),
+            filter_ns: r.u64(),
+            received_at_ns: r.u64(),
+            sent_at_ns: r.u64(),
+        };
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ControlKind, TickCommand};
+
+    fn tick_state() -> Box<TickState> {
+        let mut ts = Box::new(TickState::zeroed());
+        ts.tick = 41;
+        ts.n_robots = 3;
+        ts.state_dim = 4;
+        ts.control_dim = 2;
+        ts.secret = [7, u64::MAX];
+        for i in 0..3 {
+            ts.reported[i] = (i % 2) as u8;
+            ts.states[i][..4].copy_from_slice(&[i as f64, -0.5, 1e-300, f64::MAX]);
+            ts.last_controls[i][..2].copy_from_slice(&[f64::NAN, -0.0]);
+        }
+        ts
+    }
+
+    /// Compares bit patterns (NaN != NaN as floats) by re-encoding.
+    fn same<T: Wire>(a: &T, b: &T) -> bool {
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        a.encode(&mut x);
+        b.encode(&mut y);
+        x == y
+    }
+
+    #[test]
+    fn tick_states_round_trip_and_carry_only_their_robots() -> Result<(), WireError> {
+        let ts = tick_state();
+        let mut bytes = Vec::new();
+        ts.encode(&mut bytes);
+        assert_eq!(bytes.len(), HEADER_LEN + TICK_FIXED + 3 * TICK_PER_ROBOT);
+        // Stale entries beyond n_robots in the receiver's buffer are cleared.
+        let mut back = Box::new(TickState::zeroed());
+        back.states[5][0] = 9.0;
+        back.command = TickCommand::Stop as u32;
+        TickState::decode_into(&bytes, &mut back)?;
+        assert!(same(&*ts, &*back));
+        assert_eq!(back.states[5][0], 0.0);
+        assert_eq!(back.command(), Some(TickCommand::Tick));
+        assert_eq!(back.tick, 41);
+        assert!(back.last_controls[2][0].is_nan());
+        assert_eq!(back.states[1][3], f64::MAX);
+        Ok(())
+    }
+
+    #[test]
+    fn controls_and_broadcasts_round_trip_bit_for_bit() -> Result<(), WireError> {
+        let mut c = Box::new(ControlMsg::zeroed());
+        c.kind = ControlKind::Ready as u32;
+        c.robot = 5;
+        c.tick = u64::MAX;
+        c.filter_change = 0.25;
+        c.control = [1.0, f64::NAN, -2.0, 0.0];
+        c.selected[127] = 3;
+        c.scores[0] = -1.5;
+        c.timings.sent_at_ns = 99;
+        let mut bytes = Vec::new();
+        c.encode(&mut bytes);
+        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_LEN);
+        let mut back = Box::new(ControlMsg::zeroed());
+        ControlMsg::decode_into(&bytes, &mut back)?;
+        assert!(same(&*c, &*back));
+        assert_eq!(
+            (back.robot, back.tick, back.selected[127]),
+            (5, u64::MAX, 3)
+        );
+        assert_eq!(back.timings.sent_at_ns, 99);
+
+        let mut b = Box::new(Broadcast::zeroed());
+        b.robot = 2;
+        b.tick = 8;
+        b.plan_len = 40;
+        b.plan[39] = [1.0, 2.0, 3.0, 4.0];
+        b.goal[11] = -7.0;
+        b.encode(&mut bytes);
+        assert_eq!(bytes.len(), HEADER_LEN + BROADCAST_LEN);
+        let mut bb = Box::new(Broadcast::zeroed());
+        Broadcast::decode_into(&bytes, &mut bb)?;
+        assert!(same(&*b, &*bb));
+        assert_eq!((bb.plan[39][3], bb.goal[11]), (4.0, -7.0));
+        Ok(())
+    }
+
+    #[test]
+    fn wrong_version_kind_or_length_is_rejected() {
+        let mut bytes = Vec::new();
+        tick_state().encode(&mut bytes);
+        let mut into = Box::new(TickState::zeroed());
+        let mut c = Box::new(ControlMsg::zeroed());
+
+        assert_eq!(
+            ControlMsg::decode_into(&bytes, &mut c),
+            Err(WireError::Kind {
+                got: 1,
+                expected: 2
+            })
+        );
+        let mut v = bytes.clone();
+        v[4..8].copy_from_slice(&(PROTOCOL_VERSION + 1).to_le_bytes());
+        assert_eq!(
+            TickState::decode_into(&v, &mut into),
+            Err(WireError::Version(PROTOCOL_VERSION + 1))
+        );
+        assert_eq!(
+            TickState::decode_into(&bytes[..bytes.len() - 1], &mut into),
+            Err(WireError::Length {
+                got: bytes.len() - 1 - HEADER_LEN,
+                expected: bytes.len() - HEADER_LEN
+            })
+        );
+        assert_eq!(
+            TickState::decode_into(b"LGW", &mut into),
+            Err(WireError::NotAPayload)
+        );
+        // A header that agrees with a body too short for its n_robots.
+        let mut short = bytes.clone();
+        short.truncate(bytes.len() - TICK_PER_ROBOT);
+        finish(&mut short);
+        assert!(matches!(
+            TickState::decode_into(&short, &mut into),
+            Err(WireError::Length { .. })
+        ));
+        // n_robots beyond the format.
+        let mut many = bytes.clone();
+        many[HEADER_LEN + 16..HEADER_LEN + 20].copy_from_slice(&1000u32.to_le_bytes());
+        assert_eq!(
+            TickState::decode_into(&many, &mut into),
+            Err(WireError::TooManyRobots(1000))
+        );
+        let mut ctrl = Vec::new();
+        c.encode(&mut ctrl);
+        ctrl.push(0);
+        assert!(ControlMsg::decode_into(&ctrl, &mut c).is_err());
+    }
+}
