@@ -473,7 +473,9 @@ fn ignore_sighup() {
 
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("LOCALGAMES_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        // Zenoh's own info lines (session ids, opened and closed sessions) are not the
+        // agent's; its warnings and errors are.
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -65,7 +65,7 @@ fn zenoh_run_is_byte_identical_to_the_shared_memory_run() -> Result<()> {
     );
     // The agents really went over Zenoh: each says so in its log.
     let agent0 = std::fs::read_to_string(zen.out.join("agents").join("agent-000.log"))?;
-    ensure!(agent0.contains("transport=zenoh"), "{agent0}");
+    ensure!(agent0.contains("transport=\"zenoh\""), "{agent0}");
     zen.assert_no_leftovers()?;
     shm.assert_no_leftovers()?;
     std::fs::remove_dir_all(&dir)?;
@@ -204,7 +204,31 @@ fn startup_deadline_names_the_missing_robots_and_the_started_agents_exit() -> Re
         "stderr:\n{}",
         done.stderr
     );
-    // The coordinator's liveliness token went with it: the agents notice and exit.
+    // The failed coordinator still stopped the agents it had.
+    for g in &mut agents {
+        let status = g.wait_timeout(Duration::from_secs(30))?;
+        ensure!(status.success(), "a stopped agent exited with {status}");
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
+fn agents_exit_when_their_coordinator_vanishes() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("zenoh-coordinator-gone")?;
+    let scenario = localgames_tests::endless(&dir)?;
+    let ep = listen()?;
+    let mut run = start_run(
+        &scenario,
+        &dir.join("run"),
+        &["--transport", "zenoh", "--listen", &ep, "--remote-agents"],
+    )?;
+    let lines = agent_commands(&run.out)?;
+    let mut agents = start_host(&lines, 0..9, &dir)?;
+    run.wait_for_ticks(3, TIMEOUT)?;
+    // SIGKILL: no stop command, only the coordinator's session (and token) going away.
+    run.guard.kill();
     for g in &mut agents {
         let status = g.wait_timeout(Duration::from_secs(30))?;
         ensure!(!status.success(), "an orphaned agent exited with {status}");
