@@ -10,6 +10,11 @@
 //! ([`ControlMsg`](messages::ControlMsg)). The protocol and its determinism rule are
 //! documented in the `messages` crate.
 //!
+//! Transport ([`transport::AgentTransport`]): iceoryx2 shared memory by default ([`ipc`]),
+//! or Zenoh with `--transport zenoh --connect tcp/HOST:PORT` ([`zenoh`]) for an agent on
+//! another host than its coordinator (secret from `--secret-file`, a coordinator that never
+//! appears ends the agent after `--connect-timeout`).
+//!
 //! Robustness: the agent asks the kernel for `SIGTERM` when its parent dies
 //! (`PR_SET_PDEATHSIG`), handles SIGINT/SIGTERM by leaving its loop and dropping its ports
 //! cleanly, and exits when its parent pid changes.

@@ -62,6 +62,11 @@
 //! tick `k` only after it has received the accepted controls of tick `k-1`. So when an agent
 //! sees `TickState` `k`, all broadcasts it is allowed to use are already in its queue, and
 //! a lockstep run with the same seed reproduces the same log byte for byte.
+//!
+//! Over Zenoh (`--transport zenoh`) the same structs travel as bytes ([`wire`]) on the keys
+//! [`zenoh_key`] builds; delivery is reliable and ordered per link but not inside `send()`,
+//! so an agent waits (bounded) until the broadcasts of tick `k-1` it may use are there before
+//! it plans tick `k`: the set of inputs, and so the log, is the same.
 
 use core::fmt;
 
@@ -261,9 +266,9 @@ pub fn service_name(run: &RunId, topic: Topic) -> Result<ServiceName, MessagesEr
 }
 
 /// The Zenoh key of a topic's messages from robot `robot` (`.../control/3`,
-/// `.../broadcast/3`), or, for `None`, the topic's key (`.../tick`) and, with `/*`, the
-/// wildcard that matches every robot's. Built from [`service_name_string`], so both
-/// transports name a run's traffic the same way.
+/// `.../broadcast/3`), or, for `None`, the topic's key (`.../tick`; with `/*` appended, the
+/// wildcard of every robot's key). Built from [`service_name_string`], so both transports
+/// name a run's traffic the same way.
 pub fn zenoh_key(run: &RunId, topic: Topic, robot: Option<u32>) -> String {
     let base = service_name_string(run, topic);
     match robot {
