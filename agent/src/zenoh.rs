@@ -84,7 +84,8 @@ fn client_config(endpoint: &str) -> Result<zenoh::Config> {
     let json = format!(
         r#"{{ mode: "client",
              connect: {{ endpoints: [{endpoint:?}], timeout_ms: 0, exit_on_failure: true }},
-             scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }} }}"#
+             scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+             transport: {{ link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }} }} }} }}"#
     );
     zenoh::Config::from_json5(&json)
         .map_err(|e| anyhow!("--connect {endpoint}: not a usable Zenoh endpoint: {e}"))
@@ -129,11 +130,13 @@ impl ZenohAgent {
             .with(fifo(4 * messages::MAX_ROBOTS))
             .wait()
             .map_err(zerr("declaring the broadcast subscriber"))?;
+        // Controls are sent at once (express); broadcasts may be batched, so the router can
+        // pack the N broadcasts of a tick into few writes per agent link.
         let publisher = |topic| {
             session
                 .declare_publisher(zenoh_key(run, topic, Some(robot)))
                 .congestion_control(CongestionControl::Block)
-                .express(true)
+                .express(topic == Topic::Control)
                 .wait()
         };
         let control_pub =

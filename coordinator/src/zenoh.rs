@@ -87,7 +87,8 @@ impl ZenohLink {
         let json = format!(
             r#"{{ mode: "router",
                  listen: {{ endpoints: [{listen:?}] }},
-                 scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }} }}"#
+                 scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+                 transport: {{ link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }} }} }} }}"#
         );
         let cfg = zenoh::Config::from_json5(&json)
             .map_err(|e| anyhow!("--listen {listen}: not a usable Zenoh endpoint: {e}"))?;
@@ -199,6 +200,8 @@ impl ZenohLink {
 
 impl CoordinatorLink for ZenohLink {
     fn publish_tick(&mut self, ts: &TickState) -> Result<usize> {
+        // The count of agents reached is the count of live tokens: bring it up to date.
+        self.poll_liveliness();
         ts.encode(&mut self.bytes);
         self.tick_pub
             .put(&self.bytes[..])
