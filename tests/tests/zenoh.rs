@@ -2,7 +2,11 @@
 //! a 3x3 run whose log is byte-identical to the shared-memory run of the same seed; agents
 //! started apart from the coordinator (`--remote-agents`, as on other hosts) of which one
 //! "host" vanishes and is handled like dead agents; a startup deadline that names the missing
-//! robots; an agent that never sees a coordinator and gives up with a clear error.
+//! robots; an agent that never sees a coordinator and gives up with a clear error; and the
+//! coordinator and its agents in two network namespaces joined by a veth pair (addresses only
+//! inside the namespaces the test creates and removes; the agents with a private, empty
+//! `/dev/shm`), whose log is byte-identical to shared memory (skipped, with a message, where
+//! namespaces cannot be created).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -269,6 +273,178 @@ fn an_agent_without_a_coordinator_gives_up_with_a_clear_error() -> Result<()> {
         took >= Duration::from_millis(1500),
         "gave up after {took:?}"
     );
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+/// Runs `ip ARGS...`; the error names the command.
+fn ip(args: &[&str]) -> Result<()> {
+    let out = Command::new("ip")
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .with_context(|| format!("running ip {}", args.join(" ")))?;
+    ensure!(
+        out.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+    Ok(())
+}
+
+/// Two network namespaces joined by a veth pair, with addresses that exist only inside them;
+/// removed (with the pair) on drop.
+struct NetnsPair {
+    a: String,
+    b: String,
+}
+
+impl NetnsPair {
+    const ADDR_A: &'static str = "10.214.7.1";
+    const ADDR_B: &'static str = "10.214.7.2";
+
+    fn create() -> Result<Self> {
+        let tag = std::process::id() % 100_000;
+        let pair = Self {
+            a: format!("lg14a-{tag}"),
+            b: format!("lg14b-{tag}"),
+        };
+        ip(&["netns", "add", &pair.a])?;
+        ip(&["netns", "add", &pair.b])?;
+        let (va, vb) = (format!("lgva{tag}"), format!("lgvb{tag}"));
+        // Created inside namespace a, so the pair never exists in the test's own namespace.
+        ip(&[
+            "-n", &pair.a, "link", "add", &va, "type", "veth", "peer", "name", &vb, "netns",
+            &pair.b,
+        ])?;
+        ip(&[
+            "-n",
+            &pair.a,
+            "addr",
+            "add",
+            &format!("{}/30", Self::ADDR_A),
+            "dev",
+            &va,
+        ])?;
+        ip(&[
+            "-n",
+            &pair.b,
+            "addr",
+            "add",
+            &format!("{}/30", Self::ADDR_B),
+            "dev",
+            &vb,
+        ])?;
+        for (ns, dev) in [(&pair.a, &va), (&pair.b, &vb)] {
+            ip(&["-n", ns, "link", "set", dev, "up"])?;
+            ip(&["-n", ns, "link", "set", "lo", "up"])?;
+        }
+        Ok(pair)
+    }
+}
+
+impl Drop for NetnsPair {
+    fn drop(&mut self) {
+        // Deleting a namespace deletes the veth end in it, and with it the pair.
+        let _ = ip(&["netns", "del", &self.a]);
+        let _ = ip(&["netns", "del", &self.b]);
+    }
+}
+
+#[test]
+fn agents_in_another_network_namespace_with_a_private_dev_shm() -> Result<()> {
+    let _lock = exclusive();
+    let pair = match NetnsPair::create() {
+        Ok(p) => p,
+        Err(e) => {
+            println!(
+                "skipped: cannot create network namespaces and a veth pair here ({e:#}); needs root or CAP_NET_ADMIN and the ip tool"
+            );
+            return Ok(());
+        }
+    };
+    let dir = temp_dir("zenoh-netns")?;
+    let scenario = short_grid3x3(&dir, None)?;
+    // The reference: the same seed over shared memory, in the test's own namespace.
+    let shm = start_run(&scenario, &dir.join("shm"), &["--seed", "2"])?.finish(TIMEOUT)?;
+
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out)?;
+    let coordinator = Command::new("ip")
+        .args(["netns", "exec", &pair.a])
+        .arg(binary("coordinator")?)
+        .arg("run")
+        .arg(&scenario)
+        .args([
+            "--quiet",
+            "--seed",
+            "2",
+            "--transport",
+            "zenoh",
+            "--remote-agents",
+        ])
+        .arg("--listen")
+        .arg(format!("tcp/{}:7447", NetnsPair::ADDR_A))
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(out.with_extension("stdout"))?)
+        .stderr(std::fs::File::create(out.with_extension("stderr"))?)
+        .spawn()?;
+    let mut coordinator = ProcessGuard::new(coordinator);
+    let lines = agent_commands(&out)?;
+    ensure!(
+        lines
+            .iter()
+            .all(|l| l.contains(&format!("tcp/{}:7447", NetnsPair::ADDR_A))),
+        "{lines:?}"
+    );
+    // All nine agents in namespace b, in a mount namespace of their own whose /dev/shm is an
+    // empty tmpfs: nothing the coordinator's side has in /dev/shm is visible to them.
+    let agent = binary("agent")?;
+    let mut script = String::from("mount -t tmpfs tmpfs /dev/shm || exit 97; ");
+    script.push_str("[ -z \"$(ls -A /dev/shm)\" ] || exit 98; ");
+    for (r, l) in lines.iter().enumerate() {
+        script.push_str(&format!(
+            "{} {} 2> {} & ",
+            agent.display(),
+            l[1..].join(" "),
+            dir.join(format!("ns-agent-{r}.log")).display()
+        ));
+    }
+    script.push_str("fail=0; for j in $(jobs -p); do wait $j || fail=1; done; exit $fail");
+    let agents = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            &pair.b,
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+        ])
+        .args(["sh", "-c", &script])
+        .stdin(Stdio::null())
+        .spawn()?;
+    let mut agents = ProcessGuard::new(agents);
+    let status = coordinator.wait_timeout(TIMEOUT)?;
+    let stderr = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
+    ensure!(status.success(), "coordinator: {status}\n{stderr}");
+    let agents_status = agents.wait_timeout(TIMEOUT)?;
+    ensure!(
+        agents_status.success(),
+        "agents in namespace b: {agents_status}"
+    );
+    let log = std::fs::read(out.join(runlog::LOG_FILE))?;
+    ensure!(
+        log == shm.log_bytes()?,
+        "the log over the veth pair differs from the shared-memory log"
+    );
+    let text = std::fs::read_to_string(out.join("summary.json"))?;
+    let summary: runlog::Summary = serde_json::from_str(&text)?;
+    ensure!(summary.all_reached, "{summary:?}");
+    drop(pair);
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
