@@ -40,6 +40,8 @@ pub const RUN_FILES: &[&str] = &[
     "trajectories.csv",
     "trajectories.jsonl",
     "trajectories.mcap",
+    crate::session::SECRET_FILE,
+    crate::session::COMMANDS_FILE,
 ];
 
 /// Suffixes of the figures `coordinator plot` draws of a run into `DIR/figures/`.
