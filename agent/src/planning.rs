@@ -212,7 +212,7 @@ impl LocalPlanner {
                     tracing::debug!(
                         tick = input.tick,
                         neighbours = report.neighbours,
-                        "safety filter infeasible; braking"
+                        "safety filter infeasible; braking toward the barriers"
                     );
                     FilterRecord::Infeasible {
                         change: report.change,
@@ -594,9 +594,11 @@ mod tests {
             panic!("expected an infeasible filter, got {:?}", out.filter);
         };
         assert!(change > 0.0);
-        // Brake: against the velocity, at the largest admissible magnitude.
-        assert!((out.control[0] + 0.1).abs() < 1e-12, "{:?}", out.control);
-        assert!(out.control[1].abs() < 1e-12, "{:?}", out.control);
+        // Brake: against the velocity, at the largest admissible magnitude (which is also
+        // what this pair's barrier wants); sideways only a little, bent by the rows of the
+        // other robots of the grid.
+        assert!((out.control[0] + 0.1).abs() < 1e-9, "{:?}", out.control);
+        assert!(out.control[1].abs() < 0.01, "{:?}", out.control);
         Ok(())
     }
 

@@ -2,7 +2,8 @@
 //! head-on games and jittered cold quadrotor swaps (T = 20, dt = 0.1).
 //!
 //! Run with `cargo bench -p planner --bench solve` (add `-- --quick` for a short run, and
-//! `di`, `quad`, `headon` or `cold` to run only those groups). Robots start on a circle
+//! `di`, `quad`, `headon` or `cold` to run only those groups, `n=3` or `n=2,5` for only those
+//! game sizes). Robots start on a circle
 //! (radius 1.5 m) and swap to the antipodal point, so every game is coupled through the
 //! collision term.
 //!
@@ -365,6 +366,12 @@ fn main() {
         .filter(|g| args.iter().any(|a| a == g))
         .collect();
     let run = |g: &str| chosen.is_empty() || chosen.contains(&g);
+    // `n=3` (or `n=3,5`) keeps only those game sizes in the warm/cold groups.
+    let sizes: Option<Vec<usize>> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("n="))
+        .map(|l| l.split(',').filter_map(|v| v.parse().ok()).collect());
+    let size = |np: usize| sizes.as_ref().is_none_or(|s| s.contains(&np));
     let (ticks, reps) = if quick { (10, 3) } else { (200, 30) };
     println!(
         "planner solve benchmark: T = {T}, dt = {DT}, {ticks} warm ticks, {reps} cold solves per size"
@@ -373,14 +380,14 @@ fn main() {
     let quad = Quadrotor::new(DT);
     if run("di") {
         for w in [Weights::Scenario, Weights::Bench] {
-            for np in [2, 3, 5, 9] {
+            for np in [2, 3, 5, 9].into_iter().filter(|&np| size(np)) {
                 warm_and_cold("di", di, np, w, ticks, reps);
             }
         }
     }
     if run("quad") {
         for w in [Weights::Scenario, Weights::Bench] {
-            for np in [2, 3, 5] {
+            for np in [2, 3, 5].into_iter().filter(|&np| size(np)) {
                 warm_and_cold("quad", quad, np, w, ticks, reps.min(10));
             }
         }

@@ -20,10 +20,18 @@
 //!
 //! The QP is `min ||u - u_game||^2` subject to those rows and the control box. When
 //! `u_game` already satisfies every row the QP is skipped (the common case far from others).
-//! When the QP is infeasible (e.g. boxed in by two robots, or a quadrotor whose thrust points
-//! away from the pair) the filter returns the documented fallback: the model's brake (double
-//! integrator: the acceleration that stops it, scaled into the box; quadrotor: hover) and
-//! says so in its report, so the caller can count it.
+//! When the QP is infeasible (e.g. boxed in between two robots, or a quadrotor whose thrust
+//! points away from the pair) the filter falls back to braking, bent toward the barriers:
+//! `min ||u - u_brake||^2 + sum_r s_r^2` within the hard box, where `s_r` is the distance of
+//! `u` from barrier row `r`'s half-plane (both terms in m/s^2, weighted alike), and says so
+//! in its report, so the caller can count it. `u_brake` is the model's brake (double
+//! integrator: the acceleration that stops it, scaled into the box; quadrotor: hover), which
+//! is also returned as it is if Clarabel fails on the relaxed QP (never seen). Plain braking
+//! points along the robot's velocity whatever is around it; in `scenarios/crossing.toml` a
+//! braking robot was closed in on to 0.197 m by a neighbour that assumed it would take its
+//! half of their pair's constraint. Measured on that scenario (one run each): plain brake 1
+//! colliding pair; least violation alone (`u_brake` term dropped) 5 pairs, min 0.152 m, 396
+//! infeasible QPs; the blend 0 pairs, min 0.239 m, 163 infeasible QPs.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -104,7 +112,8 @@ pub enum FilterOutcome {
     Unchanged,
     /// The QP's solution, which differs from the input.
     Modified,
-    /// The QP was infeasible (or failed numerically): the brake/hover fallback.
+    /// The QP was infeasible (or failed numerically): the brake bent toward the barriers
+    /// (the relaxed QP of the module docs), or the plain brake/hover if that failed too.
     Infeasible,
 }
 
@@ -129,6 +138,11 @@ pub struct SafetyFilter {
     g: Vec<f64>,
     h: Vec<f64>,
 }
+
+/// Weight of the squared barrier distances against `||u - u_brake||^2` in the relaxed QP
+/// (both in m/s^2: equal weights; a weight of 1e6, i.e. the least violation alone, collided
+/// more, see the module docs).
+const RELAX_WEIGHT: f64 = 1.0;
 
 /// Slack allowed when checking that a control already satisfies a row (absorbs roundoff, so
 /// that a control on a constraint's boundary is not re-solved every tick).
@@ -252,6 +266,8 @@ impl SafetyFilter {
             self.h
                 .push(self.params.speed_gain * hv - 2.0 * dot(&vi[..pd], &a0[..pd]));
         }
+        // The barrier rows come first, the box last; only the barrier rows may be relaxed.
+        let soft = self.h.len();
         if let Some((lo, hi)) = &self.params.control_bounds {
             for c in 0..m {
                 for (sign, bound) in [(1.0, hi[c]), (-1.0, -lo[c])] {
@@ -275,11 +291,14 @@ impl SafetyFilter {
                 neighbours,
             });
         }
-        let solved = self.solve_qp(u_des, m, rows, out);
-        let outcome = if solved {
+        let outcome = if self.solve_qp(u_des, m, rows, 0, out) {
             FilterOutcome::Modified
         } else {
-            self.brake(xi, out);
+            let mut brake = [0.0; MAX_M];
+            self.brake(xi, &mut brake[..m]);
+            if !self.solve_qp(&brake[..m], m, rows, soft, out) {
+                out.copy_from_slice(&brake[..m]);
+            }
             FilterOutcome::Infeasible
         };
         let change = u_des
@@ -296,19 +315,48 @@ impl SafetyFilter {
     }
 
     /// `min 1/2 ||u - u_des||^2` s.t. `G u <= h`; `false` unless Clarabel solved it.
-    fn solve_qp(&self, u_des: &[f64], m: usize, rows: usize, out: &mut [f64]) -> bool {
-        let p = CscMatrix::identity(m);
-        let q: Vec<f64> = u_des.iter().map(|v| -v).collect();
-        // Column-major (CSC) copy of the row-major G, keeping every entry (dense, small).
-        let colptr: Vec<usize> = (0..=m).map(|c| c * rows).collect();
-        let rowval: Vec<usize> = (0..m).flat_map(|_| 0..rows).collect();
-        let nzval: Vec<f64> = (0..m)
-            .flat_map(|c| (0..rows).map(move |r| (r, c)))
-            .map(|(r, c)| self.g[r * m + c])
-            .collect();
-        let a = CscMatrix::new(rows, m, colptr, rowval, nzval);
-        let cones = [NonnegativeConeT(rows)];
-        let Ok(mut solver) = DefaultSolver::new(&p, &q, &a, &self.h, &cones, self.settings.clone())
+    ///
+    /// With `soft > 0` the first `soft` rows (the barriers) get slacks `s >= 0`,
+    /// `G_r u - ||G_r|| s_r <= h_r` (so `s_r` is the distance from the row's half-plane),
+    /// weighted by [`RELAX_WEIGHT`] in the objective.
+    fn solve_qp(&self, u_des: &[f64], m: usize, rows: usize, soft: usize, out: &mut [f64]) -> bool {
+        let nv = m + soft;
+        let nr = rows + soft;
+        let mut diag = vec![1.0; m];
+        diag.resize(nv, RELAX_WEIGHT);
+        let p = CscMatrix::new(nv, nv, (0..=nv).collect(), (0..nv).collect(), diag);
+        let mut q: Vec<f64> = u_des.iter().map(|v| -v).collect();
+        q.resize(nv, 0.0);
+        // CSC of [G -I_soft; 0 -I_soft] (the second block: s >= 0), G kept dense (small).
+        let mut colptr = Vec::with_capacity(nv + 1);
+        let (mut rowval, mut nzval) = (Vec::new(), Vec::new());
+        colptr.push(0);
+        for c in 0..m {
+            for r in 0..rows {
+                rowval.push(r);
+                nzval.push(self.g[r * m + c]);
+            }
+            colptr.push(rowval.len());
+        }
+        for r in 0..soft {
+            // The slack is scaled by the row's norm: s_r is then the distance of u from the
+            // row's half-plane (m/s^2), so near and far robots count alike (unscaled, a far
+            // robot's row, with its large `2 (p_i - p_j)`, would outweigh a near one's).
+            let norm = self.g[r * m..(r + 1) * m]
+                .iter()
+                .map(|v| v * v)
+                .sum::<f64>()
+                .sqrt()
+                .max(f64::MIN_POSITIVE);
+            rowval.extend([r, rows + r]);
+            nzval.extend([-norm, -1.0]);
+            colptr.push(rowval.len());
+        }
+        let a = CscMatrix::new(nr, nv, colptr, rowval, nzval);
+        let mut b = self.h.clone();
+        b.resize(nr, 0.0);
+        let cones = [NonnegativeConeT(nr)];
+        let Ok(mut solver) = DefaultSolver::new(&p, &q, &a, &b, &cones, self.settings.clone())
         else {
             return false;
         };
@@ -330,8 +378,8 @@ impl SafetyFilter {
         true
     }
 
-    /// The documented fallback: the model's brake/hover control, scaled (direction kept)
-    /// into the control box.
+    /// The model's brake/hover control, scaled (direction kept) into the control box: the
+    /// anchor of the relaxed QP and the last resort.
     fn brake(&self, x: &[f64], out: &mut [f64]) {
         self.model.fallback_control(x, out);
         if let Some((lo, hi)) = &self.params.control_bounds {

@@ -132,20 +132,95 @@ fn the_filter_keeps_a_blind_head_on_pair_apart() -> Result<(), planner::PlannerE
     Ok(())
 }
 
+/// The barrier rows `g'u <= h` of robot `me` against every other robot (the module's formula,
+/// written out independently of the filter), double integrators `[x, y, vx, vy]`.
+fn barrier_rows(me: usize, states: &[f64], rs: f64, k: f64) -> Vec<([f64; 2], f64)> {
+    let xi = &states[me * 4..me * 4 + 4];
+    (0..states.len() / 4)
+        .filter(|&j| j != me)
+        .map(|j| {
+            let xj = &states[j * 4..j * 4 + 4];
+            let dp = [xi[0] - xj[0], xi[1] - xj[1]];
+            let dv = [xi[2] - xj[2], xi[3] - xj[3]];
+            let h0 = dp[0] * dp[0] + dp[1] * dp[1] - rs * rs;
+            let hdot = 2.0 * (dp[0] * dv[0] + dp[1] * dv[1]);
+            let h = dv[0] * dv[0] + dv[1] * dv[1] + k * hdot + 0.5 * k * k * h0;
+            ([-2.0 * dp[0], -2.0 * dp[1]], h)
+        })
+        .collect()
+}
+
+/// Sum of squared distances of `u` from the rows' half-planes.
+fn squared_distance(rows: &[([f64; 2], f64)], u: [f64; 2]) -> f64 {
+    rows.iter()
+        .map(|(g, h)| ((g[0] * u[0] + g[1] * u[1] - h).max(0.0) / g[0].hypot(g[1])).powi(2))
+        .sum()
+}
+
 #[test]
 fn infeasible_constraints_give_the_braking_fallback() -> Result<(), planner::PlannerError> {
     // Closing at 1.5 m/s, 0.4 m apart, with at most 0.1 m/s^2: the row asks for
-    // a_x <= -3.2 m/s^2, no admissible control is safe.
+    // a_x <= -3.2 m/s^2, no admissible control is safe. Braking (against the velocity, into
+    // the box) is also what the barrier wants: full deceleration, nothing sideways.
     let mut p = params();
     p.control_bounds = Some((vec![-0.1, -0.1], vec![0.1, 0.1]));
     let mut f = SafetyFilter::new(di(), p)?;
-    let states = [0.0, 0.0, 0.75, 0.2, 0.4, 0.0, -0.75, 0.2];
+    let states = [0.0, 0.0, 1.5, 0.0, 0.4, 0.0, -1.5, 0.0];
     let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &[0.1, 0.0], &mut out)?;
+    let r = f.filter(0, &states, &[0.1, 0.05], &mut out)?;
     assert_eq!(r.outcome, FilterOutcome::Infeasible);
-    // Brake: opposite to the velocity (0.75, 0.2), scaled into the box, direction kept.
-    assert!((out[0] - -0.1).abs() < 1e-12, "{out:?}");
-    assert!((out[1] - -0.1 * 0.2 / 0.75).abs() < 1e-12, "{out:?}");
+    assert!((out[0] - -0.1).abs() < 1e-9, "{out:?}");
+    assert!(out[1].abs() < 1e-6, "{out:?}");
+    Ok(())
+}
+
+#[test]
+fn infeasible_fallback_bends_the_brake_toward_the_barriers() -> Result<(), planner::PlannerError> {
+    // Robot 0 between robot 1 (0.22 m above, still) and robot 2 (0.3 m below, coming up at
+    // 1 m/s), itself moving up at 0.3 m/s, box |a| <= 1: no control satisfies both rows.
+    // Plain braking (a = -v/dt, into the box: (0, -1)) accelerates it toward robot 2.
+    let (rs, k) = (0.25, 5.0);
+    let mut p = params();
+    p.control_bounds = Some((vec![-1.0, -1.0], vec![1.0, 1.0]));
+    let mut f = SafetyFilter::new(di(), p)?;
+    let states = [
+        0.0, 0.0, 0.0, 0.3, //
+        0.0, 0.22, 0.0, 0.0, //
+        0.02, -0.3, 0.0, 1.0,
+    ];
+    let mut out = [0.0; 2];
+    let r = f.filter(0, &states, &[0.0, 0.5], &mut out)?;
+    assert_eq!(r.outcome, FilterOutcome::Infeasible);
+    let rows = barrier_rows(0, &states, rs, k);
+    let brake = [0.0, -1.0];
+    // The relaxed objective ||u - u_brake||^2 + sum of squared distances from the rows'
+    // half-planes, minimized over a fine grid of the box: the filter's control must match.
+    let objective = |u: [f64; 2]| {
+        (u[0] - brake[0]).powi(2) + (u[1] - brake[1]).powi(2) + squared_distance(&rows, u)
+    };
+    let mut best = f64::INFINITY;
+    for ix in 0..=400 {
+        for iy in 0..=400 {
+            best = best.min(objective([
+                -1.0 + ix as f64 * 0.005,
+                -1.0 + iy as f64 * 0.005,
+            ]));
+        }
+    }
+    let got = objective([out[0], out[1]]);
+    assert!(
+        got <= best + 1e-4,
+        "objective {got} vs grid minimum {best}, u = {out:?}"
+    );
+    assert!(
+        squared_distance(&rows, brake) > 0.0,
+        "the brake must violate a row for the test to mean anything"
+    );
+    let (dist, braked) = (
+        squared_distance(&rows, [out[0], out[1]]),
+        squared_distance(&rows, brake),
+    );
+    assert!(dist < braked, "distance {dist}, braking {braked}");
     Ok(())
 }
 

@@ -45,8 +45,6 @@ pub(super) fn evaluate<D: Dynamics>(
                 let u = &pt.u[(i * t + k) * m..][..m];
                 let ik = i * t + k;
                 dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
-                pt.a[ik].transpose_to(&mut pt.at[ik]);
-                pt.b[ik].transpose_to(&mut pt.bt[ik]);
             }
         }
     }
@@ -143,13 +141,16 @@ pub(super) fn evaluate<D: Dynamics>(
         }
         pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
         for k in (1..t).rev() {
-            let a = &pt.a[if linear { 0 } else { i * t + k }];
-            for r in 0..n {
-                let mut v = stage_grad[lb(k) + r];
-                for q in 0..n {
-                    v += a[(q, r)] * pt.lam[lb(k + 1) + q];
-                }
-                pt.lam[lb(k) + r] = v;
+            let a = pt.a[if linear { 0 } else { i * t + k }].as_slice();
+            // lambda_k = grad + A' lambda_{k+1}: row r of A' is column r of A (contiguous).
+            let (head, tail) = pt.lam.split_at_mut(lb(k + 1));
+            let next = &tail[..n];
+            for ((l, g), acol) in head[lb(k)..]
+                .iter_mut()
+                .zip(&stage_grad[lb(k)..lb(k) + n])
+                .zip(a.chunks_exact(n))
+            {
+                *l = g + acol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
             }
         }
         for k in 0..t {
@@ -162,10 +163,10 @@ pub(super) fn evaluate<D: Dynamics>(
                 }
                 let u = pt.u[idx];
                 potential += control_potential(cost.r[c], params, al, idx, c, u);
+                let bcol = &b.as_slice()[c * n..(c + 1) * n];
+                let next = &pt.lam[lb(k + 1)..lb(k + 1) + n];
                 let mut g = 2.0 * cost.r[c] * u;
-                for q in 0..n {
-                    g += b[(q, c)] * pt.lam[lb(k + 1) + q];
-                }
+                g += bcol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
                 if let Some((lo, hi)) = &params.control_bounds {
                     g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
                     g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);

@@ -101,10 +101,6 @@ struct Point {
     /// Jacobians per (player, step); a single entry when the dynamics are linear.
     a: Vec<DMatrix<f64>>,
     b: Vec<DMatrix<f64>>,
-    /// Their transposes (the Newton step multiplies by them; nalgebra's transposed products
-    /// are much slower than plain ones).
-    at: Vec<DMatrix<f64>>,
-    bt: Vec<DMatrix<f64>>,
     lam: Vec<f64>,
     g: Vec<f64>,
     norm2: f64,
@@ -156,14 +152,13 @@ pub struct Solver<D: Dynamics> {
     /// Value-function Hessian `P_k` and gradient `s_k` of the backward pass, `k in 0..=T`.
     p: Vec<DMatrix<f64>>,
     s: Vec<DVector<f64>>,
-    /// Feedback `K_k` (`Nm x Nn`) and feedforward `d_k` (`Nm`) of the Newton step.
-    gains: Vec<DMatrix<f64>>,
+    /// Feedback `K_k`, transposed (`Nn x Nm`), and feedforward `d_k` (`Nm`) of the Newton step.
+    gains_t: Vec<DMatrix<f64>>,
     feedforward: Vec<DVector<f64>>,
-    /// Stage scratch: `P B`, `P A`, `Quu`, `Qux`, `qu`.
+    /// Stage scratch: `P B`, `P A`, `Quu`, `Qux'`, `qu`.
     pb: DMatrix<f64>,
     pa: DMatrix<f64>,
     quu: DMatrix<f64>,
-    qux: DMatrix<f64>,
     quxt: DMatrix<f64>,
     qu: DVector<f64>,
     piv_u: Vec<usize>,
@@ -226,8 +221,6 @@ impl<D: Dynamics> Solver<D> {
             x: vec![0.0; n_players * (t + 1) * n],
             a: vec![DMatrix::zeros(n, n); n_jac],
             b: vec![DMatrix::zeros(n, m); n_jac],
-            at: vec![DMatrix::zeros(n, n); n_jac],
-            bt: vec![DMatrix::zeros(m, n); n_jac],
             lam: vec![0.0; n_players * (t + 1) * n],
             g: vec![0.0; n_players * t * m],
             norm2: 0.0,
@@ -256,12 +249,11 @@ impl<D: Dynamics> Solver<D> {
             rhat: vec![0.0; n_players * t * m],
             p: vec![DMatrix::zeros(nn, nn); t + 1],
             s: vec![DVector::zeros(nn); t + 1],
-            gains: vec![DMatrix::zeros(nm, nn); t],
+            gains_t: vec![DMatrix::zeros(nn, nm); t],
             feedforward: vec![DVector::zeros(nm); t],
             pb: DMatrix::zeros(nn, nm),
             pa: DMatrix::zeros(nn, nn),
             quu: DMatrix::zeros(nm, nm),
-            qux: DMatrix::zeros(nm, nn),
             quxt: DMatrix::zeros(nn, nm),
             qu: DVector::zeros(nm),
             piv_u: vec![0; nm],
@@ -296,8 +288,6 @@ impl<D: Dynamics> Solver<D> {
             solver
                 .dynamics
                 .jacobians(&x, &u, &mut solver.cur.a[0], &mut solver.cur.b[0]);
-            solver.cur.a[0].transpose_to(&mut solver.cur.at[0]);
-            solver.cur.b[0].transpose_to(&mut solver.cur.bt[0]);
             solver.trial = solver.cur.clone();
         }
         Ok(solver)

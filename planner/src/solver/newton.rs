@@ -5,7 +5,10 @@ use super::al::speed2;
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
-use crate::linalg::{lu_factor, lu_solve, lu_solve_vec};
+use crate::linalg::{
+    gemm_nt_acc, gemv_acc, lu_factor, lu_solve_right_t, lu_solve_vec, mul_block_cols,
+    mul_block_rows_t,
+};
 
 /// A full step that leaves more than this share of the residual norm: Gauss-Newton is
 /// converging only linearly (switches `Curvature::Adaptive` to exact Newton).
@@ -268,6 +271,11 @@ impl<D: Dynamics> Solver<D> {
 
     /// Computes the Newton direction into `self.du` by the backward Riccati-like elimination
     /// and a forward pass. Returns `false` when a stage matrix is singular.
+    ///
+    /// `A` and `B` are block diagonal (one block per robot), so every product with them is
+    /// done block by block ([`mul_block_cols`], [`mul_block_rows_t`]); only `Qux' K` is a
+    /// dense product. The gain is kept transposed (`K'`, `N n x N m`) so that its solve and
+    /// its products run along the long dimension.
     pub(super) fn direction(&mut self, reg: f64) -> bool {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
         let linear = self.dynamics.is_linear();
@@ -280,40 +288,25 @@ impl<D: Dynamics> Solver<D> {
             let (pk1, sk1) = (&self.p[k + 1], &self.s[k + 1]);
             // PB = P blkdiag(B), PA = P blkdiag(A): column block j only meets robot j.
             for j in 0..np {
-                let pj = pk1.columns(j * n, n);
-                self.pb
-                    .columns_mut(j * m, m)
-                    .gemm(1.0, &pj, &self.cur.b[jac(j, k)], 0.0);
-                self.pa
-                    .columns_mut(j * n, n)
-                    .gemm(1.0, &pj, &self.cur.a[jac(j, k)], 0.0);
+                mul_block_cols(&mut self.pb, j * m, pk1, j * n, &self.cur.b[jac(j, k)]);
+                mul_block_cols(&mut self.pa, j * n, pk1, j * n, &self.cur.a[jac(j, k)]);
             }
-            // Quu = blkdiag(Rtilde) + B'PB, Qux = blkdiag(L_ux) + B'PA, qu = G + B's.
+            // Quu = blkdiag(Rtilde) + B'PB, qu = G + B's, and Qux' = blkdiag(L_ux)' + A'PB
+            // (P is symmetric; `Qux = B'PA` itself is never formed).
             for i in 0..np {
-                let b = &self.cur.b[jac(i, k)];
-                let (at, bt) = (&self.cur.at[jac(i, k)], &self.cur.bt[jac(i, k)]);
-                self.quu
-                    .rows_mut(i * m, m)
-                    .gemm(1.0, bt, &self.pb.rows(i * n, n), 0.0);
-                self.qux
-                    .rows_mut(i * m, m)
-                    .gemm(1.0, bt, &self.pa.rows(i * n, n), 0.0);
-                // Qux' = A'PB (P is symmetric), kept separately so the products below are
-                // plain (fast) matrix products.
-                self.quxt
-                    .rows_mut(i * n, n)
-                    .gemm(1.0, at, &self.pb.rows(i * n, n), 0.0);
+                let (a, b) = (&self.cur.a[jac(i, k)], &self.cur.b[jac(i, k)]);
+                mul_block_rows_t(&mut self.quu, i * m, b, &self.pb, i * n, false);
+                mul_block_rows_t(&mut self.quxt, i * n, a, &self.pb, i * n, false);
                 let ik = i * t + k;
-                for c in 0..m {
+                let si = &sk1.as_slice()[i * n..(i + 1) * n];
+                for (c, bcol) in b.as_slice().chunks_exact(n).enumerate() {
                     self.quu[(i * m + c, i * m + c)] += self.rhat[ik * m + c] + reg;
-                    self.qu[i * m + c] =
-                        self.cur.g[ik * m + c] + b.column(c).dot(&sk1.rows(i * n, n));
+                    let bs: f64 = bcol.iter().zip(si).map(|(x, y)| x * y).sum();
+                    self.qu[i * m + c] = self.cur.g[ik * m + c] + bs;
                 }
                 if second {
                     let mut blk = self.quu.view_mut((i * m, i * m), (m, m));
                     blk += &self.luu[ik];
-                    let mut blk = self.qux.view_mut((i * m, i * n), (m, n));
-                    blk += self.lxu[ik].transpose();
                     let mut blk = self.quxt.view_mut((i * n, i * m), (n, m));
                     blk += &self.lxu[ik];
                 }
@@ -322,7 +315,6 @@ impl<D: Dynamics> Solver<D> {
             for i in (0..np).filter(|&i| self.fixed[i]) {
                 self.quu.rows_mut(i * m, m).fill(0.0);
                 self.quu.columns_mut(i * m, m).fill(0.0);
-                self.qux.rows_mut(i * m, m).fill(0.0);
                 self.quxt.columns_mut(i * m, m).fill(0.0);
                 for c in 0..m {
                     self.quu[(i * m + c, i * m + c)] = 1.0;
@@ -332,56 +324,85 @@ impl<D: Dynamics> Solver<D> {
             if lu_factor(&mut self.quu, &mut self.piv_u).is_err() {
                 return false;
             }
-            // K = -Quu^{-1} Qux, d = -Quu^{-1} qu.
-            let kk = &mut self.gains[k];
-            kk.copy_from(&self.qux);
-            lu_solve(&self.quu, &self.piv_u, kk);
-            *kk *= -1.0;
+            // K' = -Qux' Quu^{-T} (stored transposed: its solve works on long columns),
+            // d = -Quu^{-1} qu.
+            let kt = &mut self.gains_t[k];
+            kt.copy_from(&self.quxt);
+            lu_solve_right_t(&self.quu, &self.piv_u, kt);
+            kt.neg_mut();
             let dd = &mut self.feedforward[k];
             dd.copy_from(&self.qu);
             lu_solve_vec(&self.quu, &self.piv_u, dd);
-            *dd *= -1.0;
+            dd.neg_mut();
             if k == 0 {
                 break;
             }
             // P_k = M_k + blkdiag(L_xx) + A'PA + Qux' K ; s_k = A's + Qux' d.
             let pk = &mut self.p[k];
             pk.copy_from(&self.hess[k]);
-            pk.gemm(1.0, &self.quxt, &self.gains[k], 1.0);
+            gemm_nt_acc(pk, &self.quxt, &self.gains_t[k]);
             let (shead, stail) = self.s.split_at_mut(k + 1);
-            let sk = &mut shead[k];
-            sk.gemv(1.0, &self.quxt, &self.feedforward[k], 0.0);
+            let sk = shead[k].as_mut_slice();
+            gemv_acc(sk, &self.quxt, self.feedforward[k].as_slice(), false);
+            let s1 = stail[0].as_slice();
             for i in 0..np {
-                let at = &self.cur.at[jac(i, k)];
-                pk.rows_mut(i * n, n)
-                    .gemm(1.0, at, &self.pa.rows(i * n, n), 1.0);
-                sk.rows_mut(i * n, n)
-                    .gemv(1.0, at, &stail[0].rows(i * n, n), 1.0);
+                let a = &self.cur.a[jac(i, k)];
+                mul_block_rows_t(pk, i * n, a, &self.pa, i * n, true);
+                for (r, acol) in a.as_slice().chunks_exact(n).enumerate() {
+                    let v: f64 = acol.iter().zip(&s1[i * n..]).map(|(x, y)| x * y).sum();
+                    sk[i * n + r] += v;
+                }
                 if second {
                     let mut blk = pk.view_mut((i * n, i * n), (n, n));
                     blk += &self.lxx[i * t + k];
                 }
             }
             // Keep P exactly symmetric, as the Hessian of a value function is.
-            for r in 0..pk.nrows() {
-                for c in r + 1..pk.ncols() {
-                    let v = 0.5 * (pk[(r, c)] + pk[(c, r)]);
-                    pk[(r, c)] = v;
-                    pk[(c, r)] = v;
+            let nn = pk.nrows();
+            let ps = pk.as_mut_slice();
+            for c in 0..nn {
+                for r in c + 1..nn {
+                    let v = 0.5 * (ps[c * nn + r] + ps[r * nn + c]);
+                    ps[c * nn + r] = v;
+                    ps[r * nn + c] = v;
                 }
             }
         }
         // Forward pass: du_k = K_k dx_k + d_k, dx_{k+1} = A dx_k + B du_k.
         self.dx.fill(0.0);
         for k in 0..t {
-            self.duk.copy_from(&self.feedforward[k]);
-            self.duk.gemv(1.0, &self.gains[k], &self.dx, 1.0);
+            let duk = self.duk.as_mut_slice();
+            duk.copy_from_slice(self.feedforward[k].as_slice());
+            let nn = self.dx.len();
+            for (d, kcol) in duk
+                .iter_mut()
+                .zip(self.gains_t[k].as_slice().chunks_exact(nn))
+            {
+                *d += kcol
+                    .iter()
+                    .zip(self.dx.as_slice())
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>();
+            }
+            let (dx, xn) = (self.dx.as_slice(), self.dx_next.as_mut_slice());
             for i in 0..np {
                 let ik = i * t + k;
-                self.du[ik * m..(ik + 1) * m].copy_from_slice(self.duk.rows(i * m, m).as_slice());
-                let mut xn = self.dx_next.rows_mut(i * n, n);
-                xn.gemv(1.0, &self.cur.a[jac(i, k)], &self.dx.rows(i * n, n), 0.0);
-                xn.gemv(1.0, &self.cur.b[jac(i, k)], &self.duk.rows(i * m, m), 1.0);
+                let dui = &duk[i * m..(i + 1) * m];
+                self.du[ik * m..(ik + 1) * m].copy_from_slice(dui);
+                let xi = &mut xn[i * n..(i + 1) * n];
+                xi.fill(0.0);
+                for (a, &v) in self.cur.a[jac(i, k)]
+                    .as_slice()
+                    .chunks_exact(n)
+                    .zip(&dx[i * n..(i + 1) * n])
+                    .chain(self.cur.b[jac(i, k)].as_slice().chunks_exact(n).zip(dui))
+                {
+                    if v != 0.0 {
+                        for (o, s) in xi.iter_mut().zip(a) {
+                            *o += v * s;
+                        }
+                    }
+                }
             }
             std::mem::swap(&mut self.dx, &mut self.dx_next);
         }
