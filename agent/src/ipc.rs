@@ -1,7 +1,7 @@
 //! The agent's iceoryx2 ports. All of them live on the agent's one thread (`ipc::Service`
 //! ports are `!Send`).
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use std::cell::Cell;
 
@@ -11,11 +11,12 @@ use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
-    Topic, iceoryx_config, service_name,
+    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand,
+    TickState, Topic, iceoryx_config, plan_key, plan_keys, service_name,
 };
 
 /// Longest single event wait; between waits the agent checks for signals and for its parent.
@@ -41,8 +42,10 @@ pub struct AgentPorts {
     tick_listener: Listener<ipc::Service>,
     control_pub: Publisher<ipc::Service, ControlMsg, ()>,
     control_notifier: Notifier<ipc::Service>,
-    bcast_pub: Publisher<ipc::Service, Broadcast, ()>,
-    bcast_sub: Subscriber<ipc::Service, Broadcast, ()>,
+    /// The plan blackboard's entries, in key order ([`plan_key`]); declared before the
+    /// reader, which must outlive them.
+    plan_entries: Vec<EntryHandle<ipc::Service, u32, PlanEntry>>,
+    _plan_reader: Reader<ipc::Service, u32>,
     robot: u32,
     parent_pid: Option<u32>,
     secret: RunSecret,
@@ -52,7 +55,7 @@ pub struct AgentPorts {
     /// (from `coordinator_id`, when known) binds it; tick states from any other publisher are
     /// discarded.
     coordinator: Cell<Option<UniquePublisherId>>,
-    /// Tick states and broadcasts discarded so far (reported in every control message).
+    /// Tick states and plan entries discarded so far (reported in every control message).
     rejected: Cell<u32>,
 }
 
@@ -65,10 +68,12 @@ impl std::fmt::Debug for AgentPorts {
 }
 
 impl AgentPorts {
-    /// Opens the run's services (created by the coordinator) and creates all ports.
+    /// Opens the run's services (created by the coordinator for `n_robots` robots) and
+    /// creates all ports.
     pub fn open(
         run: &RunId,
         robot: u32,
+        n_robots: usize,
         parent_pid: Option<u32>,
         secret: RunSecret,
         coordinator_id: Option<u128>,
@@ -117,11 +122,23 @@ impl AgentPorts {
             .event()
             .open()
             .with_context(|| open_err(Topic::Control))?;
-        let bcast = node
-            .service_builder(&name(Topic::Broadcast)?)
-            .publish_subscribe::<Broadcast>()
+        let plans = node
+            .service_builder(&name(Topic::Plans)?)
+            .blackboard_opener::<u32>()
             .open()
-            .with_context(|| open_err(Topic::Broadcast))?;
+            .with_context(|| open_err(Topic::Plans))?;
+        let plan_reader = plans
+            .reader_builder()
+            .create()
+            .context("plan blackboard reader")?;
+        // Every entry handle now (a key lookup each), so that a tick only copies values.
+        let plan_entries = (0..plan_keys(n_robots))
+            .map(|key| {
+                plan_reader
+                    .entry::<PlanEntry>(&key)
+                    .with_context(|| format!("plan blackboard entry {key}"))
+            })
+            .collect::<Result<Vec<_>>>()?;
 
         Ok(Self {
             tick_sub: tick
@@ -140,14 +157,8 @@ impl AgentPorts {
                 .notifier_builder()
                 .create()
                 .context("control notifier")?,
-            bcast_pub: bcast
-                .publisher_builder()
-                .create()
-                .context("broadcast publisher")?,
-            bcast_sub: bcast
-                .subscriber_builder()
-                .create()
-                .context("broadcast subscriber")?,
+            plan_entries,
+            _plan_reader: plan_reader,
             node,
             robot,
             parent_pid,
@@ -195,52 +206,31 @@ impl AgentPorts {
         Ok(())
     }
 
-    /// Publishes this agent's broadcast.
-    pub fn send_broadcast(&self, msg: &Broadcast) -> Result<()> {
-        let mut msg = *msg;
-        msg.secret = self.secret.0;
-        self.bcast_pub
-            .send_copy(msg)
-            .context("publishing the broadcast")?;
-        Ok(())
-    }
-
-    /// Moves every pending broadcast into `slots`: two slots per robot, indexed by tick
-    /// parity (`slots[2 * robot + tick % 2]`). While an agent handles tick `k` only
-    /// broadcasts of ticks `k-1` and `k` can be in flight (tick `k+1` is not published before
-    /// this agent's control of tick `k`), so the broadcast of `k-1` is never overwritten by
-    /// a fast neighbour's broadcast of `k`.
-    pub fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
-        while let Some(sample) = self.bcast_sub.receive().context("receiving broadcasts")? {
-            let idx = (sample.robot as usize)
-                .saturating_mul(2)
-                .saturating_add((sample.tick % 2) as usize);
-            if sample.protocol != PROTOCOL_VERSION
-                || !self.secret.matches(&sample.secret)
-                || idx >= slots.len()
-            {
-                self.reject("broadcast");
-                continue;
-            }
-            match &mut slots[idx] {
-                Some(b) if b.tick >= sample.tick => {}
-                Some(b) => **b = *sample,
-                slot @ None => *slot = Some(Box::new(*sample)),
-            }
+    /// Reads the plan of robot `robot` for tick `tick` into `out` (`T * m` values, step-major)
+    /// and returns whether there was one: an entry of exactly that robot and tick, of this
+    /// run (secret) and protocol, with `T` steps of `m` controls. `out` is untouched
+    /// otherwise. An entry without the run's secret is counted as rejected; a stale one (an
+    /// older tick) is not, it is just not a plan of `tick`.
+    pub fn read_plan(&self, robot: u32, tick: u64, t: usize, m: usize, out: &mut [f64]) -> bool {
+        let Some(entry) = self.plan_entries.get(plan_key(robot, tick) as usize) else {
+            return false;
+        };
+        let value = entry.get();
+        if value.protocol == PROTOCOL_VERSION && !self.secret.matches(&value.secret) {
+            self.reject("plan entry");
+            return false;
         }
-        Ok(())
-    }
-
-    /// The broadcast of robot `robot` for tick `tick`, if it is in `slots`.
-    pub fn broadcast_of(
-        slots: &[Option<Box<Broadcast>>],
-        robot: usize,
-        tick: u64,
-    ) -> Option<&Broadcast> {
-        slots
-            .get(2 * robot + (tick % 2) as usize)?
-            .as_deref()
-            .filter(|b| b.tick == tick)
+        if !value.is_plan_of(robot, tick, &self.secret)
+            || value.plan_len as usize != t
+            || value.control_dim as usize != m
+            || out.len() != t * m
+        {
+            return false;
+        }
+        for (s, step) in out.chunks_exact_mut(m).enumerate() {
+            step.copy_from_slice(&value.plan[s][..m]);
+        }
+        true
     }
 
     /// Whether SIGINT/SIGTERM arrived (checked without sleeping).
@@ -299,29 +289,6 @@ impl AgentPorts {
             if self.parent_gone() {
                 return Ok(Wake::ParentGone);
             }
-        }
-    }
-
-    /// Drains broadcasts until every robot `j` with `expected(j)` has one of tick `tick`, or
-    /// `grace` has passed (by the protocol they are already there; the grace period only
-    /// guards against a protocol violation). Returns the number still missing.
-    pub fn collect_broadcasts(
-        &self,
-        slots: &mut [Option<Box<Broadcast>>],
-        tick: u64,
-        expected: impl Fn(usize) -> bool,
-        grace: Duration,
-    ) -> Result<usize> {
-        let start = Instant::now();
-        loop {
-            self.drain_broadcasts(slots)?;
-            let missing = (0..slots.len() / 2)
-                .filter(|&j| expected(j) && Self::broadcast_of(slots, j, tick).is_none())
-                .count();
-            if missing == 0 || start.elapsed() >= grace {
-                return Ok(missing);
-            }
-            std::thread::sleep(Duration::from_micros(200));
         }
     }
 }

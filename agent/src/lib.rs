@@ -2,11 +2,11 @@
 //!
 //! Started by the coordinator (`agent --run-id R --robot I --scenario RUN_DIR/scenario.toml
 //! --protocol V --parent-pid P`). Each tick it reads the true states from the coordinator's
-//! [`TickState`](messages::TickState), collects the neighbours' broadcasts of the previous
-//! tick, selects `p` players with the scenario's method among the robots within the
-//! communication radius, solves its local `(p+1)`-player game warm-started, and publishes
-//! its own [`Broadcast`](messages::Broadcast) and then the first control of its equilibrium
-//! trajectory with its solve statistics and phase timings
+//! [`TickState`](messages::TickState), selects `p` players with the scenario's method among
+//! the robots within the communication radius, reads the previous-tick plans of those `p`
+//! players only (from the coordinator's plan blackboard), solves its local `(p+1)`-player
+//! game warm-started, and publishes the first control of its equilibrium trajectory with the
+//! whole planned trajectory, its solve statistics and phase timings
 //! ([`ControlMsg`](messages::ControlMsg)). The protocol and its determinism rule are
 //! documented in the `messages` crate.
 //!
@@ -23,17 +23,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use messages::{
-    Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState,
-};
+use messages::{ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState};
 use scenario::Scenario;
 
 use crate::ipc::{AgentPorts, Wake};
-use crate::pack::{Inbox, pack_broadcast, pack_control};
+use crate::pack::{Inbox, pack_control};
 use crate::planning::{LocalPlanner, TickInput};
-
-/// How long an agent waits for a broadcast that the protocol says is already there.
-const BROADCAST_GRACE: Duration = Duration::from_millis(50);
 
 /// Command line of the agent (normally written by the coordinator).
 #[derive(Debug, Clone, Parser)]
@@ -167,18 +162,22 @@ pub fn run(args: &Args) -> Result<Exit> {
         tracing::warn!("no --secret-stdin: the coordinator will discard this agent's messages");
         (RunSecret::default(), None)
     };
-    let ports = AgentPorts::open(&run_id, args.robot, args.parent_pid, secret, coordinator)?;
+    let ports = AgentPorts::open(
+        &run_id,
+        args.robot,
+        n_robots,
+        args.parent_pid,
+        secret,
+        coordinator,
+    )?;
     ports.send_ready()?;
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, "agent ready");
 
     let mut tick_state = Box::new(TickState::zeroed());
-    let mut slots: Vec<Option<Box<Broadcast>>> = vec![None; 2 * n_robots];
-    let mut inbox = Inbox::new(n_robots, n, m, horizon);
-    let mut broadcast = Box::new(Broadcast::zeroed());
+    let mut inbox = Inbox::new(n_robots, n, m);
     let mut control = Box::new(ControlMsg::zeroed());
     let mut last_tick: Option<u64> = None;
     let mut idle_since = Instant::now();
-    let goal = planner.goal().to_vec();
 
     loop {
         match ports.wait_tick(last_tick, &mut tick_state)? {
@@ -212,32 +211,38 @@ pub fn run(args: &Args) -> Result<Exit> {
         let have_prev = last_tick.is_some_and(|t| t + 1 == k);
         inbox.read_tick(ts);
 
-        // Neighbours' broadcasts of tick k-1, only from robots whose control was accepted.
-        let reported = |j: usize| j != me && k > 0 && ts.reported[j] == 1;
-        let missing =
-            ports.collect_broadcasts(&mut slots, k.wrapping_sub(1), reported, BROADCAST_GRACE)?;
-        if missing > 0 {
-            tracing::warn!(
-                tick = k,
-                missing,
-                "broadcasts of the previous tick missing (protocol violation?)"
-            );
-        }
-        for j in 0..n_robots {
-            let b = AgentPorts::broadcast_of(&slots, j, k.wrapping_sub(1)).filter(|_| reported(j));
-            inbox.read_plan(j, b);
-        }
-        let plans: Vec<Option<&[f64]>> = (0..n_robots).map(|j| inbox.plan(j)).collect();
-        let wait_neighbours_ns = nanos(received.elapsed());
-
+        // The plan of robot j for tick k-1, read when the planner asks for it (its selected
+        // players only), and only of robots whose tick-(k-1) control was accepted.
+        let reading_ns = std::cell::Cell::new(0u64);
+        let missing = std::cell::Cell::new(0u32);
+        let read_plan = |j: usize, out: &mut [f64]| {
+            if j == me || k == 0 || j >= n_robots || ts.reported[j] != 1 {
+                return false;
+            }
+            let start = Instant::now();
+            let found = ports.read_plan(j as u32, k - 1, horizon, m, out);
+            missing.set(missing.get() + u32::from(!found));
+            reading_ns.set(reading_ns.get() + nanos(start.elapsed()));
+            found
+        };
         let out = planner.plan(&TickInput {
             tick: k,
             states: &inbox.states,
             last_controls: &inbox.last_controls,
             prev_states: have_prev.then_some(&inbox.prev_states[..]),
-            plans: &plans,
+            plans: &read_plan,
         })?;
         let latency_ns = nanos(received.elapsed());
+        let wait_neighbours_ns = reading_ns.get();
+        if missing.get() > 0 {
+            // By the protocol an accepted robot's plan is in the blackboard before the tick
+            // state; only a violation (or a coordinator that moved on past a deadline) gets here.
+            tracing::warn!(
+                tick = k,
+                missing = missing.get(),
+                "plans of the previous tick missing for accepted robots"
+            );
+        }
         tracing::debug!(
             phase = "selection",
             us = out.selection_ns / 1000,
@@ -264,22 +269,10 @@ pub fn run(args: &Args) -> Result<Exit> {
             std::thread::sleep(Duration::from_millis(ms));
         }
 
-        // Broadcast first, control second: the determinism rule of the protocol.
         let publish_start = Instant::now();
-        // Fresh messages each tick (no stale entries beyond this tick's lengths), written into
-        // the same boxes.
-        *broadcast = Broadcast::zeroed();
+        // A fresh message each tick (no stale entries beyond this tick's lengths), written
+        // into the same box.
         *control = ControlMsg::zeroed();
-        pack_broadcast(
-            &mut broadcast,
-            args.robot,
-            k,
-            &inbox.states[me * n..(me + 1) * n],
-            &goal,
-            &out.control,
-            planner.own_plan(),
-        );
-        ports.send_broadcast(&broadcast)?;
 
         let timings = PhaseTimings {
             wait_tick_ns,
@@ -294,7 +287,15 @@ pub fn run(args: &Args) -> Result<Exit> {
             received_at_ns,
             sent_at_ns: 0,
         };
-        pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
+        pack_control(
+            &mut control,
+            args.robot,
+            k,
+            &out,
+            planner.own_plan(),
+            latency_ns,
+            timings,
+        );
         if let Some(v) = args.inject_control
             && args.fault_ticks().contains(&k)
         {
@@ -308,7 +309,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             phase = "publish",
             us = timings.publish_ns / 1000,
             latency_us = latency_ns / 1000,
-            "broadcast and control sent"
+            "control sent"
         );
         idle_since = Instant::now();
         last_tick = Some(k);

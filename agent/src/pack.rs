@@ -1,7 +1,8 @@
-//! The agent's side of the wire format without IPC: what it reads from a [`TickState`] and
-//! the neighbours' [`Broadcast`]s, and how it fills its own [`Broadcast`] and [`ControlMsg`].
+//! The agent's side of the wire format without IPC: what it reads from a [`TickState`], and
+//! how it fills its [`ControlMsg`] (with its plan, which the coordinator relays to the
+//! agents that select this robot).
 
-use messages::{Broadcast, ControlMsg, PhaseTimings, TickState};
+use messages::{ControlMsg, PhaseTimings, TickState};
 
 use crate::planning::TickOutput;
 
@@ -11,31 +12,24 @@ pub struct Inbox {
     n_robots: usize,
     n: usize,
     m: usize,
-    horizon: usize,
     /// True states of the current tick, `N * n`.
     pub states: Vec<f64>,
     /// True states of the previous tick.
     pub prev_states: Vec<f64>,
     /// Controls applied over the previous tick, `N * m`.
     pub last_controls: Vec<f64>,
-    plan_buf: Vec<f64>,
-    plan_ok: Vec<bool>,
 }
 
 impl Inbox {
-    /// Buffers for `n_robots` robots with state and control dimensions `n`, `m` and plans of
-    /// `horizon` steps.
-    pub fn new(n_robots: usize, n: usize, m: usize, horizon: usize) -> Self {
+    /// Buffers for `n_robots` robots with state and control dimensions `n`, `m`.
+    pub fn new(n_robots: usize, n: usize, m: usize) -> Self {
         Self {
             n_robots,
             n,
             m,
-            horizon,
             states: vec![0.0; n_robots * n],
             prev_states: vec![0.0; n_robots * n],
             last_controls: vec![0.0; n_robots * m],
-            plan_buf: vec![0.0; n_robots * horizon * m],
-            plan_ok: vec![false; n_robots],
         }
     }
 
@@ -49,64 +43,26 @@ impl Inbox {
             self.last_controls[j * m..(j + 1) * m].copy_from_slice(&ts.last_controls[j][..m]);
         }
     }
-
-    /// Takes robot `j`'s broadcast plan, or marks it unusable (`None`, or a plan of another
-    /// length).
-    pub fn read_plan(&mut self, j: usize, b: Option<&Broadcast>) {
-        let (t, m) = (self.horizon, self.m);
-        self.plan_ok[j] = false;
-        if let Some(b) = b.filter(|b| b.plan_len as usize == t) {
-            for s in 0..t {
-                self.plan_buf[(j * t + s) * m..(j * t + s + 1) * m]
-                    .copy_from_slice(&b.plan[s][..m]);
-            }
-            self.plan_ok[j] = true;
-        }
-    }
-
-    /// Robot `j`'s plan (`T * m`), if its broadcast was usable.
-    pub fn plan(&self, j: usize) -> Option<&[f64]> {
-        let len = self.horizon * self.m;
-        self.plan_ok[j].then(|| &self.plan_buf[j * len..(j + 1) * len])
-    }
 }
 
-/// Fills `b` with robot `robot`'s broadcast of tick `tick`: its state, goal, applied control
-/// and planned controls (`plan`, `T * m`).
-pub fn pack_broadcast(
-    b: &mut Broadcast,
-    robot: u32,
-    tick: u64,
-    state: &[f64],
-    goal: &[f64],
-    control: &[f64],
-    plan: &[f64],
-) {
-    let (n, m) = (state.len(), control.len());
-    b.robot = robot;
-    b.tick = tick;
-    b.state_dim = n as u32;
-    b.control_dim = m as u32;
-    b.plan_len = (plan.len() / m.max(1)) as u32;
-    b.state[..n].copy_from_slice(state);
-    b.goal[..n].copy_from_slice(goal);
-    b.control[..m].copy_from_slice(control);
-    for (s, step) in plan.chunks_exact(m).enumerate() {
-        b.plan[s][..m].copy_from_slice(step);
-    }
-}
-
-/// Fills `c` with the control message of tick `tick`: the planning step's result, its latency
-/// and the phase timings (`sent_at_ns` is set right before sending).
+/// Fills `c` with the control message of tick `tick`: the planning step's result, the planned
+/// controls (`plan`, `T * m`), its latency and the phase timings (`sent_at_ns` is set right
+/// before sending).
 pub fn pack_control(
     c: &mut ControlMsg,
     robot: u32,
     tick: u64,
     out: &TickOutput,
+    plan: &[f64],
     latency_ns: u64,
     timings: PhaseTimings,
 ) {
     let m = out.control.len();
+    c.control_dim = m as u32;
+    c.plan_len = (plan.len() / m.max(1)).min(messages::MAX_HORIZON) as u32;
+    for (s, step) in plan.chunks_exact(m.max(1)).take(messages::MAX_HORIZON).enumerate() {
+        c.plan[s][..m].copy_from_slice(step);
+    }
     c.robot = robot;
     c.tick = tick;
     // An agent never reports the coordinator's statuses; if it did, the coordinator would
@@ -158,7 +114,7 @@ mod tests {
             solve_ns: 3,
             ..PhaseTimings::default()
         };
-        pack_control(&mut c, 2, 9, &output(), 77, timings);
+        pack_control(&mut c, 2, 9, &output(), &[], 77, timings);
         assert_eq!((c.robot, c.tick, c.iterations), (2, 9, 4));
         assert_eq!(c.status(), Some(ControlStatus::ShiftedPlan));
         assert_eq!(c.control[..2], [0.25, -0.5]);
@@ -173,39 +129,30 @@ mod tests {
         );
         let mut missed = output();
         missed.status = AgentStatus::Missed;
-        pack_control(&mut c, 2, 9, &missed, 77, timings);
+        pack_control(&mut c, 2, 9, &missed, &[], 77, timings);
         assert_eq!(c.status(), None);
     }
 
     #[test]
-    fn broadcast_plans_round_trip_through_the_inbox() {
+    fn plans_round_trip_through_the_control_and_the_plan_entry() {
         let (n, m, t) = (4, 2, 3);
         let plan: Vec<f64> = (0..t * m).map(|v| v as f64).collect();
-        let mut b = Broadcast::zeroed();
-        pack_broadcast(
-            &mut b,
-            1,
-            5,
-            &[1.0, 2.0, 0.0, 0.0],
-            &[3.0; 4],
-            &[0.1, 0.2],
-            &plan,
-        );
-        assert_eq!((b.robot, b.tick, b.plan_len, b.state_dim), (1, 5, 3, 4));
-        assert_eq!(b.plan[2][..2], [4.0, 5.0]);
-        let mut inbox = Inbox::new(2, n, m, t);
-        inbox.read_plan(1, Some(&b));
-        assert_eq!(inbox.plan(1), Some(&plan[..]));
-        assert_eq!(inbox.plan(0), None);
-        // A plan of another horizon is not used.
-        let mut inbox = Inbox::new(2, n, m, t + 1);
-        inbox.read_plan(1, Some(&b));
-        assert_eq!(inbox.plan(1), None);
+        let mut c = ControlMsg::zeroed();
+        pack_control(&mut c, 1, 5, &output(), &plan, 0, PhaseTimings::default());
+        assert_eq!((c.plan_len, c.control_dim), (3, 2));
+        assert_eq!(c.plan[2][..2], [4.0, 5.0]);
+        let secret = messages::RunSecret([7, 9]);
+        let e = messages::PlanEntry::from_control(&c, &secret);
+        assert!(e.is_plan_of(1, 5, &secret));
+        assert!(!e.is_plan_of(1, 3, &secret), "a plan of another tick (same parity)");
+        assert!(!e.is_plan_of(0, 5, &secret), "another robot's plan");
+        assert!(!e.is_plan_of(1, 5, &messages::RunSecret([7, 8])), "another run");
+        assert!(!messages::PlanEntry::empty().is_plan_of(0, 0, &messages::RunSecret::default()));
 
         let mut ts = TickState::zeroed();
         ts.states[1][..4].copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);
         ts.last_controls[0][..2].copy_from_slice(&[0.5, 0.5]);
-        let mut inbox = Inbox::new(2, n, m, t);
+        let mut inbox = Inbox::new(2, n, m);
         inbox.read_tick(&ts);
         ts.states[1][0] = 9.0;
         inbox.read_tick(&ts);

@@ -17,8 +17,19 @@ use planner::{FilterOutcome, SafetyFilter};
 use runlog::{AgentStatus, FilterRecord};
 use scenario::{PlanMethod, Scenario};
 
+/// Reads robot `j`'s planned controls from tick `k-1` (`T * m`, step-major) into the buffer
+/// and says whether it had a usable one (see the determinism rule in the `messages` crate);
+/// the buffer is left untouched otherwise. Called only for the selected players: the agent's
+/// work per tick grows with `p`, not with `N`.
+pub type PlanSource<'a> = &'a dyn Fn(usize, &mut [f64]) -> bool;
+
+/// No plans at all (tests, and the agent's first tick).
+pub fn no_plans(_: usize, _: &mut [f64]) -> bool {
+    false
+}
+
 /// Everything the agent knows at tick `k` (slices of all `N` robots, row-major).
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct TickInput<'a> {
     /// Tick `k`.
     pub tick: u64,
@@ -28,9 +39,16 @@ pub struct TickInput<'a> {
     pub last_controls: &'a [f64],
     /// True states at tick `k-1`, if this agent saw that tick.
     pub prev_states: Option<&'a [f64]>,
-    /// Robot `j`'s planned controls from tick `k-1` (`T * m`), if usable (see the
-    /// determinism rule in the `messages` crate).
-    pub plans: &'a [Option<&'a [f64]>],
+    /// Robot `j`'s planned controls from tick `k-1`, read on demand.
+    pub plans: PlanSource<'a>,
+}
+
+impl std::fmt::Debug for TickInput<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TickInput")
+            .field("tick", &self.tick)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The result of one planning step.
@@ -48,7 +66,7 @@ pub struct TickOutput {
     pub selected: Vec<(u32, f64)>,
     /// Robots within the communication radius.
     pub candidates: u32,
-    /// Selected players whose warm start came from their broadcast plan.
+    /// Selected players whose warm start came from their previous plan.
     pub warm_started: u32,
     /// Selection time, ns.
     pub selection_ns: u64,
@@ -226,10 +244,7 @@ impl LocalPlanner {
 
     fn plan_unfiltered(&mut self, input: &TickInput<'_>) -> Result<TickOutput, PlannerError> {
         let (n, m, t, nr) = (self.n, self.m, self.horizon, self.n_robots);
-        if input.states.len() != nr * n
-            || input.last_controls.len() != nr * m
-            || input.plans.len() != nr
-        {
+        if input.states.len() != nr * n || input.last_controls.len() != nr * m {
             return Err(PlannerError::Dimension {
                 what: "TickInput",
                 expected: nr * n,
@@ -299,12 +314,11 @@ impl LocalPlanner {
         // Own warm start: last plan shifted by one step.
         shift_controls(&mut self.own_plan, 1, t, m);
         self.controls[..t * m].copy_from_slice(&self.own_plan);
-        // Neighbours: their broadcast plan of tick k-1, shifted by one step; zeros otherwise.
+        // Neighbours: their plan of tick k-1, shifted by one step; zeros otherwise.
         let mut warm_started = 0;
         for (slot, &j) in self.ids.iter().enumerate().skip(1) {
-            if let Some(plan) = input.plans[j].filter(|p| p.len() == t * m) {
-                let block = &mut self.controls[slot * t * m..(slot + 1) * t * m];
-                block.copy_from_slice(plan);
+            let block = &mut self.controls[slot * t * m..(slot + 1) * t * m];
+            if (input.plans)(j, block) {
                 shift_controls(block, 1, t, m);
                 warm_started += 1;
             }
@@ -509,13 +523,12 @@ mod tests {
         let mut lp = LocalPlanner::new(&s, 0)?;
         let states = start_states(&s);
         let controls = vec![0.0; s.n_robots() * 2];
-        let plans = vec![None; s.n_robots()];
         let out = lp.plan(&TickInput {
             tick: 0,
             states: &states,
             last_controls: &controls,
             prev_states: None,
-            plans: &plans,
+            plans: &no_plans,
         })?;
         assert_eq!(out.status, AgentStatus::NoGame);
         let goal = s.goal_state(0);
@@ -532,13 +545,12 @@ mod tests {
     ) -> Result<TickOutput, Box<dyn std::error::Error>> {
         let mut lp = LocalPlanner::new(s, me)?;
         let controls = vec![0.0; s.n_robots() * 2];
-        let plans = vec![None; s.n_robots()];
         Ok(lp.plan(&TickInput {
             tick: 0,
             states,
             last_controls: &controls,
             prev_states: None,
-            plans: &plans,
+            plans: &no_plans,
         })?)
     }
 
@@ -644,13 +656,12 @@ mod fault_tests {
         let n = s.n_robots();
         let states: Vec<f64> = (0..n).flat_map(|i| s.start_state(i)).collect();
         let controls = vec![0.0; n * 2];
-        let plans = vec![None; n];
         let input = |tick| TickInput {
             tick,
             states: &states,
             last_controls: &controls,
             prev_states: None,
-            plans: &plans,
+            plans: &no_plans,
         };
 
         // No plan yet at tick 0: the braking fallback (at rest: zero).

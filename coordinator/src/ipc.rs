@@ -1,6 +1,7 @@
 //! The coordinator's iceoryx2 side: it creates every service of the run (sized for N robots),
-//! publishes tick states and collects controls, event driven and with deadlines. All ports
-//! live on the coordinator's main thread.
+//! publishes tick states, collects controls (event driven, with deadlines) and writes the
+//! accepted plans into the plan blackboard, whose only writer it is. All ports live on the
+//! coordinator's main thread.
 
 use std::time::{Duration, Instant};
 
@@ -11,11 +12,13 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
-    Topic, service_name,
+    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand,
+    TickState, Topic, plan_key, plan_keys, service_name,
 };
 use runlog::{RejectKind, Rejections};
 
@@ -48,7 +51,11 @@ pub struct CoordinatorPorts {
     control_listener: Listener<ipc::Service>,
     tick_service: PubSubFactory<ipc::Service, TickState, ()>,
     control_service: PubSubFactory<ipc::Service, ControlMsg, ()>,
-    bcast_service: PubSubFactory<ipc::Service, Broadcast, ()>,
+    /// One entry per robot and tick parity ([`plan_key`]), in key order. Declared before the
+    /// writer: an entry handle must be dropped before its writer.
+    plan_entries: Vec<EntryHandleMut<ipc::Service, u32, PlanEntry>>,
+    _plan_writer: Writer<ipc::Service, u32>,
+    plan_service: BlackboardFactory<ipc::Service, u32>,
     node: Node<ipc::Service>,
     n_robots: usize,
     /// Late or stray messages discarded so far.
@@ -128,18 +135,29 @@ impl CoordinatorPorts {
             .max_nodes(nodes)
             .create()
             .context("creating the control event")?;
-        let bcast_service = node
-            .service_builder(&name(Topic::Broadcast)?)
-            .publish_subscribe::<Broadcast>()
-            .max_publishers(n + spare)
-            .max_subscribers(n + 1 + spare)
-            .max_nodes(nodes)
-            // Ticks k-1 and k can be pending; two more for a late neighbour.
-            .subscriber_max_buffer_size(4)
-            .history_size(0)
-            .enable_safe_overflow(true)
+        // The plan blackboard: its single writer is created right here, before any agent
+        // exists, so no other process can ever write a plan.
+        let plan_service = (0..plan_keys(n))
+            .fold(
+                node.service_builder(&name(Topic::Plans)?)
+                    .blackboard_creator::<u32>()
+                    .max_readers(n + 1 + spare)
+                    .max_nodes(nodes),
+                |b, key| b.add::<PlanEntry>(key, PlanEntry::empty()),
+            )
             .create()
-            .context("creating the broadcast service")?;
+            .context("creating the plan blackboard")?;
+        let plan_writer = plan_service
+            .writer_builder()
+            .create()
+            .context("plan blackboard writer")?;
+        let plan_entries = (0..plan_keys(n))
+            .map(|key| {
+                plan_writer
+                    .entry::<PlanEntry>(&key)
+                    .with_context(|| format!("plan blackboard entry {key}"))
+            })
+            .collect::<Result<Vec<_>>>()?;
 
         Ok(Self {
             tick_pub: tick_service
@@ -160,7 +178,9 @@ impl CoordinatorPorts {
                 .context("control listener")?,
             tick_service,
             control_service,
-            bcast_service,
+            plan_entries,
+            _plan_writer: plan_writer,
+            plan_service,
             node,
             n_robots: n,
             discarded: 0,
@@ -223,15 +243,26 @@ impl CoordinatorPorts {
         self.node.try_cleanup_dead_nodes().cleanups
     }
 
-    /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
-    /// broadcast subscribers)`.
-    pub fn port_counts(&self) -> (usize, usize, usize, usize) {
+    /// `(agents subscribed to ticks, agents publishing controls, plan readers)`.
+    pub fn port_counts(&self) -> (usize, usize, usize) {
         (
             self.tick_service.dynamic_config().number_of_subscribers(),
             self.control_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_subscribers(),
+            self.plan_service.dynamic_config().number_of_readers(),
         )
+    }
+
+    /// Writes the plan of every robot whose control of tick `tick` was accepted (`slots[j]`
+    /// holds it) into its blackboard entry for `tick`, before tick `tick + 1` is published:
+    /// exactly the robots the next [`TickState`] flags as `reported`.
+    pub fn write_plans(&self, tick: u64, slots: &[Option<Box<ControlMsg>>]) {
+        for (j, msg) in slots.iter().enumerate() {
+            if let Some(msg) = msg
+                && let Some(entry) = self.plan_entries.get(plan_key(j as u32, tick) as usize)
+            {
+                entry.update_with_copy(PlanEntry::from_control(msg, &self.secret));
+            }
+        }
     }
 
     /// Waits (event driven) until `accept` has taken every expected message or `deadline`

@@ -469,6 +469,8 @@ fn simulate(
         tracing::debug!(phase = "publish", reached_subs, "tick state published");
         let collected = collect_controls(session, tick, tick_deadline, &mut slots)?;
         let rt = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        // Before the next tick is published: the plans its agents may read.
+        session.ports()?.write_plans(tick, &slots);
         round_trip.record(rt);
         tracing::debug!(
             phase = "collect",

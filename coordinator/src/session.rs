@@ -185,7 +185,7 @@ impl Session {
             }
         }
         let counts = ports.port_counts();
-        if counts != (n, n, n, n) {
+        if counts != (n, n, n) {
             tracing::warn!(?counts, "unexpected port counts after startup");
         }
         Ok(())

@@ -14,10 +14,10 @@
 //! |---|---|---|---|
 //! | [`Topic::Tick`] | publish-subscribe + event | coordinator → N agents | [`TickState`] |
 //! | [`Topic::Control`] | publish-subscribe + event | N agents → coordinator | [`ControlMsg`] |
-//! | [`Topic::Broadcast`] | publish-subscribe | N agents → N agents | [`Broadcast`] |
+//! | [`Topic::Plans`] | blackboard, key [`plan_key`] | coordinator (the one writer) → N agents (readers) | [`PlanEntry`] |
 //!
 //! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
-//! keeps messaging patterns apart). Names look like `localgames/v4/<run-id>/tick`, and the
+//! keeps messaging patterns apart). Names look like `localgames/v5/<run-id>/tick`, and the
 //! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
 //! never see each other's traffic and a run's shared-memory files can be found (and removed)
 //! by prefix.
@@ -40,28 +40,40 @@
 //!    [`TickCommand::Tick`]) holding every robot's true state at tick `k`, the control applied
 //!    to every robot over tick `k-1`, and a flag per robot saying whether its tick-`k-1`
 //!    control was accepted (`reported`), and notifies the tick event.
-//! 3. Each agent reads the newest [`TickState`], drains the [`Broadcast`] subscriber, selects
+//! 3. **Wake all agents for tick `k`**: each agent reads the newest [`TickState`], selects
 //!    its `p` players among the robots within its communication radius (positions and last
 //!    controls come from the [`TickState`], the previous positions from the previous
-//!    [`TickState`]), builds and solves its local game, then publishes **first** its own
-//!    [`Broadcast`] for tick `k` (state, goal, applied control, planned control trajectory)
-//!    and **then** its [`ControlMsg`] for tick `k`, and notifies the control event.
+//!    [`TickState`]), then **reads the plan of robot `j` for tick `k-1`** for its `p` selected
+//!    players only (entry [`plan_key`]`(j, k-1)` of the plan blackboard), builds and solves
+//!    its local game, and publishes its [`ControlMsg`] for tick `k` (which carries its planned
+//!    control trajectory) and notifies the control event.
 //! 4. The coordinator collects the N controls of tick `k` (event driven, with a deadline;
-//!    a message of an older tick is discarded, never applied to a later tick), integrates
-//!    the true dynamics, logs, and continues with tick `k+1`. At the end it publishes a
-//!    [`TickState`] with command [`TickCommand::Stop`] and the agents exit.
+//!    a message of an older tick is discarded, never applied to a later tick), **writes the
+//!    plan of every robot whose control it accepted for tick `k`** into the blackboard entry
+//!    [`plan_key`]`(j, k)`, integrates the true dynamics, logs, and continues with tick `k+1`.
+//!    At the end it publishes a [`TickState`] with command [`TickCommand::Stop`] and the
+//!    agents exit.
+//!
+//! Why the coordinator relays the plans instead of every agent publishing to every other
+//! (protocol v4 and earlier): an agent then reads `p` entries per tick instead of draining
+//! `N-1` broadcasts (O(N p) instead of O(N^2) work per tick), and the blackboard has exactly
+//! one writer, created with the service before any agent exists, so no other process can
+//! write a plan; the coordinator writes robot `j`'s entries only from controls of `j`'s bound
+//! publisher. The two entries per robot (tick parity) keep the tick-`k-1` plans intact while
+//! the tick-`k` ones are written. Over another transport (Zenoh) the same two operations are
+//! a put and a get on a key per robot and parity.
 //!
 //! ## Determinism
 //!
 //! An agent uses for tick `k` exactly: the [`TickState`] of tick `k`, the [`TickState`] of
-//! tick `k-1` (for previous positions), and the [`Broadcast`]s **of tick `k-1`** of those
-//! robots whose tick-`k-1` control the coordinator accepted (`reported[j] == 1`); those
-//! broadcasts only seed the warm start of the neighbours' controls. This set is fixed by
-//! causality, not by timing: iceoryx2 delivers a sample into every subscriber's queue inside
-//! `send()`, an agent sends its broadcast before its control, and the coordinator publishes
-//! tick `k` only after it has received the accepted controls of tick `k-1`. So when an agent
-//! sees `TickState` `k`, all broadcasts it is allowed to use are already in its queue, and
-//! a lockstep run with the same seed reproduces the same log byte for byte.
+//! tick `k-1` (for previous positions), and the plans **of tick `k-1`** of those of its
+//! selected players whose tick-`k-1` control the coordinator accepted (`reported[j] == 1`);
+//! those plans only seed the warm start of the neighbours' controls. This set is fixed by
+//! causality, not by timing: the coordinator writes every accepted tick-`k-1` plan before it
+//! publishes tick `k`, and does not touch those entries again before it has collected tick
+//! `k`'s controls (it then writes tick `k+1`'s entries, the other parity, only after tick
+//! `k+1`). So when an agent sees `TickState` `k`, every plan it is allowed to use is in the
+//! blackboard, and a lockstep run with the same seed reproduces the same log byte for byte.
 
 use core::fmt;
 
@@ -72,14 +84,14 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 /// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
 pub const MAX_ROBOTS: usize = 128;
 /// Largest state dimension (the quadrotor has 12).
 pub const MAX_STATE: usize = 12;
 /// Largest control dimension (the quadrotor has 4).
 pub const MAX_CONTROL: usize = 4;
-/// Largest planning horizon `T` whose control trajectory fits into a [`Broadcast`].
+/// Largest planning horizon `T` whose control trajectory fits into a [`PlanEntry`].
 pub const MAX_HORIZON: usize = 40;
 /// Longest run id accepted by [`RunId::new`].
 pub const MAX_RUN_ID_LEN: usize = 32;
@@ -225,8 +237,9 @@ pub enum Topic {
     Tick,
     /// Agents → coordinator: [`ControlMsg`] (publish-subscribe) and its wake-up event.
     Control,
-    /// Agents → agents: [`Broadcast`] (publish-subscribe).
-    Broadcast,
+    /// Coordinator → agents: the accepted plans, a blackboard of [`PlanEntry`] keyed by
+    /// [`plan_key`].
+    Plans,
 }
 
 impl Topic {
@@ -235,7 +248,7 @@ impl Topic {
         match self {
             Topic::Tick => "tick",
             Topic::Control => "control",
-            Topic::Broadcast => "broadcast",
+            Topic::Plans => "plans",
         }
     }
 }
@@ -305,7 +318,7 @@ impl TickCommand {
 /// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v4.TickState")]
+#[type_name("localgames.v5.TickState")]
 pub struct TickState {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -324,7 +337,7 @@ pub struct TickState {
     /// The run's [`RunSecret`] (agents discard a tick state without it).
     pub secret: [u64; 2],
     /// `reported[j] == 1` when the coordinator accepted robot `j`'s control for tick `k-1`
-    /// (so its [`Broadcast`] of tick `k-1` exists and may be used). All zero at tick 0.
+    /// (so its [`PlanEntry`] of tick `k-1` exists and may be used). All zero at tick 0.
     pub reported: [u8; MAX_ROBOTS],
     /// True states at tick `k`.
     pub states: [[f64; MAX_STATE]; MAX_ROBOTS],
@@ -356,54 +369,75 @@ impl TickState {
     }
 }
 
-/// Agent → agents, once per tick after solving: what the neighbours need.
+/// The blackboard key of robot `robot`'s plan of tick `tick`: `2 * robot + tick % 2`. Two
+/// entries per robot, by tick parity, so that writing tick `k`'s plans never touches the
+/// tick-`k-1` plans agents may still be reading (see the protocol above).
+pub fn plan_key(robot: u32, tick: u64) -> u32 {
+    robot.saturating_mul(2).saturating_add((tick % 2) as u32)
+}
+
+/// Number of blackboard entries of a run of `n_robots` robots.
+pub fn plan_keys(n_robots: usize) -> u32 {
+    (2 * n_robots.min(MAX_ROBOTS)) as u32
+}
+
+/// Coordinator → agents, one blackboard entry per robot and tick parity ([`plan_key`]): the
+/// planned control trajectory robot [`PlanEntry::robot`] sent with its accepted control of
+/// tick [`PlanEntry::tick`]. Readers check robot, tick, protocol and secret, so a stale entry
+/// (of tick `k-2`) or a never-written one is never taken for a tick-`k-1` plan.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v4.Broadcast")]
-pub struct Broadcast {
-    /// [`PROTOCOL_VERSION`].
+#[type_name("localgames.v5.PlanEntry")]
+pub struct PlanEntry {
+    /// [`PROTOCOL_VERSION`] (0 in an entry never written).
     pub protocol: u32,
-    /// Sending robot's id.
+    /// Robot whose plan this is.
     pub robot: u32,
-    /// Tick the broadcast belongs to.
+    /// Tick the plan belongs to.
     pub tick: u64,
-    /// State dimension `n`.
-    pub state_dim: u32,
     /// Control dimension `m`.
     pub control_dim: u32,
-    /// Number of valid steps in [`Broadcast::plan`] (the horizon `T`, 0 when there is no plan).
+    /// Number of valid steps in [`PlanEntry::plan`] (the horizon `T`, 0 when there is no plan).
     pub plan_len: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
-    /// The run's [`RunSecret`] (agents discard a broadcast without it).
+    /// The run's [`RunSecret`].
     pub secret: [u64; 2],
-    /// The sender's true state at this tick (as received from the coordinator).
-    pub state: [f64; MAX_STATE],
-    /// The sender's goal state.
-    pub goal: [f64; MAX_STATE],
-    /// The control the sender asked to apply over this tick (its plan's first step).
-    pub control: [f64; MAX_CONTROL],
-    /// The sender's planned control trajectory `u_k..u_{k+T-1}`, step-major.
+    /// The planned control trajectory `u_k..u_{k+T-1}`, step-major.
     pub plan: [[f64; MAX_CONTROL]; MAX_HORIZON],
 }
 
-impl Broadcast {
-    /// An all-zero broadcast of the current protocol version.
-    pub fn zeroed() -> Self {
+impl PlanEntry {
+    /// An entry that was never written (protocol 0: no reader accepts it).
+    pub fn empty() -> Self {
         Self {
-            protocol: PROTOCOL_VERSION,
+            protocol: 0,
             robot: 0,
             tick: 0,
-            state_dim: 0,
             control_dim: 0,
             plan_len: 0,
-            reserved: 0,
             secret: [0; 2],
-            state: [0.0; MAX_STATE],
-            goal: [0.0; MAX_STATE],
-            control: [0.0; MAX_CONTROL],
             plan: [[0.0; MAX_CONTROL]; MAX_HORIZON],
         }
+    }
+
+    /// The entry of `msg`'s plan (robot, tick, plan as sent), stamped with the run's secret.
+    pub fn from_control(msg: &ControlMsg, secret: &RunSecret) -> Self {
+        Self {
+            protocol: PROTOCOL_VERSION,
+            robot: msg.robot,
+            tick: msg.tick,
+            control_dim: msg.control_dim,
+            plan_len: msg.plan_len.min(MAX_HORIZON as u32),
+            secret: secret.0,
+            plan: msg.plan,
+        }
+    }
+
+    /// Whether this entry is robot `robot`'s plan of tick `tick` in the run with `secret`.
+    pub fn is_plan_of(&self, robot: u32, tick: u64, secret: &RunSecret) -> bool {
+        self.protocol == PROTOCOL_VERSION
+            && self.robot == robot
+            && self.tick == tick
+            && secret.matches(&self.secret)
     }
 }
 
@@ -511,11 +545,11 @@ impl ControlStatus {
     Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
 #[repr(C)]
-#[type_name("localgames.v4.PhaseTimings")]
+#[type_name("localgames.v5.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
-    /// Draining (and, if needed, briefly waiting for) the neighbours' broadcasts.
+    /// Reading the selected players' plans of the previous tick from the plan blackboard.
     pub wait_neighbours_ns: u64,
     /// Player selection.
     pub selection_ns: u64,
@@ -523,13 +557,13 @@ pub struct PhaseTimings {
     pub build_ns: u64,
     /// The game solve (or the PD law for method `none`).
     pub solve_ns: u64,
-    /// Publishing this tick's [`Broadcast`] (the control message follows immediately).
+    /// Packing this tick's [`ControlMsg`] (sending it follows immediately).
     pub publish_ns: u64,
     /// CPU time of the agent's thread during the solve (`CLOCK_THREAD_CPUTIME_ID`): with more
     /// agents than cores, `solve_ns - solve_cpu_ns` is time spent preempted.
     pub solve_cpu_ns: u64,
     /// CPU time of the agent's thread from reading the [`TickState`] until the control was
-    /// ready (broadcast collection, selection, build, solve, filter).
+    /// ready (plan reads, selection, build, solve, filter).
     pub compute_cpu_ns: u64,
     /// The safety filter (0 when it is off).
     pub filter_ns: u64,
@@ -543,7 +577,7 @@ pub struct PhaseTimings {
 /// Agent → coordinator, once per tick: the control to apply and how it was obtained.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v4.ControlMsg")]
+#[type_name("localgames.v5.ControlMsg")]
 pub struct ControlMsg {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -557,7 +591,7 @@ pub struct ControlMsg {
     pub tick: u64,
     /// The run's [`RunSecret`] (the coordinator discards a message without it).
     pub secret: [u64; 2],
-    /// Messages this agent has discarded so far (tick states and broadcasts without the
+    /// Messages this agent has discarded so far (tick states and plan entries without the
     /// run's secret or from another publisher than the coordinator's); the coordinator adds
     /// the last count of each agent to `summary.json` `rejected_messages`.
     pub rejected_inputs: u32,
@@ -587,6 +621,13 @@ pub struct ControlMsg {
     pub latency_ns: u64,
     /// Phase breakdown of this tick.
     pub timings: PhaseTimings,
+    /// Control dimension `m` of [`ControlMsg::plan`].
+    pub control_dim: u32,
+    /// Number of valid steps in [`ControlMsg::plan`] (the horizon `T`, 0 when there is none).
+    pub plan_len: u32,
+    /// The agent's planned control trajectory `u_k..u_{k+T-1}`, step-major: the coordinator
+    /// writes it into the plan blackboard when it accepts this control.
+    pub plan: [[f64; MAX_CONTROL]; MAX_HORIZON],
 }
 
 impl ControlMsg {
@@ -613,6 +654,9 @@ impl ControlMsg {
             scores: [0.0; MAX_ROBOTS],
             latency_ns: 0,
             timings: PhaseTimings::default(),
+            control_dim: 0,
+            plan_len: 0,
+            plan: [[0.0; MAX_CONTROL]; MAX_HORIZON],
         }
     }
 
@@ -658,9 +702,11 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v4/r1/tick"
+            "localgames/v5/r1/tick"
         );
-        service_name(&run, Topic::Broadcast)?;
+        service_name(&run, Topic::Plans)?;
+        assert_eq!(plan_key(3, 7), 7);
+        assert_eq!(plan_key(3, 8), 6);
         let cfg = iceoryx_config(&run)?;
         assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
         Ok(())

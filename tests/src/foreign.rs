@@ -1,16 +1,19 @@
 //! A foreign iceoryx2 client built against `messages`, for the hostile-process tests: it
 //! finds a running run's id the way any local process can (in an agent's command line), opens
-//! the run's services and injects forged controls, garbage, messages of another protocol
-//! version and forged broadcasts, and reads tick states. It has no run secret.
+//! the run's services and injects forged controls, garbage and messages of another protocol
+//! version, tries to write forged plans into the plan blackboard, and reads tick states and
+//! plans. It has no run secret.
 
 use anyhow::{Context, Result, anyhow};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::reader::Reader;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, MAX_CONTROL, PROTOCOL_VERSION, RunId, TickState, Topic,
-    iceoryx_config, service_name,
+    ControlKind, ControlMsg, MAX_CONTROL, PROTOCOL_VERSION, PlanEntry, RunId, TickState, Topic,
+    iceoryx_config, plan_key, service_name,
 };
 
 /// The `--run-id` of the first agent of coordinator `pid` (from `/proc/PID/cmdline`).
@@ -46,12 +49,15 @@ impl Garbage {
 pub struct ForeignClient {
     control_pub: Publisher<ipc::Service, ControlMsg, ()>,
     control_notifier: Notifier<ipc::Service>,
-    bcast_pub: Publisher<ipc::Service, Broadcast, ()>,
+    plan_reader: Reader<ipc::Service, u32>,
+    plans: BlackboardFactory<ipc::Service, u32>,
     tick_sub: Subscriber<ipc::Service, TickState, ()>,
     // Declared last: dropped after its ports.
     _node: Node<ipc::Service>,
-    /// Messages sent so far: forged controls, garbage, other protocol, broadcasts.
+    /// Messages sent so far: forged controls, garbage, other protocol, forged plans written.
     pub sent: [u64; 4],
+    /// Attempts to become a writer of the plan blackboard that iceoryx2 refused.
+    pub plan_writes_refused: u64,
 }
 
 impl std::fmt::Debug for ForeignClient {
@@ -63,8 +69,8 @@ impl std::fmt::Debug for ForeignClient {
 }
 
 impl ForeignClient {
-    /// Opens run `run`'s control, broadcast and tick services (as a publisher, a publisher and
-    /// a subscriber).
+    /// Opens run `run`'s control, plan and tick services (as a publisher, a reader and a
+    /// subscriber).
     pub fn open(run: &RunId) -> Result<Self> {
         let cfg = iceoryx_config(run)?;
         let node = NodeBuilder::new()
@@ -83,11 +89,11 @@ impl ForeignClient {
             .event()
             .open()
             .context("opening the control event")?;
-        let bcast = node
-            .service_builder(&service_name(run, Topic::Broadcast)?)
-            .publish_subscribe::<Broadcast>()
+        let plans = node
+            .service_builder(&service_name(run, Topic::Plans)?)
+            .blackboard_opener::<u32>()
             .open()
-            .context("opening the broadcast service")?;
+            .context("opening the plan blackboard")?;
         let tick = node
             .service_builder(&service_name(run, Topic::Tick)?)
             .publish_subscribe::<TickState>()
@@ -102,16 +108,18 @@ impl ForeignClient {
                 .notifier_builder()
                 .create()
                 .context("foreign control notifier")?,
-            bcast_pub: bcast
-                .publisher_builder()
+            plan_reader: plans
+                .reader_builder()
                 .create()
-                .context("foreign broadcast publisher")?,
+                .context("foreign plan reader")?,
+            plans,
             tick_sub: tick
                 .subscriber_builder()
                 .create()
                 .context("foreign tick subscriber")?,
             _node: node,
             sent: [0; 4],
+            plan_writes_refused: 0,
         })
     }
 
@@ -174,17 +182,37 @@ impl ForeignClient {
         self.send(c, 2)
     }
 
-    /// A forged broadcast of `robot` for `tick` with a plan of `u` everywhere.
-    pub fn forge_broadcast(&mut self, robot: u32, tick: u64, u: f64) -> Result<()> {
-        let mut b = Broadcast::zeroed();
-        b.robot = robot;
-        b.tick = tick;
-        b.plan_len = 10;
-        b.control = [u; MAX_CONTROL];
-        b.plan = [[u; MAX_CONTROL]; messages::MAX_HORIZON];
-        self.bcast_pub.send_copy(b).context("sending a broadcast")?;
+    /// Tries to write a forged plan of `robot` for `tick` (`u` everywhere) into the plan
+    /// blackboard: it needs a writer port, and the blackboard has exactly one, the
+    /// coordinator's. A refusal is counted in [`ForeignClient::plan_writes_refused`]; a write
+    /// that got through in [`ForeignClient::sent`]`[3]`.
+    pub fn forge_plan(&mut self, robot: u32, tick: u64, u: f64) -> Result<()> {
+        let Ok(writer) = self.plans.writer_builder().create() else {
+            self.plan_writes_refused += 1;
+            return Ok(());
+        };
+        let entry = writer
+            .entry::<PlanEntry>(&plan_key(robot, tick))
+            .map_err(|e| anyhow!("plan entry: {e:?}"))?;
+        let mut p = PlanEntry::empty();
+        p.protocol = PROTOCOL_VERSION;
+        p.robot = robot;
+        p.tick = tick;
+        p.plan_len = 10;
+        p.plan = [[u; MAX_CONTROL]; messages::MAX_HORIZON];
+        entry.update_with_copy(p);
         self.sent[3] += 1;
         Ok(())
+    }
+
+    /// The tick of robot `robot`'s plan entry of `tick`'s parity, as a foreign reader sees it
+    /// (a local process of the same user can read the plans, as it can read tick states).
+    pub fn read_plan_tick(&self, robot: u32, tick: u64) -> Result<u64> {
+        let entry = self
+            .plan_reader
+            .entry::<PlanEntry>(&plan_key(robot, tick))
+            .map_err(|e| anyhow!("plan entry: {e:?}"))?;
+        Ok(entry.get().tick)
     }
 
     /// Tick states read so far by this foreign subscriber (a local process of the same user

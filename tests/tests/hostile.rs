@@ -1,6 +1,6 @@
 //! Hostile processes (issue 11 item 7), with the real binaries: a foreign iceoryx2 client
 //! (`localgames_tests::foreign`, built against `messages`, without the run's secret) injecting
-//! forged controls, garbage, a protocol-version-999 message and forged broadcasts, and
+//! forged controls, garbage, a protocol-version-999 message and forged plans, and
 //! grabbing ports during startup; hand-started agents claiming a live and a dead robot;
 //! concurrent runs of the same scenario and seed; a FIFO with an endless writer and a huge
 //! sparse file as the scenario; a second, unprivileged user opening the run's segments.
@@ -79,6 +79,7 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
     let mut rng = Garbage(11);
     let start = Instant::now();
     let mut seen_ticks = 0usize;
+    let mut seen_plans = 0usize;
     // About half a second of attack while the run ticks on.
     while start.elapsed() < Duration::from_millis(500) {
         let now = runlog::RunLog::read(&run.out).map_or(0, |l| l.ticks.len() as u64);
@@ -86,15 +87,24 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
             // The issue's attack: u = [50, 50] for a live robot, every tick.
             intruder.forge_control(4, t, 50.0)?;
             intruder.garbage(&mut rng, 9, t)?;
-            intruder.forge_broadcast(2, t, 50.0)?;
+            intruder.forge_plan(2, t, 50.0)?;
         }
         intruder.other_protocol(999, 4, now)?;
         intruder.forge_ready(0)?;
         seen_ticks += intruder.read_ticks()?.len();
+        seen_plans += usize::from(intruder.read_plan_tick(2, now.saturating_sub(1))? > 0);
         std::thread::sleep(Duration::from_millis(5));
     }
     let sent = intruder.sent;
+    let refused = intruder.plan_writes_refused;
     drop(intruder);
+    // The plan blackboard has one writer, the coordinator's: every forged plan was refused
+    // at the port, none was written.
+    ensure!(
+        sent[3] == 0 && refused > 0,
+        "forged plans: {} written, {refused} refused",
+        sent[3]
+    );
     let after = RunLog::read(&run.out)?.ticks.len();
     run.wait_for_ticks(after + 3, TIMEOUT)?;
     localgames_tests::send_signal(run.guard.pid(), libc::SIGINT);
@@ -124,17 +134,18 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
         "wrong_protocol: {:?}",
         s.rejected_messages
     );
-    // The agents discarded the forged broadcasts (and reported it).
+    // Nothing forged reached the agents (the tick service has one publisher, the plans one
+    // writer): they discarded nothing.
     ensure!(
-        rejected(&s, RejectKind::ByAgents) > 0,
+        rejected(&s, RejectKind::ByAgents) == 0,
         "by_agents: {:?}",
         s.rejected_messages
     );
     ensure!(s.fault_counts.is_empty(), "faults: {:?}", s.fault_counts);
     done.assert_no_leftovers()?;
     println!(
-        "foreign publisher: {} forged controls/readies, {} garbage, {} v999, {} broadcasts sent, {seen_ticks} tick states read; all {ticks} ticks identical to a clean run; rejected {:?}",
-        sent[0], sent[1], sent[2], sent[3], s.rejected_messages
+        "foreign publisher: {} forged controls/readies, {} garbage, {} v999, {refused} plan writes refused, {seen_ticks} tick states and {seen_plans} plans read; all {ticks} ticks identical to a clean run; rejected {:?}",
+        sent[0], sent[1], sent[2], s.rejected_messages
     );
     std::fs::remove_dir_all(&dir)?;
     Ok(())
@@ -163,7 +174,7 @@ fn foreign_ports_grabbed_during_startup_do_not_abort_the_run() -> Result<()> {
     let wrapper = wrapper.display().to_string();
     let run = start_run(&scenario, &dir.join("attacked"), &["--agent-bin", &wrapper])?;
     // As soon as the first agent exists (the services do then), grab ports: a publisher, a
-    // notifier, a broadcast publisher and a tick subscriber per foreign client.
+    // notifier, a plan reader and a tick subscriber per foreign client.
     let start = Instant::now();
     let id = loop {
         if let Ok(id) = run_id_of(run.guard.pid()) {
