@@ -49,10 +49,11 @@ for d in */; do
     sum=$(python3 - "$d/summary.json" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))
-for k in ("latency", "tick_round_trip", "wall_time_s", "run_id", "realtime", "kept_realtime"):
+for k in ("latency", "tick_round_trip", "wall_time_s", "run_id", "realtime", "kept_realtime", "compute_cpu"):
     s.pop(k, None)
 for a in s.get("agents", []):
     a.pop("latency", None)
+    a.pop("compute_cpu", None)
 for f in s.get("faults", []):
     for k in ("detection_ms", "detected_unix_ms", "detail"):
         f.pop(k, None)

@@ -180,6 +180,7 @@ pub fn run(args: &Args) -> Result<Exit> {
     let mut idle_since = Instant::now();
 
     loop {
+        let cpu_at_wait = messages::clock::thread_cpu_ns();
         match ports.wait_tick(last_tick, &mut tick_state)? {
             Wake::Tick => {}
             Wake::Stop => return Ok(Exit::Stopped),
@@ -286,6 +287,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             filter_ns: out.filter_ns,
             received_at_ns,
             sent_at_ns: 0,
+            tick_cpu_ns: 0,
         };
         pack_control(
             &mut control,
@@ -303,6 +305,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             let m = out.control.len().min(control.control.len());
             control.control[..m].fill(v);
         }
+        control.timings.tick_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_wait);
         control.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&control)?;
         tracing::debug!(

@@ -572,6 +572,10 @@ pub struct PhaseTimings {
     pub received_at_ns: u64,
     /// [`clock::monotonic_ns`] right before the [`ControlMsg`] was sent.
     pub sent_at_ns: u64,
+    /// CPU time of the agent's thread for the whole tick apart from sending the control:
+    /// waking up, reading the [`TickState`], the plan reads and the compute. Summed over the
+    /// agents it is the CPU a tick costs on the machine (besides the coordinator's).
+    pub tick_cpu_ns: u64,
 }
 
 /// Agent → coordinator, once per tick: the control to apply and how it was obtained.

@@ -78,7 +78,7 @@ pub const CSV_COLUMNS: [&str; 17] = [
 pub type PhaseGetter = fn(&AgentTiming) -> u64;
 
 /// The per-agent phases in the profile, with how to read them from an [`AgentTiming`].
-pub const PHASES: [(&str, PhaseGetter); 10] = [
+pub const PHASES: [(&str, PhaseGetter); 11] = [
     ("wait_tick", |a| a.phases.wait_tick_ns),
     ("wait_neighbours", |a| a.phases.wait_neighbours_ns),
     ("selection", |a| a.phases.selection_ns),
@@ -88,6 +88,7 @@ pub const PHASES: [(&str, PhaseGetter); 10] = [
     ("publish", |a| a.phases.publish_ns),
     ("latency", |a| a.latency_ns),
     ("compute_cpu", |a| a.phases.compute_cpu_ns),
+    ("tick_cpu", |a| a.phases.tick_cpu_ns),
     ("agent_total", agent_total_ns),
 ];
 

@@ -12,7 +12,7 @@ use coordinator::{RunOptions, run};
 use scenario::Overrides;
 use serde::{Deserialize, Serialize};
 
-use super::{Profile, TransportStats, fmt_us};
+use super::{Profile, Quantiles, Samples, TransportStats, fmt_us};
 
 /// Options of `coordinator bench-transport`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -36,8 +36,57 @@ pub struct BenchRow {
     pub ticks: u64,
     /// The per-tick transport numbers.
     pub transport: TransportStats,
+    /// Per agent and tick, CPU: `compute_cpu` (tick state read → control ready) and
+    /// `tick_cpu` (wake-up, tick state, plan reads, compute); wall clock: the plan reads
+    /// (`wait_neighbours`), selection, build and the PD law (`solve`).
+    pub agent: AgentCost,
+    /// Per tick, summed over the agents: `compute_cpu` and `tick_cpu`.
+    pub cpu_per_tick: CpuPerTick,
     /// Wall time of the run (startup included), s.
     pub wall_time_s: f64,
+}
+
+/// An agent's cost per tick (quantiles over all agents and ticks).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentCost {
+    /// CPU from reading the tick state to the control being ready.
+    pub compute_cpu: Quantiles,
+    /// CPU of the whole tick but the send.
+    pub tick_cpu: Quantiles,
+    /// Reading the selected players' plans, wall clock.
+    pub wait_neighbours: Quantiles,
+    /// Selection, wall clock.
+    pub selection: Quantiles,
+    /// Building the game, wall clock.
+    pub build: Quantiles,
+    /// The solve (the PD law here), wall clock.
+    pub solve: Quantiles,
+}
+
+/// CPU of all agents together per tick (quantiles over the ticks every agent reported).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CpuPerTick {
+    /// Sum of the agents' `compute_cpu`.
+    pub compute_cpu: Quantiles,
+    /// Sum of the agents' `tick_cpu`.
+    pub tick_cpu: Quantiles,
+}
+
+/// The CPU sums per tick of a run (ticks with a missed control are left out, as in the
+/// transport numbers).
+fn cpu_per_tick(log: &runlog::RunLog) -> CpuPerTick {
+    let (mut compute, mut tick) = (Samples::new(), Samples::new());
+    for rec in &log.timings {
+        let agents: Option<Vec<_>> = rec.agents.iter().map(Option::as_ref).collect();
+        if let Some(agents) = agents {
+            compute.record(agents.iter().map(|a| a.phases.compute_cpu_ns).sum());
+            tick.record(agents.iter().map(|a| a.phases.tick_cpu_ns).sum());
+        }
+    }
+    CpuPerTick {
+        compute_cpu: compute.quantiles(),
+        tick_cpu: tick.quantiles(),
+    }
 }
 
 /// The grid `[a, b]`, `a * b = n`, closest to square.
@@ -116,22 +165,34 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             ..Default::default()
         })
         .with_context(|| format!("transport run with {n} robots"))?;
-        let (profile, _) = Profile::from_dir(&outcome.out_dir)?;
+        let log = runlog::RunLog::read(&outcome.out_dir)
+            .with_context(|| format!("reading the run in {}", outcome.out_dir.display()))?;
+        let (profile, _) = Profile::from_log(&log)?;
+        let phase = |name: &str| profile.phase(name).unwrap_or_default();
         rows.push(BenchRow {
             robots: n,
             ticks: outcome.summary.ticks,
+            agent: AgentCost {
+                compute_cpu: phase("compute_cpu"),
+                tick_cpu: phase("tick_cpu"),
+                wait_neighbours: phase("wait_neighbours"),
+                selection: phase("selection"),
+                build: phase("build"),
+                solve: phase("solve"),
+            },
+            cpu_per_tick: cpu_per_tick(&log),
             transport: profile.transport,
             wall_time_s: outcome.summary.wall_time_s,
         });
     }
     let mut csv = String::from(
-        "robots,ticks,round_trip_median_us,round_trip_p99_us,transport_median_us,transport_p99_us,first_wake_median_us,last_wake_median_us,last_wake_p99_us,collection_median_us,slowest_compute_median_us\n",
+        "robots,ticks,round_trip_median_us,round_trip_p99_us,transport_median_us,transport_p99_us,first_wake_median_us,last_wake_median_us,last_wake_p99_us,collection_median_us,slowest_compute_median_us,compute_cpu_median_us,compute_cpu_p99_us,tick_cpu_median_us,tick_cpu_p99_us,plan_reads_median_us,selection_median_us,build_median_us,solve_median_us,sum_compute_cpu_median_us,sum_compute_cpu_p99_us,sum_tick_cpu_median_us,sum_tick_cpu_p99_us\n",
     );
     for r in &rows {
         let t = &r.transport;
         let _ = writeln!(
             csv,
-            "{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}",
+            "{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.1},{:.1},{:.1},{:.1}",
             r.robots,
             r.ticks,
             t.round_trip.median_us,
@@ -142,7 +203,19 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             t.publish_to_last_wake.median_us,
             t.publish_to_last_wake.p99_us,
             t.collection.median_us,
-            t.slowest_compute.median_us
+            t.slowest_compute.median_us,
+            r.agent.compute_cpu.median_us,
+            r.agent.compute_cpu.p99_us,
+            r.agent.tick_cpu.median_us,
+            r.agent.tick_cpu.p99_us,
+            r.agent.wait_neighbours.median_us,
+            r.agent.selection.median_us,
+            r.agent.build.median_us,
+            r.agent.solve.median_us,
+            r.cpu_per_tick.compute_cpu.median_us,
+            r.cpu_per_tick.compute_cpu.p99_us,
+            r.cpu_per_tick.tick_cpu.median_us,
+            r.cpu_per_tick.tick_cpu.p99_us,
         );
     }
     std::fs::write(opts.out.join("transport.csv"), csv).context("writing transport.csv")?;
@@ -188,6 +261,43 @@ pub fn table(rows: &[BenchRow]) -> String {
             fmt_us(x.slowest_compute.median_us)
         );
     }
+    let _ = writeln!(
+        t,
+        "  {:>5}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+        "CPU",
+        "comp med",
+        "comp p99",
+        "tick med",
+        "tick p99",
+        "plans med",
+        "select med",
+        "build med",
+        "sum comp",
+        "sum tick",
+        "sum t p99"
+    );
+    for r in rows {
+        let (a, c) = (&r.agent, &r.cpu_per_tick);
+        let _ = writeln!(
+            t,
+            "  {:>5}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+            r.robots,
+            fmt_us(a.compute_cpu.median_us),
+            fmt_us(a.compute_cpu.p99_us),
+            fmt_us(a.tick_cpu.median_us),
+            fmt_us(a.tick_cpu.p99_us),
+            fmt_us(a.wait_neighbours.median_us),
+            fmt_us(a.selection.median_us),
+            fmt_us(a.build.median_us),
+            fmt_us(c.compute_cpu.median_us),
+            fmt_us(c.tick_cpu.median_us),
+            fmt_us(c.tick_cpu.p99_us)
+        );
+    }
+    let _ = writeln!(
+        t,
+        "  (per agent and tick: comp = compute_cpu, tick = tick_cpu (wake-up, tick state, plan reads, compute), plans/select/build wall clock; sum = over all agents per tick)"
+    );
     t
 }
 
