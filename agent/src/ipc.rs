@@ -15,8 +15,8 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand,
-    TickState, Topic, iceoryx_config, plan_key, plan_keys, service_name,
+    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
+    Topic, iceoryx_config, plan_key, plan_keys, service_name,
 };
 
 /// Longest single event wait; between waits the agent checks for signals and for its parent.

@@ -60,7 +60,11 @@ pub fn pack_control(
     let m = out.control.len();
     c.control_dim = m as u32;
     c.plan_len = (plan.len() / m.max(1)).min(messages::MAX_HORIZON) as u32;
-    for (s, step) in plan.chunks_exact(m.max(1)).take(messages::MAX_HORIZON).enumerate() {
+    for (s, step) in plan
+        .chunks_exact(m.max(1))
+        .take(messages::MAX_HORIZON)
+        .enumerate()
+    {
         c.plan[s][..m].copy_from_slice(step);
     }
     c.robot = robot;
@@ -144,9 +148,15 @@ mod tests {
         let secret = messages::RunSecret([7, 9]);
         let e = messages::PlanEntry::from_control(&c, &secret);
         assert!(e.is_plan_of(1, 5, &secret));
-        assert!(!e.is_plan_of(1, 3, &secret), "a plan of another tick (same parity)");
+        assert!(
+            !e.is_plan_of(1, 3, &secret),
+            "a plan of another tick (same parity)"
+        );
         assert!(!e.is_plan_of(0, 5, &secret), "another robot's plan");
-        assert!(!e.is_plan_of(1, 5, &messages::RunSecret([7, 8])), "another run");
+        assert!(
+            !e.is_plan_of(1, 5, &messages::RunSecret([7, 8])),
+            "another run"
+        );
         assert!(!messages::PlanEntry::empty().is_plan_of(0, 0, &messages::RunSecret::default()));
 
         let mut ts = TickState::zeroed();
