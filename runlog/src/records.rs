@@ -53,7 +53,7 @@ pub struct AgentRecord {
     pub scores: Vec<f64>,
     /// Robots within the communication radius.
     pub candidates: u32,
-    /// Selected players warm-started from their broadcast plan.
+    /// Selected players warm-started from their previous-tick plan.
     pub warm_started: u32,
     /// What the agent's safety filter did to the game's control.
     pub filter: FilterRecord,

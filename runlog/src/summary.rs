@@ -208,7 +208,7 @@ pub enum RejectKind {
     NonFiniteControl,
     /// A control with an entry beyond [`MAX_CONTROL_MAGNITUDE`] (the fallback is applied).
     ControlOutOfRange,
-    /// Tick states and broadcasts the agents discarded (without the run's secret, or a tick
+    /// Tick states and plan entries the agents discarded (without the run's secret, or a tick
     /// state from another publisher than the coordinator's), as they last reported.
     ByAgents,
 }

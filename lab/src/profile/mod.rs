@@ -1,8 +1,8 @@
 //! Latency profiling of a run: `coordinator run ... --profile`, `coordinator profile` and
 //! `coordinator bench-transport`.
 //!
-//! Every agent times the phases of each tick (waiting for the tick, collecting the
-//! neighbours' broadcasts, player selection, building the game, the solve, publishing) and
+//! Every agent times the phases of each tick (waiting for the tick, reading the selected
+//! players' plans, player selection, building the game, the solve, publishing) and
 //! measures the thread CPU time of its solve and of its whole tick; it sends them inside its
 //! [`messages::ControlMsg`] (no extra message, no extra wait), and the coordinator writes them
 //! to `timings.bin` together with its own `CLOCK_MONOTONIC` publish time. Everything here is
