@@ -1,8 +1,8 @@
 //! Latency profiling of a run: `coordinator run ... --profile`, `coordinator profile` and
 //! `coordinator bench-transport`.
 //!
-//! Every agent times the phases of each tick (waiting for the tick, collecting the
-//! neighbours' broadcasts, player selection, building the game, the solve, publishing) and
+//! Every agent times the phases of each tick (waiting for the tick, reading the selected
+//! players' plans, player selection, building the game, the solve, publishing) and
 //! measures the thread CPU time of its solve and of its whole tick; it sends them inside its
 //! [`messages::ControlMsg`] (no extra message, no extra wait), and the coordinator writes them
 //! to `timings.bin` together with its own `CLOCK_MONOTONIC` publish time. Everything here is
@@ -78,7 +78,7 @@ pub const CSV_COLUMNS: [&str; 17] = [
 pub type PhaseGetter = fn(&AgentTiming) -> u64;
 
 /// The per-agent phases in the profile, with how to read them from an [`AgentTiming`].
-pub const PHASES: [(&str, PhaseGetter); 10] = [
+pub const PHASES: [(&str, PhaseGetter); 11] = [
     ("wait_tick", |a| a.phases.wait_tick_ns),
     ("wait_neighbours", |a| a.phases.wait_neighbours_ns),
     ("selection", |a| a.phases.selection_ns),
@@ -88,6 +88,7 @@ pub const PHASES: [(&str, PhaseGetter); 10] = [
     ("publish", |a| a.phases.publish_ns),
     ("latency", |a| a.latency_ns),
     ("compute_cpu", |a| a.phases.compute_cpu_ns),
+    ("tick_cpu", |a| a.phases.tick_cpu_ns),
     ("agent_total", agent_total_ns),
 ];
 
