@@ -53,6 +53,7 @@ for k in ("latency", "tick_round_trip", "wall_time_s", "run_id", "realtime", "ke
     s.pop(k, None)
 for a in s.get("agents", []):
     a.pop("latency", None)
+    a.pop("compute_cpu", None)
 for f in s.get("faults", []):
     for k in ("detection_ms", "detected_unix_ms", "detail"):
         f.pop(k, None)

@@ -2,11 +2,11 @@
 //!
 //! Started by the coordinator (`agent --run-id R --robot I --scenario RUN_DIR/scenario.toml
 //! --protocol V --parent-pid P`). Each tick it reads the true states from the coordinator's
-//! [`TickState`](messages::TickState), collects the neighbours' broadcasts of the previous
-//! tick, selects `p` players with the scenario's method among the robots within the
-//! communication radius, solves its local `(p+1)`-player game warm-started, and publishes
-//! its own [`Broadcast`](messages::Broadcast) and then the first control of its equilibrium
-//! trajectory with its solve statistics and phase timings
+//! [`TickState`](messages::TickState), selects `p` players with the scenario's method among
+//! the robots within the communication radius, reads the previous-tick plans of those `p`
+//! players only (from the coordinator's plan blackboard), solves its local `(p+1)`-player
+//! game warm-started, and publishes the first control of its equilibrium trajectory with the
+//! whole planned trajectory, its solve statistics and phase timings
 //! ([`ControlMsg`](messages::ControlMsg)). The protocol and its determinism rule are
 //! documented in the `messages` crate.
 //!
@@ -31,15 +31,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use messages::{
-    Broadcast, ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState,
-};
+use messages::{ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState};
 use scenario::Scenario;
 
 use crate::ipc::AgentPorts;
-use crate::pack::{Inbox, pack_broadcast, pack_control};
+use crate::pack::{Inbox, pack_control};
 use crate::planning::{LocalPlanner, TickInput};
-use crate::transport::{AgentTransport, Wake, broadcast_of};
+use crate::transport::{AgentTransport, Wake};
 use crate::zenoh::{Connect, ZenohAgent};
 
 /// The transport between this agent and its coordinator.
@@ -216,6 +214,7 @@ pub fn run(args: &Args) -> Result<Exit> {
         Transport::Shm => Box::new(AgentPorts::open(
             &run_id,
             args.robot,
+            n_robots,
             args.parent_pid,
             secret,
             coordinator,
@@ -234,6 +233,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             Box::new(ZenohAgent::open(
                 &run_id,
                 args.robot,
+                n_robots,
                 args.parent_pid,
                 secret,
                 &connect,
@@ -244,15 +244,13 @@ pub fn run(args: &Args) -> Result<Exit> {
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
 
     let mut tick_state = Box::new(TickState::zeroed());
-    let mut slots: Vec<Option<Box<Broadcast>>> = vec![None; 2 * n_robots];
-    let mut inbox = Inbox::new(n_robots, n, m, horizon);
-    let mut broadcast = Box::new(Broadcast::zeroed());
+    let mut inbox = Inbox::new(n_robots, n, m);
     let mut control = Box::new(ControlMsg::zeroed());
     let mut last_tick: Option<u64> = None;
     let mut idle_since = Instant::now();
-    let goal = planner.goal().to_vec();
 
     loop {
+        let cpu_at_wait = messages::clock::thread_cpu_ns();
         match ports.wait_tick(last_tick, &mut tick_state)? {
             Wake::Tick => {}
             Wake::Stop => return Ok(Exit::Stopped),
@@ -284,31 +282,38 @@ pub fn run(args: &Args) -> Result<Exit> {
         let have_prev = last_tick.is_some_and(|t| t + 1 == k);
         inbox.read_tick(ts);
 
-        // Neighbours' broadcasts of tick k-1, only from robots whose control was accepted.
-        let reported = |j: usize| j != me && k > 0 && ts.reported[j] == 1;
-        let missing = ports.collect_broadcasts(&mut slots, k.wrapping_sub(1), &reported)?;
-        if missing > 0 {
-            tracing::warn!(
-                tick = k,
-                missing,
-                "broadcasts of the previous tick missing (protocol violation?)"
-            );
-        }
-        for j in 0..n_robots {
-            let b = broadcast_of(&slots, j, k.wrapping_sub(1)).filter(|_| reported(j));
-            inbox.read_plan(j, b);
-        }
-        let plans: Vec<Option<&[f64]>> = (0..n_robots).map(|j| inbox.plan(j)).collect();
-        let wait_neighbours_ns = nanos(received.elapsed());
-
+        // The plan of robot j for tick k-1, read when the planner asks for it (its selected
+        // players only), and only of robots whose tick-(k-1) control was accepted.
+        let reading_ns = std::cell::Cell::new(0u64);
+        let missing = std::cell::Cell::new(0u32);
+        let read_plan = |j: usize, out: &mut [f64]| {
+            if j == me || k == 0 || j >= n_robots || ts.reported[j] != 1 {
+                return false;
+            }
+            let start = Instant::now();
+            let found = ports.read_plan(j as u32, k - 1, horizon, m, out);
+            missing.set(missing.get() + u32::from(!found));
+            reading_ns.set(reading_ns.get() + nanos(start.elapsed()));
+            found
+        };
         let out = planner.plan(&TickInput {
             tick: k,
             states: &inbox.states,
             last_controls: &inbox.last_controls,
             prev_states: have_prev.then_some(&inbox.prev_states[..]),
-            plans: &plans,
+            plans: &read_plan,
         })?;
         let latency_ns = nanos(received.elapsed());
+        let wait_neighbours_ns = reading_ns.get();
+        if missing.get() > 0 {
+            // By the protocol an accepted robot's plan is in the blackboard before the tick
+            // state; only a violation (or a coordinator that moved on past a deadline) gets here.
+            tracing::warn!(
+                tick = k,
+                missing = missing.get(),
+                "plans of the previous tick missing for accepted robots"
+            );
+        }
         tracing::debug!(
             phase = "selection",
             us = out.selection_ns / 1000,
@@ -335,22 +340,10 @@ pub fn run(args: &Args) -> Result<Exit> {
             std::thread::sleep(Duration::from_millis(ms));
         }
 
-        // Broadcast first, control second: the determinism rule of the protocol.
         let publish_start = Instant::now();
-        // Fresh messages each tick (no stale entries beyond this tick's lengths), written into
-        // the same boxes.
-        *broadcast = Broadcast::zeroed();
+        // A fresh message each tick (no stale entries beyond this tick's lengths), written
+        // into the same box.
         *control = ControlMsg::zeroed();
-        pack_broadcast(
-            &mut broadcast,
-            args.robot,
-            k,
-            &inbox.states[me * n..(me + 1) * n],
-            &goal,
-            &out.control,
-            planner.own_plan(),
-        );
-        ports.send_broadcast(&broadcast)?;
 
         let timings = PhaseTimings {
             wait_tick_ns,
@@ -364,8 +357,17 @@ pub fn run(args: &Args) -> Result<Exit> {
             filter_ns: out.filter_ns,
             received_at_ns,
             sent_at_ns: 0,
+            tick_cpu_ns: 0,
         };
-        pack_control(&mut control, args.robot, k, &out, latency_ns, timings);
+        pack_control(
+            &mut control,
+            args.robot,
+            k,
+            &out,
+            planner.own_plan(),
+            latency_ns,
+            timings,
+        );
         if let Some(v) = args.inject_control
             && args.fault_ticks().contains(&k)
         {
@@ -373,13 +375,14 @@ pub fn run(args: &Args) -> Result<Exit> {
             let m = out.control.len().min(control.control.len());
             control.control[..m].fill(v);
         }
+        control.timings.tick_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_wait);
         control.timings.sent_at_ns = messages::clock::monotonic_ns();
         ports.send_control(&control)?;
         tracing::debug!(
             phase = "publish",
             us = timings.publish_ns / 1000,
             latency_us = latency_ns / 1000,
-            "broadcast and control sent"
+            "control sent"
         );
         idle_since = Instant::now();
         last_tick = Some(k);

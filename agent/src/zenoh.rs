@@ -2,12 +2,13 @@
 //! protocol and payloads as shared memory, as bytes ([`messages::wire`]) over a Zenoh client
 //! session connected to the coordinator (which runs a Zenoh router, see
 //! `coordinator::zenoh`). Every publisher is reliable with `CongestionControl::Block` (a
-//! lockstep run must not lose a message) and of one priority (so a link keeps the order
-//! broadcast → control of each agent).
+//! lockstep run must not lose a message), and all traffic has one priority, so the
+//! coordinator's plans of tick `k-1` reach an agent before its tick `k`.
 //!
-//! Keys (`messages::zenoh_key`): the tick states on `localgames/v4/<run>/tick`, this robot's
-//! controls on `.../control/<robot>` and broadcasts on `.../broadcast/<robot>`; every
-//! agent subscribes to `.../broadcast/*`. Liveliness tokens (`.../alive/agent/<robot>`,
+//! Keys (`messages::zenoh_key`): the tick states on `localgames/v5/<run>/tick`, this robot's
+//! controls on `.../control/<robot>`; the coordinator puts each accepted plan on
+//! `.../plans/<robot>`, and every agent keeps the newest entry per robot and tick parity
+//! (the blackboard of shared memory, as a local table). Liveliness tokens (`.../alive/agent/<robot>`,
 //! `.../alive/coordinator`) tell each side that the other is gone: a host that disappears
 //! drops its agents' tokens, and the coordinator handles them like dead agents.
 
@@ -17,8 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow, bail};
 use messages::wire::Wire;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
-    Topic, zenoh_alive_key, zenoh_key,
+    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
+    Topic, plan_key, plan_keys, zenoh_alive_key, zenoh_key,
 };
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -27,7 +28,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::transport::{AgentTransport, Wake, store_broadcast};
+use crate::transport::{AgentTransport, Wake};
 
 /// Longest single wait; between waits the agent checks for signals, its parent and the
 /// coordinator's liveliness.
@@ -52,10 +53,9 @@ pub struct Connect {
 /// The Zenoh ports of one agent.
 pub struct ZenohAgent {
     tick_sub: Subscriber<FifoChannelHandler<Sample>>,
-    bcast_sub: Subscriber<FifoChannelHandler<Sample>>,
+    plan_sub: Subscriber<FifoChannelHandler<Sample>>,
     coordinator_alive: Subscriber<FifoChannelHandler<Sample>>,
     control_pub: Publisher<'static>,
-    bcast_pub: Publisher<'static>,
     _token: LivelinessToken,
     // Declared last: dropped after the ports above.
     _session: zenoh::Session,
@@ -64,10 +64,11 @@ pub struct ZenohAgent {
     secret: RunSecret,
     rejected: Cell<u32>,
     coordinator_gone: Cell<bool>,
-    /// Scratch buffers (one encode, one decoded tick state, one decoded broadcast).
+    /// Scratch buffers (one encode, one decoded tick state).
     bytes: RefCell<Vec<u8>>,
     tick_scratch: RefCell<Box<TickState>>,
-    bcast_scratch: RefCell<Box<Broadcast>>,
+    /// The newest plan entry per [`plan_key`] (robot and tick parity), as received.
+    plans: RefCell<Vec<PlanEntry>>,
 }
 
 impl std::fmt::Debug for ZenohAgent {
@@ -97,6 +98,7 @@ impl ZenohAgent {
     pub fn open(
         run: &RunId,
         robot: u32,
+        n_robots: usize,
         parent_pid: Option<u32>,
         secret: RunSecret,
         connect: &Connect,
@@ -125,24 +127,19 @@ impl ZenohAgent {
             .with(fifo(16))
             .wait()
             .map_err(zerr("declaring the tick subscriber"))?;
-        let bcast_sub = session
-            .declare_subscriber(format!("{}/*", zenoh_key(run, Topic::Broadcast, None)))
-            .with(fifo(4 * messages::MAX_ROBOTS))
+        // Room for two ticks' plans of every robot; when full, the receiving task waits
+        // (backpressure), it never drops.
+        let plan_sub = session
+            .declare_subscriber(format!("{}/*", zenoh_key(run, Topic::Plans, None)))
+            .with(fifo((4 * n_robots).max(64)))
             .wait()
-            .map_err(zerr("declaring the broadcast subscriber"))?;
-        // Controls are sent at once (express); broadcasts may be batched, so the router can
-        // pack the N broadcasts of a tick into few writes per agent link.
-        let publisher = |topic| {
-            session
-                .declare_publisher(zenoh_key(run, topic, Some(robot)))
-                .congestion_control(CongestionControl::Block)
-                .express(topic == Topic::Control)
-                .wait()
-        };
-        let control_pub =
-            publisher(Topic::Control).map_err(zerr("declaring the control publisher"))?;
-        let bcast_pub =
-            publisher(Topic::Broadcast).map_err(zerr("declaring the broadcast publisher"))?;
+            .map_err(zerr("declaring the plan subscriber"))?;
+        let control_pub = session
+            .declare_publisher(zenoh_key(run, Topic::Control, Some(robot)))
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(zerr("declaring the control publisher"))?;
         let coordinator_alive = session
             .liveliness()
             .declare_subscriber(zenoh_alive_key(run, None))
@@ -179,10 +176,9 @@ impl ZenohAgent {
 
         Ok(Self {
             tick_sub,
-            bcast_sub,
+            plan_sub,
             coordinator_alive,
             control_pub,
-            bcast_pub,
             _token: token,
             _session: session,
             robot,
@@ -192,7 +188,7 @@ impl ZenohAgent {
             coordinator_gone: Cell::new(false),
             bytes: RefCell::new(Vec::with_capacity(2048)),
             tick_scratch: RefCell::new(Box::new(TickState::zeroed())),
-            bcast_scratch: RefCell::new(Box::new(Broadcast::zeroed())),
+            plans: RefCell::new(vec![PlanEntry::empty(); plan_keys(n_robots) as usize]),
         })
     }
 
@@ -250,15 +246,26 @@ impl ZenohAgent {
         }
     }
 
-    fn put(
-        &self,
-        publisher: &Publisher<'static>,
-        msg: &impl Wire,
-        what: &'static str,
-    ) -> Result<()> {
-        let mut bytes = self.bytes.borrow_mut();
-        msg.encode(&mut bytes);
-        publisher.put(&bytes[..]).wait().map_err(zerr(what))
+    /// Moves every received plan into the table (the newest per robot and parity).
+    fn drain_plans(&self) {
+        let mut plans = self.plans.borrow_mut();
+        let mut entry = PlanEntry::empty();
+        while let Ok(Some(sample)) = self.plan_sub.try_recv() {
+            let bytes = sample.payload().to_bytes();
+            if let Err(e) = PlanEntry::decode_into(&bytes, &mut entry) {
+                self.reject("plan entry", &e);
+                continue;
+            }
+            if !self.secret.matches(&entry.secret) {
+                self.reject("plan entry", &"wrong secret");
+                continue;
+            }
+            if let Some(slot) = plans.get_mut(plan_key(entry.robot, entry.tick) as usize)
+                && (slot.protocol != PROTOCOL_VERSION || slot.tick <= entry.tick)
+            {
+                *slot = entry;
+            }
+        }
     }
 }
 
@@ -274,6 +281,10 @@ impl AgentTransport for ZenohAgent {
     fn wait_tick(&self, after: Option<u64>, buf: &mut TickState) -> Result<Wake> {
         let mut have_new = false;
         loop {
+            // Plans arrive every tick whether or not this agent reads any (method `none`
+            // reads none): keep their queue empty, or the full queue would stall this
+            // session's receive task, ticks included.
+            self.drain_plans();
             while let Some(sample) = self
                 .tick_sub
                 .try_recv()
@@ -306,51 +317,40 @@ impl AgentTransport for ZenohAgent {
         }
     }
 
-    fn send_broadcast(&self, msg: &Broadcast) -> Result<()> {
-        let mut msg = *msg;
-        msg.secret = self.secret.0;
-        self.put(&self.bcast_pub, &msg, "publishing the broadcast")
-    }
-
-    fn drain_broadcasts(&self, slots: &mut [Option<Box<Broadcast>>]) -> Result<()> {
-        let mut b = self.bcast_scratch.borrow_mut();
-        while let Some(sample) = self
-            .bcast_sub
-            .try_recv()
-            .map_err(zerr("receiving broadcasts"))?
+    fn read_plan(&self, robot: u32, tick: u64, t: usize, m: usize, out: &mut [f64]) -> bool {
+        // The plans of tick k-1 came before tick k on the coordinator's link: they are in
+        // the subscriber's queue by now.
+        self.drain_plans();
+        let plans = self.plans.borrow();
+        let Some(value) = plans.get(plan_key(robot, tick) as usize) else {
+            return false;
+        };
+        if !value.is_plan_of(robot, tick, &self.secret)
+            || value.plan_len as usize != t
+            || value.control_dim as usize != m
+            || out.len() != t * m
         {
-            let bytes = sample.payload().to_bytes();
-            if let Err(e) = Broadcast::decode_into(&bytes, &mut b) {
-                self.reject("broadcast", &e);
-                continue;
-            }
-            if b.protocol != PROTOCOL_VERSION
-                || !self.secret.matches(&b.secret)
-                || !store_broadcast(slots, &b)
-            {
-                self.reject("broadcast", &"wrong secret, protocol or robot");
-            }
+            return false;
         }
-        Ok(())
+        for (s, step) in out.chunks_exact_mut(m).enumerate() {
+            step.copy_from_slice(&value.plan[s][..m]);
+        }
+        true
     }
 
     fn send_control(&self, msg: &ControlMsg) -> Result<()> {
         let mut msg = *msg;
         msg.secret = self.secret.0;
         msg.rejected_inputs = self.rejected.get();
-        self.put(&self.control_pub, &msg, "publishing the control")
+        let mut bytes = self.bytes.borrow_mut();
+        msg.encode(&mut bytes);
+        self.control_pub
+            .put(&bytes[..])
+            .wait()
+            .map_err(zerr("publishing the control"))
     }
 
     fn rejected(&self) -> u32 {
         self.rejected.get()
-    }
-
-    fn broadcast_grace(&self) -> Duration {
-        // Each neighbour sent its broadcast before its control, and the coordinator published
-        // this tick only after it had that control; over the network the broadcast can still
-        // be on its way (another path through the router). Zenoh delivers it reliably, so
-        // waiting for it keeps the run deterministic; the bound only ends a wait for a
-        // neighbour whose host vanished right after its control.
-        Duration::from_secs(5)
     }
 }

@@ -1,7 +1,8 @@
-//! The coordinator's ports: [`CoordinatorPorts`] publishes tick states and collects
-//! controls, event driven and with deadlines, with the provenance checks, over a
-//! [`CoordinatorLink`]; [`ShmLink`] is the iceoryx2 link, which creates every service of the
-//! run (sized for N robots). All ports live on the coordinator's main thread.
+//! The coordinator's ports: [`CoordinatorPorts`] publishes tick states, collects controls
+//! (event driven, with deadlines, with the provenance checks) and hands the accepted plans
+//! on, over a [`CoordinatorLink`]; [`ShmLink`] is the iceoryx2 link, which creates every
+//! service of the run (sized for N robots), including the plan blackboard, whose only writer
+//! it is. All ports live on the coordinator's main thread.
 
 use std::time::{Duration, Instant};
 
@@ -11,11 +12,13 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use messages::{
-    Broadcast, ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickCommand, TickState,
-    Topic, service_name,
+    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
+    Topic, plan_key, plan_keys, service_name,
 };
 use runlog::{RejectKind, Rejections};
 
@@ -50,7 +53,11 @@ pub struct ShmLink {
     control_listener: Listener<ipc::Service>,
     tick_service: PubSubFactory<ipc::Service, TickState, ()>,
     control_service: PubSubFactory<ipc::Service, ControlMsg, ()>,
-    bcast_service: PubSubFactory<ipc::Service, Broadcast, ()>,
+    /// One entry per robot and tick parity ([`plan_key`]), in key order. Declared before the
+    /// writer: an entry handle must be dropped before its writer.
+    plan_entries: Vec<EntryHandleMut<ipc::Service, u32, PlanEntry>>,
+    _plan_writer: Writer<ipc::Service, u32>,
+    plan_service: BlackboardFactory<ipc::Service, u32>,
     node: Node<ipc::Service>,
 }
 
@@ -178,18 +185,29 @@ impl ShmLink {
             .max_nodes(nodes)
             .create()
             .context("creating the control event")?;
-        let bcast_service = node
-            .service_builder(&name(Topic::Broadcast)?)
-            .publish_subscribe::<Broadcast>()
-            .max_publishers(n + spare)
-            .max_subscribers(n + 1 + spare)
-            .max_nodes(nodes)
-            // Ticks k-1 and k can be pending; two more for a late neighbour.
-            .subscriber_max_buffer_size(4)
-            .history_size(0)
-            .enable_safe_overflow(true)
+        // The plan blackboard: its single writer is created right here, before any agent
+        // exists, so no other process can ever write a plan.
+        let plan_service = (0..plan_keys(n))
+            .fold(
+                node.service_builder(&name(Topic::Plans)?)
+                    .blackboard_creator::<u32>()
+                    .max_readers(n + 1 + spare)
+                    .max_nodes(nodes),
+                |b, key| b.add::<PlanEntry>(key, PlanEntry::empty()),
+            )
             .create()
-            .context("creating the broadcast service")?;
+            .context("creating the plan blackboard")?;
+        let plan_writer = plan_service
+            .writer_builder()
+            .create()
+            .context("plan blackboard writer")?;
+        let plan_entries = (0..plan_keys(n))
+            .map(|key| {
+                plan_writer
+                    .entry::<PlanEntry>(&key)
+                    .with_context(|| format!("plan blackboard entry {key}"))
+            })
+            .collect::<Result<Vec<_>>>()?;
 
         Ok(ShmLink {
             tick_pub: tick_service
@@ -210,7 +228,9 @@ impl ShmLink {
                 .context("control listener")?,
             tick_service,
             control_service,
-            bcast_service,
+            plan_entries,
+            _plan_writer: plan_writer,
+            plan_service,
             node,
         })
     }
@@ -256,13 +276,22 @@ impl CoordinatorLink for ShmLink {
         self.node.try_cleanup_dead_nodes().cleanups
     }
 
-    fn port_counts(&self) -> Option<(usize, usize, usize, usize)> {
+    fn port_counts(&self) -> Option<(usize, usize, usize)> {
         Some((
             self.tick_service.dynamic_config().number_of_subscribers(),
             self.control_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_publishers(),
-            self.bcast_service.dynamic_config().number_of_subscribers(),
+            self.plan_service.dynamic_config().number_of_readers(),
         ))
+    }
+
+    fn write_plan(&mut self, entry: &PlanEntry) -> Result<()> {
+        if let Some(e) = self
+            .plan_entries
+            .get(plan_key(entry.robot, entry.tick) as usize)
+        {
+            e.update_with_copy(*entry);
+        }
+        Ok(())
     }
 
     fn gone_robots(&mut self) -> Vec<u32> {
@@ -312,9 +341,9 @@ impl CoordinatorPorts {
         self.link.cleanup_dead()
     }
 
-    /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
-    /// broadcast subscribers)`, when the transport counts ports.
-    pub fn port_counts(&self) -> Option<(usize, usize, usize, usize)> {
+    /// `(agents subscribed to ticks, agents publishing controls, plan readers)`, when the
+    /// transport counts ports.
+    pub fn port_counts(&self) -> Option<(usize, usize, usize)> {
         self.link.port_counts()
     }
 
@@ -323,6 +352,22 @@ impl CoordinatorPorts {
     pub fn take_gone(&mut self) -> Vec<u32> {
         self.gone.extend(self.link.gone_robots());
         std::mem::take(&mut self.gone)
+    }
+
+    /// Writes the plan of every robot whose control of tick `tick` was accepted (`slots[j]`
+    /// holds it) into its blackboard entry for `tick`, before tick `tick + 1` is published:
+    /// exactly the robots the next [`TickState`] flags as `reported`.
+    pub fn write_plans(&mut self, tick: u64, slots: &[Option<Box<ControlMsg>>]) -> Result<()> {
+        for (j, msg) in slots.iter().enumerate() {
+            if let Some(msg) = msg
+                && msg.robot == j as u32
+                && msg.tick == tick
+            {
+                self.link
+                    .write_plan(&PlanEntry::from_control(msg, &self.secret))?;
+            }
+        }
+        Ok(())
     }
 
     /// Waits (event driven) until `accept` has taken every expected message or `deadline`

@@ -214,7 +214,7 @@ impl Session {
         }
         // Robots seen gone during startup are reported by the first tick's check.
         if let Some(counts) = ports.port_counts()
-            && counts != (n, n, n, n)
+            && counts != (n, n, n)
         {
             tracing::warn!(?counts, "unexpected port counts after startup");
         }

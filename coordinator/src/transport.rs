@@ -6,13 +6,13 @@
 //! [`crate::ipc::CoordinatorPorts`], written once over a link.
 //!
 //! The operations: publish a tick state (or the stop command), hand over the pending
-//! controls, wait until more may have arrived, and report agents the transport saw go away.
-//! The agents' broadcasts go from agent to agent; the coordinator never touches them.
+//! controls, wait until more may have arrived, write an accepted plan where the agents read
+//! it, and report agents the transport saw go away.
 
 use std::time::Duration;
 
 use anyhow::Result;
-use messages::{ControlMsg, TickState};
+use messages::{ControlMsg, PlanEntry, TickState};
 
 /// One message taken from the control topic.
 #[derive(Debug, Clone, Copy)]
@@ -43,9 +43,15 @@ pub trait CoordinatorLink {
     /// Removes the resources of dead agents; returns how many were cleaned up.
     fn cleanup_dead(&self) -> u64;
 
-    /// `(agents subscribed to ticks, agents publishing controls, broadcast publishers,
-    /// broadcast subscribers)`, when the transport counts ports.
-    fn port_counts(&self) -> Option<(usize, usize, usize, usize)>;
+    /// `(agents subscribed to ticks, agents publishing controls, plan readers)`, when the
+    /// transport counts ports.
+    fn port_counts(&self) -> Option<(usize, usize, usize)>;
+
+    /// Makes `entry` (robot `entry.robot`'s accepted plan of tick `entry.tick`, stamped with
+    /// the secret) readable by the agents before the next tick is published: iceoryx2's
+    /// blackboard entry `plan_key(robot, tick)`, or a Zenoh put that precedes the next tick
+    /// on every agent's link.
+    fn write_plan(&mut self, entry: &PlanEntry) -> Result<()>;
 
     /// Robots whose agent the transport saw disappear since the last call (Zenoh: a dropped
     /// liveliness token, e.g. its host went away). Shared memory reports none: the

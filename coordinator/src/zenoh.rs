@@ -1,7 +1,8 @@
 //! The Zenoh link (`coordinator run --transport zenoh [--listen tcp/127.0.0.1:7447]`): the
 //! coordinator opens a Zenoh session in **router** mode listening on the given endpoint; the
 //! agents (`agent --transport zenoh --connect ...`, on this or other hosts) connect to it as
-//! clients, and the router forwards their broadcasts to each other. No scouting (multicast
+//! clients. The coordinator puts every accepted plan (`.../plans/<robot>`) before the next
+//! tick state; each agent keeps the newest per robot and tick parity. No scouting (multicast
 //! and gossip are off): only agents told the endpoint take part.
 //!
 //! Payloads are the protocol's structs as bytes ([`messages::wire`], version and length
@@ -22,7 +23,7 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
 use messages::wire::Wire;
-use messages::{ControlMsg, RunId, TickState, Topic, zenoh_alive_key, zenoh_key};
+use messages::{ControlMsg, PlanEntry, RunId, TickState, Topic, zenoh_alive_key, zenoh_key};
 use zenoh::Wait;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::liveliness::LivelinessToken;
@@ -54,6 +55,9 @@ pub fn local_connect_endpoint(listen: &str) -> String {
 /// The coordinator's Zenoh session and ports.
 pub struct ZenohLink {
     tick_pub: Publisher<'static>,
+    /// One plan publisher per robot (`.../plans/<robot>`), not express: the plans of a tick
+    /// go out batched with (and before) the next tick state, which is express.
+    plan_pubs: Vec<Publisher<'static>>,
     control_sub: Subscriber<FifoChannelHandler<Sample>>,
     alive_sub: Subscriber<FifoChannelHandler<Sample>>,
     _token: LivelinessToken,
@@ -103,6 +107,16 @@ impl ZenohLink {
             .express(true)
             .wait()
             .map_err(zerr("declaring the tick publisher"))?;
+        let plan_pubs = (0..n as u32)
+            .map(|r| {
+                session
+                    .declare_publisher(zenoh_key(run, Topic::Plans, Some(r)))
+                    .congestion_control(CongestionControl::Block)
+                    .express(false)
+                    .wait()
+                    .map_err(zerr("declaring a plan publisher"))
+            })
+            .collect::<Result<Vec<_>>>()?;
         let control_prefix = format!("{}/", zenoh_key(run, Topic::Control, None));
         // Room for every robot's control of a tick plus ready messages and strays; when full
         // the receiving task waits (backpressure), it never drops.
@@ -126,6 +140,7 @@ impl ZenohLink {
             .map_err(zerr("declaring the coordinator's liveliness token"))?;
         Ok(Self {
             tick_pub,
+            plan_pubs,
             control_sub,
             alive_sub,
             _token: token,
@@ -246,8 +261,23 @@ impl CoordinatorLink for ZenohLink {
         0
     }
 
-    fn port_counts(&self) -> Option<(usize, usize, usize, usize)> {
+    fn port_counts(&self) -> Option<(usize, usize, usize)> {
         None
+    }
+
+    fn write_plan(&mut self, entry: &PlanEntry) -> Result<()> {
+        let Some(publisher) = self.plan_pubs.get(entry.robot as usize) else {
+            bail!(
+                "a plan of robot {} in a run of {} robots",
+                entry.robot,
+                self.plan_pubs.len()
+            );
+        };
+        entry.encode(&mut self.bytes);
+        publisher
+            .put(&self.bytes[..])
+            .wait()
+            .map_err(zerr("publishing a plan"))
     }
 
     fn gone_robots(&mut self) -> Vec<u32> {

@@ -24,8 +24,8 @@
 use thiserror::Error;
 
 use crate::{
-    Broadcast, ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE, PROTOCOL_VERSION,
-    PhaseTimings, TickState,
+    ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE, PROTOCOL_VERSION, PhaseTimings,
+    PlanEntry, TickState,
 };
 
 /// The first four bytes of every encoded payload.
@@ -41,8 +41,8 @@ pub enum WireKind {
     TickState = 1,
     /// A [`ControlMsg`].
     Control = 2,
-    /// A [`Broadcast`].
-    Broadcast = 3,
+    /// A [`PlanEntry`].
+    Plan = 3,
 }
 
 /// Why bytes are not a payload of this protocol.
@@ -251,12 +251,11 @@ impl Wire for TickState {
     }
 }
 
-/// Length of an encoded [`Broadcast`] body.
-const BROADCAST_LEN: usize =
-    4 + 4 + 8 + 4 * 4 + 16 + 8 * (2 * MAX_STATE + MAX_CONTROL + MAX_CONTROL * MAX_HORIZON);
+/// Length of an encoded [`PlanEntry`] body.
+const PLAN_LEN: usize = 4 + 4 + 8 + 4 + 4 + 16 + 8 * MAX_CONTROL * MAX_HORIZON;
 
-impl Wire for Broadcast {
-    const KIND: WireKind = WireKind::Broadcast;
+impl Wire for PlanEntry {
+    const KIND: WireKind = WireKind::Plan;
 
     fn encode(&self, out: &mut Vec<u8>) {
         header(out, Self::KIND);
@@ -264,42 +263,44 @@ impl Wire for Broadcast {
         w.u32(self.protocol);
         w.u32(self.robot);
         w.u64(self.tick);
-        w.u32(self.state_dim);
         w.u32(self.control_dim);
         w.u32(self.plan_len);
-        w.u32(self.reserved);
         w.u64(self.secret[0]);
         w.u64(self.secret[1]);
-        w.f64s(&self.state);
-        w.f64s(&self.goal);
-        w.f64s(&self.control);
         self.plan.iter().for_each(|u| w.f64s(u));
         finish(out);
     }
 
-    fn decode_into(bytes: &[u8], b: &mut Self) -> Result<(), WireError> {
+    fn decode_into(bytes: &[u8], p: &mut Self) -> Result<(), WireError> {
         let body = open(bytes, Self::KIND)?;
-        expect_len(body, BROADCAST_LEN)?;
+        expect_len(body, PLAN_LEN)?;
         let mut r = R(body);
-        b.protocol = r.u32();
-        b.robot = r.u32();
-        b.tick = r.u64();
-        b.state_dim = r.u32();
-        b.control_dim = r.u32();
-        b.plan_len = r.u32();
-        b.reserved = r.u32();
-        b.secret = [r.u64(), r.u64()];
-        r.f64s(&mut b.state);
-        r.f64s(&mut b.goal);
-        r.f64s(&mut b.control);
-        b.plan.iter_mut().for_each(|u| r.f64s(u));
+        p.protocol = r.u32();
+        p.robot = r.u32();
+        p.tick = r.u64();
+        p.control_dim = r.u32();
+        p.plan_len = r.u32();
+        p.secret = [r.u64(), r.u64()];
+        p.plan.iter_mut().for_each(|u| r.f64s(u));
         Ok(())
     }
 }
 
 /// Length of an encoded [`ControlMsg`] body.
-const CONTROL_LEN: usize =
-    4 * 4 + 8 + 16 + 6 * 4 + 8 + 8 * MAX_CONTROL + 4 + 8 + 12 * MAX_ROBOTS + 8 + 8 * 11;
+const CONTROL_LEN: usize = 4 * 4
+    + 8
+    + 16
+    + 6 * 4
+    + 8
+    + 8 * MAX_CONTROL
+    + 4
+    + 8
+    + 12 * MAX_ROBOTS
+    + 8
+    + 8 * 12
+    + 4
+    + 4
+    + 8 * MAX_CONTROL * MAX_HORIZON;
 
 impl Wire for ControlMsg {
     const KIND: WireKind = WireKind::Control;
@@ -340,9 +341,13 @@ impl Wire for ControlMsg {
             t.filter_ns,
             t.received_at_ns,
             t.sent_at_ns,
+            t.tick_cpu_ns,
         ] {
             w.u64(v);
         }
+        w.u32(self.control_dim);
+        w.u32(self.plan_len);
+        self.plan.iter().for_each(|u| w.f64s(u));
         finish(out);
     }
 
@@ -381,7 +386,11 @@ impl Wire for ControlMsg {
             filter_ns: r.u64(),
             received_at_ns: r.u64(),
             sent_at_ns: r.u64(),
+            tick_cpu_ns: r.u64(),
         };
+        c.control_dim = r.u32();
+        c.plan_len = r.u32();
+        c.plan.iter_mut().for_each(|u| r.f64s(u));
         Ok(())
     }
 }
@@ -435,7 +444,7 @@ mod tests {
     }
 
     #[test]
-    fn controls_and_broadcasts_round_trip_bit_for_bit() -> Result<(), WireError> {
+    fn controls_and_plans_round_trip_bit_for_bit() -> Result<(), WireError> {
         let mut c = Box::new(ControlMsg::zeroed());
         c.kind = ControlKind::Ready as u32;
         c.robot = 5;
@@ -445,6 +454,10 @@ mod tests {
         c.selected[127] = 3;
         c.scores[0] = -1.5;
         c.timings.sent_at_ns = 99;
+        c.timings.tick_cpu_ns = 7;
+        c.plan_len = 40;
+        c.control_dim = 2;
+        c.plan[39] = [0.5, -0.5, 0.0, 0.0];
         let mut bytes = Vec::new();
         c.encode(&mut bytes);
         assert_eq!(bytes.len(), HEADER_LEN + CONTROL_LEN);
@@ -455,20 +468,21 @@ mod tests {
             (back.robot, back.tick, back.selected[127]),
             (5, u64::MAX, 3)
         );
-        assert_eq!(back.timings.sent_at_ns, 99);
+        assert_eq!((back.timings.sent_at_ns, back.timings.tick_cpu_ns), (99, 7));
+        assert_eq!(
+            (back.plan_len, back.control_dim, back.plan[39][1]),
+            (40, 2, -0.5)
+        );
 
-        let mut b = Box::new(Broadcast::zeroed());
-        b.robot = 2;
-        b.tick = 8;
-        b.plan_len = 40;
-        b.plan[39] = [1.0, 2.0, 3.0, 4.0];
-        b.goal[11] = -7.0;
-        b.encode(&mut bytes);
-        assert_eq!(bytes.len(), HEADER_LEN + BROADCAST_LEN);
-        let mut bb = Box::new(Broadcast::zeroed());
-        Broadcast::decode_into(&bytes, &mut bb)?;
-        assert!(same(&*b, &*bb));
-        assert_eq!((bb.plan[39][3], bb.goal[11]), (4.0, -7.0));
+        let mut p = Box::new(PlanEntry::from_control(&c, &crate::RunSecret([3, 4])));
+        p.plan[0] = [1.0, 2.0, 3.0, 4.0];
+        p.encode(&mut bytes);
+        assert_eq!(bytes.len(), HEADER_LEN + PLAN_LEN);
+        let mut pp = Box::new(PlanEntry::empty());
+        PlanEntry::decode_into(&bytes, &mut pp)?;
+        assert!(same(&*p, &*pp));
+        assert!(pp.is_plan_of(5, u64::MAX, &crate::RunSecret([3, 4])));
+        assert_eq!((pp.plan[0][3], pp.plan[39][1]), (4.0, -0.5));
         Ok(())
     }
 
