@@ -520,7 +520,7 @@ fn status_schema(model: ModelKind, sweep: bool) -> Value {
     );
     props.insert(
         "filter".into(),
-        json!({ "type": "string", "description": "safety filter: off, unchanged, modified or infeasible (braked)" }),
+        json!({ "type": "string", "description": "safety filter: off, unchanged, modified or infeasible (QP infeasible: braked toward the barriers)" }),
     );
     props.insert(
         "filter_change".into(),

@@ -32,7 +32,7 @@ pub const FULL: PlanMethod = PlanMethod::Game(planner::Method::FullGame);
 /// `runlog::status` defines it; `non_converged` every status but converged and no game).
 /// `min_distance*` and `collisions` are at the tick samples, `ct_*` in continuous time
 /// (between the samples); `filter_changed` is the fraction of agent-ticks whose control the
-/// safety filter changed (empty without a filter), `filter_infeasible` the braking fallbacks.
+/// safety filter changed (empty without a filter), `filter_infeasible` the infeasible QPs (braking fallbacks).
 pub const RESULTS_COLUMNS: [&str; 27] = [
     "scenario",
     "method",
