@@ -448,3 +448,45 @@ fn agents_in_another_network_namespace_with_a_private_dev_shm() -> Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn a_secret_file_others_can_read_is_refused_and_zenoh_options_need_zenoh() -> Result<()> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = temp_dir("zenoh-bad-input")?;
+    let scenario = short_grid3x3(&dir, None)?;
+    let secret = dir.join("agent-secret");
+    std::fs::write(&secret, format!("{}\n", "ab".repeat(16)))?;
+    std::fs::set_permissions(&secret, std::fs::Permissions::from_mode(0o644))?;
+    let out = Command::new(binary("agent")?)
+        .args(["--transport", "zenoh", "--connect", "tcp/127.0.0.1:9"])
+        .args(["--run", "r", "--robot", "0", "--protocol"])
+        .arg(messages::PROTOCOL_VERSION.to_string())
+        .arg("--scenario")
+        .arg(&scenario)
+        .arg("--secret-file")
+        .arg(&secret)
+        .stdin(Stdio::null())
+        .output()?;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    ensure!(
+        !out.status.success() && stderr.contains("is readable by others (mode 644)"),
+        "{}: {stderr}",
+        out.status
+    );
+    let out = Command::new(binary("coordinator")?)
+        .arg("run")
+        .arg(&scenario)
+        .args(["--quiet", "--remote-agents", "--out"])
+        .arg(dir.join("run"))
+        .stdin(Stdio::null())
+        .output()?;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    ensure!(
+        out.status.code() == Some(1)
+            && stderr.contains("--listen and --remote-agents need --transport zenoh"),
+        "{}: {stderr}",
+        out.status
+    );
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
