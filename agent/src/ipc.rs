@@ -210,17 +210,7 @@ impl AgentPorts {
             self.reject("plan entry");
             return false;
         }
-        if !value.is_plan_of(robot, tick, &self.secret)
-            || value.plan_len as usize != t
-            || value.control_dim as usize != m
-            || out.len() != t * m
-        {
-            return false;
-        }
-        for (s, step) in out.chunks_exact_mut(m).enumerate() {
-            step.copy_from_slice(&value.plan[s][..m]);
-        }
-        true
+        value.copy_plan_of(robot, tick, &self.secret, (t, m), out)
     }
 
     /// Whether SIGINT/SIGTERM arrived (checked without sleeping).

@@ -158,6 +158,19 @@ mod tests {
             "another run"
         );
         assert!(!messages::PlanEntry::empty().is_plan_of(0, 0, &messages::RunSecret::default()));
+        let mut out = vec![-1.0; t * m];
+        assert!(e.copy_plan_of(1, 5, &secret, (t, m), &mut out));
+        assert_eq!(out, plan, "the plan comes back step-major");
+        let mut other = vec![-1.0; 2 * m];
+        assert!(
+            !e.copy_plan_of(1, 5, &secret, (2, m), &mut other),
+            "another horizon"
+        );
+        assert!(
+            !e.copy_plan_of(1, 3, &secret, (t, m), &mut out),
+            "another tick"
+        );
+        assert!(other.iter().all(|&v| v == -1.0), "untouched when refused");
 
         let mut ts = TickState::zeroed();
         ts.states[1][..4].copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);

@@ -325,17 +325,7 @@ impl AgentTransport for ZenohAgent {
         let Some(value) = plans.get(plan_key(robot, tick) as usize) else {
             return false;
         };
-        if !value.is_plan_of(robot, tick, &self.secret)
-            || value.plan_len as usize != t
-            || value.control_dim as usize != m
-            || out.len() != t * m
-        {
-            return false;
-        }
-        for (s, step) in out.chunks_exact_mut(m).enumerate() {
-            step.copy_from_slice(&value.plan[s][..m]);
-        }
-        true
+        value.copy_plan_of(robot, tick, &self.secret, (t, m), out)
     }
 
     fn send_control(&self, msg: &ControlMsg) -> Result<()> {

@@ -469,6 +469,32 @@ impl PlanEntry {
             && self.tick == tick
             && secret.matches(&self.secret)
     }
+
+    /// Copies robot `robot`'s plan of tick `tick` (`t` steps of `m` controls, step-major) into
+    /// `out` if this entry is that plan ([`PlanEntry::is_plan_of`]) with exactly that shape;
+    /// returns whether it did (`out` is untouched otherwise).
+    pub fn copy_plan_of(
+        &self,
+        robot: u32,
+        tick: u64,
+        secret: &RunSecret,
+        (t, m): (usize, usize),
+        out: &mut [f64],
+    ) -> bool {
+        if !self.is_plan_of(robot, tick, secret)
+            || self.plan_len as usize != t
+            || self.control_dim as usize != m
+            || t > MAX_HORIZON
+            || m > MAX_CONTROL
+            || out.len() != t * m
+        {
+            return false;
+        }
+        for (step, src) in out.chunks_exact_mut(m).zip(&self.plan) {
+            step.copy_from_slice(&src[..m]);
+        }
+        true
+    }
 }
 
 /// What a [`ControlMsg`] is.
