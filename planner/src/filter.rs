@@ -30,8 +30,9 @@
 //! points along the robot's velocity whatever is around it; in `scenarios/crossing.toml` a
 //! braking robot was closed in on to 0.197 m by a neighbour that assumed it would take its
 //! half of their pair's constraint. Measured on that scenario (one run each): plain brake 1
-//! colliding pair; least violation alone (`u_brake` term dropped) 5 pairs, min 0.152 m, 396
-//! infeasible QPs; the blend 0 pairs, min 0.239 m, 163 infeasible QPs.
+//! colliding pair; least violation alone (slack weight 1e6, the game's control as the
+//! tie-breaking anchor instead of the brake) 5 pairs, min 0.152 m, 396 infeasible QPs; the
+//! blend 0 pairs, min 0.239 m, 163 infeasible QPs.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -140,8 +141,8 @@ pub struct SafetyFilter {
 }
 
 /// Weight of the squared barrier distances against `||u - u_brake||^2` in the relaxed QP
-/// (both in m/s^2: equal weights; a weight of 1e6, i.e. the least violation alone, collided
-/// more, see the module docs).
+/// (both in m/s^2: equal weights; a weight of 1e6 anchored at the game's control, i.e. the
+/// least violation alone, collided more, see the module docs).
 const RELAX_WEIGHT: f64 = 1.0;
 
 /// Slack allowed when checking that a control already satisfies a row (absorbs roundoff, so
