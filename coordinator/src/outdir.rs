@@ -7,7 +7,7 @@
 //! - An explicit **`--out DIR`** that exists and is not empty is refused, unless `--force`;
 //!   with `--force` the run first removes the files a run and its analysis write there
 //!   ([`is_run_file`]: `log.bin`, `timings.bin`, `summary.json`, `scenario.toml`,
-//!   `agents/agent-NNN.log`, the `--profile` outputs, the exports and the run figures of
+//!   `agents/agent-NNN.log` (and `agents/copy-HOST.log` of `coordinator launch`), the `--profile` outputs, the exports and the run figures of
 //!   `coordinator plot`) and nothing else: any other file stays as it is.
 //! - Every run holds an exclusive lock (`flock`) on `DIR/.lock` for its whole life; a second
 //!   run into a directory in use is refused, `--force` or not. The lock goes with the
@@ -42,6 +42,7 @@ pub const RUN_FILES: &[&str] = &[
     "trajectories.mcap",
     crate::session::SECRET_FILE,
     crate::session::COMMANDS_FILE,
+    crate::session::LAUNCH_FILE,
 ];
 
 /// Suffixes of the figures `coordinator plot` draws of a run into `DIR/figures/`.
@@ -59,7 +60,7 @@ pub fn is_run_file(rel: &Path) -> bool {
     let parts: Vec<&str> = rel.iter().filter_map(|c| c.to_str()).collect();
     match parts.as_slice() {
         [name] => RUN_FILES.contains(name),
-        [dir, name] if *dir == crate::run::AGENT_LOG_DIR => is_agent_log(name),
+        [dir, name] if *dir == crate::run::AGENT_LOG_DIR => is_agent_log(name) || is_copy_log(name),
         [dir, name] if *dir == FIGURES_DIR => RUN_FIGURE_SUFFIXES
             .iter()
             .any(|s| name.ends_with(s) && name.len() > s.len()),
@@ -72,6 +73,13 @@ fn is_agent_log(name: &str) -> bool {
     name.strip_prefix("agent-")
         .and_then(|s| s.strip_suffix(".log"))
         .is_some_and(|d| d.len() >= 3 && d.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// `copy-HOST.log`: `coordinator launch`'s scenario copy to a host.
+fn is_copy_log(name: &str) -> bool {
+    name.strip_prefix("copy-")
+        .and_then(|s| s.strip_suffix(".log"))
+        .is_some_and(|h| !h.is_empty())
 }
 
 /// A claimed run directory; the lock is held until this is dropped.

@@ -235,6 +235,28 @@ fn robot_list(robots: &[u32]) -> String {
 pub const SECRET_FILE: &str = "agent-secret";
 /// Name of the file with one agent command line per robot (`--remote-agents`).
 pub const COMMANDS_FILE: &str = "agent-commands.txt";
+/// Name of the machine-readable [`RemoteLaunch`] file of a `--remote-agents` run.
+pub const LAUNCH_FILE: &str = "agent-launch.json";
+
+/// What a launcher (`coordinator launch`) needs to start the agents of a `--remote-agents`
+/// run: written into the run directory as [`LAUNCH_FILE`] last, after the scenario copy and
+/// the secret file, so that its presence means the run waits for its agents.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteLaunch {
+    /// The run id (`agent --run`).
+    pub run: String,
+    /// Number of robots `N`: robots `0..N` must each get one agent.
+    pub robots: u32,
+    /// The wire protocol version the coordinator speaks (`agent --protocol`).
+    pub protocol: u32,
+    /// Zenoh endpoint the coordinator listens on, as reachable from this machine.
+    pub connect: String,
+    /// The run's scenario copy (`agent --scenario` on this machine).
+    pub scenario: std::path::PathBuf,
+    /// The owner-only secret file (`agent --secret-file` on this machine).
+    pub secret_file: std::path::PathBuf,
+}
 
 /// For agents started elsewhere: writes the run's secret into `<run dir>/agent-secret`
 /// (owner-only, created with mode 0600 so it is never readable by others, not even
@@ -272,8 +294,33 @@ fn write_remote_launch(
         .collect();
     let commands = run_dir.join(COMMANDS_FILE);
     std::fs::write(&commands, lines).map_err(|e| anyhow!("writing {}: {e}", commands.display()))?;
+    let launch = RemoteLaunch {
+        run: run_id.as_str().to_owned(),
+        robots: u32::try_from(n).map_err(|_| anyhow!("{n} robots"))?,
+        protocol: PROTOCOL_VERSION,
+        connect,
+        // Absolute, so that a launcher started from any directory finds them.
+        scenario: std::fs::canonicalize(scenario_file)
+            .map_err(|e| anyhow!("resolving {}: {e}", scenario_file.display()))?,
+        secret_file: std::fs::canonicalize(&secret_path)
+            .map_err(|e| anyhow!("resolving {}: {e}", secret_path.display()))?,
+    };
+    let launch_path = run_dir.join(LAUNCH_FILE);
+    let json = serde_json::to_string_pretty(&launch)?;
+    // Written to a temporary name and renamed: a launcher polling for the file never reads
+    // half of it.
+    let tmp = run_dir.join(format!("{LAUNCH_FILE}.tmp"));
+    std::fs::write(&tmp, json + "\n").map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &launch_path).map_err(|e| {
+        anyhow!(
+            "renaming {} to {}: {e}",
+            tmp.display(),
+            launch_path.display()
+        )
+    })?;
     eprintln!(
-        "waiting for {n} agents of run {run_id} on {listen}: start them with the lines of {} (on another host, copy {} and {} there and replace the address by this host's)",
+        "waiting for {n} agents of run {run_id} on {listen}: start them with `coordinator launch --hosts HOSTS.toml {}`, or by hand with the lines of {} (on another host, copy {} and {} there and replace the address by this host's)",
+        run_dir.display(),
         commands.display(),
         scenario_file.display(),
         secret_path.display()

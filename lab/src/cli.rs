@@ -31,6 +31,9 @@ pub enum Command {
     /// Write a run's (or a sweep's) trajectories, controls, statuses and selections as CSV,
     /// JSON lines or MCAP (opens in Foxglove).
     Export(crate::export::ExportArgs),
+    /// Start the agents of a `run --transport zenoh --remote-agents` run on the hosts of a
+    /// hosts file (ssh, an exec prefix, or this machine), or print the commands (--dry-run).
+    Launch(crate::launch::LaunchArgs),
 }
 
 /// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
@@ -51,6 +54,7 @@ pub fn main_entry() -> ExitCode {
         Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
         Command::Export(args) => exit_of(crate::export::main_export(&args)),
+        Command::Launch(args) => exit_of(crate::launch::main_launch(&args)),
     }
 }
 

@@ -7,7 +7,9 @@
 //! - [`tables`]: `results.csv`, `summary.csv`, `summary.md` of a sweep;
 //! - [`plot`]: figures of sweeps and runs, the animated GIF (plotters, gif);
 //! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark;
-//! - [`export`]: trajectories as CSV, JSON lines or MCAP (Foxglove).
+//! - [`export`]: trajectories as CSV, JSON lines or MCAP (Foxglove);
+//! - [`launch`]: starts (or prints) the agents of a `--remote-agents` run on the hosts of a
+//!   hosts file (ssh, any exec prefix, or this machine).
 //!
 //! The `coordinator` binary is this crate's: its [`cli`] dispatches `run` to the runtime
 //! (`coordinator::run`) and every other subcommand here, so that the runtime library links no
@@ -16,6 +18,7 @@
 
 pub mod cli;
 pub mod export;
+pub mod launch;
 pub mod plot;
 pub mod profile;
 pub mod sweep;

@@ -65,6 +65,10 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
         col("solve_cpu_ns").context("solve_cpu_ns")?,
         col("players").context("players")?,
     );
+    let (compute_cpu, tick_cpu) = (
+        col("compute_cpu_ns").context("compute_cpu_ns")?,
+        col("tick_cpu_ns").context("tick_cpu_ns")?,
+    );
     for (k, r) in rows.iter().enumerate() {
         ensure!(r.len() == CSV_COLUMNS.len(), "row {k}: {r:?}");
         ensure!(
@@ -75,6 +79,12 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
         let s: u64 = r[solve].parse()?;
         let c: u64 = r[cpu].parse()?;
         ensure!(s > 0 && c > 0, "row {k}: solve {s} ns, cpu {c} ns");
+        // The whole tick's CPU contains the compute's.
+        let (cc, tc): (u64, u64) = (r[compute_cpu].parse()?, r[tick_cpu].parse()?);
+        ensure!(
+            cc > 0 && tc >= cc,
+            "row {k}: compute_cpu {cc} ns, tick_cpu {tc} ns"
+        );
     }
 
     // profile.json and the figures.

@@ -490,3 +490,82 @@ fn a_secret_file_others_can_read_is_refused_and_zenoh_options_need_zenoh() -> Re
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn launch_starts_the_agents_of_a_remote_run_on_the_hosts_of_a_hosts_file() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("zenoh-launch")?;
+    let scenario = short_grid3x3(&dir, None)?;
+    let ep = listen()?;
+    let run = start_run(
+        &scenario,
+        &dir.join("run"),
+        &["--transport", "zenoh", "--listen", &ep, "--remote-agents"],
+    )?;
+    // Two "hosts": this machine without a shell, and one reached through an exec prefix
+    // (`sh -c`, as `ssh host` would be), which gets its own copy of the scenario.
+    let remote = dir.join("host b");
+    let hosts = dir.join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        format!(
+            "[[host]]\nname = \"a\"\nrobots = [\"0-4\"]\n\n[[host]]\nname = \"b\"\nexec = [\"sh\", \"-c\"]\nagent = {:?}\nworkdir = {:?}\nrobots = [5, \"6-8\"]\n",
+            binary("agent")?.display().to_string(),
+            remote.display().to_string()
+        ),
+    )?;
+    let run_dir = run.out.clone();
+    let launch = |extra: &[&str]| -> Result<std::process::Output> {
+        Ok(Command::new(binary("coordinator")?)
+            .arg("launch")
+            .arg("--hosts")
+            .arg(&hosts)
+            .arg(&run_dir)
+            .args(extra)
+            .stdin(Stdio::null())
+            .output()?)
+    };
+    let dry = launch(&["--dry-run"])?;
+    let text = String::from_utf8_lossy(&dry.stdout);
+    ensure!(dry.status.success(), "{}: {text}", dry.status);
+    let secret = std::fs::read_to_string(run.out.join("agent-secret"))?;
+    ensure!(
+        text.matches("--secret-stdin").count() == 9 && !text.contains(secret.trim()),
+        "dry run: {text}"
+    );
+    ensure!(!remote.exists(), "a dry run copied the scenario");
+    let done = launch(&[])?;
+    ensure!(
+        done.status.success(),
+        "launch: {}: {}",
+        done.status,
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let finished = run.finish(TIMEOUT)?;
+    let summary = finished.summary()?;
+    ensure!(
+        summary.end_reason == EndReason::AllReached && summary.goals_reached == 9,
+        "{summary:?}"
+    );
+    ensure!(
+        std::fs::read(remote.join("scenario.toml"))?
+            == std::fs::read(finished.out.join("scenario.toml"))?,
+        "the exec host's scenario copy differs"
+    );
+    let agent7 = std::fs::read_to_string(finished.out.join("agents").join("agent-007.log"))?;
+    ensure!(agent7.contains("transport=\"zenoh\""), "{agent7}");
+    // A hosts file that leaves a robot out is refused before anything starts.
+    std::fs::write(&hosts, "[[host]]\nname = \"a\"\nrobots = [\"0-7\"]\n")?;
+    let bad = launch(&["--wait", "0"])?;
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    ensure!(
+        bad.status.code() == Some(1)
+            && stderr.contains("hosts.toml")
+            && stderr.contains("robots 8 of the run's 9 are on no host"),
+        "{}: {stderr}",
+        bad.status
+    );
+    finished.assert_no_leftovers()?;
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}

@@ -54,7 +54,7 @@ pub const HIST_FIGURE: &str = "latency_hist";
 pub const SOLVE_VS_P_FIGURE: &str = "solve_vs_p";
 
 /// The columns of `latency.csv` (times in nanoseconds; empty when the control was missed).
-pub const CSV_COLUMNS: [&str; 17] = [
+pub const CSV_COLUMNS: [&str; 19] = [
     "tick",
     "robot",
     "status",
@@ -69,6 +69,8 @@ pub const CSV_COLUMNS: [&str; 17] = [
     "publish_ns",
     "latency_ns",
     "compute_cpu_ns",
+    "tick_cpu_ns",
+    "filter_ns",
     "agent_total_ns",
     "wake_ns",
     "round_trip_ns",
@@ -461,7 +463,7 @@ pub fn write_latency_csv(log: &RunLog, path: &Path) -> Result<()> {
             match a {
                 Some(a) => writeln!(
                     w,
-                    "{},{i},{status},{players},{iters},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    "{},{i},{status},{players},{iters},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                     rec.tick,
                     a.phases.wait_tick_ns,
                     a.phases.wait_neighbours_ns,
@@ -472,13 +474,15 @@ pub fn write_latency_csv(log: &RunLog, path: &Path) -> Result<()> {
                     a.phases.publish_ns,
                     a.latency_ns,
                     a.phases.compute_cpu_ns,
+                    a.phases.tick_cpu_ns,
+                    a.phases.filter_ns,
                     agent_total_ns(a),
                     a.phases.received_at_ns.saturating_sub(rec.published_at_ns),
                     rec.round_trip_ns
                 )?,
                 None => writeln!(
                     w,
-                    "{},{i},{status},{players},{iters},,,,,,,,,,,,{}",
+                    "{},{i},{status},{players},{iters},,,,,,,,,,,,,,{}",
                     rec.tick, rec.round_trip_ns
                 )?,
             }
