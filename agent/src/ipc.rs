@@ -68,7 +68,17 @@ impl AgentPorts {
         secret: RunSecret,
         coordinator_id: Option<u128>,
     ) -> Result<Self> {
-        let cfg = iceoryx_config(run)?;
+        let mut cfg = iceoryx_config(run)?;
+        // No dead-node scans in the agents: each one lists every node of the run (a file
+        // open and a lock probe per node), on node creation, on every service open and on
+        // node drop, so N agents did O(N²) of them at startup and again at teardown (about
+        // half the agents' startup CPU at N = 100; EXPERIMENTS.md, "Wake-ups and plan
+        // reads"). Cleaning up after a dead process is the coordinator's job, which it does
+        // on every deadline and liveness check; a run's prefix is new, so there is nothing
+        // of earlier runs to clean.
+        cfg.global.node.cleanup_dead_nodes_on_creation = false;
+        cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+        cfg.global.service.cleanup_dead_nodes_on_open = false;
         let node_name = NodeName::new(&format!("agent-{robot}")).context("node name")?;
         let node = NodeBuilder::new()
             .name(&node_name)

@@ -14,6 +14,7 @@
 //! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`; `export -> tables`;
 //! `cli -> everything`; nothing points back.
 
+pub mod bench_wake;
 pub mod cli;
 pub mod export;
 pub mod plot;
