@@ -189,3 +189,61 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn bench_wake_measures_every_variant() -> Result<()> {
+    use lab::bench_wake::{Plans, RunResult, Wake};
+    let _lock = exclusive();
+    let dir = temp_dir("bench-wake")?;
+    let out = dir.join("results.jsonl");
+    let child = Command::new(binary("bench-wake")?)
+        .args([
+            "run",
+            "--robots",
+            "4",
+            "--ticks",
+            "30",
+            "--repeats",
+            "1",
+            "--wake",
+            "listener,waitset,tree",
+            "--plans",
+            "blackboard,services",
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let mut guard = ProcessGuard::new(child);
+    let status = guard.wait_timeout(TIMEOUT)?;
+    ensure!(status.success(), "bench-wake: {status}");
+    let text = std::fs::read_to_string(&out)?;
+    let runs: Vec<RunResult> = text
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()?;
+    ensure!(runs.len() == 6, "{text}");
+    for r in &runs {
+        // 30 ticks less the 10 of the warm-up, every agent read one plan per tick.
+        ensure!(r.robots == 4 && r.ticks == 20, "{r:?}");
+        ensure!(r.round_trip.count == 20 && r.last_wake.count == 20, "{r:?}");
+        ensure!(
+            r.last_wake.median_us > 0.0 && r.round_trip.median_us >= r.last_wake.median_us,
+            "{r:?}"
+        );
+        ensure!(r.reads == 80 && r.wake_cpu.count == 80, "{r:?}");
+        match r.plans {
+            // Every entry exists from the start: a read never misses.
+            Plans::Blackboard => ensure!(r.missed_reads == 0 && r.open.count == 0, "{r:?}"),
+            // Every agent opened at least the service of its first neighbour.
+            Plans::Services => ensure!(r.open.count >= 4 && r.open.median_us > 0.0, "{r:?}"),
+        }
+    }
+    for w in [Wake::Listener, Wake::Waitset, Wake::Tree] {
+        ensure!(runs.iter().filter(|r| r.wake == w).count() == 2, "{w:?}");
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
