@@ -10,6 +10,9 @@
 //! ([`ControlMsg`](messages::ControlMsg)). The protocol and its determinism rule are
 //! documented in the `messages` crate.
 //!
+//! With `[comms] mode = "broadcast"` the tick state passes through the agent's channel
+//! model first ([`comms`]): the planner then sees only what this robot heard.
+//!
 //! Transport ([`transport::AgentTransport`]): iceoryx2 shared memory by default ([`ipc`]),
 //! or Zenoh with `--transport zenoh --connect tcp/HOST:PORT` ([`zenoh`]) for an agent on
 //! another host than its coordinator (secret from `--secret-file`, a coordinator that never
@@ -19,6 +22,7 @@
 //! (`PR_SET_PDEATHSIG`), handles SIGINT/SIGTERM by leaving its loop and dropping its ports
 //! cleanly, and exits when its parent pid changes.
 
+pub mod comms;
 pub mod ipc;
 pub mod pack;
 pub mod planning;
@@ -34,9 +38,10 @@ use clap::Parser;
 use messages::{ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState};
 use scenario::Scenario;
 
+use crate::comms::Knowledge;
 use crate::ipc::AgentPorts;
 use crate::pack::{Inbox, pack_control};
-use crate::planning::{LocalPlanner, TickInput};
+use crate::planning::{Heard, LocalPlanner, TickInput};
 use crate::transport::{AgentTransport, Wake};
 use crate::zenoh::{Connect, ZenohAgent};
 
@@ -245,6 +250,22 @@ pub fn run(args: &Args) -> Result<Exit> {
 
     let mut tick_state = Box::new(TickState::zeroed());
     let mut inbox = Inbox::new(n_robots, n, m);
+    // Broadcast mode: the channel model between the tick state and the planner (see `comms`).
+    let comms = scenario.comms_config();
+    let mut knowledge = (comms.mode == scenario::CommsMode::Broadcast).then(|| {
+        Knowledge::new(
+            me,
+            n_robots,
+            (n, m, scenario.pos_dim()),
+            scenario.planning.comm_radius,
+            planner::channel::Channel {
+                seed: scenario.seed,
+                drop: comms.drop,
+                delay: comms.delay_ticks,
+            },
+        )
+    });
+    let mut reported = vec![false; n_robots];
     let mut control = Box::new(ControlMsg::zeroed());
     let mut last_tick: Option<u64> = None;
     let mut idle_since = Instant::now();
@@ -281,6 +302,21 @@ pub fn run(args: &Args) -> Result<Exit> {
         tracing::debug!(wait_tick_us = wait_tick_ns / 1000, "tick state received");
         let have_prev = last_tick.is_some_and(|t| t + 1 == k);
         inbox.read_tick(ts);
+        if let Some(kn) = &mut knowledge {
+            for (j, r) in reported.iter_mut().enumerate() {
+                *r = ts.reported[j] == 1;
+            }
+            kn.receive(k, &inbox.states, &inbox.last_controls, &reported);
+            let r = kn.receptions;
+            tracing::debug!(
+                heard = r.heard,
+                dropped = r.dropped,
+                out_of_range = r.out_of_range,
+                known = r.known,
+                "broadcasts received"
+            );
+        }
+        let knowledge = knowledge.as_ref();
 
         // The plan of robot j for tick k-1, read when the planner asks for it (its selected
         // players only), and only of robots whose tick-(k-1) control was accepted.
@@ -290,19 +326,38 @@ pub fn run(args: &Args) -> Result<Exit> {
             if j == me || k == 0 || j >= n_robots || ts.reported[j] != 1 {
                 return false;
             }
+            if knowledge.is_some_and(|kn| !kn.plan_heard[j]) {
+                return false;
+            }
             let start = Instant::now();
             let found = ports.read_plan(j as u32, k - 1, horizon, m, out);
             missing.set(missing.get() + u32::from(!found));
             reading_ns.set(reading_ns.get() + nanos(start.elapsed()));
             found
         };
-        let out = planner.plan(&TickInput {
-            tick: k,
-            states: &inbox.states,
-            last_controls: &inbox.last_controls,
-            prev_states: have_prev.then_some(&inbox.prev_states[..]),
-            plans: &read_plan,
-        })?;
+        let input = match knowledge {
+            None => TickInput {
+                tick: k,
+                states: &inbox.states,
+                last_controls: &inbox.last_controls,
+                prev_states: have_prev.then_some(&inbox.prev_states[..]),
+                plans: &read_plan,
+                heard: None,
+            },
+            Some(kn) => TickInput {
+                tick: k,
+                states: &kn.states,
+                last_controls: &kn.last_controls,
+                prev_states: Some(&kn.prev_states),
+                plans: &read_plan,
+                heard: Some(Heard {
+                    known: &kn.known,
+                    prev_known: &kn.prev_known,
+                    sensed_states: &inbox.states,
+                }),
+            },
+        };
+        let out = planner.plan(&input)?;
         let latency_ns = nanos(received.elapsed());
         let wait_neighbours_ns = reading_ns.get();
         if missing.get() > 0 {

@@ -41,6 +41,23 @@ pub struct TickInput<'a> {
     pub prev_states: Option<&'a [f64]>,
     /// Robot `j`'s planned controls from tick `k-1`, read on demand.
     pub plans: PlanSource<'a>,
+    /// Broadcast mode (`[comms]`): what this agent heard. `None` (global mode): every robot
+    /// is known and `states` are the true states.
+    pub heard: Option<Heard<'a>>,
+}
+
+/// The broadcast-mode view of a tick ([`crate::comms::Knowledge`]): `TickInput::states`,
+/// `last_controls` and `prev_states` then hold the last heard broadcasts, and these say which
+/// entries are valid.
+#[derive(Debug, Clone, Copy)]
+pub struct Heard<'a> {
+    /// Whether robot `j` was ever heard; unknown robots are never candidates.
+    pub known: &'a [bool],
+    /// Whether `prev_states[j]` is valid (`j` heard at two consecutive ticks).
+    pub prev_known: &'a [bool],
+    /// True states (`N * n`) for the safety filter, whose sensing is the robot's own
+    /// sensors, not communication.
+    pub sensed_states: &'a [f64],
 }
 
 impl std::fmt::Debug for TickInput<'_> {
@@ -220,7 +237,8 @@ impl LocalPlanner {
             let mut wanted = [0.0; messages::MAX_CONTROL];
             let m = out.control.len().min(messages::MAX_CONTROL);
             wanted[..m].copy_from_slice(&out.control[..m]);
-            let report = filter.filter(self.me, input.states, &wanted[..m], &mut out.control)?;
+            let sensed = input.heard.map_or(input.states, |h| h.sensed_states);
+            let report = filter.filter(self.me, sensed, &wanted[..m], &mut out.control)?;
             out.filter = match report.outcome {
                 FilterOutcome::Unchanged => FilterRecord::Unchanged,
                 FilterOutcome::Modified => FilterRecord::Modified {
@@ -262,14 +280,21 @@ impl LocalPlanner {
 
         // --- Selection among the robots within the communication radius.
         let start = Instant::now();
+        let heard = input.heard;
+        let known = |j: usize| heard.is_none_or(|h| h.known.get(j).copied() == Some(true));
+        let prev_known =
+            |j: usize| heard.is_none_or(|h| h.prev_known.get(j).copied() == Some(true));
         let obs = |j: usize| Observation {
             id: j as u32,
             state: &input.states[j * n..(j + 1) * n],
-            prev_state: input.prev_states.map(|p| &p[j * n..(j + 1) * n]),
+            prev_state: input
+                .prev_states
+                .filter(|_| prev_known(j))
+                .map(|p| &p[j * n..(j + 1) * n]),
             control: &input.last_controls[j * m..(j + 1) * m],
         };
         let others: Vec<Observation<'_>> = (0..nr)
-            .filter(|&j| j != self.me && self.in_range(input.states, j))
+            .filter(|&j| j != self.me && known(j) && self.in_range(input.states, j))
             .map(obs)
             .collect();
         let candidates = others.len() as u32;
@@ -529,6 +554,7 @@ mod tests {
             last_controls: &controls,
             prev_states: None,
             plans: &no_plans,
+            heard: None,
         })?;
         assert_eq!(out.status, AgentStatus::NoGame);
         let goal = s.goal_state(0);
@@ -551,6 +577,7 @@ mod tests {
             last_controls: &controls,
             prev_states: None,
             plans: &no_plans,
+            heard: None,
         })?)
     }
 
@@ -664,6 +691,7 @@ mod fault_tests {
             last_controls: &controls,
             prev_states: None,
             plans: &no_plans,
+            heard: None,
         };
 
         // No plan yet at tick 0: the braking fallback (at rest: zero).

@@ -352,3 +352,74 @@ mod tests {
         assert!((cont.min_time_s - 0.05).abs() < 1e-9);
     }
 }
+
+/// `[comms] mode = "broadcast"`: what the channel did to the broadcasts of the published
+/// tick states, counted with the agents' own channel model ([`planner::channel`], a pure
+/// function of seed, tick, sender and receiver, so these are exactly the agents' draws).
+/// `O(N^2)` per tick like [`SafetyMetrics`], and only in broadcast mode.
+#[derive(Debug, Clone)]
+pub struct CommsMetrics {
+    n: usize,
+    pd: usize,
+    radius: Option<f64>,
+    channel: planner::channel::Channel,
+    /// Ordered sender-receiver pairs within range, over the published ticks.
+    pub links: u64,
+    /// Of those, dropped by the channel.
+    pub dropped: u64,
+    /// Ordered pairs out of range.
+    pub out_of_range: u64,
+}
+
+impl CommsMetrics {
+    /// The counter of a broadcast-mode scenario (`None` in global mode).
+    pub fn of(sc: &scenario::Scenario) -> Option<Self> {
+        let c = sc.comms_config();
+        if c.mode != scenario::CommsMode::Broadcast {
+            return None;
+        }
+        Some(Self {
+            n: sc.state_dim(),
+            pd: sc.pos_dim(),
+            radius: sc.planning.comm_radius,
+            channel: planner::channel::Channel {
+                seed: sc.seed,
+                drop: c.drop,
+                delay: c.delay_ticks,
+            },
+            links: 0,
+            dropped: 0,
+            out_of_range: 0,
+        })
+    }
+
+    /// Counts the broadcasts of the tick state of tick `tick` (robot-major `states`).
+    pub fn observe(&mut self, tick: u64, states: &[f64]) {
+        let robots = states.len() / self.n;
+        for j in 0..robots {
+            for i in (0..robots).filter(|&i| i != j) {
+                if self
+                    .radius
+                    .is_some_and(|r| pair_distance(states, self.n, self.pd, i, j) > r)
+                {
+                    self.out_of_range += 1;
+                    continue;
+                }
+                self.links += 1;
+                self.dropped += u64::from(self.channel.dropped(tick, j, i));
+            }
+        }
+    }
+
+    /// The `summary.json` record.
+    pub fn summary(&self, sc: &scenario::Scenario) -> runlog::CommsSummary {
+        runlog::CommsSummary {
+            mode: sc.comms_config().mode.name().into(),
+            drop: self.channel.drop,
+            delay_ticks: self.channel.delay,
+            links: self.links,
+            dropped: self.dropped,
+            out_of_range: self.out_of_range,
+        }
+    }
+}

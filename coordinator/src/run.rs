@@ -22,7 +22,7 @@ use crate::children::Agents;
 use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::{Collected, CoordinatorPorts};
-use crate::metrics::{ContinuousMetrics, SafetyMetrics};
+use crate::metrics::{CommsMetrics, ContinuousMetrics, SafetyMetrics};
 use crate::outdir::{self, OutDir};
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
@@ -130,6 +130,7 @@ struct SimResult {
     ticks: u64,
     reason: EndReason,
     safety: SafetyMetrics,
+    comms: Option<CommsMetrics>,
     reached: Vec<bool>,
     first_reached: Vec<Option<u64>>,
     statuses: Vec<Vec<AgentStatus>>,
@@ -401,6 +402,7 @@ fn summarize(
         clipped_controls: sim.clipped,
         filter: scenario.filter_on().then_some(sim.filter),
         compute_cpu: sim.compute_cpu.stats(),
+        comms: sim.comms.as_ref().map(|c| c.summary(scenario)),
     }
 }
 
@@ -419,6 +421,7 @@ fn simulate(
     let mut sim = Simulator::new(sc);
     let mut safety = SafetyMetrics::new(nx, pd, sc.sim.collision_radius);
     safety.observe(0, sim.states());
+    let mut comms = CommsMetrics::of(sc);
     let mut reached = vec![false; n];
     let mut first_reached: Vec<Option<u64>> = vec![None; n];
     let mut statuses: Vec<Vec<AgentStatus>> = vec![Vec::new(); n];
@@ -466,6 +469,9 @@ fn simulate(
         let _tick_span = tracing::debug_span!("tick", tick).entered();
         // Publish the true states of tick k.
         sim.pack_tick_state(tick, &mut ts);
+        if let Some(c) = &mut comms {
+            c.observe(tick, sim.states());
+        }
         session.last_tick = tick;
         // Realtime: publish at the tick's wall-clock boundary, collect until
         // min(dt, deadline) after it.
@@ -611,6 +617,7 @@ fn simulate(
         ticks: tick,
         reason,
         safety,
+        comms,
         reached,
         first_reached,
         statuses,

@@ -36,8 +36,8 @@ pub use records::{
 pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};
 pub use summary::{
-    AgentSummary, ContinuousSummary, FilterSummary, MAX_CONTROL_MAGNITUDE, RealtimeSummary,
-    RejectCounts, RejectKind, Rejections, SUMMARY_FILE, StatusCounts, Summary,
+    AgentSummary, CommsSummary, ContinuousSummary, FilterSummary, MAX_CONTROL_MAGNITUDE,
+    RealtimeSummary, RejectCounts, RejectKind, Rejections, SUMMARY_FILE, StatusCounts, Summary,
 };
 
 /// File name of the deterministic log inside a run directory.

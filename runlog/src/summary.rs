@@ -121,6 +121,30 @@ pub struct Summary {
     /// filter), over all agents and ticks with a control.
     #[serde(default)]
     pub compute_cpu: LatencyStats,
+    /// `[comms] mode = "broadcast"` only: what the channel did to the broadcasts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comms: Option<CommsSummary>,
+}
+
+/// The broadcast channel of a run (`summary.json` `comms`), counted by the coordinator with
+/// the agents' channel model over the ordered (sender, receiver) pairs of every published
+/// tick state (the tick a broadcast was sent; with a delay the last `delay_ticks` ticks'
+/// broadcasts are counted although the run ended before they arrived).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CommsSummary {
+    /// `broadcast`.
+    pub mode: String,
+    /// Drop probability of the scenario.
+    pub drop: f64,
+    /// Delay of the scenario, ticks.
+    pub delay_ticks: u64,
+    /// Ordered pairs within `planning.comm_radius` at the sending tick (all pairs without a
+    /// radius).
+    pub links: u64,
+    /// Of those, lost by the channel: `dropped / links` is the realized drop rate.
+    pub dropped: u64,
+    /// Ordered pairs out of range.
+    pub out_of_range: u64,
 }
 
 /// Continuous-time safety of a run (`summary.json` `continuous`).
@@ -347,6 +371,18 @@ impl Summary {
             "  goals reached             {}/{}",
             self.goals_reached, self.robots
         );
+        if let Some(c) = &self.comms {
+            let _ = writeln!(
+                t,
+                "  broadcasts                {} of {} lost ({:.1} %; drop {}, delay {} ticks, {} out of range)",
+                c.dropped,
+                c.links,
+                100.0 * c.dropped as f64 / c.links.max(1) as f64,
+                c.drop,
+                c.delay_ticks,
+                c.out_of_range
+            );
+        }
         if let Some(c) = &self.continuous {
             let _ = writeln!(
                 t,

@@ -246,6 +246,9 @@ pub struct Scenario {
     /// The agents' safety filter (absent: off, as in the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<SafetyConfig>,
+    /// What an agent knows about the other robots (absent: global, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comms: Option<CommsConfig>,
 }
 
 /// Robots placed on a regular grid.
@@ -642,6 +645,7 @@ impl Scenario {
     }
 }
 
+mod comms;
 mod limits;
 /// The number of points of a grid of `size` (checked: `usize::MAX` when the product
 /// overflows, which validation then rejects as too many robots).
@@ -715,6 +719,7 @@ pub use validate::{
     MAX_SPACING, MAX_TICKS, MAX_WEIGHT, MIN_DT,
 };
 
+pub use comms::{CommsConfig, CommsMode, MAX_DELAY_TICKS};
 pub use limits::{FilterKind, LimitsConfig, SafetyConfig};
 
 #[cfg(test)]

@@ -810,3 +810,64 @@ fn only_regular_files_below_the_size_limit_are_read() -> std::io::Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn comms_defaults_round_trip_and_bad_values_name_the_field() -> Result<(), ScenarioError> {
+    // Absent: global, and not written back (resolved files of old scenarios are unchanged).
+    let s = parse(MINIMAL)?;
+    assert_eq!(s.comms, None);
+    assert_eq!(s.comms_config(), CommsConfig::default());
+    assert_eq!(s.comms_config().mode, CommsMode::Global);
+    assert!(!s.clone().resolve().to_toml()?.contains("comms"));
+    // A partial section takes the defaults for the rest.
+    let b = parse(&format!(
+        "{MINIMAL}[comms]\nmode = \"broadcast\"\ndrop = 0.3\n"
+    ))?;
+    let c = b.comms_config();
+    assert_eq!(
+        (c.mode, c.delay_ticks, c.drop),
+        (CommsMode::Broadcast, 0, 0.3)
+    );
+    let back = Scenario::parse(&b.clone().resolve().to_toml()?, Path::new("back.toml"))?;
+    assert_eq!(back.comms, b.comms);
+    parse(&format!(
+        "{MINIMAL}[comms]\nmode = \"broadcast\"\ndrop = 1.0\ndelay_ticks = 3\n"
+    ))?;
+
+    let bc = format!("{MINIMAL}[comms]\nmode = \"broadcast\"\n");
+    assert_invalid(
+        &format!("{bc}drop = 1.5\n"),
+        "comms.drop",
+        "between 0 and 1",
+    );
+    assert_invalid(
+        &format!("{bc}drop = -0.1\n"),
+        "comms.drop",
+        "between 0 and 1",
+    );
+    assert_invalid(
+        &format!("{bc}drop = nan\n"),
+        "comms.drop",
+        "between 0 and 1",
+    );
+    assert_invalid(
+        &format!("{bc}delay_ticks = 1001\n"),
+        "comms.delay_ticks",
+        "at most 1000",
+    );
+    // Global mode with channel parameters would silently ignore them.
+    assert_invalid(
+        &format!("{MINIMAL}[comms]\ndrop = 0.1\n"),
+        "comms.drop",
+        "no effect with mode = \"global\"",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}[comms]\nmode = \"global\"\ndelay_ticks = 2\n"),
+        "comms.delay_ticks",
+        "no effect",
+    );
+    // Unknown fields and modes are parse errors naming them.
+    assert!(error_of(&format!("{bc}radius = 3.0\n")).contains("radius"));
+    assert!(error_of(&format!("{MINIMAL}[comms]\nmode = \"gossip\"\n")).contains("gossip"));
+    Ok(())
+}
