@@ -1,5 +1,6 @@
 //! One robot's receding-horizon planning step, free of IPC: selection of `p` players among
-//! the robots within the communication radius, the local `(p+1)`-player game with warm start,
+//! the robots within the communication radius (in broadcast mode: among those heard,
+//! [`Heard`]), the local `(p+1)`-player game with warm start,
 //! the solve, the fallbacks, and (with `[safety] filter = "cbf"`) the safety filter of the
 //! control against every robot within the sensing radius ([`planner::filter`]).
 //! [`LocalPlanner::plan`] is deterministic: the same inputs give the same outputs bit for bit.
