@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The table of EXPERIMENTS.md "Decentralized information" from the results.csv of the
-sweeps written by scripts/comms-sweep.sh: per method and variant, over the runs (seeds),
+sweeps written by scripts/comms-sweep.sh (and of delay variants, directories delay1/delay2): per method and variant, over the runs (seeds),
 mean +- std of the continuous-time colliding pairs and of the continuous-time min distance / R,
 mean time to goal (runs where every robot arrived), mean goals reached, and failed runs."""
 import csv
@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 VARIANTS = [("global", "global"), ("drop0", "broadcast, drop 0"),
-            ("drop10", "broadcast, drop 10 %"), ("drop30", "broadcast, drop 30 %")]
+            ("drop10", "broadcast, drop 10 %"), ("drop30", "broadcast, drop 30 %"),
+            ("delay1", "broadcast, delay 1 tick"), ("delay2", "broadcast, delay 2 ticks")]
 
 
 def ms(xs, fmt):
@@ -20,13 +21,15 @@ def ms(xs, fmt):
 
 
 def main():
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "sweeps/comms")
+    # Every directory given (default sweeps/comms) is searched for the variants' sweeps.
+    outs = [Path(a) for a in sys.argv[1:]] or [Path("sweeps/comms")]
     rows = {}
-    for v, _ in VARIANTS:
-        p = out / v / "results.csv"
-        if p.exists():
-            for r in csv.DictReader(open(p)):
-                rows.setdefault((r["method"], v), []).append(r)
+    for out in outs:
+        for v, _ in VARIANTS:
+            p = out / v / "results.csv"
+            if p.exists():
+                for r in csv.DictReader(open(p)):
+                    rows.setdefault((r["method"], v), []).append(r)
     methods = sorted({m for m, _ in rows}, key=lambda m: ["nn", "ce", "jacobian", "hessian", "bf", "cbf"].index(m)
                      if m in ["nn", "ce", "jacobian", "hessian", "bf", "cbf"] else 99)
     print("| method | comms | runs | collisions (ct pairs) | min d/R (ct) | time to goal s | goals reached | all reached |")
