@@ -10,7 +10,10 @@ from pathlib import Path
 
 VARIANTS = [("global", "global"), ("drop0", "broadcast, drop 0"),
             ("drop10", "broadcast, drop 10 %"), ("drop30", "broadcast, drop 30 %"),
-            ("delay1", "broadcast, delay 1 tick"), ("delay2", "broadcast, delay 2 ticks")]
+            ("delay1", "broadcast, delay 1 tick"), ("delay2", "broadcast, delay 2 ticks"),
+            ("drop30p", "broadcast, drop 30 %, predict"),
+            ("delay1p", "broadcast, delay 1 tick, predict"),
+            ("delay2p", "broadcast, delay 2 ticks, predict")]
 
 
 def ms(xs, fmt):

@@ -16,7 +16,12 @@
 //! needs it). A robot never heard is unknown and never a candidate. A stale entry (nothing
 //! heard from `j` this tick) is used as heard, without an age limit: a robot that fell silent
 //! is assumed where it last was, which is the conservative choice for collision avoidance and
-//! what a real robot without newer data would do. `planning.comm_radius` still limits the
+//! what a real robot without newer data would do. With `[comms] predict = true` (dead
+//! reckoning) the planner gets instead every entry heard `a > 0` ticks ago moved forward by
+//! `a` steps of the model under its last heard control (at most
+//! [`scenario::MAX_PREDICT_TICKS`]), which compensates a known delay to first order; the
+//! heard entries themselves (and the previous states of cost evolution) stay as heard.
+//! `planning.comm_radius` still limits the
 //! candidates by the last-heard position, so a stale entry of a robot that was leaving the
 //! range drops out once its last position is out of range. The goal of a heard robot is the
 //! scenario's: every broadcast carries the (constant) goal, so a heard robot's goal is known
@@ -37,6 +42,7 @@
 use std::collections::VecDeque;
 
 use planner::channel::Channel;
+use planner::{Dynamics, Model};
 
 /// One tick's true data as the coordinator published it.
 #[derive(Debug, Clone)]
@@ -91,6 +97,10 @@ pub struct Knowledge {
     pub sent_tick: Vec<Option<u64>>,
     /// This tick's counts.
     pub receptions: Receptions,
+    /// Dead reckoning (`[comms] predict`): the model, and the entries moved forward to the
+    /// current tick (`N * n`).
+    predict: Option<Model>,
+    predicted: Vec<f64>,
 }
 
 impl Knowledge {
@@ -124,6 +134,27 @@ impl Knowledge {
             plan_heard: vec![false; n_robots],
             sent_tick: vec![None; n_robots],
             receptions: Receptions::default(),
+            predict: None,
+            predicted: Vec::new(),
+        }
+    }
+
+    /// With dead reckoning (`[comms] predict`): [`Knowledge::planning_states`] moves every
+    /// entry heard `a > 0` ticks ago forward by `min(a, MAX_PREDICT_TICKS)` steps of `model`
+    /// under its last heard control.
+    pub fn with_prediction(mut self, model: Model) -> Self {
+        self.predicted = vec![0.0; self.states.len()];
+        self.predict = Some(model);
+        self
+    }
+
+    /// The states the planner plans with: the entries as heard, or with
+    /// [`Knowledge::with_prediction`] moved forward to the current tick.
+    pub fn planning_states(&self) -> &[f64] {
+        if self.predict.is_some() {
+            &self.predicted
+        } else {
+            &self.states
         }
     }
 
@@ -226,6 +257,19 @@ impl Knowledge {
         }
         r.known = self.known.iter().filter(|&&k| k).count() as u32 - 1;
         self.receptions = r;
+        if let Some(model) = &self.predict {
+            self.predicted.copy_from_slice(&self.states);
+            let mut next = [0.0; planner::selection::MAX_STATE_DIM];
+            for j in (0..self.n_robots).filter(|&j| j != me && self.known[j]) {
+                let age = self.sent_tick[j].map_or(0, |s| tick.saturating_sub(s));
+                let x = &mut self.predicted[j * n..(j + 1) * n];
+                let u = &self.last_controls[j * m..(j + 1) * m];
+                for _ in 0..age.min(scenario::MAX_PREDICT_TICKS) {
+                    model.step(x, u, &mut next[..n]);
+                    x.copy_from_slice(&next[..n]);
+                }
+            }
+        }
     }
 }
 
@@ -364,6 +408,41 @@ mod tests {
         feed(&mut kn, 0);
         assert_eq!(kn.known, [true, true, true, false]);
         assert_eq!(kn.receptions.out_of_range, 1);
+    }
+
+    #[test]
+    fn prediction_moves_stale_entries_forward_under_the_last_control() {
+        // Double integrator, dt = 0.1: a robot heard 2 ticks ago at x with velocity v and
+        // last control a is predicted at x + 2 dt v + (2 dt)^2 / 2 a (the exact discretization
+        // under a held control), its velocity v + 2 dt a; fresh entries stay as heard.
+        let model = scenario::ModelKind::DoubleIntegrator.model(0.1);
+        let mut kn = knowledge(0.0, 2, None).with_prediction(model);
+        for k in 0..4 {
+            feed(&mut kn, k);
+        }
+        let (heard, now) = (states(1), states(3));
+        let p = kn.planning_states();
+        assert_eq!(p[..4], now[..4], "own state is the true one");
+        let (t, a) = (0.2, controls(1));
+        for j in 1..N {
+            let x = &heard[j * 4..(j + 1) * 4];
+            let (ax, ay) = (a[j * 2], a[j * 2 + 1]);
+            let want = [
+                x[0] + t * x[2] + t * t / 2.0 * ax,
+                x[1] + t * x[3] + t * t / 2.0 * ay,
+                x[2] + t * ax,
+                x[3] + t * ay,
+            ];
+            for c in 0..4 {
+                assert!(
+                    (p[j * 4 + c] - want[c]).abs() < 1e-12,
+                    "robot {j}: {:?} vs {want:?}",
+                    &p[j * 4..j * 4 + 4]
+                );
+            }
+        }
+        // The heard entries themselves are untouched.
+        assert_eq!(kn.states[4..], heard[4..]);
     }
 
     fn grid(method: &str) -> Result<Scenario, Box<dyn std::error::Error>> {

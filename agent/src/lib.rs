@@ -253,7 +253,7 @@ pub fn run(args: &Args) -> Result<Exit> {
     // Broadcast mode: the channel model between the tick state and the planner (see `comms`).
     let comms = scenario.comms_config();
     let mut knowledge = (comms.mode == scenario::CommsMode::Broadcast).then(|| {
-        Knowledge::new(
+        let kn = Knowledge::new(
             me,
             n_robots,
             (n, m, scenario.pos_dim()),
@@ -263,7 +263,12 @@ pub fn run(args: &Args) -> Result<Exit> {
                 drop: comms.drop,
                 delay: comms.delay_ticks,
             },
-        )
+        );
+        if comms.predict {
+            kn.with_prediction(scenario.model())
+        } else {
+            kn
+        }
     });
     let mut reported = vec![false; n_robots];
     let mut control = Box::new(ControlMsg::zeroed());
@@ -346,7 +351,7 @@ pub fn run(args: &Args) -> Result<Exit> {
             },
             Some(kn) => TickInput {
                 tick: k,
-                states: &kn.states,
+                states: kn.planning_states(),
                 last_controls: &kn.last_controls,
                 prev_states: Some(&kn.prev_states),
                 plans: &read_plan,

@@ -60,7 +60,17 @@ pub struct CommsConfig {
     /// Probability that one broadcast to one receiver is lost, `0 <= drop <= 1`. Default `0`.
     /// Broadcast mode only.
     pub drop: f64,
+    /// Dead reckoning: before selection and the game, move every entry heard `a > 0` ticks
+    /// ago forward by `a` steps of the model under its last heard control (at most
+    /// [`MAX_PREDICT_TICKS`] steps). Default `false` (entries are used as heard). Broadcast
+    /// mode only.
+    pub predict: bool,
 }
+
+/// Most steps of dead reckoning applied to one entry (`[comms] predict`): an entry older
+/// than this is moved forward by this many steps only (a long-silent robot's last control
+/// says little about where it is).
+pub const MAX_PREDICT_TICKS: u64 = 20;
 
 impl Default for CommsConfig {
     fn default() -> Self {
@@ -68,6 +78,7 @@ impl Default for CommsConfig {
             mode: CommsMode::Global,
             delay_ticks: 0,
             drop: 0.0,
+            predict: false,
         }
     }
 }
@@ -107,6 +118,13 @@ impl Scenario {
                         "{} has no effect with mode = \"global\" (use mode = \"broadcast\")",
                         c.drop
                     ),
+                ));
+            }
+            if c.predict {
+                return Err(invalid(
+                    file,
+                    "comms.predict",
+                    "has no effect with mode = \"global\" (use mode = \"broadcast\")",
                 ));
             }
             if c.delay_ticks != 0 {

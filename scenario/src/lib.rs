@@ -719,7 +719,7 @@ pub use validate::{
     MAX_SPACING, MAX_TICKS, MAX_WEIGHT, MIN_DT,
 };
 
-pub use comms::{CommsConfig, CommsMode, MAX_DELAY_TICKS};
+pub use comms::{CommsConfig, CommsMode, MAX_DELAY_TICKS, MAX_PREDICT_TICKS};
 pub use limits::{FilterKind, LimitsConfig, SafetyConfig};
 
 #[cfg(test)]

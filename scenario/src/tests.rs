@@ -828,6 +828,7 @@ fn comms_defaults_round_trip_and_bad_values_name_the_field() -> Result<(), Scena
         (c.mode, c.delay_ticks, c.drop),
         (CommsMode::Broadcast, 0, 0.3)
     );
+    assert!(!c.predict);
     let back = Scenario::parse(&b.clone().resolve().to_toml()?, Path::new("back.toml"))?;
     assert_eq!(back.comms, b.comms);
     parse(&format!(
@@ -864,6 +865,11 @@ fn comms_defaults_round_trip_and_bad_values_name_the_field() -> Result<(), Scena
     assert_invalid(
         &format!("{MINIMAL}[comms]\nmode = \"global\"\ndelay_ticks = 2\n"),
         "comms.delay_ticks",
+        "no effect",
+    );
+    assert_invalid(
+        &format!("{MINIMAL}[comms]\npredict = true\n"),
+        "comms.predict",
         "no effect",
     );
     // Unknown fields and modes are parse errors naming them.

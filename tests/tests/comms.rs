@@ -33,6 +33,7 @@ fn broadcast(drop: f64) -> Option<CommsConfig> {
         mode: CommsMode::Broadcast,
         delay_ticks: 0,
         drop,
+        predict: false,
     })
 }
 
