@@ -15,8 +15,9 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
-    Topic, iceoryx_config, plan_key, plan_keys, service_name,
+    ControlHeader, ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId,
+    RunSecret, SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config,
+    plan_key, plan_keys, service_name,
 };
 
 use crate::transport::AgentTransport;
@@ -28,15 +29,18 @@ const WAIT_SLICE: Duration = Duration::from_millis(200);
 /// The ports of one agent.
 pub struct AgentPorts {
     node: Node<ipc::Service>,
-    tick_sub: Subscriber<ipc::Service, TickState, ()>,
+    /// Tick states: the header, then a slice of exactly N robot entries.
+    tick_sub: Subscriber<ipc::Service, [RobotTick], TickHeader>,
     tick_listener: Listener<ipc::Service>,
-    control_pub: Publisher<ipc::Service, ControlMsg, ()>,
+    /// Controls: the header, then the selection (at most N - 1 players).
+    control_pub: Publisher<ipc::Service, [SelectedPlayer], ControlHeader>,
     control_notifier: Notifier<ipc::Service>,
     /// The plan blackboard's entries, in key order ([`plan_key`]); declared before the
     /// reader, which must outlive them.
     plan_entries: Vec<EntryHandle<ipc::Service, u32, PlanEntry>>,
     _plan_reader: Reader<ipc::Service, u32>,
     robot: u32,
+    n_robots: usize,
     parent_pid: Option<u32>,
     secret: RunSecret,
     /// The coordinator's tick publisher id, as the coordinator sent it with the secret.
@@ -94,7 +98,8 @@ impl AgentPorts {
         };
         let tick = node
             .service_builder(&name(Topic::Tick)?)
-            .publish_subscribe::<TickState>()
+            .publish_subscribe::<[RobotTick]>()
+            .user_header::<TickHeader>()
             .open()
             .with_context(|| open_err(Topic::Tick))?;
         let tick_event = node
@@ -104,7 +109,8 @@ impl AgentPorts {
             .with_context(|| open_err(Topic::Tick))?;
         let control = node
             .service_builder(&name(Topic::Control)?)
-            .publish_subscribe::<ControlMsg>()
+            .publish_subscribe::<[SelectedPlayer]>()
+            .user_header::<ControlHeader>()
             .open()
             .with_context(|| open_err(Topic::Control))?;
         let control_event = node
@@ -139,8 +145,10 @@ impl AgentPorts {
                 .listener_builder()
                 .create()
                 .context("tick listener")?,
+            // Room for the full game's selection (N - 1 players; at least 1).
             control_pub: control
                 .publisher_builder()
+                .initial_max_slice_len(n_robots.max(2) - 1)
                 .create()
                 .context("control publisher")?,
             control_notifier: control_event
@@ -151,6 +159,7 @@ impl AgentPorts {
             _plan_reader: plan_reader,
             node,
             robot,
+            n_robots,
             parent_pid,
             secret,
             coordinator_id,
@@ -184,11 +193,18 @@ impl AgentPorts {
 
     /// Publishes a control message and wakes the coordinator.
     pub fn send_control(&self, msg: &ControlMsg) -> Result<()> {
-        let mut msg = *msg;
-        msg.secret = self.secret.0;
-        msg.rejected_inputs = self.rejected.get();
-        self.control_pub
-            .send_copy(msg)
+        let mut sample = self
+            .control_pub
+            .loan_slice_uninit(msg.selected.len())
+            .context("loaning the control sample")?;
+        let head = sample.user_header_mut();
+        *head = msg.head;
+        head.n_selected = msg.selected.len() as u32;
+        head.secret = self.secret.0;
+        head.rejected_inputs = self.rejected.get();
+        sample
+            .write_from_slice(&msg.selected)
+            .send()
             .context("publishing the control")?;
         self.control_notifier
             .notify()
@@ -234,8 +250,9 @@ impl AgentPorts {
             while let Some(sample) = self.tick_sub.receive().context("receiving the tick")? {
                 // Provenance: the run's secret, then the publisher that first sent it.
                 let origin = sample.origin();
-                if sample.protocol != PROTOCOL_VERSION
-                    || !self.secret.matches(&sample.secret)
+                let head = sample.user_header();
+                if head.protocol != PROTOCOL_VERSION
+                    || !self.secret.matches(&head.secret)
                     || self.coordinator_id.is_some_and(|id| id != origin.value())
                     || self.coordinator.get().is_some_and(|c| c != origin)
                 {
@@ -243,13 +260,23 @@ impl AgentPorts {
                     continue;
                 }
                 self.coordinator.set(Some(origin));
-                match sample.command() {
+                match head.command() {
                     Some(TickCommand::Stop) => return Ok(Wake::Stop),
                     Some(TickCommand::Tick) => {
-                        if after.is_none_or(|t| sample.tick > t)
-                            && (!have_new || sample.tick > buf.tick)
+                        // Exactly the run's N entries, as the header says (the coordinator
+                        // sends nothing else; anything else is not a tick state of this run).
+                        if sample.payload().len() != self.n_robots
+                            || head.n_robots as usize != self.n_robots
                         {
-                            *buf = *sample;
+                            self.reject("tick state");
+                            continue;
+                        }
+                        if after.is_none_or(|t| head.tick > t)
+                            && (!have_new || head.tick > buf.tick)
+                        {
+                            // The one copy of the tick: header and N entries out of shared
+                            // memory into the agent's buffer (sized for N, no allocation).
+                            buf.assign(head, sample.payload());
                             have_new = true;
                         }
                     }

@@ -243,7 +243,7 @@ pub fn run(args: &Args) -> Result<Exit> {
     ports.send_ready()?;
     tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
 
-    let mut tick_state = Box::new(TickState::zeroed());
+    let mut tick_state = TickState::with_robots(n_robots);
     let mut inbox = Inbox::new(n_robots, n, m);
     let mut control = Box::new(ControlMsg::zeroed());
     let mut last_tick: Option<u64> = None;
@@ -261,8 +261,9 @@ pub fn run(args: &Args) -> Result<Exit> {
         let received_at_ns = messages::clock::monotonic_ns();
         let cpu_at_receive = messages::clock::thread_cpu_ns();
         let wait_tick_ns = nanos(received - idle_since);
-        let ts = &*tick_state;
+        let ts = &tick_state;
         if ts.n_robots as usize != n_robots
+            || ts.robots.len() != n_robots
             || ts.state_dim as usize != n
             || ts.control_dim as usize != m
         {
@@ -287,7 +288,7 @@ pub fn run(args: &Args) -> Result<Exit> {
         let reading_ns = std::cell::Cell::new(0u64);
         let missing = std::cell::Cell::new(0u32);
         let read_plan = |j: usize, out: &mut [f64]| {
-            if j == me || k == 0 || j >= n_robots || ts.reported[j] != 1 {
+            if j == me || k == 0 || j >= n_robots || ts.robots[j].reported != 1 {
                 return false;
             }
             let start = Instant::now();
@@ -343,7 +344,7 @@ pub fn run(args: &Args) -> Result<Exit> {
         let publish_start = Instant::now();
         // A fresh message each tick (no stale entries beyond this tick's lengths), written
         // into the same box.
-        *control = ControlMsg::zeroed();
+        control.reset();
 
         let timings = PhaseTimings {
             wait_tick_ns,

@@ -38,9 +38,9 @@ impl Inbox {
     pub fn read_tick(&mut self, ts: &TickState) {
         let (n, m) = (self.n, self.m);
         std::mem::swap(&mut self.states, &mut self.prev_states);
-        for j in 0..self.n_robots {
-            self.states[j * n..(j + 1) * n].copy_from_slice(&ts.states[j][..n]);
-            self.last_controls[j * m..(j + 1) * m].copy_from_slice(&ts.last_controls[j][..m]);
+        for (j, r) in ts.robots.iter().enumerate().take(self.n_robots) {
+            self.states[j * n..(j + 1) * n].copy_from_slice(&r.state[..n]);
+            self.last_controls[j * m..(j + 1) * m].copy_from_slice(&r.last_control[..m]);
         }
     }
 }
@@ -76,11 +76,7 @@ pub fn pack_control(
     c.residual = out.residual;
     c.control[..m].copy_from_slice(&out.control);
     (c.filter, c.filter_change) = out.filter.to_wire();
-    c.n_selected = out.selected.len() as u32;
-    for (i, &(id, score)) in out.selected.iter().enumerate() {
-        c.selected[i] = id;
-        c.scores[i] = score;
-    }
+    c.set_selection(out.selected.iter().copied());
     c.n_candidates = out.candidates;
     c.n_warm_started = out.warm_started;
     c.latency_ns = latency_ns;
@@ -172,12 +168,12 @@ mod tests {
         );
         assert!(other.iter().all(|&v| v == -1.0), "untouched when refused");
 
-        let mut ts = TickState::zeroed();
-        ts.states[1][..4].copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);
-        ts.last_controls[0][..2].copy_from_slice(&[0.5, 0.5]);
+        let mut ts = TickState::with_robots(2);
+        ts.robots[1].state[..4].copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);
+        ts.robots[0].last_control[..2].copy_from_slice(&[0.5, 0.5]);
         let mut inbox = Inbox::new(2, n, m);
         inbox.read_tick(&ts);
-        ts.states[1][0] = 9.0;
+        ts.robots[1].state[0] = 9.0;
         inbox.read_tick(&ts);
         assert_eq!(inbox.states[4..8], [9.0, 2.0, 3.0, 4.0]);
         assert_eq!(inbox.prev_states[4..8], [1.0, 2.0, 3.0, 4.0]);

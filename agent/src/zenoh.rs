@@ -5,7 +5,7 @@
 //! lockstep run must not lose a message), and all traffic has one priority, so the
 //! coordinator's plans of tick `k-1` reach an agent before its tick `k`.
 //!
-//! Keys (`messages::zenoh_key`): the tick states on `localgames/v5/<run>/tick`, this robot's
+//! Keys (`messages::zenoh_key`): the tick states on `localgames/v6/<run>/tick`, this robot's
 //! controls on `.../control/<robot>`; the coordinator puts each accepted plan on
 //! `.../plans/<robot>`, and every agent keeps the newest entry per robot and tick parity
 //! (the blackboard of shared memory, as a local table). Liveliness tokens (`.../alive/agent/<robot>`,
@@ -66,7 +66,9 @@ pub struct ZenohAgent {
     coordinator_gone: Cell<bool>,
     /// Scratch buffers (one encode, one decoded tick state).
     bytes: RefCell<Vec<u8>>,
-    tick_scratch: RefCell<Box<TickState>>,
+    tick_scratch: RefCell<TickState>,
+    /// The control being sent (a copy stamped with the secret; its buffer is reused).
+    outgoing: RefCell<ControlMsg>,
     /// The newest plan entry per [`plan_key`] (robot and tick parity), as received.
     plans: RefCell<Vec<PlanEntry>>,
 }
@@ -187,7 +189,8 @@ impl ZenohAgent {
             rejected: Cell::new(0),
             coordinator_gone: Cell::new(false),
             bytes: RefCell::new(Vec::with_capacity(2048)),
-            tick_scratch: RefCell::new(Box::new(TickState::zeroed())),
+            tick_scratch: RefCell::new(TickState::with_robots(n_robots)),
+            outgoing: RefCell::new(ControlMsg::zeroed()),
             plans: RefCell::new(vec![PlanEntry::empty(); plan_keys(n_robots) as usize]),
         })
     }
@@ -234,7 +237,7 @@ impl ZenohAgent {
             Some(TickCommand::Stop) => Some(Wake::Stop),
             Some(TickCommand::Tick) => {
                 if after.is_none_or(|t| ts.tick > t) && (!*have_new || ts.tick > buf.tick) {
-                    *buf = **ts;
+                    buf.clone_from(&ts);
                     *have_new = true;
                 }
                 None
@@ -328,8 +331,9 @@ impl AgentTransport for ZenohAgent {
         value.copy_plan_of(robot, tick, &self.secret, (t, m), out)
     }
 
-    fn send_control(&self, msg: &ControlMsg) -> Result<()> {
-        let mut msg = *msg;
+    fn send_control(&self, msg_in: &ControlMsg) -> Result<()> {
+        let mut msg = self.outgoing.borrow_mut();
+        msg.clone_from(msg_in);
         msg.secret = self.secret.0;
         msg.rejected_inputs = self.rejected.get();
         let mut bytes = self.bytes.borrow_mut();

@@ -17,8 +17,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use messages::{
-    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
-    Topic, plan_key, plan_keys, service_name,
+    ControlHeader, ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId,
+    RunSecret, SelectedPlayer, TickCommand, TickHeader, TickState, Topic, plan_key, plan_keys,
+    service_name,
 };
 use runlog::{RejectKind, Rejections};
 
@@ -47,12 +48,18 @@ pub enum Collected {
 
 /// The iceoryx2 ports and services of the coordinator (the shared-memory link).
 pub struct ShmLink {
-    tick_pub: Publisher<ipc::Service, TickState, ()>,
+    /// Tick states: the header and a slice of the run's N robot entries (the publisher has
+    /// room for exactly N).
+    tick_pub: Publisher<ipc::Service, [RobotTick], TickHeader>,
     tick_notifier: Notifier<ipc::Service>,
-    control_sub: Subscriber<ipc::Service, ControlMsg, ()>,
+    /// Controls: the header and the selection as a slice.
+    control_sub: Subscriber<ipc::Service, [SelectedPlayer], ControlHeader>,
     control_listener: Listener<ipc::Service>,
-    tick_service: PubSubFactory<ipc::Service, TickState, ()>,
-    control_service: PubSubFactory<ipc::Service, ControlMsg, ()>,
+    tick_service: PubSubFactory<ipc::Service, [RobotTick], TickHeader>,
+    control_service: PubSubFactory<ipc::Service, [SelectedPlayer], ControlHeader>,
+    /// The received control being screened (header and selection copied out of the sample).
+    scratch: ControlMsg,
+    n_robots: usize,
     /// One entry per robot and tick parity ([`plan_key`]), in key order. Declared before the
     /// writer: an entry handle must be dropped before its writer.
     plan_entries: Vec<EntryHandleMut<ipc::Service, u32, PlanEntry>>,
@@ -149,7 +156,8 @@ impl ShmLink {
 
         let tick_service = node
             .service_builder(&name(Topic::Tick)?)
-            .publish_subscribe::<TickState>()
+            .publish_subscribe::<[RobotTick]>()
+            .user_header::<TickHeader>()
             .max_publishers(1)
             .max_subscribers(n + 1 + spare)
             .max_nodes(nodes)
@@ -168,7 +176,8 @@ impl ShmLink {
             .context("creating the tick event")?;
         let control_service = node
             .service_builder(&name(Topic::Control)?)
-            .publish_subscribe::<ControlMsg>()
+            .publish_subscribe::<[SelectedPlayer]>()
+            .user_header::<ControlHeader>()
             .max_publishers(n + spare)
             .max_subscribers(2 + spare)
             .max_nodes(nodes)
@@ -212,6 +221,7 @@ impl ShmLink {
         Ok(ShmLink {
             tick_pub: tick_service
                 .publisher_builder()
+                .initial_max_slice_len(n)
                 .create()
                 .context("tick publisher")?,
             tick_notifier: tick_event
@@ -228,6 +238,8 @@ impl ShmLink {
                 .context("control listener")?,
             tick_service,
             control_service,
+            scratch: ControlMsg::zeroed(),
+            n_robots: n,
             plan_entries,
             _plan_writer: plan_writer,
             plan_service,
@@ -238,9 +250,14 @@ impl ShmLink {
 
 impl CoordinatorLink for ShmLink {
     fn publish_tick(&mut self, ts: &TickState) -> Result<usize> {
-        let reached = self
+        let mut sample = self
             .tick_pub
-            .send_copy(*ts)
+            .loan_slice_uninit(ts.robots.len())
+            .context("loaning the tick sample")?;
+        *sample.user_header_mut() = ts.head;
+        let reached = sample
+            .write_from_slice(&ts.robots)
+            .send()
             .context("publishing the tick state")?;
         self.tick_notifier
             .notify()
@@ -250,7 +267,16 @@ impl CoordinatorLink for ShmLink {
 
     fn drain_controls(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<()> {
         while let Some(sample) = self.control_sub.receive().context("receiving controls")? {
-            f(Incoming::Msg(&sample, sample.origin().value()));
+            let (head, players) = (sample.user_header(), sample.payload());
+            // The selection has exactly the announced length and at most N - 1 players (no
+            // robot selects itself); anything else is not a control of this protocol.
+            if players.len() != head.n_selected as usize || players.len() >= self.n_robots.max(1)
+            {
+                f(Incoming::Undecodable);
+                continue;
+            }
+            self.scratch.assign(head, players);
+            f(Incoming::Msg(&self.scratch, sample.origin().value()));
         }
         Ok(())
     }
@@ -328,7 +354,7 @@ impl CoordinatorPorts {
 
     /// Publishes the stop command.
     pub fn publish_stop(&mut self, tick: u64) -> Result<()> {
-        let mut ts = Box::new(TickState::zeroed());
+        let mut ts = TickState::zeroed();
         ts.command = TickCommand::Stop as u32;
         ts.tick = tick;
         ts.n_robots = self.n_robots as u32;

@@ -427,7 +427,7 @@ fn simulate(
     let mut round_trip = Samples::new();
     let mut filter = FilterSummary::default();
     let mut compute_cpu = Samples::new();
-    let mut ts = Box::new(TickState::zeroed());
+    let mut ts = TickState::with_robots(n);
     let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
     let mut tick: u64 = 0;
     let mut clock = realtime.then(|| RealtimeClock::new(sc.dynamics.dt, deadline));

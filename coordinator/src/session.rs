@@ -21,8 +21,9 @@ pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long agents get to exit after the stop command before they are killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
 
-// The scenario format's limits must fit the wire format's fixed arrays; with this the
-// limits are checked once, when a scenario is validated.
+// The scenario format's limits must fit the wire format's (N: the Zenoh encoding's u32
+// body length; T: a plan entry's fixed array); with this the limits are checked once, when a
+// scenario is validated.
 const _: () = assert!(
     scenario::MAX_ROBOTS <= messages::MAX_ROBOTS && scenario::MAX_HORIZON <= messages::MAX_HORIZON
 );
@@ -331,7 +332,7 @@ pub fn collect_controls(
                 && id < n
                 && slots[id].is_none()
             {
-                let mut msg = Box::new(*msg);
+                let mut msg = Box::new(msg.clone());
                 // Values checked at the boundary: a non-finite or absurd control gets the
                 // fallback (the simulator applies it for any non-finite entry).
                 let u = &mut msg.control[..m];

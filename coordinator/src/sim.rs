@@ -167,14 +167,14 @@ impl Simulator {
     /// each robot's last control was accepted.
     pub fn pack_tick_state(&self, tick: u64, ts: &mut TickState) {
         let (nx, m) = (self.nx, self.m);
+        ts.set_robots(self.n);
         ts.tick = tick;
-        ts.n_robots = self.n as u32;
         ts.state_dim = nx as u32;
         ts.control_dim = m as u32;
-        for j in 0..self.n {
-            ts.states[j][..nx].copy_from_slice(&self.states[j * nx..(j + 1) * nx]);
-            ts.last_controls[j][..m].copy_from_slice(&self.controls[j * m..(j + 1) * m]);
-            ts.reported[j] = u8::from(self.reported[j]);
+        for (j, r) in ts.robots.iter_mut().enumerate() {
+            r.state[..nx].copy_from_slice(&self.states[j * nx..(j + 1) * nx]);
+            r.last_control[..m].copy_from_slice(&self.controls[j * m..(j + 1) * m]);
+            r.reported = u32::from(self.reported[j]);
         }
     }
 
@@ -201,8 +201,8 @@ impl Simulator {
                             .map_or(AgentStatus::Fallback, AgentStatus::from_wire),
                         iterations: msg.iterations,
                         residual: msg.residual,
-                        selected: msg.selected_ids().to_vec(),
-                        scores: msg.selected_scores().to_vec(),
+                        selected: msg.selected_ids(),
+                        scores: msg.selected_scores(),
                         candidates: msg.n_candidates,
                         warm_started: msg.n_warm_started,
                         filter: FilterRecord::from_wire(msg.filter, msg.filter_change),
@@ -440,8 +440,9 @@ mod tests {
         let mut ts = TickState::zeroed();
         sim.pack_tick_state(1, &mut ts);
         assert_eq!((ts.tick, ts.n_robots, ts.state_dim), (1, 9, 4));
-        assert_eq!(ts.last_controls[8][..2], [0.5, -0.25]);
-        assert!(ts.reported[..9].iter().all(|&r| r == 1));
+        assert_eq!(ts.robots.len(), 9);
+        assert_eq!(ts.robots[8].last_control[..2], [0.5, -0.25]);
+        assert!(ts.robots.iter().all(|r| r.reported == 1));
         Ok(())
     }
 
@@ -498,7 +499,8 @@ mod tests {
         assert!(step.record.agents[1].residual.is_nan());
         let mut ts = TickState::zeroed();
         sim.pack_tick_state(2, &mut ts);
-        assert_eq!(ts.reported[..5], [1, 0, 0, 1, 1]);
+        let reported: Vec<u32> = ts.robots[..5].iter().map(|r| r.reported).collect();
+        assert_eq!(reported, [1, 0, 0, 1, 1]);
         Ok(())
     }
 

@@ -172,6 +172,11 @@ impl ZenohLink {
         };
         let bytes = sample.payload().to_bytes();
         match ControlMsg::decode_into(&bytes, &mut self.scratch) {
+            // At most N - 1 players (no robot selects itself), as over shared memory.
+            Ok(()) if self.scratch.selected.len() >= self.seen.len().max(1) => {
+                tracing::debug!(players = self.scratch.selected.len(), "control with too many players");
+                f(Incoming::Undecodable);
+            }
             Ok(()) => {
                 // A payload naming another robot than its key gets an id no ready message
                 // of that robot bound: rejected as an unknown publisher.

@@ -1,6 +1,6 @@
 //! # messages — the localgames wire protocol
 //!
-//! The fixed-size, `#[repr(C)]` payloads exchanged over iceoryx2 shared memory between the
+//! The `#[repr(C)]` payloads exchanged over iceoryx2 shared memory between the
 //! `coordinator` and the `agent` processes, the protocol version, and the one place where
 //! every service name and the per-run iceoryx2 configuration are built
 //! ([`service_name`], [`iceoryx_config`]). No serialization happens on the hot path: the
@@ -8,16 +8,27 @@
 //! are. Every payload carries [`PROTOCOL_VERSION`]; the type names registered with iceoryx2
 //! contain it too, so a binary of another protocol version cannot even open the services.
 //!
+//! **Sized per run** (protocol v6). The two per-tick payloads whose size grows with N are
+//! iceoryx2 *slices with a user header*: a tick state is a [`TickHeader`] and exactly N
+//! [`RobotTick`]s, a control a [`ControlHeader`] and its selection of `n_selected`
+//! [`SelectedPlayer`]s (at most N - 1, the full game's). The coordinator creates the tick
+//! publisher with room for N entries and each agent its control publisher with room for
+//! N - 1, so N is limited by memory and time, not by a constant of the payload type (v5 had
+//! fixed arrays of 128). [`TickState`] and [`ControlMsg`] are the owned forms (header and a
+//! `Vec`); a receiver copies a sample into one (one copy of the entries) after checking
+//! that the slice's length agrees with the header ([`MAX_ROBOTS`] is only the formats'
+//! real limit, about 32.5 million).
+//!
 //! ## Services (all names built by [`service_name`])
 //!
 //! | topic | pattern | publishers → subscribers | payload |
 //! |---|---|---|---|
-//! | [`Topic::Tick`] | publish-subscribe + event | coordinator → N agents | [`TickState`] |
-//! | [`Topic::Control`] | publish-subscribe + event | N agents → coordinator | [`ControlMsg`] |
+//! | [`Topic::Tick`] | publish-subscribe + event | coordinator → N agents | [`TickState`]: `[RobotTick]` (N) with a [`TickHeader`] |
+//! | [`Topic::Control`] | publish-subscribe + event | N agents → coordinator | [`ControlMsg`]: `[SelectedPlayer]` (`n_selected`) with a [`ControlHeader`] |
 //! | [`Topic::Plans`] | blackboard, key [`plan_key`] | coordinator (the one writer) → N agents (readers) | [`PlanEntry`] |
 //!
 //! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
-//! keeps messaging patterns apart). Names look like `localgames/v5/<run-id>/tick`, and the
+//! keeps messaging patterns apart). Names look like `localgames/v6/<run-id>/tick`, and the
 //! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
 //! never see each other's traffic and a run's shared-memory files can be found (and removed)
 //! by prefix.
@@ -39,7 +50,7 @@
 //! 2. **Tick `k`.** The coordinator publishes a [`TickState`] (command
 //!    [`TickCommand::Tick`]) holding every robot's true state at tick `k`, the control applied
 //!    to every robot over tick `k-1`, and a flag per robot saying whether its tick-`k-1`
-//!    control was accepted (`reported`), and notifies the tick event.
+//!    control was accepted (`reported`), N entries in all, and notifies the tick event.
 //! 3. **Wake all agents for tick `k`**: each agent reads the newest [`TickState`], selects
 //!    its `p` players among the robots within its communication radius (positions and last
 //!    controls come from the [`TickState`], the previous positions from the previous
@@ -67,7 +78,7 @@
 //!
 //! An agent uses for tick `k` exactly: the [`TickState`] of tick `k`, the [`TickState`] of
 //! tick `k-1` (for previous positions), and the plans **of tick `k-1`** of those of its
-//! selected players whose tick-`k-1` control the coordinator accepted (`reported[j] == 1`);
+//! selected players whose tick-`k-1` control the coordinator accepted (`robots[j].reported == 1`);
 //! those plans only seed the warm start of the neighbours' controls. This set is fixed by
 //! causality, not by timing: the coordinator writes every accepted tick-`k-1` plan before it
 //! publishes tick `k`, and does not touch those entries again before it has collected tick
@@ -92,9 +103,14 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 5;
-/// Largest number of robots a run may have (sizes the fixed arrays of [`TickState`]).
-pub const MAX_ROBOTS: usize = 128;
+pub const PROTOCOL_VERSION: u32 = 6;
+/// Largest number of robots the protocol can carry. Not a capacity (no payload is sized by
+/// it: each run's tick and control services are created for its own N); it is the real limit
+/// of the formats: the Zenoh encoding of a tick state ([`wire`]) has a u32 body length and
+/// [`wire::TICK_PER_ROBOT`] bytes per robot, which allows about 32.5 million robots; robot
+/// ids (u32) and plan keys (`2N`, u32) fit far beyond. Memory and time limit a run long
+/// before (a 256-robot run's tick state is 35 KB).
+pub const MAX_ROBOTS: usize = (u32::MAX as usize - wire::TICK_FIXED) / wire::TICK_PER_ROBOT;
 /// Largest state dimension (the quadrotor has 12).
 pub const MAX_STATE: usize = 12;
 /// Largest control dimension (the quadrotor has 4).
@@ -293,7 +309,7 @@ pub fn zenoh_key(run: &RunId, topic: Topic, robot: Option<u32>) -> String {
 }
 
 /// The Zenoh liveliness token of robot `robot`'s agent (`Some`) or of the coordinator
-/// (`None`): `localgames/v5/<run-id>/alive/agent/3`, `.../alive/coordinator`.
+/// (`None`): `localgames/v6/<run-id>/alive/agent/3`, `.../alive/coordinator`.
 pub fn zenoh_alive_key(run: &RunId, robot: Option<u32>) -> String {
     let base = format!("localgames/v{PROTOCOL_VERSION}/{}/alive", run.as_str());
     match robot {
@@ -342,21 +358,19 @@ impl TickCommand {
     }
 }
 
-/// Coordinator → agents, once per tick: the true state of every robot.
-///
-/// Robot `j`'s state is `states[j][..state_dim]`; its control applied over the previous
-/// tick is `last_controls[j][..control_dim]` (zeros at tick 0).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+/// The fixed part of a tick-service sample (its iceoryx2 user header): everything but the
+/// per-robot entries, which follow as a slice of exactly `n_robots` [`RobotTick`]s.
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v5.TickState")]
-pub struct TickState {
+#[type_name("localgames.v6.TickHeader")]
+pub struct TickHeader {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
     /// A [`TickCommand`] code.
     pub command: u32,
     /// Tick number `k` (0-based).
     pub tick: u64,
-    /// Number of robots `N` of the run.
+    /// Number of robots `N` of the run (and of [`RobotTick`] entries in the sample).
     pub n_robots: u32,
     /// State dimension `n`.
     pub state_dim: u32,
@@ -366,33 +380,94 @@ pub struct TickState {
     pub reserved: u32,
     /// The run's [`RunSecret`] (agents discard a tick state without it).
     pub secret: [u64; 2],
-    /// `reported[j] == 1` when the coordinator accepted robot `j`'s control for tick `k-1`
-    /// (so its [`PlanEntry`] of tick `k-1` exists and may be used). All zero at tick 0.
-    pub reported: [u8; MAX_ROBOTS],
-    /// True states at tick `k`.
-    pub states: [[f64; MAX_STATE]; MAX_ROBOTS],
-    /// Controls applied over tick `k-1`.
-    pub last_controls: [[f64; MAX_CONTROL]; MAX_ROBOTS],
+}
+
+/// One robot's entry of a tick state (an element of the tick service's slice payload).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v6.RobotTick")]
+pub struct RobotTick {
+    /// True state at tick `k` (`state_dim` valid entries).
+    pub state: [f64; MAX_STATE],
+    /// Control applied over tick `k-1` (`control_dim` valid entries; zeros at tick 0).
+    pub last_control: [f64; MAX_CONTROL],
+    /// 1 when the coordinator accepted this robot's control for tick `k-1` (so its
+    /// [`PlanEntry`] of tick `k-1` exists and may be used), else 0. Always 0 at tick 0.
+    pub reported: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Coordinator → agents, once per tick: the true state of every robot. Over shared memory
+/// it is one sample of the tick service: [`TickState::head`] as the user header and
+/// [`TickState::robots`] as the slice payload, sized by the run's N (the publisher is created
+/// with room for exactly N entries), so N is not bounded by the payload type.
+///
+/// Robot `j`'s state is `robots[j].state[..state_dim]`; its control applied over the previous
+/// tick is `robots[j].last_control[..control_dim]`. The header's fields are reachable
+/// directly (`ts.tick`) through `Deref`.
+#[derive(Debug, Clone, Default)]
+pub struct TickState {
+    /// The fixed part.
+    pub head: TickHeader,
+    /// One entry per robot (`head.n_robots` of them in every tick state that is sent).
+    pub robots: Vec<RobotTick>,
+}
+
+impl core::ops::Deref for TickState {
+    type Target = TickHeader;
+    fn deref(&self) -> &TickHeader {
+        &self.head
+    }
+}
+
+impl core::ops::DerefMut for TickState {
+    fn deref_mut(&mut self) -> &mut TickHeader {
+        &mut self.head
+    }
 }
 
 impl TickState {
-    /// An all-zero tick-0 message of the current protocol version.
+    /// A tick-0 message of the current protocol version without robots.
     pub fn zeroed() -> Self {
         Self {
-            protocol: PROTOCOL_VERSION,
-            command: TickCommand::Tick as u32,
-            tick: 0,
-            n_robots: 0,
-            state_dim: 0,
-            control_dim: 0,
-            reserved: 0,
-            secret: [0; 2],
-            reported: [0; MAX_ROBOTS],
-            states: [[0.0; MAX_STATE]; MAX_ROBOTS],
-            last_controls: [[0.0; MAX_CONTROL]; MAX_ROBOTS],
+            head: TickHeader {
+                protocol: PROTOCOL_VERSION,
+                command: TickCommand::Tick as u32,
+                ..TickHeader::default()
+            },
+            robots: Vec::new(),
         }
     }
 
+    /// A tick-0 message of `n` all-zero robots (`n_robots = n`).
+    pub fn with_robots(n: usize) -> Self {
+        let mut ts = Self::zeroed();
+        ts.set_robots(n);
+        ts
+    }
+
+    /// Resizes [`TickState::robots`] to `n` entries (new ones zero) and sets `n_robots`.
+    pub fn set_robots(&mut self, n: usize) {
+        self.robots.resize(n, RobotTick::default());
+        self.head.n_robots = u32::try_from(n).unwrap_or(u32::MAX);
+    }
+
+    /// Replaces this tick state by `head` and `robots` (one copy of the entries, no
+    /// allocation once the buffer has grown to the run's N).
+    pub fn assign(&mut self, head: &TickHeader, robots: &[RobotTick]) {
+        self.head = *head;
+        self.robots.clear();
+        self.robots.extend_from_slice(robots);
+    }
+
+    /// The decoded command, `None` for an unknown code.
+    pub fn command(&self) -> Option<TickCommand> {
+        self.head.command()
+    }
+}
+
+impl TickHeader {
     /// The decoded command, `None` for an unknown code.
     pub fn command(&self) -> Option<TickCommand> {
         TickCommand::from_code(self.command)
@@ -408,7 +483,7 @@ pub fn plan_key(robot: u32, tick: u64) -> u32 {
 
 /// Number of blackboard entries of a run of `n_robots` robots.
 pub fn plan_keys(n_robots: usize) -> u32 {
-    (2 * n_robots.min(MAX_ROBOTS)) as u32
+    u32::try_from(2 * n_robots.min(MAX_ROBOTS)).unwrap_or(u32::MAX)
 }
 
 /// Coordinator → agents, one blackboard entry per robot and tick parity ([`plan_key`]): the
@@ -417,7 +492,7 @@ pub fn plan_keys(n_robots: usize) -> u32 {
 /// (of tick `k-2`) or a never-written one is never taken for a tick-`k-1` plan.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v5.PlanEntry")]
+#[type_name("localgames.v6.PlanEntry")]
 pub struct PlanEntry {
     /// [`PROTOCOL_VERSION`] (0 in an entry never written).
     pub protocol: u32,
@@ -450,7 +525,7 @@ impl PlanEntry {
     }
 
     /// The entry of `msg`'s plan (robot, tick, plan as sent), stamped with the run's secret.
-    pub fn from_control(msg: &ControlMsg, secret: &RunSecret) -> Self {
+    pub fn from_control(msg: &ControlHeader, secret: &RunSecret) -> Self {
         Self {
             protocol: PROTOCOL_VERSION,
             robot: msg.robot,
@@ -601,7 +676,7 @@ impl ControlStatus {
     Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
 #[repr(C)]
-#[type_name("localgames.v5.PhaseTimings")]
+#[type_name("localgames.v6.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
@@ -634,11 +709,13 @@ pub struct PhaseTimings {
     pub tick_cpu_ns: u64,
 }
 
-/// Agent → coordinator, once per tick: the control to apply and how it was obtained.
+/// The fixed part of a control-service sample (its iceoryx2 user header): everything of a
+/// [`ControlMsg`] but the selection, which follows as a slice of exactly `n_selected`
+/// [`SelectedPlayer`]s.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v5.ControlMsg")]
-pub struct ControlMsg {
+#[type_name("localgames.v6.ControlHeader")]
+pub struct ControlHeader {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
     /// A [`ControlKind`] code.
@@ -659,7 +736,8 @@ pub struct ControlMsg {
     pub reserved: u32,
     /// Newton iterations of the solve.
     pub iterations: u32,
-    /// Number of valid entries in [`ControlMsg::selected`] / [`ControlMsg::scores`].
+    /// Number of selected players (entries of [`ControlMsg::selected`], and of the sample's
+    /// slice: a sample whose slice has another length is rejected).
     pub n_selected: u32,
     /// Robots within the communication radius (the selection's candidates).
     pub n_candidates: u32,
@@ -673,10 +751,6 @@ pub struct ControlMsg {
     pub filter: u32,
     /// `||control - game control||`, the filter's change (0 unless it modified the control).
     pub filter_change: f64,
-    /// Ids of the selected players, most significant first.
-    pub selected: [u32; MAX_ROBOTS],
-    /// The selection score of each selected player.
-    pub scores: [f64; MAX_ROBOTS],
     /// From reading the [`TickState`] until the control was ready (before publishing), ns.
     pub latency_ns: u64,
     /// Phase breakdown of this tick.
@@ -690,8 +764,99 @@ pub struct ControlMsg {
     pub plan: [[f64; MAX_CONTROL]; MAX_HORIZON],
 }
 
+/// One selected player of a [`ControlMsg`] (an element of the control service's slice
+/// payload).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("localgames.v6.SelectedPlayer")]
+pub struct SelectedPlayer {
+    /// The player's robot id.
+    pub id: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Its selection score.
+    pub score: f64,
+}
+
+/// Agent → coordinator, once per tick: the control to apply and how it was obtained. Over
+/// shared memory it is one sample of the control service: [`ControlMsg::head`] as the user
+/// header and [`ControlMsg::selected`] as the slice payload (at most N - 1 players, the full
+/// game's). The header's fields are reachable directly (`msg.robot`) through `Deref`.
+#[derive(Debug, Clone)]
+pub struct ControlMsg {
+    /// The fixed part (`head.n_selected == selected.len()` in every message an agent sends).
+    pub head: ControlHeader,
+    /// The selected players, most significant first.
+    pub selected: Vec<SelectedPlayer>,
+}
+
+impl core::ops::Deref for ControlMsg {
+    type Target = ControlHeader;
+    fn deref(&self) -> &ControlHeader {
+        &self.head
+    }
+}
+
+impl core::ops::DerefMut for ControlMsg {
+    fn deref_mut(&mut self) -> &mut ControlHeader {
+        &mut self.head
+    }
+}
+
+impl Default for ControlHeader {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
 impl ControlMsg {
-    /// An all-zero message of the current protocol version.
+    /// An all-zero message of the current protocol version without players.
+    pub fn zeroed() -> Self {
+        Self {
+            head: ControlHeader::zeroed(),
+            selected: Vec::new(),
+        }
+    }
+
+    /// Resets this message to [`ControlMsg::zeroed`], keeping the selection's buffer.
+    pub fn reset(&mut self) {
+        self.head = ControlHeader::zeroed();
+        self.selected.clear();
+    }
+
+    /// Replaces this message by `head` and `selected` (no allocation once the buffer has
+    /// grown).
+    pub fn assign(&mut self, head: &ControlHeader, selected: &[SelectedPlayer]) {
+        self.head = *head;
+        self.selected.clear();
+        self.selected.extend_from_slice(selected);
+    }
+
+    /// Sets the selection (and `n_selected`).
+    pub fn set_selection(&mut self, players: impl IntoIterator<Item = (u32, f64)>) {
+        self.selected.clear();
+        self.selected
+            .extend(players.into_iter().map(|(id, score)| SelectedPlayer {
+                id,
+                reserved: 0,
+                score,
+            }));
+        self.head.n_selected = u32::try_from(self.selected.len()).unwrap_or(u32::MAX);
+    }
+
+    /// The ids of the selected players.
+    pub fn selected_ids(&self) -> Vec<u32> {
+        self.selected.iter().map(|p| p.id).collect()
+    }
+
+    /// The selection score of each selected player.
+    pub fn selected_scores(&self) -> Vec<f64> {
+        self.selected.iter().map(|p| p.score).collect()
+    }
+}
+
+impl ControlHeader {
+    /// An all-zero header of the current protocol version.
     pub fn zeroed() -> Self {
         Self {
             protocol: PROTOCOL_VERSION,
@@ -710,8 +875,6 @@ impl ControlMsg {
             control: [0.0; MAX_CONTROL],
             filter: FilterCode::Off as u32,
             filter_change: 0.0,
-            selected: [0; MAX_ROBOTS],
-            scores: [0.0; MAX_ROBOTS],
             latency_ns: 0,
             timings: PhaseTimings::default(),
             control_dim: 0,
@@ -728,16 +891,6 @@ impl ControlMsg {
     /// The decoded status, `None` for an unknown code.
     pub fn status(&self) -> Option<ControlStatus> {
         ControlStatus::from_code(self.status)
-    }
-
-    /// The valid part of [`ControlMsg::selected`].
-    pub fn selected_ids(&self) -> &[u32] {
-        &self.selected[..(self.n_selected as usize).min(MAX_ROBOTS)]
-    }
-
-    /// The valid part of [`ControlMsg::scores`].
-    pub fn selected_scores(&self) -> &[f64] {
-        &self.scores[..(self.n_selected as usize).min(MAX_ROBOTS)]
     }
 }
 
@@ -762,7 +915,7 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v5/r1/tick"
+            "localgames/v6/r1/tick"
         );
         service_name(&run, Topic::Plans)?;
         assert_eq!(plan_key(3, 7), 7);
@@ -771,16 +924,16 @@ mod tests {
         assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
         assert_eq!(
             zenoh_key(&run, Topic::Control, Some(3)),
-            "localgames/v5/r1/control/3"
+            "localgames/v6/r1/control/3"
         );
-        assert_eq!(zenoh_key(&run, Topic::Tick, None), "localgames/v5/r1/tick");
+        assert_eq!(zenoh_key(&run, Topic::Tick, None), "localgames/v6/r1/tick");
         assert_eq!(
             zenoh_alive_key(&run, Some(2)),
-            "localgames/v5/r1/alive/agent/2"
+            "localgames/v6/r1/alive/agent/2"
         );
         assert_eq!(
             zenoh_alive_key(&run, None),
-            "localgames/v5/r1/alive/coordinator"
+            "localgames/v6/r1/alive/coordinator"
         );
         Ok(())
     }

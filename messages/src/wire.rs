@@ -17,15 +17,18 @@
 //! (the receiver counts it as a rejected message). Decoding reproduces every field the
 //! sender wrote, so a decoded payload equals the one shared memory would have delivered.
 //!
-//! A [`TickState`] carries its per-robot arrays only for its `n_robots` robots (entries
-//! beyond them are zero in every tick state the coordinator sends, and decoded as zero);
-//! at N = 9 that is 1.3 KB instead of 16.5 KB per agent and tick.
+//! Both variable parts have their length in the body: a [`TickState`] carries `n_robots`
+//! entries of [`TICK_PER_ROBOT`] bytes after [`TICK_FIXED`] bytes, a [`ControlMsg`]
+//! `n_selected` players of [`CONTROL_PER_PLAYER`] bytes after [`CONTROL_FIXED`] bytes (the
+//! selection last). The body must have exactly that length; it is checked before anything
+//! is allocated, so a hostile length field is a [`WireError`], never a panic or a large
+//! allocation. At N = 256 a tick state is 33.8 KB.
 
 use thiserror::Error;
 
 use crate::{
     ControlMsg, MAX_CONTROL, MAX_HORIZON, MAX_ROBOTS, MAX_STATE, PROTOCOL_VERSION, PhaseTimings,
-    PlanEntry, TickState,
+    PlanEntry, RobotTick, SelectedPlayer, TickState,
 };
 
 /// The first four bytes of every encoded payload.
@@ -70,7 +73,8 @@ pub enum WireError {
         /// Bytes needed.
         expected: usize,
     },
-    /// A tick state claims more robots than the wire format holds.
+    /// A tick state claims more robots (or a control more selected players) than the wire
+    /// format can hold.
     #[error("{0} robots, at most {MAX_ROBOTS}")]
     TooManyRobots(u32),
 }
@@ -128,9 +132,6 @@ fn open(bytes: &[u8], kind: WireKind) -> Result<&[u8], WireError> {
 struct W<'a>(&'a mut Vec<u8>);
 
 impl W<'_> {
-    fn u8(&mut self, v: u8) {
-        self.0.push(v);
-    }
     fn u32(&mut self, v: u32) {
         self.0.extend_from_slice(&v.to_le_bytes());
     }
@@ -155,9 +156,6 @@ impl R<'_> {
         a.copy_from_slice(&self.0[..K]);
         self.0 = &self.0[K..];
         a
-    }
-    fn u8(&mut self) -> u8 {
-        self.take::<1>()[0]
     }
     fn u32(&mut self) -> u32 {
         u32::from_le_bytes(self.take())
@@ -184,35 +182,41 @@ fn expect_len(body: &[u8], expected: usize) -> Result<(), WireError> {
     }
 }
 
-/// Fixed part of an encoded [`TickState`] body (before the per-robot arrays).
-const TICK_FIXED: usize = 4 + 4 + 8 + 4 * 4 + 16;
+/// Fixed part of an encoded [`TickState`] body (before the per-robot entries).
+pub const TICK_FIXED: usize = 4 + 4 + 8 + 4 * 4 + 16;
 /// Bytes per robot in an encoded [`TickState`] body.
-const TICK_PER_ROBOT: usize = 1 + 8 * (MAX_STATE + MAX_CONTROL);
+pub const TICK_PER_ROBOT: usize = 4 + 8 * (MAX_STATE + MAX_CONTROL);
 
 impl Wire for TickState {
     const KIND: WireKind = WireKind::TickState;
 
+    /// Encodes the header and every entry of [`TickState::robots`]; `n_robots` on the wire
+    /// is the number of entries (the sender's header field is not trusted to agree).
     fn encode(&self, out: &mut Vec<u8>) {
         header(out, Self::KIND);
-        let n = (self.n_robots as usize).min(MAX_ROBOTS);
+        let n = self.robots.len().min(MAX_ROBOTS);
+        out.reserve(TICK_FIXED + n * TICK_PER_ROBOT);
         let mut w = W(out);
         w.u32(self.protocol);
         w.u32(self.command);
         w.u64(self.tick);
-        w.u32(self.n_robots.min(MAX_ROBOTS as u32));
+        w.u32(n as u32);
         w.u32(self.state_dim);
         w.u32(self.control_dim);
         w.u32(self.reserved);
         w.u64(self.secret[0]);
         w.u64(self.secret[1]);
-        for i in 0..n {
-            w.u8(self.reported[i]);
-            w.f64s(&self.states[i]);
-            w.f64s(&self.last_controls[i]);
+        for r in &self.robots[..n] {
+            w.u32(r.reported);
+            w.f64s(&r.state);
+            w.f64s(&r.last_control);
         }
         finish(out);
     }
 
+    /// Decodes a tick state of any N: the body must be exactly [`TICK_FIXED`] plus
+    /// `n_robots` entries (checked before anything is allocated, so the allocation is bounded
+    /// by the bytes received), and `n_robots` at most [`MAX_ROBOTS`].
     fn decode_into(bytes: &[u8], ts: &mut Self) -> Result<(), WireError> {
         let body = open(bytes, Self::KIND)?;
         if body.len() < TICK_FIXED {
@@ -228,25 +232,24 @@ impl Wire for TickState {
         }
         let n = n_robots as usize;
         expect_len(body, TICK_FIXED + n * TICK_PER_ROBOT)?;
-        ts.protocol = protocol;
-        ts.command = command;
-        ts.tick = tick;
-        ts.n_robots = n_robots;
-        ts.state_dim = r.u32();
-        ts.control_dim = r.u32();
-        ts.reserved = r.u32();
-        ts.secret = [r.u64(), r.u64()];
-        for i in 0..MAX_ROBOTS {
-            if i < n {
-                ts.reported[i] = r.u8();
-                r.f64s(&mut ts.states[i]);
-                r.f64s(&mut ts.last_controls[i]);
-            } else {
-                ts.reported[i] = 0;
-                ts.states[i] = [0.0; MAX_STATE];
-                ts.last_controls[i] = [0.0; MAX_CONTROL];
-            }
-        }
+        ts.head.protocol = protocol;
+        ts.head.command = command;
+        ts.head.tick = tick;
+        ts.head.n_robots = n_robots;
+        ts.head.state_dim = r.u32();
+        ts.head.control_dim = r.u32();
+        ts.head.reserved = r.u32();
+        ts.head.secret = [r.u64(), r.u64()];
+        ts.robots.clear();
+        ts.robots.extend((0..n).map(|_| {
+            let mut e = RobotTick {
+                reported: r.u32(),
+                ..RobotTick::default()
+            };
+            r.f64s(&mut e.state);
+            r.f64s(&mut e.last_control);
+            e
+        }));
         Ok(())
     }
 }
@@ -286,8 +289,8 @@ impl Wire for PlanEntry {
     }
 }
 
-/// Length of an encoded [`ControlMsg`] body.
-const CONTROL_LEN: usize = 4 * 4
+/// Fixed part of an encoded [`ControlMsg`] body (everything but the selection).
+pub const CONTROL_FIXED: usize = 4 * 4
     + 8
     + 16
     + 6 * 4
@@ -295,18 +298,22 @@ const CONTROL_LEN: usize = 4 * 4
     + 8 * MAX_CONTROL
     + 4
     + 8
-    + 12 * MAX_ROBOTS
     + 8
     + 8 * 12
     + 4
     + 4
     + 8 * MAX_CONTROL * MAX_HORIZON;
+/// Bytes per selected player in an encoded [`ControlMsg`] body (id and score).
+pub const CONTROL_PER_PLAYER: usize = 4 + 8;
 
 impl Wire for ControlMsg {
     const KIND: WireKind = WireKind::Control;
 
+    /// Encodes the header and every entry of [`ControlMsg::selected`]; `n_selected` on the
+    /// wire is the number of entries.
     fn encode(&self, out: &mut Vec<u8>) {
         header(out, Self::KIND);
+        let n_selected = self.selected.len().min(MAX_ROBOTS);
         let mut w = W(out);
         w.u32(self.protocol);
         w.u32(self.kind);
@@ -318,15 +325,13 @@ impl Wire for ControlMsg {
         w.u32(self.rejected_inputs);
         w.u32(self.reserved);
         w.u32(self.iterations);
-        w.u32(self.n_selected);
+        w.u32(n_selected as u32);
         w.u32(self.n_candidates);
         w.u32(self.n_warm_started);
         w.f64(self.residual);
         w.f64s(&self.control);
         w.u32(self.filter);
         w.f64(self.filter_change);
-        self.selected.iter().for_each(|&s| w.u32(s));
-        w.f64s(&self.scores);
         w.u64(self.latency_ns);
         let t = &self.timings;
         for v in [
@@ -348,12 +353,32 @@ impl Wire for ControlMsg {
         w.u32(self.control_dim);
         w.u32(self.plan_len);
         self.plan.iter().for_each(|u| w.f64s(u));
+        for p in &self.selected[..n_selected] {
+            w.u32(p.id);
+            w.f64(p.score);
+        }
         finish(out);
     }
 
+    /// Decodes a control with any number of selected players: `n_selected` (read first) fixes
+    /// the body's length exactly, checked before anything is allocated.
     fn decode_into(bytes: &[u8], c: &mut Self) -> Result<(), WireError> {
         let body = open(bytes, Self::KIND)?;
-        expect_len(body, CONTROL_LEN)?;
+        if body.len() < CONTROL_FIXED {
+            return Err(WireError::Length {
+                got: body.len(),
+                expected: CONTROL_FIXED,
+            });
+        }
+        // n_selected: after protocol, kind, robot, status, tick, secret, rejected_inputs,
+        // reserved and iterations.
+        let at = 4 * 4 + 8 + 16 + 3 * 4;
+        let n_selected =
+            u32::from_le_bytes([body[at], body[at + 1], body[at + 2], body[at + 3]]) as usize;
+        if n_selected > MAX_ROBOTS {
+            return Err(WireError::TooManyRobots(n_selected as u32));
+        }
+        expect_len(body, CONTROL_FIXED + n_selected * CONTROL_PER_PLAYER)?;
         let mut r = R(body);
         c.protocol = r.u32();
         c.kind = r.u32();
@@ -371,8 +396,6 @@ impl Wire for ControlMsg {
         r.f64s(&mut c.control);
         c.filter = r.u32();
         c.filter_change = r.f64();
-        c.selected.iter_mut().for_each(|s| *s = r.u32());
-        r.f64s(&mut c.scores);
         c.latency_ns = r.u64();
         c.timings = PhaseTimings {
             wait_tick_ns: r.u64(),
@@ -391,6 +414,12 @@ impl Wire for ControlMsg {
         c.control_dim = r.u32();
         c.plan_len = r.u32();
         c.plan.iter_mut().for_each(|u| r.f64s(u));
+        c.selected.clear();
+        c.selected.extend((0..n_selected).map(|_| SelectedPlayer {
+            id: r.u32(),
+            reserved: 0,
+            score: r.f64(),
+        }));
         Ok(())
     }
 }
@@ -400,17 +429,16 @@ mod tests {
     use super::*;
     use crate::{ControlKind, TickCommand};
 
-    fn tick_state() -> Box<TickState> {
-        let mut ts = Box::new(TickState::zeroed());
+    fn tick_state(n: usize) -> TickState {
+        let mut ts = TickState::with_robots(n);
         ts.tick = 41;
-        ts.n_robots = 3;
         ts.state_dim = 4;
         ts.control_dim = 2;
         ts.secret = [7, u64::MAX];
-        for i in 0..3 {
-            ts.reported[i] = (i % 2) as u8;
-            ts.states[i][..4].copy_from_slice(&[i as f64, -0.5, 1e-300, f64::MAX]);
-            ts.last_controls[i][..2].copy_from_slice(&[f64::NAN, -0.0]);
+        for (i, r) in ts.robots.iter_mut().enumerate() {
+            r.reported = (i % 2) as u32;
+            r.state[..4].copy_from_slice(&[i as f64, -0.5, 1e-300, f64::MAX]);
+            r.last_control[..2].copy_from_slice(&[f64::NAN, -0.0]);
         }
         ts
     }
@@ -425,54 +453,81 @@ mod tests {
 
     #[test]
     fn tick_states_round_trip_and_carry_only_their_robots() -> Result<(), WireError> {
-        let ts = tick_state();
+        let ts = tick_state(3);
         let mut bytes = Vec::new();
         ts.encode(&mut bytes);
         assert_eq!(bytes.len(), HEADER_LEN + TICK_FIXED + 3 * TICK_PER_ROBOT);
-        // Stale entries beyond n_robots in the receiver's buffer are cleared.
-        let mut back = Box::new(TickState::zeroed());
-        back.states[5][0] = 9.0;
+        // Stale entries of a larger earlier tick state in the receiver's buffer are gone.
+        let mut back = TickState::with_robots(6);
+        back.robots[5].state[0] = 9.0;
         back.command = TickCommand::Stop as u32;
         TickState::decode_into(&bytes, &mut back)?;
-        assert!(same(&*ts, &*back));
-        assert_eq!(back.states[5][0], 0.0);
+        assert!(same(&ts, &back));
+        assert_eq!((back.robots.len(), back.n_robots), (3, 3));
         assert_eq!(back.command(), Some(TickCommand::Tick));
         assert_eq!(back.tick, 41);
-        assert!(back.last_controls[2][0].is_nan());
-        assert_eq!(back.states[1][3], f64::MAX);
+        assert!(back.robots[2].last_control[0].is_nan());
+        assert_eq!(back.robots[1].state[3], f64::MAX);
+        assert_eq!(back.robots[1].reported, 1);
         Ok(())
     }
 
     #[test]
-    fn controls_and_plans_round_trip_bit_for_bit() -> Result<(), WireError> {
-        let mut c = Box::new(ControlMsg::zeroed());
+    fn tick_states_of_more_than_128_robots_round_trip() -> Result<(), WireError> {
+        for n in [129, 256, 1000] {
+            let ts = tick_state(n);
+            let mut bytes = Vec::new();
+            ts.encode(&mut bytes);
+            assert_eq!(bytes.len(), HEADER_LEN + TICK_FIXED + n * TICK_PER_ROBOT);
+            let mut back = TickState::zeroed();
+            TickState::decode_into(&bytes, &mut back)?;
+            assert!(same(&ts, &back), "N = {n}");
+            assert_eq!(back.robots[n - 1].state[0], (n - 1) as f64);
+        }
+        Ok(())
+    }
+
+    fn control(n_selected: usize) -> ControlMsg {
+        let mut c = ControlMsg::zeroed();
         c.kind = ControlKind::Ready as u32;
         c.robot = 5;
         c.tick = u64::MAX;
         c.filter_change = 0.25;
         c.control = [1.0, f64::NAN, -2.0, 0.0];
-        c.selected[127] = 3;
-        c.scores[0] = -1.5;
+        c.set_selection((0..n_selected).map(|i| (i as u32 * 3, -1.5 * i as f64)));
         c.timings.sent_at_ns = 99;
         c.timings.tick_cpu_ns = 7;
         c.plan_len = 40;
         c.control_dim = 2;
         c.plan[39] = [0.5, -0.5, 0.0, 0.0];
+        c
+    }
+
+    #[test]
+    fn controls_and_plans_round_trip_bit_for_bit() -> Result<(), WireError> {
+        let c = control(2);
         let mut bytes = Vec::new();
         c.encode(&mut bytes);
-        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_LEN);
-        let mut back = Box::new(ControlMsg::zeroed());
+        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_FIXED + 2 * CONTROL_PER_PLAYER);
+        let mut back = ControlMsg::zeroed();
+        back.set_selection([(9, 9.0); 7]);
         ControlMsg::decode_into(&bytes, &mut back)?;
-        assert!(same(&*c, &*back));
-        assert_eq!(
-            (back.robot, back.tick, back.selected[127]),
-            (5, u64::MAX, 3)
-        );
+        assert!(same(&c, &back));
+        assert_eq!((back.robot, back.tick, back.n_selected), (5, u64::MAX, 2));
+        assert_eq!(back.selected_ids(), [0, 3]);
+        assert_eq!(back.selected_scores(), [0.0, -1.5]);
         assert_eq!((back.timings.sent_at_ns, back.timings.tick_cpu_ns), (99, 7));
         assert_eq!(
             (back.plan_len, back.control_dim, back.plan[39][1]),
             (40, 2, -0.5)
         );
+        // The full game of a 256-robot run: 255 players.
+        let big = control(255);
+        big.encode(&mut bytes);
+        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_FIXED + 255 * CONTROL_PER_PLAYER);
+        ControlMsg::decode_into(&bytes, &mut back)?;
+        assert!(same(&big, &back));
+        assert_eq!(back.selected[254].id, 254 * 3);
 
         let mut p = Box::new(PlanEntry::from_control(&c, &crate::RunSecret([3, 4])));
         p.plan[0] = [1.0, 2.0, 3.0, 4.0];
@@ -489,9 +544,9 @@ mod tests {
     #[test]
     fn wrong_version_kind_or_length_is_rejected() {
         let mut bytes = Vec::new();
-        tick_state().encode(&mut bytes);
-        let mut into = Box::new(TickState::zeroed());
-        let mut c = Box::new(ControlMsg::zeroed());
+        tick_state(3).encode(&mut bytes);
+        let mut into = TickState::zeroed();
+        let mut c = ControlMsg::zeroed();
 
         assert_eq!(
             ControlMsg::decode_into(&bytes, &mut c),
@@ -525,16 +580,53 @@ mod tests {
             TickState::decode_into(&short, &mut into),
             Err(WireError::Length { .. })
         ));
-        // n_robots beyond the format.
-        let mut many = bytes.clone();
-        many[HEADER_LEN + 16..HEADER_LEN + 20].copy_from_slice(&1000u32.to_le_bytes());
-        assert_eq!(
-            TickState::decode_into(&many, &mut into),
-            Err(WireError::TooManyRobots(1000))
-        );
+        // A body shorter than the fixed part.
+        let mut tiny = bytes[..HEADER_LEN + 10].to_vec();
+        finish(&mut tiny);
+        assert!(matches!(
+            TickState::decode_into(&tiny, &mut into),
+            Err(WireError::Length { expected: TICK_FIXED, .. })
+        ));
+        // n_robots that does not match the entries present: more, or beyond the format.
+        for (claimed, err) in [
+            (4, None),
+            (1000, None),
+            (u32::MAX, Some(WireError::TooManyRobots(u32::MAX))),
+        ] {
+            let mut many = bytes.clone();
+            many[HEADER_LEN + 16..HEADER_LEN + 20].copy_from_slice(&claimed.to_le_bytes());
+            let got = TickState::decode_into(&many, &mut into);
+            match err {
+                Some(e) => assert_eq!(got, Err(e)),
+                None => assert!(matches!(got, Err(WireError::Length { .. })), "{got:?}"),
+            }
+        }
         let mut ctrl = Vec::new();
-        c.encode(&mut ctrl);
-        ctrl.push(0);
-        assert!(ControlMsg::decode_into(&ctrl, &mut c).is_err());
+        control(3).encode(&mut ctrl);
+        let mut longer = ctrl.clone();
+        longer.push(0);
+        assert!(ControlMsg::decode_into(&longer, &mut c).is_err());
+        // n_selected disagreeing with the players present, consistent outer length.
+        let at = HEADER_LEN + 52;
+        for claimed in [2u32, 4, 1 << 30, u32::MAX] {
+            let mut forged = ctrl.clone();
+            forged[at..at + 4].copy_from_slice(&claimed.to_le_bytes());
+            assert!(
+                matches!(
+                    ControlMsg::decode_into(&forged, &mut c),
+                    Err(WireError::Length { .. } | WireError::TooManyRobots(_))
+                ),
+                "n_selected = {claimed}"
+            );
+        }
+        let mut cut = ctrl[..HEADER_LEN + 20].to_vec();
+        finish(&mut cut);
+        assert!(matches!(
+            ControlMsg::decode_into(&cut, &mut c),
+            Err(WireError::Length { expected: CONTROL_FIXED, .. })
+        ));
+        // Nothing of a rejected message was kept: the last good decode is intact.
+        assert!(ControlMsg::decode_into(&ctrl, &mut c).is_ok());
+        assert_eq!(c.selected.len(), 3);
     }
 }

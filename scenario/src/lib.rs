@@ -28,9 +28,14 @@ use planner::{
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Largest number of robots of a scenario (the wire format's arrays are sized for it: the
-/// coordinator asserts at compile time that `messages` fits these limits).
-pub const MAX_ROBOTS: usize = 128;
+/// Largest number of robots of a scenario: 2^24 (16.8 million). Not a capacity: every
+/// run's shared-memory payloads are sized for its own N, so memory and time are what limit
+/// a run (a 256-robot run is shipped and measured). The bound only keeps N inside the real
+/// limits of the formats: robot ids and plan keys (`2N`) are u32, and the Zenoh encoding
+/// of a tick state has a u32 body length, which caps N at about 32.5 million
+/// (`messages::MAX_ROBOTS`; the coordinator asserts at compile time that this bound is
+/// below it).
+pub const MAX_ROBOTS: usize = 1 << 24;
 /// Largest planning horizon `T` of a scenario (a broadcast plan carries `T` controls).
 pub const MAX_HORIZON: usize = 40;
 /// Largest scenario file [`Scenario::load`] reads (1 MiB; the shipped ones are below 4 KiB).

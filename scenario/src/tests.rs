@@ -75,6 +75,7 @@ fn shipped_scenarios_are_valid() -> Result<(), ScenarioError> {
         ("grid3x3.toml", 9, ModelKind::DoubleIntegrator),
         ("grid5x5.toml", 25, ModelKind::DoubleIntegrator),
         ("grid3x3x3.toml", 27, ModelKind::Quadrotor),
+        ("grid16x16.toml", 256, ModelKind::DoubleIntegrator),
     ] {
         let s = Scenario::load(&dir.join(file))?;
         assert_eq!(s.n_robots(), robots, "{file}");
@@ -98,6 +99,18 @@ fn shipped_scenarios_are_valid() -> Result<(), ScenarioError> {
             starts, goals,
             "{file}: goals must be a permutation of the starts"
         );
+    }
+    Ok(())
+}
+
+/// No robot-count cap of the old fixed-size wire format (128): a run's payloads are sized
+/// for its N.
+#[test]
+fn more_than_128_robots_are_accepted() -> Result<(), ScenarioError> {
+    for (size, n) in [("[13, 10]", 130), ("[16, 16]", 256), ("[100, 100]", 10_000)] {
+        let s = parse(&MINIMAL.replace("size = [2, 2]", &format!("size = {size}")))?;
+        assert_eq!(s.n_robots(), n);
+        assert_eq!(s.resolve().robots.map(|r| r.start.len()), Some(n));
     }
     Ok(())
 }
@@ -162,9 +175,9 @@ fn field_errors_name_field_and_reason() {
         "number of robots",
     );
     assert_invalid(
-        &MINIMAL.replace("size = [2, 2]", "size = [20, 20]"),
+        &MINIMAL.replace("size = [2, 2]", "size = [8192, 8192]"),
         "grid.size",
-        "2..=128",
+        "2..=16777216",
     );
     assert_invalid(
         &MINIMAL.replace("q = [1.0, 1.0, 0.1, 0.1]", "q = [1.0, 1.0]"),
@@ -617,12 +630,12 @@ fn out_of_range_values_and_wrapping_counts_are_rejected() {
         (
             MINIMAL.replace("size = [2, 2]", "size = [4611686018427387905, 4]"),
             "grid.size",
-            "<= 128",
+            "<= 16777216",
         ),
         (
-            MINIMAL.replace("size = [2, 2]", "size = [128, 128]"),
+            MINIMAL.replace("size = [2, 2]", "size = [8192, 8192]"),
             "grid.size",
-            "2..=128, got 16384",
+            "2..=16777216, got 67108864",
         ),
         (
             MINIMAL.replace("spacing = 1.0", "spacing = 1.0\norigin = [9999.5, 0.0]"),

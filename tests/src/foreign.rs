@@ -12,9 +12,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 use messages::{
-    ControlKind, ControlMsg, MAX_CONTROL, PROTOCOL_VERSION, PlanEntry, RunId, TickState, Topic,
-    iceoryx_config, plan_key, service_name,
+    ControlHeader, ControlKind, ControlMsg, MAX_CONTROL, PROTOCOL_VERSION, PlanEntry, RobotTick,
+    RunId, SelectedPlayer, TickHeader, Topic, iceoryx_config, plan_key, service_name,
 };
+
+/// Longest selection a foreign control carries (its publisher's slice capacity).
+const FOREIGN_MAX_PLAYERS: usize = 16;
 
 /// The `--run-id` of the first agent of coordinator `pid` (from `/proc/PID/cmdline`).
 pub fn run_id_of(coordinator: u32) -> Result<RunId> {
@@ -47,15 +50,16 @@ impl Garbage {
 
 /// Ports of a foreign process on a run's services.
 pub struct ForeignClient {
-    control_pub: Publisher<ipc::Service, ControlMsg, ()>,
+    control_pub: Publisher<ipc::Service, [SelectedPlayer], ControlHeader>,
     control_notifier: Notifier<ipc::Service>,
     plan_reader: Reader<ipc::Service, u32>,
     plans: BlackboardFactory<ipc::Service, u32>,
-    tick_sub: Subscriber<ipc::Service, TickState, ()>,
+    tick_sub: Subscriber<ipc::Service, [RobotTick], TickHeader>,
     // Declared last: dropped after its ports.
     _node: Node<ipc::Service>,
-    /// Messages sent so far: forged controls, garbage, other protocol, forged plans written.
-    pub sent: [u64; 4],
+    /// Messages sent so far: forged controls, garbage, other protocol, forged plans written,
+    /// and malformed garbage (a selection whose length disagrees with its `n_selected`).
+    pub sent: [u64; 5],
     /// Attempts to become a writer of the plan blackboard that iceoryx2 refused.
     pub plan_writes_refused: u64,
 }
@@ -81,7 +85,8 @@ impl ForeignClient {
             .context("foreign node")?;
         let control = node
             .service_builder(&service_name(run, Topic::Control)?)
-            .publish_subscribe::<ControlMsg>()
+            .publish_subscribe::<[SelectedPlayer]>()
+            .user_header::<ControlHeader>()
             .open()
             .context("opening the control service")?;
         let control_event = node
@@ -96,12 +101,14 @@ impl ForeignClient {
             .context("opening the plan blackboard")?;
         let tick = node
             .service_builder(&service_name(run, Topic::Tick)?)
-            .publish_subscribe::<TickState>()
+            .publish_subscribe::<[RobotTick]>()
+            .user_header::<TickHeader>()
             .open()
             .context("opening the tick service")?;
         Ok(Self {
             control_pub: control
                 .publisher_builder()
+                .initial_max_slice_len(FOREIGN_MAX_PLAYERS)
                 .create()
                 .context("foreign control publisher")?,
             control_notifier: control_event
@@ -118,13 +125,23 @@ impl ForeignClient {
                 .create()
                 .context("foreign tick subscriber")?,
             _node: node,
-            sent: [0; 4],
+            sent: [0; 5],
             plan_writes_refused: 0,
         })
     }
 
+    /// Sends `msg`'s header as it is (its `n_selected` need not match) and its selection.
     fn send(&mut self, msg: ControlMsg, which: usize) -> Result<()> {
-        self.control_pub.send_copy(msg).context("sending")?;
+        let players = &msg.selected[..msg.selected.len().min(FOREIGN_MAX_PLAYERS)];
+        let mut sample = self
+            .control_pub
+            .loan_slice_uninit(players.len())
+            .context("loaning")?;
+        *sample.user_header_mut() = msg.head;
+        sample
+            .write_from_slice(players)
+            .send()
+            .context("sending")?;
         self.control_notifier.notify().context("notifying")?;
         self.sent[which] += 1;
         Ok(())
@@ -151,7 +168,9 @@ impl ForeignClient {
     }
 
     /// Random bytes behind a valid header (this protocol, kind control, a robot id of the
-    /// run, a plausible tick), including a random secret and controls such as 1.9e124.
+    /// run, a plausible tick), including a random secret and controls such as 1.9e124, and
+    /// a random selection; every other one has an `n_selected` that disagrees with its
+    /// selection's length (counted in [`ForeignClient::sent`]`[4]`, not `[1]`).
     pub fn garbage(&mut self, rng: &mut Garbage, n_robots: u32, tick: u64) -> Result<()> {
         let mut c = ControlMsg::zeroed();
         c.kind = ControlKind::Control as u32;
@@ -159,17 +178,20 @@ impl ForeignClient {
         c.tick = tick;
         c.status = rng.bits() as u32;
         c.iterations = rng.bits() as u32;
-        c.n_selected = rng.bits() as u32;
         c.residual = f64::from_bits(rng.bits());
         c.secret = [rng.bits(), rng.bits()];
         for v in &mut c.control {
             *v = f64::from_bits(rng.bits());
         }
-        for v in &mut c.selected {
-            *v = rng.bits() as u32;
+        // A random selection, and (every other message) an n_selected that disagrees with it.
+        let len = (rng.bits() % FOREIGN_MAX_PLAYERS as u64) as usize;
+        c.set_selection((0..len).map(|_| (rng.bits() as u32, f64::from_bits(rng.bits()))));
+        if rng.bits().is_multiple_of(2) {
+            c.n_selected = rng.bits() as u32;
         }
         c.latency_ns = rng.bits();
-        self.send(c, 1)
+        let malformed = c.n_selected as usize != c.selected.len();
+        self.send(c, if malformed { 4 } else { 1 })
     }
 
     /// A message claiming protocol version `version` for `robot`.
@@ -220,8 +242,8 @@ impl ForeignClient {
     pub fn read_ticks(&self) -> Result<Vec<u64>> {
         let mut out = Vec::new();
         while let Some(s) = self.tick_sub.receive().context("receiving a tick")? {
-            if s.protocol == PROTOCOL_VERSION {
-                out.push(s.tick);
+            if s.user_header().protocol == PROTOCOL_VERSION {
+                out.push(s.user_header().tick);
             }
         }
         Ok(out)

@@ -128,10 +128,14 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
         sent[1],
         s.rejected_messages
     );
+    // Of another protocol: the v999 messages and the malformed garbage (a selection that
+    // disagrees with its length field is not a control of this protocol).
     let v999 = rejected(&s, RejectKind::WrongProtocol);
     ensure!(
-        v999 > 0 && v999 <= sent[2],
-        "wrong_protocol: {:?}",
+        v999 > 0 && v999 <= sent[2] + sent[4],
+        "wrong_protocol {v999} for {} v999 + {} malformed: {:?}",
+        sent[2],
+        sent[4],
         s.rejected_messages
     );
     // Nothing forged reached the agents (the tick service has one publisher, the plans one
@@ -144,8 +148,8 @@ fn a_foreign_publisher_injecting_controls_and_garbage_changes_nothing() -> Resul
     ensure!(s.fault_counts.is_empty(), "faults: {:?}", s.fault_counts);
     done.assert_no_leftovers()?;
     println!(
-        "foreign publisher: {} forged controls/readies, {} garbage, {} v999, {refused} plan writes refused, {seen_ticks} tick states and {seen_plans} plans read; all {ticks} ticks identical to a clean run; rejected {:?}",
-        sent[0], sent[1], sent[2], s.rejected_messages
+        "foreign publisher: {} forged controls/readies, {} garbage, {} malformed, {} v999, {refused} plan writes refused, {seen_ticks} tick states and {seen_plans} plans read; all {ticks} ticks identical to a clean run; rejected {:?}",
+        sent[0], sent[1], sent[4], sent[2], s.rejected_messages
     );
     std::fs::remove_dir_all(&dir)?;
     Ok(())
