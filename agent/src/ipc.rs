@@ -16,8 +16,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
     ControlHeader, ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId,
-    RunSecret, SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config,
-    plan_key, plan_keys, service_name,
+    RunSecret, SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key,
+    plan_keys, service_name,
 };
 
 use crate::transport::AgentTransport;

@@ -288,8 +288,10 @@ mod tests {
         assert_eq!(p("3"), Ok(vec![3]));
         assert!(p("0..2").is_err());
         assert!(p("1..18446744073709551615").is_err());
-        assert!(p("128").is_err());
-        assert_eq!(p("127").map(|v| v.len()), Ok(1));
+        // p < N <= scenario::MAX_ROBOTS (2^24; no 128-robot cap since protocol v6).
+        assert!(p("16777216").is_err());
+        assert_eq!(p("16777215").map(|v| v.len()), Ok(1));
+        assert_eq!(p("255").map(|v| v.len()), Ok(1));
         assert!(p("3..1").is_err());
         assert!(p("x").is_err());
         assert!(p("").is_err());

@@ -270,8 +270,7 @@ impl CoordinatorLink for ShmLink {
             let (head, players) = (sample.user_header(), sample.payload());
             // The selection has exactly the announced length and at most N - 1 players (no
             // robot selects itself); anything else is not a control of this protocol.
-            if players.len() != head.n_selected as usize || players.len() >= self.n_robots.max(1)
-            {
+            if players.len() != head.n_selected as usize || players.len() >= self.n_robots.max(1) {
                 f(Incoming::Undecodable);
                 continue;
             }

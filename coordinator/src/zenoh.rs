@@ -174,7 +174,10 @@ impl ZenohLink {
         match ControlMsg::decode_into(&bytes, &mut self.scratch) {
             // At most N - 1 players (no robot selects itself), as over shared memory.
             Ok(()) if self.scratch.selected.len() >= self.seen.len().max(1) => {
-                tracing::debug!(players = self.scratch.selected.len(), "control with too many players");
+                tracing::debug!(
+                    players = self.scratch.selected.len(),
+                    "control with too many players"
+                );
                 f(Incoming::Undecodable);
             }
             Ok(()) => {

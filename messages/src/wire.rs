@@ -508,7 +508,10 @@ mod tests {
         let c = control(2);
         let mut bytes = Vec::new();
         c.encode(&mut bytes);
-        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_FIXED + 2 * CONTROL_PER_PLAYER);
+        assert_eq!(
+            bytes.len(),
+            HEADER_LEN + CONTROL_FIXED + 2 * CONTROL_PER_PLAYER
+        );
         let mut back = ControlMsg::zeroed();
         back.set_selection([(9, 9.0); 7]);
         ControlMsg::decode_into(&bytes, &mut back)?;
@@ -524,7 +527,10 @@ mod tests {
         // The full game of a 256-robot run: 255 players.
         let big = control(255);
         big.encode(&mut bytes);
-        assert_eq!(bytes.len(), HEADER_LEN + CONTROL_FIXED + 255 * CONTROL_PER_PLAYER);
+        assert_eq!(
+            bytes.len(),
+            HEADER_LEN + CONTROL_FIXED + 255 * CONTROL_PER_PLAYER
+        );
         ControlMsg::decode_into(&bytes, &mut back)?;
         assert!(same(&big, &back));
         assert_eq!(back.selected[254].id, 254 * 3);
@@ -585,7 +591,10 @@ mod tests {
         finish(&mut tiny);
         assert!(matches!(
             TickState::decode_into(&tiny, &mut into),
-            Err(WireError::Length { expected: TICK_FIXED, .. })
+            Err(WireError::Length {
+                expected: TICK_FIXED,
+                ..
+            })
         ));
         // n_robots that does not match the entries present: more, or beyond the format.
         for (claimed, err) in [
@@ -623,7 +632,10 @@ mod tests {
         finish(&mut cut);
         assert!(matches!(
             ControlMsg::decode_into(&cut, &mut c),
-            Err(WireError::Length { expected: CONTROL_FIXED, .. })
+            Err(WireError::Length {
+                expected: CONTROL_FIXED,
+                ..
+            })
         ));
         // Nothing of a rejected message was kept: the last good decode is intact.
         assert!(ControlMsg::decode_into(&ctrl, &mut c).is_ok());

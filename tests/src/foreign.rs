@@ -58,7 +58,8 @@ pub struct ForeignClient {
     // Declared last: dropped after its ports.
     _node: Node<ipc::Service>,
     /// Messages sent so far: forged controls, garbage, other protocol, forged plans written,
-    /// and malformed garbage (a selection whose length disagrees with its `n_selected`).
+    /// and malformed garbage (a selection whose length disagrees with its `n_selected`, or
+    /// of N or more players).
     pub sent: [u64; 5],
     /// Attempts to become a writer of the plan blackboard that iceoryx2 refused.
     pub plan_writes_refused: u64,
@@ -138,10 +139,7 @@ impl ForeignClient {
             .loan_slice_uninit(players.len())
             .context("loaning")?;
         *sample.user_header_mut() = msg.head;
-        sample
-            .write_from_slice(players)
-            .send()
-            .context("sending")?;
+        sample.write_from_slice(players).send().context("sending")?;
         self.control_notifier.notify().context("notifying")?;
         self.sent[which] += 1;
         Ok(())
@@ -169,8 +167,9 @@ impl ForeignClient {
 
     /// Random bytes behind a valid header (this protocol, kind control, a robot id of the
     /// run, a plausible tick), including a random secret and controls such as 1.9e124, and
-    /// a random selection; every other one has an `n_selected` that disagrees with its
-    /// selection's length (counted in [`ForeignClient::sent`]`[4]`, not `[1]`).
+    /// a random selection of up to 15 players; every other one has an `n_selected` that
+    /// disagrees with its selection's length. Those, and those with N or more players, are
+    /// malformed (counted in [`ForeignClient::sent`]`[4]`, not `[1]`).
     pub fn garbage(&mut self, rng: &mut Garbage, n_robots: u32, tick: u64) -> Result<()> {
         let mut c = ControlMsg::zeroed();
         c.kind = ControlKind::Control as u32;
@@ -190,7 +189,10 @@ impl ForeignClient {
             c.n_selected = rng.bits() as u32;
         }
         c.latency_ns = rng.bits();
-        let malformed = c.n_selected as usize != c.selected.len();
+        // Not a control of this protocol: a length field that disagrees, or more players
+        // than the N - 1 other robots.
+        let malformed = c.n_selected as usize != c.selected.len()
+            || c.selected.len() >= n_robots.max(1) as usize;
         self.send(c, if malformed { 4 } else { 1 })
     }
 

@@ -24,7 +24,11 @@ fn free_port() -> Result<u16> {
 /// (none missed), selected two players (ids beyond 128 among them) and, after tick 0,
 /// warm-started them from their plans (which come through blackboard keys up to 2N).
 fn check(log: &RunLog, what: &str) -> Result<()> {
-    ensure!(log.ticks.len() == TICKS, "{what}: {} ticks", log.ticks.len());
+    ensure!(
+        log.ticks.len() == TICKS,
+        "{what}: {} ticks",
+        log.ticks.len()
+    );
     for t in &log.ticks {
         ensure!(t.agents.len() == N && t.states.len() == 4 * N, "{what}");
         for (i, a) in t.agents.iter().enumerate() {
