@@ -299,7 +299,7 @@ fn report_killed(killed: &[u32], statuses: &[Vec<AgentStatus>]) {
 /// The warnings about agents killed at the end of a run. An agent reads the stop command
 /// between ticks only, so one whose control of the last tick missed the deadline is usually
 /// still solving that tick (the full game of many robots takes seconds): it is killed after
-/// [`crate::session::STOP_GRACE`], which is expected, not a hang; any other killed agent did
+/// [`crate::session::stop_grace`], which is expected, not a hang; any other killed agent did
 /// not react to the stop command.
 pub fn killed_messages(killed: &[u32], statuses: &[Vec<AgentStatus>]) -> Vec<String> {
     let busy = |r: &u32| {
@@ -309,7 +309,7 @@ pub fn killed_messages(killed: &[u32], statuses: &[Vec<AgentStatus>]) -> Vec<Str
             .is_some_and(|&s| s == AgentStatus::Missed)
     };
     let (late, hung): (Vec<u32>, Vec<u32>) = killed.iter().partition(|r| busy(r));
-    let grace = crate::session::STOP_GRACE.as_secs();
+    let grace = crate::session::stop_grace(statuses.len()).as_secs_f64();
     let mut out = Vec::new();
     if !late.is_empty() {
         out.push(format!(
@@ -676,5 +676,9 @@ mod tests {
             m[1].contains("agents [1, 2] did not exit within 3 s"),
             "{m:?}"
         );
+        // 30 ms per agent beyond 100 agents.
+        let many = vec![vec![conv]; 256];
+        let m = killed_messages(&[5], &many);
+        assert!(m[0].contains("within 7.68 s"), "{m:?}");
     }
 }

@@ -18,8 +18,18 @@ use crate::transport::{TransportKind, TransportOptions};
 
 /// How long all agents together may take to start and report ready.
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
-/// How long agents get to exit after the stop command before they are killed.
+/// How long agents get to exit after the stop command before they are killed, at least
+/// (see [`stop_grace`]).
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
+/// How long the agents of a run of `n` robots get to exit after the stop command:
+/// [`STOP_GRACE`], or 30 ms per agent when that is longer (from N = 101 on). An exiting
+/// agent's iceoryx2 node scans the node directory (every node of the machine, the run's N
+/// included), and N agents do that at once on the same cores: at N = 200-256 on 2 cores the
+/// first agents needed more than 3 s and were all killed.
+pub fn stop_grace(n: usize) -> Duration {
+    STOP_GRACE.max(Duration::from_millis(30).saturating_mul(u32::try_from(n).unwrap_or(u32::MAX)))
+}
 
 // The scenario format's limits must fit the wire format's (N: the Zenoh encoding's u32
 // body length; T: a plan entry's fixed array); with this the limits are checked once, when a
@@ -83,7 +93,7 @@ impl Session {
         {
             tracing::warn!(error = %e, "cannot publish the stop command");
         }
-        let killed = self.agents.shutdown(STOP_GRACE);
+        let killed = self.agents.shutdown(stop_grace(self.live.len()));
         if let Some(p) = self.ports.take() {
             p.cleanup_dead_nodes();
             drop(p);
