@@ -592,7 +592,7 @@ fn bad_files_and_options_exit_nonzero_and_spawn_nothing() -> Result<()> {
         (
             vec![s(&wrap)],
             1,
-            vec![s(&wrap), "grid.size".into(), "<= 128".into()],
+            vec![s(&wrap), "grid.size".into(), "<= 16777216".into()],
         ),
         (
             vec![s(&good), "--players".into(), "18446744073709551615".into()],
