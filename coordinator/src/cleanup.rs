@@ -63,9 +63,25 @@ pub fn remove_run_files(prefix: &str, root: &Path) -> Vec<PathBuf> {
         {
             tracing::warn!(path = %path.display(), error = %e, "cannot remove run file");
             failed.push(path);
+        } else {
+            remove_node_dir(&path, root);
         }
     }
     failed
+}
+
+/// A node's files live in a directory named by its node id (`<root>/nodes/<id>/<prefix>…`),
+/// which carries no prefix: once the run's files in it are gone (a killed agent's, removed by
+/// the coordinator), the empty directory is the run's too. Only a directory two levels below
+/// the root, and only if empty (`remove_dir` refuses otherwise), so `<root>/nodes` and
+/// `<root>/services` themselves and any other node's directory stay.
+fn remove_node_dir(removed: &Path, root: &Path) {
+    let Some(dir) = removed.parent() else {
+        return;
+    };
+    if dir.parent().and_then(Path::parent) == Some(root) {
+        let _ = std::fs::remove_dir(dir);
+    }
 }
 
 /// The coordinator pid encoded in a run id made by [`messages::RunId::generate`]
@@ -137,6 +153,39 @@ mod tests {
         assert_eq!(run_pid("no-such-run"), None);
         assert_eq!(run_pid("cli-test"), None);
         assert_eq!(run_pid("1f-"), None);
+        Ok(())
+    }
+
+    #[test]
+    fn a_node_directory_emptied_of_the_run_files_goes_and_nothing_else() -> std::io::Result<()> {
+        let root = std::env::temp_dir().join(format!("lg-cleanup-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let prefix = "lg_cleanup-test_";
+        let ours = root.join("nodes").join("123");
+        let shared = root.join("nodes").join("456");
+        let services = root.join("services");
+        for d in [&ours, &shared, &services] {
+            std::fs::create_dir_all(d)?;
+        }
+        std::fs::write(ours.join(format!("{prefix}node")), b"x")?;
+        std::fs::write(ours.join(format!("{prefix}details")), b"x")?;
+        std::fs::write(shared.join(format!("{prefix}node")), b"x")?;
+        std::fs::write(shared.join("lg_other-run_node"), b"x")?;
+        std::fs::write(services.join(format!("{prefix}tick.service")), b"x")?;
+        let empty_foreign = root.join("nodes").join("789");
+        std::fs::create_dir_all(&empty_foreign)?;
+        assert!(remove_run_files(prefix, &root).is_empty());
+        assert!(!ours.exists(), "the run's emptied node directory stays");
+        assert!(
+            shared.join("lg_other-run_node").exists()
+                && !shared.join(format!("{prefix}node")).exists()
+        );
+        assert!(services.exists() && root.join("nodes").exists());
+        assert!(
+            empty_foreign.exists(),
+            "a directory the run had no files in was removed"
+        );
+        std::fs::remove_dir_all(&root)?;
         Ok(())
     }
 
