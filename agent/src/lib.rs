@@ -251,20 +251,15 @@ pub fn run(args: &Args) -> Result<Exit> {
     let mut tick_state = TickState::with_robots(n_robots);
     let mut inbox = Inbox::new(n_robots, n, m);
     // Broadcast mode: the channel model between the tick state and the planner (see `comms`).
-    let comms = scenario.comms_config();
-    let mut knowledge = (comms.mode == scenario::CommsMode::Broadcast).then(|| {
+    let mut knowledge = scenario.broadcast_channel().map(|channel| {
         let kn = Knowledge::new(
             me,
             n_robots,
             (n, m, scenario.pos_dim()),
             scenario.planning.comm_radius,
-            planner::channel::Channel {
-                seed: scenario.seed,
-                drop: comms.drop,
-                delay: comms.delay_ticks,
-            },
+            channel,
         );
-        if comms.predict {
+        if scenario.comms_config().predict {
             kn.with_prediction(scenario.model())
         } else {
             kn

@@ -374,19 +374,11 @@ pub struct CommsMetrics {
 impl CommsMetrics {
     /// The counter of a broadcast-mode scenario (`None` in global mode).
     pub fn of(sc: &scenario::Scenario) -> Option<Self> {
-        let c = sc.comms_config();
-        if c.mode != scenario::CommsMode::Broadcast {
-            return None;
-        }
         Some(Self {
             n: sc.state_dim(),
             pd: sc.pos_dim(),
             radius: sc.planning.comm_radius,
-            channel: planner::channel::Channel {
-                seed: sc.seed,
-                drop: c.drop,
-                delay: c.delay_ticks,
-            },
+            channel: sc.broadcast_channel()?,
             links: 0,
             dropped: 0,
             out_of_range: 0,

@@ -89,6 +89,18 @@ impl Scenario {
         self.comms.clone().unwrap_or_default()
     }
 
+    /// The broadcast channel of `[comms] mode = "broadcast"` (`None` in global mode): the one
+    /// place its draws are parameterised, so the agents' channel model and the coordinator's
+    /// count of it (`summary.json` `comms`) cannot disagree.
+    pub fn broadcast_channel(&self) -> Option<planner::channel::Channel> {
+        let c = self.comms_config();
+        (c.mode == CommsMode::Broadcast).then_some(planner::channel::Channel {
+            seed: self.seed,
+            drop: c.drop,
+            delay: c.delay_ticks,
+        })
+    }
+
     pub(crate) fn validate_comms(&self, file: &Path) -> Result<(), ScenarioError> {
         let Some(c) = &self.comms else {
             return Ok(());
