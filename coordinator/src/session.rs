@@ -23,10 +23,11 @@ pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
 
 /// How long the agents of a run of `n` robots get to exit after the stop command:
-/// [`STOP_GRACE`], or 30 ms per agent when that is longer (from N = 101 on). An exiting
-/// agent's iceoryx2 node scans the node directory (every node of the machine, the run's N
-/// included), and N agents do that at once on the same cores: at N = 200-256 on 2 cores the
-/// first agents needed more than 3 s and were all killed.
+/// [`STOP_GRACE`], or 30 ms per agent when that is longer (from N = 101 on): N processes
+/// exit on the same cores at once. Measured when exiting agents still ran iceoryx2's
+/// dead-node scan (every node of the machine): at N = 200-256 on 2 cores they needed more
+/// than 3 s and were all killed. The agents no longer scan (`AgentPorts::open`), and a
+/// 256-agent stop now takes well under a second; the scaled grace stays as a margin.
 pub fn stop_grace(n: usize) -> Duration {
     STOP_GRACE.max(Duration::from_millis(30).saturating_mul(u32::try_from(n).unwrap_or(u32::MAX)))
 }
