@@ -34,6 +34,9 @@ pub enum Command {
     /// Start the agents of a `run --transport zenoh --remote-agents` run on the hosts of a
     /// hosts file (ssh, an exec prefix, or this machine), or print the commands (--dry-run).
     Launch(crate::launch::LaunchArgs),
+    /// Write a scenario of a standard family (grid, circle, box, streams) with the shipped
+    /// settings of its model.
+    Generate(crate::generate::GenerateArgs),
 }
 
 /// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
@@ -55,6 +58,7 @@ pub fn main_entry() -> ExitCode {
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
         Command::Export(args) => exit_of(crate::export::main_export(&args)),
         Command::Launch(args) => exit_of(crate::launch::main_launch(&args)),
+        Command::Generate(args) => exit_of(crate::generate::main_generate(&args)),
     }
 }
 

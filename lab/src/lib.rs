@@ -8,17 +8,21 @@
 //! - [`plot`]: figures of sweeps and runs, the animated GIF (plotters, gif);
 //! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark;
 //! - [`export`]: trajectories as CSV, JSON lines or MCAP (Foxglove);
+//! - [`generate`]: scenario files of the standard families (grid, circle, box, streams) with
+//!   the shipped settings of their model;
 //! - [`launch`]: starts (or prints) the agents of a `--remote-agents` run on the hosts of a
 //!   hosts file (ssh, any exec prefix, or this machine).
 //!
 //! The `coordinator` binary is this crate's: its [`cli`] dispatches `run` to the runtime
 //! (`coordinator::run`) and every other subcommand here, so that the runtime library links no
 //! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`; `export -> tables`;
+//! `generate -> scenario` (nothing else of the workspace);
 //! `cli -> everything`; nothing points back.
 
 pub mod bench_wake;
 pub mod cli;
 pub mod export;
+pub mod generate;
 pub mod launch;
 pub mod plot;
 pub mod profile;
