@@ -20,6 +20,7 @@
 #   SEEDS     overrides the seeds of every family chosen
 #   JOBS      runs at once (default 1: the runs' timings are only comparable one at a time)
 #   C         the coordinator binary (default target/release/coordinator of this checkout)
+#   DRY_RUN=1 only generates the scenes and prints the planned runs (tag, run arguments)
 # Example: FAMILIES="circle box" CIRCLE_N=16 CIRCLE_JITTER=0 BOX_N=50 BOX_DENSITY=0.5 SEEDS=1 \
 #          scripts/safety-battery.sh /tmp/battery
 set -euo pipefail
@@ -82,6 +83,7 @@ for family in $families; do
 done
 
 total=$(wc -l < "$plan")
+if [ "${DRY_RUN:-0}" = 1 ]; then cat "$plan"; echo "safety-battery: $total runs planned" >&2; exit 0; fi
 # Runs one planned line; never fails (its exit code goes to <tag>.rc), so that one bad run
 # does not stop the battery.
 run_one() {

@@ -30,7 +30,10 @@ fn a_generated_scene_is_reproducible_and_runs() -> Result<()> {
     let bytes = std::fs::read(&file)?;
     let again = generate(&args, &file)?;
     ensure!(again.status.success(), "{again:?}");
-    ensure!(std::fs::read(&file)? == bytes, "the same arguments wrote other bytes");
+    ensure!(
+        std::fs::read(&file)? == bytes,
+        "the same arguments wrote other bytes"
+    );
     let text = String::from_utf8(bytes)?;
     let command = format!(
         "# Written by:  coordinator generate streams --n 2 --seed 5 --out {}\n",
@@ -47,7 +50,9 @@ fn a_generated_scene_is_reproducible_and_runs() -> Result<()> {
     );
     ensure!(summary.ticks == 30, "ticks {}", summary.ticks);
     // The shipped planar settings have the safety filter: every agent-tick went through it.
-    let filter = summary.filter.context("no filter counts: [safety] was not copied")?;
+    let filter = summary
+        .filter
+        .context("no filter counts: [safety] was not copied")?;
     ensure!(filter.total() == 4 * 30, "filter counts {filter:?}");
     Ok(())
 }
@@ -56,7 +61,15 @@ fn a_generated_scene_is_reproducible_and_runs() -> Result<()> {
 fn a_box_too_crowded_is_refused_and_nothing_is_written() -> Result<()> {
     let dir = temp_dir("generate-bad")?;
     let file = dir.join("box.toml");
-    let args = ["box", "--n", "50", "--density", "5", "--min-separation", "1"];
+    let args = [
+        "box",
+        "--n",
+        "50",
+        "--density",
+        "5",
+        "--min-separation",
+        "1",
+    ];
     let out = generate(&args, &file)?;
     let err = String::from_utf8_lossy(&out.stderr);
     ensure!(out.status.code() == Some(1), "exit {:?}: {err}", out.status);
@@ -67,6 +80,9 @@ fn a_box_too_crowded_is_refused_and_nothing_is_written() -> Result<()> {
     ensure!(!file.exists(), "a file was written");
     let out = generate(&["grid", "--size", "10x10", "--model", "quadrotor"], &file)?;
     let err = String::from_utf8_lossy(&out.stderr);
-    ensure!(out.status.code() == Some(1) && err.contains("--size"), "{err}");
+    ensure!(
+        out.status.code() == Some(1) && err.contains("--size"),
+        "{err}"
+    );
     Ok(())
 }
