@@ -160,8 +160,8 @@ impl LocalPlanner {
         }
         let horizon = scenario.planning.horizon;
         let m = model.control_dim();
-        let filter = if scenario.filter_on() {
-            Some(SafetyFilter::new(model.clone(), scenario.filter_params())?)
+        let filter = if let Some(params) = scenario.filter_params() {
+            Some(SafetyFilter::new(model.clone(), params)?)
         } else {
             None
         };
@@ -239,7 +239,7 @@ impl LocalPlanner {
             let m = out.control.len().min(messages::MAX_CONTROL);
             wanted[..m].copy_from_slice(&out.control[..m]);
             let sensed = input.heard.map_or(input.states, |h| h.sensed_states);
-            let report = filter.filter(self.me, sensed, &wanted[..m], &mut out.control)?;
+            let report = filter.filter(self.me, sensed, &[], &wanted[..m], &mut out.control)?;
             out.filter = match report.outcome {
                 FilterOutcome::Unchanged => FilterRecord::Unchanged,
                 FilterOutcome::Modified => FilterRecord::Modified {

@@ -2,7 +2,7 @@
 //! neighbours within the sensing radius, with limits and a speed limit (the shipped
 //! `grid10x10.toml` / `crossing.toml` settings), for the three cases the agent meets: far
 //! from everyone (the control already satisfies every row: no QP), a QP that changes the
-//! control, and an infeasible QP (braking fallback).
+//! control, and crowds closing in (the braking barrier is never infeasible).
 //!
 //! Run with `cargo bench -p planner --bench filter`. Prints median, p99 and max per case over
 //! `LG_BENCH_SAMPLES` calls (default 2000) on fresh pseudo-random states of each kind.
@@ -15,9 +15,8 @@ fn params() -> FilterParams {
         radius: 0.3,
         kappa: 3.0,
         sensing_radius: 4.0,
-        control_bounds: Some((vec![-3.0; 2], vec![3.0; 2])),
-        speed_limit: Some(1.5),
-        speed_gain: 5.0,
+        control_bounds: (vec![-3.0; 2], vec![3.0; 2]),
+        speed_limit: 1.5,
     }
 }
 
@@ -114,7 +113,7 @@ fn main() {
         for _ in 0..samples {
             let x = states(k, ring, speed, closing, &mut rng);
             let t = Instant::now();
-            let r = filter.filter(0, &x, &u, &mut out);
+            let r = filter.filter(0, &x, &[], &u, &mut out);
             ns.push(u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX));
             match r {
                 Ok(r) => outcomes.push(r.outcome),

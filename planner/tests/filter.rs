@@ -1,22 +1,115 @@
-//! The safety filter against closed forms and closed-loop simulation.
+//! The safety filter against its mathematics: the rows written out independently of the
+//! filter, the projection against a brute-force search, the brake's feasibility on random
+//! crowds, and closed-loop invariance in continuous time (blind, braking and dead robots).
 
 use planner::{
     DoubleIntegrator, Dynamics, FilterOutcome, FilterParams, Model, Quadrotor, SafetyFilter,
 };
 
+const DT: f64 = 0.1;
+
 fn params() -> FilterParams {
     FilterParams {
-        radius: 0.25,
-        kappa: 5.0,
-        sensing_radius: 2.0,
-        control_bounds: None,
-        speed_limit: None,
-        speed_gain: 5.0,
+        radius: 0.3,
+        kappa: 3.0,
+        sensing_radius: 4.0,
+        control_bounds: (vec![-3.0, -3.0], vec![3.0, 3.0]),
+        speed_limit: 1.5,
     }
 }
 
 fn di() -> Model {
-    Model::DoubleIntegrator(DoubleIntegrator::new(0.1))
+    Model::DoubleIntegrator(DoubleIntegrator::new(DT))
+}
+
+/// A small deterministic generator in [-1, 1].
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+fn sigma(s: f64, alpha: f64) -> f64 {
+    s * s / (2.0 * alpha) + 0.5 * s * DT
+}
+
+fn brake(x: &[f64]) -> [f64; 2] {
+    let mut u = [-x[2] / DT, -x[3] / DT];
+    planner::filter::scale_into_box(&mut u, &[-3.0, -3.0], &[3.0, 3.0]);
+    u
+}
+
+/// A robot's braking segment `[p, p + v (|v| / (2 alpha) + dt / 2)]`.
+fn segment(x: &[f64], alpha: f64) -> ([f64; 2], [f64; 2]) {
+    let y = x[2].hypot(x[3]) / (2.0 * alpha) + 0.5 * DT;
+    ([x[0], x[1]], [x[0] + x[2] * y, x[1] + x[3] * y])
+}
+
+fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let dd = d[0] * d[0] + d[1] * d[1];
+    let t = if dd > 0.0 {
+        (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / dd).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p[0] - a[0] - t * d[0]).hypot(p[1] - a[1] - t * d[1])
+}
+
+fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+}
+
+/// The barrier written independently of the filter: the distance of the two braking
+/// segments (0 if they cross, else the nearest endpoint-to-segment distance) less `D_s`.
+fn barrier(a: &[f64], b: &[f64], p: &FilterParams) -> f64 {
+    let alpha = p.braking();
+    let ((a0, a1), (b0, b1)) = (segment(a, alpha), segment(b, alpha));
+    let crossing =
+        cross(a0, a1, b0) * cross(a0, a1, b1) < 0.0 && cross(b0, b1, a0) * cross(b0, b1, a1) < 0.0;
+    let d = if crossing {
+        0.0
+    } else {
+        point_segment(a0, b0, b1)
+            .min(point_segment(a1, b0, b1))
+            .min(point_segment(b0, a0, a1))
+            .min(point_segment(b1, a0, a1))
+    };
+    d - p.radius
+}
+
+/// `n` robots at random in a `side` x `side` square at random speeds, every pair at `h >= 0`.
+fn crowd(n: usize, side: f64, rng: &mut Lcg, p: &FilterParams) -> Vec<f64> {
+    let mut x: Vec<f64> = Vec::new();
+    while x.len() < 4 * n {
+        let cand = [
+            side * rng.next(),
+            side * rng.next(),
+            1.5 * rng.next(),
+            1.5 * rng.next(),
+        ];
+        if cand[2].hypot(cand[3]) > p.speed_limit {
+            continue;
+        }
+        if x.chunks(4).all(|o| barrier(&cand, o, p) >= 0.0) {
+            x.extend(cand);
+        }
+    }
+    x
+}
+
+fn step_all(states: &[f64], controls: &[[f64; 2]]) -> Vec<f64> {
+    let model = di();
+    let mut next = vec![0.0; states.len()];
+    for (i, u) in controls.iter().enumerate() {
+        model.step(&states[i * 4..i * 4 + 4], u, &mut next[i * 4..i * 4 + 4]);
+    }
+    next
 }
 
 #[test]
@@ -24,7 +117,7 @@ fn far_robots_leave_the_control_unchanged() -> Result<(), planner::PlannerError>
     let mut f = SafetyFilter::new(di(), params())?;
     let states = [0.0, 0.0, 1.0, 0.0, 5.0, 0.0, -1.0, 0.0];
     let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &[0.3, -0.2], &mut out)?;
+    let r = f.filter(0, &states, &[], &[0.3, -0.2], &mut out)?;
     assert_eq!(r.outcome, FilterOutcome::Unchanged);
     assert_eq!(r.neighbours, 0);
     assert_eq!(out, [0.3, -0.2]);
@@ -32,80 +125,143 @@ fn far_robots_leave_the_control_unchanged() -> Result<(), planner::PlannerError>
 }
 
 #[test]
-fn one_neighbour_gives_the_closed_form_projection() -> Result<(), planner::PlannerError> {
-    // Robot 0 at the origin moving +x at 1 m/s, robot 1 at (0.6, 0.1) moving -x at 1 m/s.
-    let states = [0.0, 0.0, 1.0, 0.0, 0.6, 0.1, -1.0, 0.0];
-    let u_des = [0.5, 0.2];
-    let mut f = SafetyFilter::new(di(), params())?;
-    let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &u_des, &mut out)?;
-    assert_eq!(r.outcome, FilterOutcome::Modified);
-    // Row g'u <= h: g = -2 dp, h = |dv|^2 + kappa hdot + kappa^2 h_0 / 2.
-    let (dp, dv) = ([-0.6, -0.1], [2.0, 0.0]);
-    let (k, rs) = (5.0, 0.25);
-    let h0 = dp[0] * dp[0] + dp[1] * dp[1] - rs * rs;
-    let hdot = 2.0 * (dp[0] * dv[0] + dp[1] * dv[1]);
-    let g = [-2.0 * dp[0], -2.0 * dp[1]];
-    let h = dv[0] * dv[0] + dv[1] * dv[1] + k * hdot + 0.5 * k * k * h0;
-    let viol = g[0] * u_des[0] + g[1] * u_des[1] - h;
-    assert!(
-        viol > 0.0,
-        "the constraint must be active for the test to mean anything"
-    );
-    let g2 = g[0] * g[0] + g[1] * g[1];
-    let expect = [u_des[0] - viol / g2 * g[0], u_des[1] - viol / g2 * g[1]];
-    for c in 0..2 {
-        assert!((out[c] - expect[c]).abs() < 1e-6, "{out:?} vs {expect:?}");
+fn the_brake_is_always_accepted_and_no_answer_is_farther_than_it()
+-> Result<(), planner::PlannerError> {
+    let p = params();
+    let mut f = SafetyFilter::new(di(), p.clone())?;
+    let mut rng = Lcg(7);
+    let mut modified = 0;
+    for _ in 0..400 {
+        let states = crowd(6, 1.5, &mut rng, &p);
+        let b = brake(&states[..4]);
+        let mut out = [0.0; 2];
+        let r = f.filter(0, &states, &[], &b, &mut out)?;
+        assert_eq!(
+            r.outcome,
+            FilterOutcome::Unchanged,
+            "brake refused: {states:?}"
+        );
+        let u_des = [3.0 * rng.next(), 3.0 * rng.next()];
+        let r = f.filter(0, &states, &[], &u_des, &mut out)?;
+        assert_ne!(r.outcome, FilterOutcome::Infeasible, "states {states:?}");
+        let dist = |u: [f64; 2]| (u[0] - u_des[0]).hypot(u[1] - u_des[1]);
+        assert!(
+            dist(out) <= dist(b) + 1e-9,
+            "{out:?} farther than the brake {b:?}"
+        );
+        assert!((r.change - dist(out)).abs() < 1e-12);
+        if r.outcome == FilterOutcome::Modified {
+            modified += 1;
+        }
     }
-    assert!((r.change - viol / g2.sqrt()).abs() < 1e-6);
+    assert!(
+        modified > 40,
+        "only {modified} of 400 cases needed the program"
+    );
     Ok(())
 }
 
-/// Two robots swapping head-on (slightly offset) whose desired control ignores each other;
-/// each filters its own control. Returns the smallest distance over a fine sampling of the
-/// exact double-integrator motion.
-fn head_on(filtered: bool) -> Result<f64, planner::PlannerError> {
+#[test]
+fn every_pair_keeps_its_barrier_condition_over_a_tick() -> Result<(), planner::PlannerError> {
+    // The theorem of the module docs, one tick at a time: every robot filters a random
+    // control; every pair then has h+ >= (1 - kappa dt) h (h of the independent formula).
+    let p = params();
+    let mut f = SafetyFilter::new(di(), p.clone())?;
+    let mut rng = Lcg(11);
+    let mut tight = 0;
+    for _ in 0..300 {
+        let n = 5;
+        let states = crowd(n, 1.6, &mut rng, &p);
+        let mut controls = vec![[0.0; 2]; n];
+        for (i, c) in controls.iter_mut().enumerate() {
+            let u_des = [3.0 * rng.next(), 3.0 * rng.next()];
+            f.filter(i, &states, &[], &u_des, c)?;
+        }
+        let next = step_all(&states, &controls);
+        for i in 0..n {
+            for j in i + 1..n {
+                let before = barrier(&states[i * 4..], &states[j * 4..], &p);
+                let after = barrier(&next[i * 4..], &next[j * 4..], &p);
+                let need = (1.0 - p.kappa * DT) * before;
+                assert!(
+                    after >= need - 1e-9,
+                    "pair ({i},{j}): h {before} -> {after}"
+                );
+                if after < need + 0.05 {
+                    tight += 1;
+                }
+            }
+        }
+    }
+    assert!(tight > 20, "only {tight} pairs came near their bound");
+    Ok(())
+}
+
+/// `n` robots on a circle of radius `ring` swap to the antipodes with PD laws blind to each
+/// other; `faulty(tick, i)` makes robot `i` brake instead (as the coordinator does for a
+/// missed, rejected or dead robot), `dead` marks robots that brake from tick 0 and are known
+/// inert. Returns the smallest distance of any pair over a fine sampling of the exact motion,
+/// and checks `h >= 0` at every tick.
+fn swap(
+    n: usize,
+    ring: f64,
+    filtered: bool,
+    faulty: &dyn Fn(usize, usize) -> bool,
+    dead: &[bool],
+) -> Result<f64, planner::PlannerError> {
     let model = di();
-    let mut states: Vec<f64> = vec![-2.0, 0.02, 0.0, 0.0, 2.0, -0.02, 0.0, 0.0];
-    let goals = [[2.0, 0.02], [-2.0, -0.02]];
-    // The paper's kappa = 5 asks for more deceleration than 3 m/s^2 late in the approach;
-    // a gentler kappa and a sensing radius of 4 m are consistent with the limits (see
-    // scenario::SafetyConfig).
-    let mut p = params();
-    p.kappa = 2.0;
-    p.sensing_radius = 4.0;
-    p.speed_limit = Some(1.5);
-    p.control_bounds = Some((vec![-3.0, -3.0], vec![3.0, 3.0]));
-    let mut filter = SafetyFilter::new(model.clone(), p)?;
+    let p = params();
+    let mut filter = SafetyFilter::new(model.clone(), p.clone())?;
+    let mut states = Vec::new();
+    let mut goals = Vec::new();
+    for i in 0..n {
+        let a = std::f64::consts::TAU * i as f64 / n as f64;
+        states.extend([ring * a.cos(), ring * a.sin(), 0.0, 0.0]);
+        goals.push([-ring * a.cos() + 0.01, -ring * a.sin()]);
+    }
     let mut min_d = f64::INFINITY;
-    for _tick in 0..100 {
-        let mut controls = [[0.0; 2]; 2];
-        for i in 0..2 {
+    for tick in 0..250 {
+        let mut controls = vec![[0.0; 2]; n];
+        for i in 0..n {
             let x = &states[i * 4..i * 4 + 4];
-            // A PD law straight to the goal, blind to the other robot.
+            if dead.get(i) == Some(&true) || faulty(tick, i) {
+                controls[i] = brake(x);
+                continue;
+            }
             let mut u = [0.0; 2];
             for a in 0..2 {
                 u[a] = (2.0 * (goals[i][a] - x[a]) - 2.5 * x[2 + a]).clamp(-3.0, 3.0);
             }
             if filtered {
-                let r = filter.filter(i, &states, &u, &mut controls[i])?;
-                assert_ne!(r.outcome, FilterOutcome::Infeasible);
+                let r = filter.filter(i, &states, dead, &u, &mut controls[i])?;
+                assert_ne!(
+                    r.outcome,
+                    FilterOutcome::Infeasible,
+                    "tick {tick} robot {i}"
+                );
             } else {
                 controls[i] = u;
             }
         }
-        // Exact motion over the tick, sampled finely.
-        for s in 1..=50 {
-            let tau = 0.1 * f64::from(s) / 50.0;
-            let pos = |i: usize, a: usize| {
-                let x = &states[i * 4..];
-                x[a] + x[2 + a] * tau + 0.5 * controls[i][a] * tau * tau
-            };
-            let d = ((pos(0, 0) - pos(1, 0)).powi(2) + (pos(0, 1) - pos(1, 1)).powi(2)).sqrt();
-            min_d = min_d.min(d);
+        for i in 0..n {
+            for j in i + 1..n {
+                if filtered {
+                    let h = barrier(&states[i * 4..], &states[j * 4..], &p);
+                    assert!(h >= -1e-9, "tick {tick}: h({i},{j}) = {h}");
+                }
+                for s in 0..=20 {
+                    let tau = DT * f64::from(s) / 20.0;
+                    let pos = |k: usize, a: usize| {
+                        let x = &states[k * 4..];
+                        x[a] + x[2 + a] * tau + 0.5 * controls[k][a] * tau * tau
+                    };
+                    let d = (pos(i, 0) - pos(j, 0)).hypot(pos(i, 1) - pos(j, 1));
+                    min_d = min_d.min(d);
+                }
+            }
         }
-        let mut next = vec![0.0; 8];
-        for i in 0..2 {
+        let mut next = vec![0.0; 4 * n];
+        for i in 0..n {
             model.step(
                 &states[i * 4..i * 4 + 4],
                 &controls[i],
@@ -118,144 +274,97 @@ fn head_on(filtered: bool) -> Result<f64, planner::PlannerError> {
 }
 
 #[test]
-fn the_filter_keeps_a_blind_head_on_pair_apart() -> Result<(), planner::PlannerError> {
-    let blind = head_on(false)?;
+fn blind_robots_collide_without_the_filter_and_keep_the_clearance_with_it()
+-> Result<(), planner::PlannerError> {
+    let never = |_: usize, _: usize| false;
+    let blind = swap(8, 2.0, false, &never, &[])?;
     assert!(
         blind < 0.1,
         "without the filter they must collide, min {blind}"
     );
-    let safe = head_on(true)?;
-    assert!(
-        safe >= 0.2,
-        "filtered pair came within {safe} m (collision radius 0.2)"
-    );
-    Ok(())
-}
-
-/// The barrier rows `g'u <= h` of robot `me` against every other robot (the module's formula,
-/// written out independently of the filter), double integrators `[x, y, vx, vy]`.
-fn barrier_rows(me: usize, states: &[f64], rs: f64, k: f64) -> Vec<([f64; 2], f64)> {
-    let xi = &states[me * 4..me * 4 + 4];
-    (0..states.len() / 4)
-        .filter(|&j| j != me)
-        .map(|j| {
-            let xj = &states[j * 4..j * 4 + 4];
-            let dp = [xi[0] - xj[0], xi[1] - xj[1]];
-            let dv = [xi[2] - xj[2], xi[3] - xj[3]];
-            let h0 = dp[0] * dp[0] + dp[1] * dp[1] - rs * rs;
-            let hdot = 2.0 * (dp[0] * dv[0] + dp[1] * dv[1]);
-            let h = dv[0] * dv[0] + dv[1] * dv[1] + k * hdot + 0.5 * k * k * h0;
-            ([-2.0 * dp[0], -2.0 * dp[1]], h)
-        })
-        .collect()
-}
-
-/// Sum of squared distances of `u` from the rows' half-planes.
-fn squared_distance(rows: &[([f64; 2], f64)], u: [f64; 2]) -> f64 {
-    rows.iter()
-        .map(|(g, h)| ((g[0] * u[0] + g[1] * u[1] - h).max(0.0) / g[0].hypot(g[1])).powi(2))
-        .sum()
-}
-
-#[test]
-fn infeasible_constraints_give_the_braking_fallback() -> Result<(), planner::PlannerError> {
-    // Closing at 1.5 m/s, 0.4 m apart, with at most 0.1 m/s^2: the row asks for
-    // a_x <= -3.2 m/s^2, no admissible control is safe. Braking (against the velocity, into
-    // the box) is also what the barrier wants: full deceleration, nothing sideways.
-    let mut p = params();
-    p.control_bounds = Some((vec![-0.1, -0.1], vec![0.1, 0.1]));
-    let mut f = SafetyFilter::new(di(), p)?;
-    let states = [0.0, 0.0, 1.5, 0.0, 0.4, 0.0, -1.5, 0.0];
-    let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &[0.1, 0.05], &mut out)?;
-    assert_eq!(r.outcome, FilterOutcome::Infeasible);
-    assert!((out[0] - -0.1).abs() < 1e-9, "{out:?}");
-    assert!(out[1].abs() < 1e-6, "{out:?}");
-    Ok(())
-}
-
-#[test]
-fn infeasible_fallback_bends_the_brake_toward_the_barriers() -> Result<(), planner::PlannerError> {
-    // Robot 0 between robot 1 (0.22 m above, still) and robot 2 (0.3 m below, coming up at
-    // 1 m/s), itself moving up at 0.3 m/s, box |a| <= 1: no control satisfies both rows.
-    // Plain braking (a = -v/dt, into the box: (0, -1)) accelerates it toward robot 2.
-    let (rs, k) = (0.25, 5.0);
-    let mut p = params();
-    p.control_bounds = Some((vec![-1.0, -1.0], vec![1.0, 1.0]));
-    let mut f = SafetyFilter::new(di(), p)?;
-    let states = [
-        0.0, 0.0, 0.0, 0.3, //
-        0.0, 0.22, 0.0, 0.0, //
-        0.02, -0.3, 0.0, 1.0,
-    ];
-    let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &[0.0, 0.5], &mut out)?;
-    assert_eq!(r.outcome, FilterOutcome::Infeasible);
-    let rows = barrier_rows(0, &states, rs, k);
-    let brake = [0.0, -1.0];
-    // The relaxed objective ||u - u_brake||^2 + sum of squared distances from the rows'
-    // half-planes, minimized over a fine grid of the box: the filter's control must match.
-    let objective = |u: [f64; 2]| {
-        (u[0] - brake[0]).powi(2) + (u[1] - brake[1]).powi(2) + squared_distance(&rows, u)
-    };
-    let mut best = f64::INFINITY;
-    for ix in 0..=400 {
-        for iy in 0..=400 {
-            best = best.min(objective([
-                -1.0 + ix as f64 * 0.005,
-                -1.0 + iy as f64 * 0.005,
-            ]));
-        }
+    let clearance = params().guaranteed_clearance(DT);
+    for n in [2, 8, 16] {
+        let safe = swap(n, 0.13 * n as f64 + 0.5, true, &never, &[])?;
+        assert!(
+            safe >= clearance,
+            "{n} filtered robots came within {safe} m (guaranteed {clearance})"
+        );
     }
-    let got = objective([out[0], out[1]]);
-    assert!(
-        got <= best + 1e-4,
-        "objective {got} vs grid minimum {best}, u = {out:?}"
-    );
-    assert!(
-        squared_distance(&rows, brake) > 0.0,
-        "the brake must violate a row for the test to mean anything"
-    );
-    let (dist, braked) = (
-        squared_distance(&rows, [out[0], out[1]]),
-        squared_distance(&rows, brake),
-    );
-    assert!(dist < braked, "distance {dist}, braking {braked}");
     Ok(())
 }
 
 #[test]
-fn the_speed_barrier_stops_acceleration_at_the_limit() -> Result<(), planner::PlannerError> {
+fn robots_that_brake_at_random_ticks_or_are_dead_do_not_break_the_guarantee()
+-> Result<(), planner::PlannerError> {
+    let clearance = params().guaranteed_clearance(DT);
+    // A pseudo-random third of the robot-ticks brake instead of filtering.
+    let faulty = |tick: usize, i: usize| (tick * 7 + i * 13) % 3 == 0;
+    let safe = swap(12, 2.0, true, &faulty, &[])?;
+    assert!(safe >= clearance, "min {safe} < {clearance}");
+    // Two robots dead from the start, in the middle of everyone's path: known inert.
+    let mut dead = vec![false; 12];
+    dead[0] = true;
+    dead[6] = true;
+    let never = |_: usize, _: usize| false;
+    let safe = swap(12, 2.0, true, &never, &dead)?;
+    assert!(safe >= clearance, "min {safe} < {clearance}");
+    Ok(())
+}
+
+#[test]
+fn an_inert_neighbour_gives_the_ego_its_whole_share() -> Result<(), planner::PlannerError> {
+    // Robot 1 at rest 0.9 m ahead of robot 0, which wants to speed up toward it.
+    let states = [0.0, 0.0, 1.0, 0.0, 0.9, 0.0, 0.0, 0.0];
+    let mut f = SafetyFilter::new(di(), params())?;
+    let (mut shared, mut whole) = ([0.0; 2], [0.0; 2]);
+    let a = f.filter(0, &states, &[], &[3.0, 0.0], &mut shared)?;
+    let b = f.filter(0, &states, &[false, true], &[3.0, 0.0], &mut whole)?;
+    assert_eq!(a.outcome, FilterOutcome::Modified);
+    assert!(
+        whole[0] > shared[0] + 1e-3,
+        "inert: {whole:?}, shared: {shared:?}"
+    );
+    // Robot 1 brakes (it is at rest): the pair keeps its condition with the whole share.
+    let p = params();
+    let next = step_all(&states, &[whole, brake(&states[4..])]);
+    let (before, after) = (
+        barrier(&states, &states[4..], &p),
+        barrier(&next, &next[4..], &p),
+    );
+    assert!(
+        after >= (1.0 - p.kappa * DT) * before - 1e-9,
+        "{before} -> {after}"
+    );
+    assert!(b.change < a.change);
+    Ok(())
+}
+
+#[test]
+fn the_quadrotor_and_unsafe_parameters_are_refused() {
+    let quad = Model::Quadrotor(Quadrotor::new(DT));
+    assert!(SafetyFilter::new(quad, params()).is_err());
     let mut p = params();
-    p.speed_limit = Some(1.0);
-    let mut f = SafetyFilter::new(di(), p)?;
-    let states = [0.0, 0.0, 1.0, 0.0, 9.0, 9.0, 0.0, 0.0];
-    let mut out = [0.0; 2];
-    let r = f.filter(0, &states, &[2.0, 1.0], &mut out)?;
-    assert_eq!(r.outcome, FilterOutcome::Modified);
-    // At the limit, h_v = 0: the row is 2 v'a <= 0, i.e. a_x <= 0; a_y is free.
+    p.sensing_radius = 1.0;
+    let err = SafetyFilter::new(di(), p).err().map(|e| e.to_string());
     assert!(
-        out[0].abs() < 1e-6 && (out[1] - 1.0).abs() < 1e-6,
-        "{out:?}"
+        err.as_deref().is_some_and(|e| e.contains("sensing_radius")),
+        "{err:?}"
     );
-    Ok(())
+    let mut p = params();
+    p.kappa = 20.0;
+    assert!(SafetyFilter::new(di(), p).is_err());
+    let mut p = params();
+    p.control_bounds = (vec![0.0, -3.0], vec![3.0, 3.0]);
+    assert!(SafetyFilter::new(di(), p).is_err());
 }
 
 #[test]
-fn quadrotor_rows_use_the_thrust_direction() -> Result<(), planner::PlannerError> {
-    // A hovering quadrotor 0.5 m below another that descends fast: only thrust can help,
-    // and the filter must lower it (all four motors down) to drop out of the way.
-    let model = Model::Quadrotor(Quadrotor::new(0.1));
-    let mut f = SafetyFilter::new(model, params())?;
-    let mut states = vec![0.0; 24];
-    states[12 + 2] = 0.5;
-    states[12 + 8] = -2.0;
-    let mut out = [0.0; 4];
-    let r = f.filter(0, &states, &[0.0; 4], &mut out)?;
-    assert_eq!(r.outcome, FilterOutcome::Modified);
-    assert!(
-        out.iter().all(|&u| u < 0.0),
-        "descending away needs less thrust: {out:?}"
-    );
-    Ok(())
+fn the_clearance_and_sensing_formulas() {
+    let p = params();
+    // alpha = 3, u_max = 3 sqrt(2): dt^2 (alpha/4 + u_max).
+    let margin = DT * DT * (0.75 + 18f64.sqrt());
+    assert!((p.intra_tick_margin(DT) - margin).abs() < 1e-12);
+    assert!((p.guaranteed_clearance(DT) - (0.3 - margin)).abs() < 1e-12);
+    let need = 0.3 + 2.0 * sigma(1.5, 3.0) + 2.0 * 1.5 * DT + 18f64.sqrt() * DT * DT;
+    assert!((p.min_sensing_radius(DT) - need).abs() < 1e-12);
 }

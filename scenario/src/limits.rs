@@ -2,6 +2,9 @@
 //! agent's safety filter) sections. Absent, a scenario behaves as the paper's experiments:
 //! unbounded controls, no filter.
 
+use std::collections::HashMap;
+
+use planner::Dynamics;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -56,41 +59,37 @@ fn is_true(v: &bool) -> bool {
 pub enum FilterKind {
     /// No filter: the game's first control is published as it is (the paper's setting).
     None,
-    /// The minimal change of the game's first control subject to the pairwise high-order
-    /// control-barrier-function constraints (paper Sec. IV-D: `hddot + 2 kappa hdot +
-    /// kappa^2 h >= 0`) against every robot within the sensing radius, half the
-    /// responsibility each, and the limits; solved as a QP.
+    /// The minimal change of the game's first control that keeps every pair within the
+    /// sensing radius in the can-still-stop set of the braking barrier (planner::filter),
+    /// under the box and the speed limit; always feasible (the brake is in the set).
     Cbf,
 }
 
 /// `[safety]`: the decentralized safety layer applied by each agent to its control before it
-/// is published.
+/// is published (planner::filter: a braking barrier, safe by construction; the double
+/// integrator only, and it needs `[limits]` control bounds and `speed_max`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
     /// `none` or `cbf`. Default `none`.
     #[serde(default = "default_filter")]
     pub filter: FilterKind,
-    /// Safety radius `r_s` of the filter's barrier `h = ||p_i - p_j||^2 - r_s^2`, metres; at
-    /// least `sim.collision_radius` (a margin above it absorbs the zero-order hold of the
-    /// control over a tick). Default `0.25`.
+    /// Safety distance `D_s` of the barrier `h = ||p_i - p_j|| - D_s - sigma(|v_i|) -
+    /// sigma(|v_j|)` at the ticks, metres. Between ticks a pair can close in by
+    /// `dt^2 (alpha/4 + u_max)` more (0.05 m with dt = 0.1 s and a +-3 m/s^2 box), so it must
+    /// be at least `sim.collision_radius` plus that (validated). Default `0.25`.
     #[serde(default = "default_safety_radius")]
     pub radius: f64,
-    /// Class-K gain `kappa` of the filter's constraint, 1/s. Default `2.0`: the paper's `5.0`
-    /// (a ranking gain there) lets robots close in fast and then asks for more deceleration
-    /// than bounded actuators have, so the QP turns infeasible late in an approach.
+    /// Decay rate `kappa` of the barrier condition `h+ >= (1 - kappa dt) h`, 1/s, with
+    /// `kappa dt <= 1`: how fast a pair may use up its margin. Default `2.0`.
     #[serde(default = "default_safety_kappa")]
     pub kappa: f64,
     /// The filter constrains the control against every robot whose position is within this
-    /// distance, metres. It must be large enough that a robot entering it is still inside the
-    /// barrier's safe set (`hdot + kappa h >= 0`, closing speed at most about
-    /// `kappa * sensing_radius / 2`). Default `4.0`.
+    /// distance, metres; at least `radius + 2 sigma(speed_max) + 2 speed_max dt + u_max dt^2`
+    /// (validated: no pair can then get from outside it to `h < 0` in one tick). Default
+    /// `4.0`.
     #[serde(default = "default_sensing_radius")]
     pub sensing_radius: f64,
-    /// Gain of the filter's speed-limit barrier `h_v = v_max^2 - ||v||^2` (`hdot_v >= -gain
-    /// h_v`), 1/s; used only with `limits.speed_max`. Default `5.0`.
-    #[serde(default = "default_speed_gain")]
-    pub speed_gain: f64,
 }
 
 fn default_filter() -> FilterKind {
@@ -105,9 +104,6 @@ fn default_safety_kappa() -> f64 {
 fn default_sensing_radius() -> f64 {
     4.0
 }
-fn default_speed_gain() -> f64 {
-    5.0
-}
 
 impl Default for SafetyConfig {
     fn default() -> Self {
@@ -116,7 +112,6 @@ impl Default for SafetyConfig {
             radius: default_safety_radius(),
             kappa: default_safety_kappa(),
             sensing_radius: default_sensing_radius(),
-            speed_gain: default_speed_gain(),
         }
     }
 }
@@ -151,18 +146,21 @@ impl Scenario {
         self.safety.clone().unwrap_or_default()
     }
 
-    /// The planner's safety-filter parameters: `[safety]` (defaults when absent) with the
-    /// control bounds and speed limit of `[limits]`.
-    pub fn filter_params(&self) -> planner::FilterParams {
+    /// The planner's safety-filter parameters: `[safety]` with the control bounds and speed
+    /// limit of `[limits]`; `None` when the filter is off or those limits are missing (which
+    /// validation refuses with the filter on).
+    pub fn filter_params(&self) -> Option<planner::FilterParams> {
+        if !self.filter_on() {
+            return None;
+        }
         let s = self.safety_config();
-        planner::FilterParams {
+        Some(planner::FilterParams {
             radius: s.radius,
             kappa: s.kappa,
             sensing_radius: s.sensing_radius,
-            control_bounds: self.control_bounds(),
-            speed_limit: self.speed_limit(),
-            speed_gain: s.speed_gain,
-        }
+            control_bounds: self.control_bounds()?,
+            speed_limit: self.speed_limit()?,
+        })
     }
 
     /// Whether the agents run the safety filter.
@@ -244,31 +242,135 @@ impl Scenario {
                 }
             }
         }
-        if let Some(s) = &self.safety {
-            check_range(file, "safety.radius", s.radius, 1e3)?;
-            if s.radius < self.sim.collision_radius {
-                return Err(invalid(
-                    file,
-                    "safety.radius",
-                    format!(
-                        "must be at least sim.collision_radius = {}, got {}",
-                        self.sim.collision_radius, s.radius
-                    ),
-                ));
+        Ok(())
+    }
+
+    /// `[safety]`: ranges, and what the filter's guarantee needs (planner::filter docs): a
+    /// model whose control is its acceleration, control bounds and a speed limit, a radius
+    /// whose continuous-time clearance covers the collision radius, a sensing radius no pair
+    /// can cross unseen within a tick, and starts at least the radius apart.
+    pub(crate) fn validate_safety(&self, file: &Path) -> Result<(), ScenarioError> {
+        let Some(s) = &self.safety else {
+            return Ok(());
+        };
+        check_range(file, "safety.radius", s.radius, 1e3)?;
+        check_range(file, "safety.kappa", s.kappa, 1e3)?;
+        check_range(file, "safety.sensing_radius", s.sensing_radius, 1e6)?;
+        if s.filter == FilterKind::None {
+            return Ok(());
+        }
+        let model = self.model();
+        if !matches!(model, planner::Model::DoubleIntegrator(_)) {
+            return Err(invalid(
+                file,
+                "safety.filter",
+                format!(
+                    "the safety filter exists for the double integrator only (it brakes by its \
+                     control; a {} cannot), so remove [safety] or set filter = \"none\"",
+                    self.dynamics.model.name()
+                ),
+            ));
+        }
+        let (Some(_), Some(_)) = (self.control_bounds(), self.speed_limit()) else {
+            return Err(invalid(
+                file,
+                "safety.filter",
+                "needs [limits] control_min, control_max and speed_max (the filter's brake and \
+                 its sensing radius are derived from them)",
+            ));
+        };
+        let Some(params) = self.filter_params() else {
+            return Ok(());
+        };
+        let dt = model.dt();
+        let dt_kappa = s.kappa * dt;
+        if dt_kappa > 1.0 {
+            return Err(invalid(
+                file,
+                "safety.kappa",
+                format!("kappa * dynamics.dt must be at most 1, got {dt_kappa}"),
+            ));
+        }
+        let clearance = params.guaranteed_clearance(dt);
+        if clearance < self.sim.collision_radius {
+            return Err(invalid(
+                file,
+                "safety.radius",
+                format!(
+                    "must be at least sim.collision_radius + {:.4} m = {:.4} m (the pair can \
+                     close in by dt^2 (alpha/4 + u_max) between ticks), got {}",
+                    params.intra_tick_margin(dt),
+                    self.sim.collision_radius + params.intra_tick_margin(dt),
+                    s.radius
+                ),
+            ));
+        }
+        let need = params.min_sensing_radius(dt);
+        if s.sensing_radius < need {
+            return Err(invalid(
+                file,
+                "safety.sensing_radius",
+                format!(
+                    "must be at least {need:.3} m (safety.radius + 2 braking distances at \
+                     limits.speed_max + a tick of travel), got {}",
+                    s.sensing_radius
+                ),
+            ));
+        }
+        self.validate_start_clearance(file, s.radius)
+    }
+
+    /// Robots start at rest, so the filter's barrier holds at the start iff every pair of
+    /// starts is at least `safety.radius` apart (checked in cells of that size, so that a
+    /// large scenario costs O(N)).
+    fn validate_start_clearance(&self, file: &Path, radius: f64) -> Result<(), ScenarioError> {
+        let resolved;
+        let robots = match &self.robots {
+            Some(r) => r,
+            None => {
+                resolved = self.clone().resolve();
+                match &resolved.robots {
+                    Some(r) => r,
+                    None => return Ok(()),
+                }
             }
-            check_range(file, "safety.kappa", s.kappa, 1e3)?;
-            check_range(file, "safety.sensing_radius", s.sensing_radius, 1e6)?;
-            if s.sensing_radius <= s.radius {
-                return Err(invalid(
-                    file,
-                    "safety.sensing_radius",
-                    format!(
-                        "must exceed safety.radius = {}, got {}",
-                        s.radius, s.sensing_radius
-                    ),
-                ));
+        };
+        let starts = &robots.start;
+        let cell = |p: &[f64]| -> [i64; 3] {
+            std::array::from_fn(|c| (p.get(c).copied().unwrap_or(0.0) / radius).floor() as i64)
+        };
+        let mut cells: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+        for (i, p) in starts.iter().enumerate() {
+            cells.entry(cell(p)).or_default().push(i);
+        }
+        for (i, p) in starts.iter().enumerate() {
+            let c = cell(p);
+            for off in 0..27_i64 {
+                let key = [
+                    c[0] + off % 3 - 1,
+                    c[1] + (off / 3) % 3 - 1,
+                    c[2] + off / 9 - 1,
+                ];
+                for &j in cells.get(&key).into_iter().flatten().filter(|&&j| j > i) {
+                    let d = p
+                        .iter()
+                        .zip(&starts[j])
+                        .map(|(a, b)| (a - b) * (a - b))
+                        .sum::<f64>()
+                        .sqrt();
+                    if d < radius {
+                        return Err(invalid(
+                            file,
+                            "safety.radius",
+                            format!(
+                                "robots {i} and {j} start {d:.3} m apart, closer than the \
+                                 filter's radius {radius}: the guarantee needs every pair \
+                                 outside it at the start"
+                            ),
+                        ));
+                    }
+                }
             }
-            check_range(file, "safety.speed_gain", s.speed_gain, 1e3)?;
         }
         Ok(())
     }

@@ -591,6 +591,46 @@ fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<()
         "collision_radius",
     );
     assert_invalid(&format!("{with}kappa = inf\n"), "safety.kappa", "finite");
+    // What the filter's guarantee needs (planner::filter docs).
+    assert_invalid(
+        &format!("{with}radius = 0.21\n"),
+        "safety.radius",
+        "between ticks",
+    );
+    assert_invalid(
+        &format!("{with}sensing_radius = 1.0\n"),
+        "safety.sensing_radius",
+        "at least 1.6",
+    );
+    assert_invalid(
+        &format!("{with}kappa = 11.0\n"),
+        "safety.kappa",
+        "at most 1",
+    );
+    assert_invalid(&bad("speed_max = 1.2\n", ""), "safety.filter", "speed_max");
+    Ok(())
+}
+
+#[test]
+fn the_filter_is_refused_where_it_has_no_guarantee() -> Result<(), ScenarioError> {
+    let with = format!(
+        "{MINIMAL}[limits]\ncontrol_min = [-3.0, -3.0]\ncontrol_max = [3.0, 3.0]\nspeed_max = 1.5\n[safety]\nfilter = \"cbf\"\n"
+    );
+    parse(&with)?;
+    // Starts closer than the radius: the barrier does not hold at tick 0.
+    assert_invalid(
+        &format!("{with}radius = 1.5\nsensing_radius = 10.0\n"),
+        "safety.radius",
+        "start",
+    );
+    // A quadrotor cannot brake in one tick.
+    let quad = include_str!("../../scenarios/grid3x3x3.toml");
+    assert_invalid(
+        &format!("{quad}\n[safety]\nfilter = \"cbf\"\n"),
+        "safety.filter",
+        "double integrator only",
+    );
+    parse(&format!("{quad}\n[safety]\nfilter = \"none\"\n"))?;
     assert!(error_of(&bad("filter = \"cbf\"", "filter = \"magic\"")).contains("filter"));
     Ok(())
 }

@@ -384,6 +384,7 @@ impl Scenario {
             return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
         }
         self.validate_limits(file)?;
+        self.validate_safety(file)?;
         self.validate_comms(file)?;
         if sim.deadline_ms > MAX_DEADLINE_MS {
             return Err(invalid(
