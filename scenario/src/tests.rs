@@ -600,7 +600,7 @@ fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<()
     assert_invalid(
         &format!("{with}sensing_radius = 1.0\n"),
         "safety.sensing_radius",
-        "at least 1.6",
+        "at least 1.598 m",
     );
     assert_invalid(
         &format!("{with}kappa = 11.0\n"),
@@ -631,7 +631,7 @@ fn the_filter_is_refused_where_it_has_no_guarantee() -> Result<(), ScenarioError
         "double integrator only",
     );
     parse(&format!("{quad}\n[safety]\nfilter = \"none\"\n"))?;
-    assert!(error_of(&bad("filter = \"cbf\"", "filter = \"magic\"")).contains("filter"));
+    assert!(error_of(&with.replace("filter = \"cbf\"", "filter = \"magic\"")).contains("filter"));
     Ok(())
 }
 
