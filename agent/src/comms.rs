@@ -20,7 +20,10 @@
 //! reckoning) the planner gets instead every entry heard `a > 0` ticks ago moved forward by
 //! `a` steps of the model under its last heard control (at most
 //! [`scenario::MAX_PREDICT_TICKS`]), which compensates a known delay to first order; the
-//! heard entries themselves (and the previous states of cost evolution) stay as heard.
+//! heard entries themselves (and the previous states of cost evolution) stay as heard. A
+//! robot the tick state marks inert (`messages::RobotTick::inert`: dead or unresponsive, so
+//! braked by the coordinator) is never extrapolated: it is not moving under its last heard
+//! control, and the planner takes it at rest where it was last heard.
 //! `planning.comm_radius` still limits the
 //! candidates by the last-heard position, so a stale entry of a robot that was leaving the
 //! range drops out once its last position is out of range. The goal of a heard robot is the
@@ -159,10 +162,18 @@ impl Knowledge {
     }
 
     /// Takes in tick `tick`'s true data (`states` `N * n`, `controls` `N * m`, `reported[j]`
-    /// whether `j`'s control of tick `tick - 1` was accepted) and updates the knowledge with
-    /// what this robot hears at `tick`. Own entries are always the true ones; `prev_states`
+    /// whether `j`'s control of tick `tick - 1` was accepted, `inert[j]` whether the tick state
+    /// marks `j` inert, empty for none) and updates the knowledge with what this robot hears
+    /// at `tick`. Own entries are always the true ones; `prev_states`
     /// of the ego is its true state of `tick - 1` when that tick was received.
-    pub fn receive(&mut self, tick: u64, states: &[f64], controls: &[f64], reported: &[bool]) {
+    pub fn receive(
+        &mut self,
+        tick: u64,
+        states: &[f64],
+        controls: &[f64],
+        reported: &[bool],
+        inert: &[bool],
+    ) {
         let (n, m, me) = (self.n, self.m, self.me);
         // Keep the samples a delayed broadcast may still come from (ticks >= tick - delay).
         let depth = usize::try_from(self.channel.delay)
@@ -260,7 +271,8 @@ impl Knowledge {
         if let Some(model) = &self.predict {
             self.predicted.copy_from_slice(&self.states);
             let mut next = [0.0; planner::selection::MAX_STATE_DIM];
-            for j in (0..self.n_robots).filter(|&j| j != me && self.known[j]) {
+            let moving = |j: usize| inert.get(j).copied() != Some(true);
+            for j in (0..self.n_robots).filter(|&j| j != me && self.known[j] && moving(j)) {
                 let age = self.sent_tick[j].map_or(0, |s| tick.saturating_sub(s));
                 let x = &mut self.predicted[j * n..(j + 1) * n];
                 let u = &self.last_controls[j * m..(j + 1) * m];
@@ -313,7 +325,7 @@ mod tests {
     }
 
     fn feed(kn: &mut Knowledge, k: u64) {
-        kn.receive(k, &states(k), &controls(k), &[true; N]);
+        kn.receive(k, &states(k), &controls(k), &[true; N], &[]);
     }
 
     #[test]
@@ -443,6 +455,14 @@ mod tests {
         }
         // The heard entries themselves are untouched.
         assert_eq!(kn.states[4..], heard[4..]);
+
+        // A robot marked inert is taken where it was heard, not moved under its control.
+        let mut inert = vec![false; N];
+        inert[2] = true;
+        kn.receive(4, &states(4), &controls(4), &[true; N], &inert);
+        let (heard, p) = (states(2), kn.planning_states());
+        assert_eq!(p[8..12], heard[8..12], "inert robot 2 not extrapolated");
+        assert_ne!(p[4..8], heard[4..8], "robot 1 still is");
     }
 
     fn grid(method: &str) -> Result<Scenario, Box<dyn std::error::Error>> {
@@ -490,8 +510,9 @@ mod tests {
                 prev_states: prev,
                 plans: &no_plans,
                 heard: None,
+                inert: &[],
             })?;
-            kn.receive(k, x, &u, &vec![true; nr]);
+            kn.receive(k, x, &u, &vec![true; nr], &[]);
             let l = local.plan(&TickInput {
                 tick: k,
                 states: &kn.states,
@@ -503,6 +524,7 @@ mod tests {
                     prev_known: &kn.prev_known,
                     sensed_states: x,
                 }),
+                inert: &[],
             })?;
             outs.push((g, l));
         }

@@ -307,7 +307,13 @@ pub fn run(args: &Args) -> Result<Exit> {
             for (j, r) in reported.iter_mut().enumerate() {
                 *r = ts.robots.get(j).is_some_and(|t| t.reported == 1);
             }
-            kn.receive(k, &inbox.states, &inbox.last_controls, &reported);
+            kn.receive(
+                k,
+                &inbox.states,
+                &inbox.last_controls,
+                &reported,
+                &inbox.inert,
+            );
             let r = kn.receptions;
             tracing::debug!(
                 heard = r.heard,
@@ -344,6 +350,7 @@ pub fn run(args: &Args) -> Result<Exit> {
                 prev_states: have_prev.then_some(&inbox.prev_states[..]),
                 plans: &read_plan,
                 heard: None,
+                inert: &inbox.inert,
             },
             Some(kn) => TickInput {
                 tick: k,
@@ -356,6 +363,7 @@ pub fn run(args: &Args) -> Result<Exit> {
                     prev_known: &kn.prev_known,
                     sensed_states: &inbox.states,
                 }),
+                inert: &inbox.inert,
             },
         };
         let out = planner.plan(&input)?;

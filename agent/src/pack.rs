@@ -18,6 +18,8 @@ pub struct Inbox {
     pub prev_states: Vec<f64>,
     /// Controls applied over the previous tick, `N * m`.
     pub last_controls: Vec<f64>,
+    /// Per robot: marked inert in the tick state (`messages::RobotTick::inert`).
+    pub inert: Vec<bool>,
 }
 
 impl Inbox {
@@ -30,6 +32,7 @@ impl Inbox {
             states: vec![0.0; n_robots * n],
             prev_states: vec![0.0; n_robots * n],
             last_controls: vec![0.0; n_robots * m],
+            inert: vec![false; n_robots],
         }
     }
 
@@ -41,6 +44,7 @@ impl Inbox {
         for (j, r) in ts.robots.iter().enumerate().take(self.n_robots) {
             self.states[j * n..(j + 1) * n].copy_from_slice(&r.state[..n]);
             self.last_controls[j * m..(j + 1) * m].copy_from_slice(&r.last_control[..m]);
+            self.inert[j] = r.is_inert();
         }
     }
 }

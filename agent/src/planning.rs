@@ -3,6 +3,20 @@
 //! [`Heard`]), the local `(p+1)`-player game with warm start,
 //! the solve, the fallbacks, and (with `[safety] filter = "cbf"`) the safety filter of the
 //! control against every robot within the sensing radius ([`planner::filter`]).
+//!
+//! **Inert robots** ([`TickInput::inert`], the tick state's `messages::RobotTick::inert`:
+//! agent dead or unresponsive, so the coordinator brakes it) are static obstacles: the
+//! selection sees them at rest (position kept, every other state entry zero: zero velocity,
+//! for the quadrotor also level, i.e. hovering; zero last control; previous state equal to the
+//! current one), and in the game such a robot is a *fixed* player (`Problem::fixed`) at that
+//! rest state with zero controls, so its predicted trajectory is its position held still.
+//! Fixed rather than an optimizing player with its goal at its position: an optimizing
+//! player would still dodge the ego (it is a player of the game), which a braking robot does
+//! not; a fixed player has no first-order conditions and no second-order check, so the
+//! solver's equilibrium and its Nash certificate are those of the game among the live
+//! players, with the inert robot's trajectory as given data in their collision costs, which
+//! is exactly the situation. The safety filter gets the mask with the true states (the robot
+//! is braking to rest, not yet at rest).
 //! [`LocalPlanner::plan`] is deterministic: the same inputs give the same outputs bit for bit.
 
 use std::collections::BTreeMap;
@@ -45,6 +59,9 @@ pub struct TickInput<'a> {
     /// Broadcast mode (`[comms]`): what this agent heard. `None` (global mode): every robot
     /// is known and `states` are the true states.
     pub heard: Option<Heard<'a>>,
+    /// Per robot: marked inert in the tick state (see the module documentation); empty when
+    /// no robot is. The ego's own entry is ignored.
+    pub inert: &'a [bool],
 }
 
 /// The broadcast-mode view of a tick ([`crate::comms::Knowledge`]): `TickInput::states`,
@@ -135,6 +152,11 @@ pub struct LocalPlanner {
     x_me: Vec<f64>,
     /// The safety filter, when the scenario has one.
     filter: Option<SafetyFilter>,
+    /// With inert robots: the states and last controls with theirs at rest (`N * n`, `N * m`).
+    rest_states: Vec<f64>,
+    rest_controls: Vec<f64>,
+    /// Per player of the current game: whether it is a fixed (inert) player.
+    game_fixed: Vec<bool>,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -191,6 +213,9 @@ impl LocalPlanner {
             game_costs: Vec::new(),
             ids: Vec::new(),
             x_me: Vec::new(),
+            rest_states: Vec::new(),
+            rest_controls: Vec::new(),
+            game_fixed: Vec::new(),
         })
     }
 
@@ -229,6 +254,26 @@ impl LocalPlanner {
         d2.sqrt() <= r
     }
 
+    /// With inert robots: fills `rest_states` and `rest_controls` with the
+    /// input's, those of the inert robots at rest (module documentation); returns whether
+    /// there was any (when not, the buffers are untouched and the input is used as it is).
+    fn fill_rest_view(&mut self, input: &TickInput<'_>) -> bool {
+        let (n, m, pd, me) = (self.n, self.m, self.pd, self.me);
+        let inert = |j: usize| j != me && input.inert.get(j).copied() == Some(true);
+        if !(0..self.n_robots).any(inert) {
+            return false;
+        }
+        self.rest_states.clear();
+        self.rest_states.extend_from_slice(input.states);
+        self.rest_controls.clear();
+        self.rest_controls.extend_from_slice(input.last_controls);
+        for j in (0..self.n_robots).filter(|&j| inert(j)) {
+            self.rest_states[j * n + pd..(j + 1) * n].fill(0.0);
+            self.rest_controls[j * m..(j + 1) * m].fill(0.0);
+        }
+        true
+    }
+
     /// One planning step: the game (or the `none` baseline), then the safety filter if the
     /// scenario has one. Returns an error only for inputs of the wrong size.
     pub fn plan(&mut self, input: &TickInput<'_>) -> Result<TickOutput, PlannerError> {
@@ -239,6 +284,7 @@ impl LocalPlanner {
             let m = out.control.len().min(messages::MAX_CONTROL);
             wanted[..m].copy_from_slice(&out.control[..m]);
             let sensed = input.heard.map_or(input.states, |h| h.sensed_states);
+            // The rewritten filter takes the inert mask after `sensed`: `input.inert`.
             let report = filter.filter(self.me, sensed, &wanted[..m], &mut out.control)?;
             out.filter = match report.outcome {
                 FilterOutcome::Unchanged => FilterRecord::Unchanged,
@@ -279,20 +325,31 @@ impl LocalPlanner {
             PlanMethod::Game(method) => method,
         };
 
-        // --- Selection among the robots within the communication radius.
+        // --- Selection among the robots within the communication radius (inert ones at rest).
         let start = Instant::now();
+        let any_inert = self.fill_rest_view(input);
+        let (states, last_controls) = if any_inert {
+            (&self.rest_states[..], &self.rest_controls[..])
+        } else {
+            (input.states, input.last_controls)
+        };
+        let me = self.me;
+        let inert = |j: usize| any_inert && j != me && input.inert.get(j).copied() == Some(true);
         let heard = input.heard;
         let known = |j: usize| heard.is_none_or(|h| h.known.get(j).copied() == Some(true));
         let prev_known =
             |j: usize| heard.is_none_or(|h| h.prev_known.get(j).copied() == Some(true));
-        let obs = |j: usize| Observation {
-            id: j as u32,
-            state: &input.states[j * n..(j + 1) * n],
-            prev_state: input
-                .prev_states
-                .filter(|_| prev_known(j))
-                .map(|p| &p[j * n..(j + 1) * n]),
-            control: &input.last_controls[j * m..(j + 1) * m],
+        let obs = |j: usize| {
+            let state = &states[j * n..(j + 1) * n];
+            Observation {
+                id: j as u32,
+                state,
+                prev_state: match input.prev_states.filter(|_| prev_known(j)) {
+                    Some(_) if inert(j) => Some(state),
+                    p => p.map(|p| &p[j * n..(j + 1) * n]),
+                },
+                control: &last_controls[j * m..(j + 1) * m],
+            }
         };
         let others: Vec<Observation<'_>> = (0..nr)
             .filter(|&j| j != self.me && known(j) && self.in_range(input.states, j))
@@ -328,8 +385,10 @@ impl LocalPlanner {
         self.ids.extend(selected.iter().map(|&(id, _)| id as usize));
         self.x0.clear();
         self.game_costs.truncate(np);
+        self.game_fixed.clear();
+        self.game_fixed.extend(self.ids.iter().map(|&j| inert(j)));
         for (slot, &j) in self.ids.iter().enumerate() {
-            self.x0.extend_from_slice(&input.states[j * n..(j + 1) * n]);
+            self.x0.extend_from_slice(&states[j * n..(j + 1) * n]);
             match self.game_costs.get_mut(slot) {
                 Some(c) => copy_cost(c, &self.costs[j]),
                 None => self.game_costs.push(self.costs[j].clone()),
@@ -340,11 +399,12 @@ impl LocalPlanner {
         // Own warm start: last plan shifted by one step.
         shift_controls(&mut self.own_plan, 1, t, m);
         self.controls[..t * m].copy_from_slice(&self.own_plan);
-        // Neighbours: their plan of tick k-1, shifted by one step; zeros otherwise.
+        // Neighbours: their plan of tick k-1, shifted by one step; zeros otherwise (and
+        // always for a fixed, inert player: it stays at rest).
         let mut warm_started = 0;
         for (slot, &j) in self.ids.iter().enumerate().skip(1) {
             let block = &mut self.controls[slot * t * m..(slot + 1) * t * m];
-            if (input.plans)(j, block) {
+            if !self.game_fixed[slot] && (input.plans)(j, block) {
                 shift_controls(block, 1, t, m);
                 warm_started += 1;
             }
@@ -362,7 +422,7 @@ impl LocalPlanner {
             x0: &self.x0,
             costs: &self.game_costs,
             params: &self.params,
-            fixed: None,
+            fixed: self.game_fixed.contains(&true).then_some(&self.game_fixed[..]),
         };
         let Some(solver) = self.solvers.get_mut(&np) else {
             return Err(PlannerError::InvalidParameter {
@@ -556,6 +616,7 @@ mod tests {
             prev_states: None,
             plans: &no_plans,
             heard: None,
+            inert: &[],
         })?;
         assert_eq!(out.status, AgentStatus::NoGame);
         let goal = s.goal_state(0);
@@ -579,6 +640,7 @@ mod tests {
             prev_states: None,
             plans: &no_plans,
             heard: None,
+            inert: &[],
         })?)
     }
 
@@ -642,6 +704,81 @@ mod tests {
         Ok(())
     }
 
+    /// Robot 0's plan with robot `j` at its start with velocity `v` and last control `u`,
+    /// marked inert or not.
+    fn plan_with(
+        s: &Scenario,
+        j: usize,
+        v: [f64; 2],
+        u: [f64; 2],
+        inert: bool,
+    ) -> Result<TickOutput, Box<dyn std::error::Error>> {
+        let mut states = start_states(s);
+        states[j * 4 + 2..j * 4 + 4].copy_from_slice(&v);
+        let mut controls = vec![0.0; s.n_robots() * 2];
+        controls[j * 2..j * 2 + 2].copy_from_slice(&u);
+        let mut mask = vec![false; s.n_robots()];
+        mask[j] = inert;
+        let mut lp = LocalPlanner::new(s, 0)?;
+        Ok(lp.plan(&TickInput {
+            tick: 0,
+            states: &states,
+            last_controls: &controls,
+            prev_states: Some(&states),
+            plans: &no_plans,
+            heard: None,
+            inert: &mask,
+        })?)
+    }
+
+    #[test]
+    fn an_inert_robot_is_planned_as_a_static_obstacle() -> Result<(), Box<dyn std::error::Error>> {
+        let s = scenario("cbf")?;
+        let states = start_states(&s);
+        // Robot 0's nearest neighbour, rushing at robot 0 at 1 m/s.
+        let j = (1..s.n_robots())
+            .min_by(|&a, &b| {
+                let d = |k: usize| (states[k * 4] - states[0]).hypot(states[k * 4 + 1] - states[1]);
+                d(a).total_cmp(&d(b))
+            })
+            .ok_or("no robots")?;
+        let (dx, dy) = (states[0] - states[j * 4], states[1] - states[j * 4 + 1]);
+        let d = dx.hypot(dy);
+        let v = [dx / d, dy / d];
+        let moving = plan_with(&s, j, v, [0.5, 0.5], true)?;
+        let resting = plan_with(&s, j, [0.0, 0.0], [0.0, 0.0], true)?;
+        // Marked inert, its velocity and last control do not matter: it is at rest.
+        assert!(moving.selected.iter().any(|&(id, _)| id as usize == j));
+        assert_eq!(moving.control, resting.control);
+        assert_eq!(moving.selected, resting.selected);
+        assert_eq!(moving.iterations, resting.iterations);
+        assert!(!moving.status.is_fallback(), "{:?}", moving.status);
+        // Unmarked, the same robot is a player moving at robot 0 (and dodging it).
+        let live = plan_with(&s, j, v, [0.5, 0.5], false)?;
+        let live_resting = plan_with(&s, j, [0.0, 0.0], [0.0, 0.0], false)?;
+        assert_ne!(live.control, moving.control);
+        // At rest, a fixed player differs from one that optimizes (it heads for its goal).
+        assert_ne!(live_resting.control, resting.control);
+        // An empty mask is "none inert", the ego's own mark is ignored.
+        let mut lp = LocalPlanner::new(&s, 0)?;
+        let controls = vec![0.0; s.n_robots() * 2];
+        let mut own = vec![false; s.n_robots()];
+        own[0] = true;
+        let input = TickInput {
+            tick: 0,
+            states: &states,
+            last_controls: &controls,
+            prev_states: Some(&states),
+            plans: &no_plans,
+            heard: None,
+            inert: &own,
+        };
+        let marked_self = lp.plan(&input)?;
+        let none = LocalPlanner::new(&s, 0)?.plan(&TickInput { inert: &[], ..input })?;
+        assert_eq!(marked_self.control, none.control);
+        Ok(())
+    }
+
     #[test]
     fn rejects_bad_robot_id() -> Result<(), Box<dyn std::error::Error>> {
         let s = scenario("none")?;
@@ -693,6 +830,7 @@ mod fault_tests {
             prev_states: None,
             plans: &no_plans,
             heard: None,
+            inert: &[],
         };
 
         // No plan yet at tick 0: the braking fallback (at rest: zero).

@@ -5,7 +5,7 @@
 //! lockstep run must not lose a message), and all traffic has one priority, so the
 //! coordinator's plans of tick `k-1` reach an agent before its tick `k`.
 //!
-//! Keys (`messages::zenoh_key`): the tick states on `localgames/v6/<run>/tick`, this robot's
+//! Keys (`messages::zenoh_key`): the tick states on `localgames/v7/<run>/tick`, this robot's
 //! controls on `.../control/<robot>`; the coordinator puts each accepted plan on
 //! `.../plans/<robot>`, and every agent keeps the newest entry per robot and tick parity
 //! (the blackboard of shared memory, as a local table). Liveliness tokens (`.../alive/agent/<robot>`,

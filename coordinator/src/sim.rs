@@ -18,6 +18,13 @@
 //! that the speed at the end of the tick does not exceed `speed_max`. A changed control is
 //! logged as `clipped` and counted in `summary.json`.
 //!
+//! **Inert marks** (`messages::RobotTick::inert`, protocol v7): the tick state of tick `k`
+//! marks robot `j` when its status was `dead` at a tick before `k`, or when none of its
+//! controls of the last [`messages::INERT_AFTER_MISSES`] ticks was applied (`missed`, or a
+//! non-finite control); an accepted control clears the second cause at the next tick. The
+//! marks depend on the earlier ticks' records only, so a lockstep run stays reproducible;
+//! they are logged per tick ([`TickRecord::inert`]).
+//!
 //! The simulator also measures the continuous-time safety of every tick
 //! ([`crate::metrics::ContinuousMetrics`]): exactly for the double integrator, at every
 //! substep and a finer sampling for the quadrotor.
@@ -85,6 +92,12 @@ pub struct Simulator {
     states: Vec<f64>,
     controls: Vec<f64>,
     reported: Vec<bool>,
+    /// Per robot: its agent was found dead at an earlier tick.
+    dead: Vec<bool>,
+    /// Per robot: consecutive ticks up to the last one without an applied own control.
+    unaccepted: Vec<u32>,
+    /// Per robot: the inert mark of the next tick state (module documentation).
+    inert: Vec<bool>,
     goals: Vec<Vec<f64>>,
     scratch: Vec<f64>,
     bounds: Option<(Vec<f64>, Vec<f64>)>,
@@ -137,6 +150,9 @@ impl Simulator {
             states,
             controls: vec![0.0; n * m],
             reported: vec![false; n],
+            dead: vec![false; n],
+            unaccepted: vec![0; n],
+            inert: vec![false; n],
             goals: (0..n).map(|i| sc.goal_state(i)).collect(),
             scratch: vec![0.0; nx],
             plan_model,
@@ -175,7 +191,13 @@ impl Simulator {
             r.state[..nx].copy_from_slice(&self.states[j * nx..(j + 1) * nx]);
             r.last_control[..m].copy_from_slice(&self.controls[j * m..(j + 1) * m]);
             r.reported = u32::from(self.reported[j]);
+            r.inert = u32::from(self.inert[j]);
         }
+    }
+
+    /// Per robot: whether the next tick state marks it inert (module documentation).
+    pub fn inert(&self) -> &[bool] {
+        &self.inert
     }
 
     /// Applies the controls of one tick (the fallback policy of the module documentation),
@@ -251,8 +273,10 @@ impl Simulator {
             tick: input.tick,
             states: self.states.clone(),
             controls: self.controls.clone(),
+            inert: self.inert.clone(),
             agents,
         };
+        self.update_inert(&record.agents, &accepted);
         self.observe_continuous(input.tick);
         for i in 0..n {
             let x = &mut self.states[i * nx..(i + 1) * nx];
@@ -272,6 +296,19 @@ impl Simulator {
 }
 
 impl Simulator {
+    /// The inert marks of the next tick state, from this tick's statuses and acceptances.
+    fn update_inert(&mut self, agents: &[AgentRecord], accepted: &[bool]) {
+        for (i, (a, &ok)) in agents.iter().zip(accepted).enumerate() {
+            self.dead[i] |= a.status == AgentStatus::Dead;
+            self.unaccepted[i] = if ok {
+                0
+            } else {
+                self.unaccepted[i].saturating_add(1)
+            };
+            self.inert[i] = self.dead[i] || self.unaccepted[i] >= messages::INERT_AFTER_MISSES;
+        }
+    }
+
     /// The continuous-time check of tick `tick` (states at its start, controls held).
     fn observe_continuous(&mut self, tick: u64) {
         let (n, nx, m) = (self.n, self.nx, self.m);
@@ -501,6 +538,39 @@ mod tests {
         sim.pack_tick_state(2, &mut ts);
         let reported: Vec<u32> = ts.robots[..5].iter().map(|r| r.reported).collect();
         assert_eq!(reported, [1, 0, 0, 1, 1]);
+        Ok(())
+    }
+
+    #[test]
+    fn dead_robots_are_marked_at_once_unresponsive_ones_after_k_misses()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let sc = grid3x3()?;
+        let mut sim = Simulator::new(&sc);
+        let k = u64::from(messages::INERT_AFTER_MISSES);
+        let mut live = [true; 9];
+        live[2] = false;
+        let mut ts = TickState::zeroed();
+        // Robot 2 dead from tick 0, robot 1 misses ticks 0..k and answers at tick k.
+        for tick in 0..=k + 1 {
+            let mut controls: Vec<_> = (0..9)
+                .map(|i| msg(i, tick, ControlStatus::Converged, [0.1, 0.0]))
+                .collect();
+            controls[2] = None;
+            if tick < k {
+                controls[1] = None;
+            }
+            let mut input = inputs(&controls, &live);
+            input.tick = tick;
+            let step = sim.apply_tick(&input);
+            // The record holds the marks of this tick's state.
+            assert_eq!(step.record.inert[2], tick > 0, "tick {tick}");
+            assert_eq!(step.record.inert[1], tick == k, "tick {tick}");
+            sim.pack_tick_state(tick + 1, &mut ts);
+            let marked: Vec<usize> = (0..9).filter(|&j| ts.robots[j].is_inert()).collect();
+            let want: Vec<usize> = if tick + 1 == k { vec![1, 2] } else { vec![2] };
+            assert_eq!(marked, want, "tick state {}", tick + 1);
+            assert!(sim.inert()[2]);
+        }
         Ok(())
     }
 

@@ -17,7 +17,7 @@
 //! fixed arrays of 128). [`TickState`] and [`ControlMsg`] are the owned forms (header and a
 //! `Vec`); a receiver copies a sample into one (one copy of the entries) after checking
 //! that the slice's length agrees with the header ([`MAX_ROBOTS`] is only the formats'
-//! real limit, about 32.5 million).
+//! real limit, about 31.6 million).
 //!
 //! ## Services (all names built by [`service_name`])
 //!
@@ -28,7 +28,7 @@
 //! | [`Topic::Plans`] | blackboard, key [`plan_key`] | coordinator (the one writer) → N agents (readers) | [`PlanEntry`] |
 //!
 //! The event service of a topic has the same name as its publish-subscribe service (iceoryx2
-//! keeps messaging patterns apart). Names look like `localgames/v6/<run-id>/tick`, and the
+//! keeps messaging patterns apart). Names look like `localgames/v7/<run-id>/tick`, and the
 //! iceoryx2 file prefix is `lg_<run-id>_` ([`iceoryx_prefix`]), so two runs on one machine
 //! never see each other's traffic and a run's shared-memory files can be found (and removed)
 //! by prefix.
@@ -86,6 +86,21 @@
 //! `k+1`). So when an agent sees `TickState` `k`, every plan it is allowed to use is in the
 //! blackboard, and a lockstep run with the same seed reproduces the same log byte for byte.
 //!
+//! ## Inert robots (protocol v7)
+//!
+//! The coordinator marks robot `j` inert in tick state `k` ([`RobotTick::inert`]) when its
+//! agent was found dead at a tick before `k` (status `dead` in the log), or when none of
+//! `j`'s controls of ticks `k - K .. k - 1` was accepted, `K` = [`INERT_AFTER_MISSES`]
+//! (missed deadlines, non-finite controls). Both are the coordinator's own records of earlier
+//! ticks, so the mark is as deterministic as the log's statuses. Over those ticks `j` got the
+//! brake / hover fallback, so it is (nearly) at rest; the agents treat it as a static
+//! obstacle: in the game a fixed player at its position with zero velocity and zero controls,
+//! in the selection a robot at rest, and in broadcast dead reckoning not extrapolated; the
+//! safety filter gets the mark with the true state (it brakes). A dead robot stays marked. An
+//! unresponsive one is unmarked in the tick state after the first of its controls the
+//! coordinator accepts again: over that one tick the others still assumed it at rest while it
+//! applied its own control (from near rest, it moves at most `a_max dt^2 / 2`).
+//!
 //! Over Zenoh (`--transport zenoh`) the same structs travel as bytes ([`wire`]) on the keys
 //! [`zenoh_key`] builds, and the coordinator's two blackboard operations become a put of
 //! robot `j`'s accepted plan (`.../plans/<j>`) and a local table in each agent that keeps
@@ -103,11 +118,11 @@ use iceoryx2::prelude::{FileName, SemanticString, ServiceName, ZeroCopySend};
 use thiserror::Error;
 
 /// Version of this wire protocol. Bump on any change of a payload's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 6;
+pub const PROTOCOL_VERSION: u32 = 7;
 /// Largest number of robots the protocol can carry. Not a capacity (no payload is sized by
 /// it: each run's tick and control services are created for its own N); it is the real limit
 /// of the formats: the Zenoh encoding of a tick state ([`wire`]) has a u32 body length and
-/// [`wire::TICK_PER_ROBOT`] bytes per robot, which allows about 32.5 million robots; robot
+/// [`wire::TICK_PER_ROBOT`] bytes per robot, which allows about 31.6 million robots; robot
 /// ids (u32) and plan keys (`2N`, u32) fit far beyond. Memory and time limit a run long
 /// before (a 256-robot run's tick state is 35 KB).
 pub const MAX_ROBOTS: usize = (u32::MAX as usize - wire::TICK_FIXED) / wire::TICK_PER_ROBOT;
@@ -309,7 +324,7 @@ pub fn zenoh_key(run: &RunId, topic: Topic, robot: Option<u32>) -> String {
 }
 
 /// The Zenoh liveliness token of robot `robot`'s agent (`Some`) or of the coordinator
-/// (`None`): `localgames/v6/<run-id>/alive/agent/3`, `.../alive/coordinator`.
+/// (`None`): `localgames/v7/<run-id>/alive/agent/3`, `.../alive/coordinator`.
 pub fn zenoh_alive_key(run: &RunId, robot: Option<u32>) -> String {
     let base = format!("localgames/v{PROTOCOL_VERSION}/{}/alive", run.as_str());
     match robot {
@@ -362,7 +377,7 @@ impl TickCommand {
 /// per-robot entries, which follow as a slice of exactly `n_robots` [`RobotTick`]s.
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v6.TickHeader")]
+#[type_name("localgames.v7.TickHeader")]
 pub struct TickHeader {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -385,7 +400,7 @@ pub struct TickHeader {
 /// One robot's entry of a tick state (an element of the tick service's slice payload).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v6.RobotTick")]
+#[type_name("localgames.v7.RobotTick")]
 pub struct RobotTick {
     /// True state at tick `k` (`state_dim` valid entries).
     pub state: [f64; MAX_STATE],
@@ -394,9 +409,24 @@ pub struct RobotTick {
     /// 1 when the coordinator accepted this robot's control for tick `k-1` (so its
     /// [`PlanEntry`] of tick `k-1` exists and may be used), else 0. Always 0 at tick 0.
     pub reported: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// 1 when the robot is *inert* (protocol v7): its agent is dead, or the coordinator
+    /// accepted none of its controls over the last [`INERT_AFTER_MISSES`] ticks; it then gets
+    /// the model's fallback control (brake / hover) and the other agents plan with it as a
+    /// static obstacle (see *Inert robots* in the crate documentation). Else 0.
+    pub inert: u32,
 }
+
+impl RobotTick {
+    /// Whether [`RobotTick::inert`] is set.
+    pub fn is_inert(&self) -> bool {
+        self.inert == 1
+    }
+}
+
+/// A robot is marked [`RobotTick::inert`] when the coordinator accepted none of its controls
+/// over this many consecutive ticks (its agent is alive but unresponsive), or at once when its
+/// agent is dead.
+pub const INERT_AFTER_MISSES: u32 = 3;
 
 /// Coordinator → agents, once per tick: the true state of every robot. Over shared memory
 /// it is one sample of the tick service: [`TickState::head`] as the user header and
@@ -492,7 +522,7 @@ pub fn plan_keys(n_robots: usize) -> u32 {
 /// (of tick `k-2`) or a never-written one is never taken for a tick-`k-1` plan.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v6.PlanEntry")]
+#[type_name("localgames.v7.PlanEntry")]
 pub struct PlanEntry {
     /// [`PROTOCOL_VERSION`] (0 in an entry never written).
     pub protocol: u32,
@@ -676,7 +706,7 @@ impl ControlStatus {
     Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
 #[repr(C)]
-#[type_name("localgames.v6.PhaseTimings")]
+#[type_name("localgames.v7.PhaseTimings")]
 pub struct PhaseTimings {
     /// Idle: from sending the previous control until this tick's [`TickState`] was read.
     pub wait_tick_ns: u64,
@@ -714,7 +744,7 @@ pub struct PhaseTimings {
 /// [`SelectedPlayer`]s.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v6.ControlHeader")]
+#[type_name("localgames.v7.ControlHeader")]
 pub struct ControlHeader {
     /// [`PROTOCOL_VERSION`].
     pub protocol: u32,
@@ -768,7 +798,7 @@ pub struct ControlHeader {
 /// payload).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("localgames.v6.SelectedPlayer")]
+#[type_name("localgames.v7.SelectedPlayer")]
 pub struct SelectedPlayer {
     /// The player's robot id.
     pub id: u32,
@@ -915,7 +945,7 @@ mod tests {
         let run = RunId::new("r1")?;
         assert_eq!(
             service_name_string(&run, Topic::Tick),
-            "localgames/v6/r1/tick"
+            "localgames/v7/r1/tick"
         );
         service_name(&run, Topic::Plans)?;
         assert_eq!(plan_key(3, 7), 7);
@@ -924,16 +954,16 @@ mod tests {
         assert_eq!(cfg.global.prefix.as_bytes(), b"lg_r1_");
         assert_eq!(
             zenoh_key(&run, Topic::Control, Some(3)),
-            "localgames/v6/r1/control/3"
+            "localgames/v7/r1/control/3"
         );
-        assert_eq!(zenoh_key(&run, Topic::Tick, None), "localgames/v6/r1/tick");
+        assert_eq!(zenoh_key(&run, Topic::Tick, None), "localgames/v7/r1/tick");
         assert_eq!(
             zenoh_alive_key(&run, Some(2)),
-            "localgames/v6/r1/alive/agent/2"
+            "localgames/v7/r1/alive/agent/2"
         );
         assert_eq!(
             zenoh_alive_key(&run, None),
-            "localgames/v6/r1/alive/coordinator"
+            "localgames/v7/r1/alive/coordinator"
         );
         Ok(())
     }

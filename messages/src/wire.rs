@@ -22,7 +22,7 @@
 //! `n_selected` players of [`CONTROL_PER_PLAYER`] bytes after [`CONTROL_FIXED`] bytes (the
 //! selection last). The body must have exactly that length; it is checked before anything
 //! is allocated, so a hostile length field is a [`WireError`], never a panic or a large
-//! allocation. At N = 256 a tick state is 33.8 KB.
+//! allocation. At N = 256 a tick state is 34.8 KB.
 
 use thiserror::Error;
 
@@ -185,7 +185,7 @@ fn expect_len(body: &[u8], expected: usize) -> Result<(), WireError> {
 /// Fixed part of an encoded [`TickState`] body (before the per-robot entries).
 pub const TICK_FIXED: usize = 4 + 4 + 8 + 4 * 4 + 16;
 /// Bytes per robot in an encoded [`TickState`] body.
-pub const TICK_PER_ROBOT: usize = 4 + 8 * (MAX_STATE + MAX_CONTROL);
+pub const TICK_PER_ROBOT: usize = 4 + 4 + 8 * (MAX_STATE + MAX_CONTROL);
 
 impl Wire for TickState {
     const KIND: WireKind = WireKind::TickState;
@@ -208,6 +208,7 @@ impl Wire for TickState {
         w.u64(self.secret[1]);
         for r in &self.robots[..n] {
             w.u32(r.reported);
+            w.u32(r.inert);
             w.f64s(&r.state);
             w.f64s(&r.last_control);
         }
@@ -244,6 +245,7 @@ impl Wire for TickState {
         ts.robots.extend((0..n).map(|_| {
             let mut e = RobotTick {
                 reported: r.u32(),
+                inert: r.u32(),
                 ..RobotTick::default()
             };
             r.f64s(&mut e.state);
@@ -437,6 +439,7 @@ mod tests {
         ts.secret = [7, u64::MAX];
         for (i, r) in ts.robots.iter_mut().enumerate() {
             r.reported = (i % 2) as u32;
+            r.inert = u32::from(i % 3 == 1);
             r.state[..4].copy_from_slice(&[i as f64, -0.5, 1e-300, f64::MAX]);
             r.last_control[..2].copy_from_slice(&[f64::NAN, -0.0]);
         }
@@ -469,6 +472,7 @@ mod tests {
         assert!(back.robots[2].last_control[0].is_nan());
         assert_eq!(back.robots[1].state[3], f64::MAX);
         assert_eq!(back.robots[1].reported, 1);
+        assert!(back.robots[1].is_inert() && !back.robots[2].is_inert());
         Ok(())
     }
 

@@ -282,6 +282,7 @@ mod tests {
                 states: vec![k as f64; 36],
                 controls: vec![0.5; 18],
                 agents: vec![agent; 9],
+                inert: (0..9).map(|j| j == 4 && k > 1).collect(),
             },
             TimingRecord {
                 tick: k,

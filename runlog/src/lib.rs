@@ -46,4 +46,4 @@ pub const LOG_FILE: &str = "log.bin";
 pub const TIMINGS_FILE: &str = "timings.bin";
 /// Version of the log format (bump on any change of the records; the order of
 /// [`AgentStatus`]'s variants is part of it).
-pub const FORMAT_VERSION: u32 = 5;
+pub const FORMAT_VERSION: u32 = 6;

@@ -135,6 +135,11 @@ pub struct TickRecord {
     pub controls: Vec<f64>,
     /// One entry per robot.
     pub agents: Vec<AgentRecord>,
+    /// Per robot: whether this tick's state marked it inert (`messages::RobotTick::inert`:
+    /// its agent dead, or no control of it accepted over the last
+    /// `messages::INERT_AFTER_MISSES` ticks), so the other agents planned with it as a
+    /// static obstacle (format 6).
+    pub inert: Vec<bool>,
 }
 
 /// Why a run ended.

@@ -32,7 +32,7 @@ use thiserror::Error;
 /// run's shared-memory payloads are sized for its own N, so memory and time are what limit
 /// a run (a 256-robot run is shipped and measured). The bound only keeps N inside the real
 /// limits of the formats: robot ids and plan keys (`2N`) are u32, and the Zenoh encoding
-/// of a tick state has a u32 body length, which caps N at about 32.5 million
+/// of a tick state has a u32 body length, which caps N at about 31.6 million
 /// (`messages::MAX_ROBOTS`; the coordinator asserts at compile time that this bound is
 /// below it).
 pub const MAX_ROBOTS: usize = 1 << 24;
