@@ -3,8 +3,8 @@
 //!
 //! | fault | detection | fallback |
 //! |---|---|---|
-//! | an agent process exits (crash, `kill -9`, `--kill-agent`) | the coordinator reaps the child (`waitpid`, checked at least every [`LIVENESS_PERIOD`] while it waits for controls), then removes the dead node's iceoryx2 resources | from that tick on the robot gets the model's fallback control (double integrator: brake to rest; quadrotor: hover), status `dead`; its true state is still published every tick, so the others keep avoiding it |
-//! | an agent misses the tick deadline (`--deadline-ms`, `--slow-agent`) | the deadline passes without its control of that tick | fallback control for that tick, status `missed`; the late control names an older tick and is discarded |
+//! | an agent process exits (crash, `kill -9`, `--kill-agent`) | the coordinator reaps the child (`waitpid`, checked at least every [`LIVENESS_PERIOD`] while it waits for controls), then removes the dead node's iceoryx2 resources | from that tick on the robot gets the model's fallback control (double integrator: brake to rest; quadrotor: hover), status `dead`; its true state is still published every tick, marked inert from the next tick on (`messages::RobotTick::inert`), so the others keep avoiding it as a static obstacle |
+//! | an agent misses the tick deadline (`--deadline-ms`, `--slow-agent`) | the deadline passes without its control of that tick | fallback control for that tick, status `missed`; the late control names an older tick and is discarded; after `messages::INERT_AFTER_MISSES` ticks in a row without an accepted control the robot is marked inert until one is accepted again |
 //! | the agent's solver fails, returns non-finite values, or stops unconverged with a residual worse than its warm start | the agent itself (`agent::planning::judge_solve`) | the agent applies its previous plan shifted by one step (status `shifted_plan`), or brakes/hovers when it has none (status `fallback`) |
 //!
 //! A robot whose agent died cannot reach its goal (unless it already rests there), so such a

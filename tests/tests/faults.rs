@@ -196,6 +196,48 @@ fn injected_kill_at_a_tick_is_noticed_within_one_tick() -> Result<()> {
 }
 
 #[test]
+fn killed_robot_is_marked_inert_and_the_live_robots_reach_their_goals() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("kill-inert")?;
+    // Robot 0 dies mid-route (its goal is far, no robot's goal is where it stops): the tick
+    // state marks it inert from the next tick on, and the other eight, planning around it as
+    // a static obstacle, all reach their goals (by tick 57 on this machine).
+    let run = start_run(
+        &short_grid3x3(&dir, Some(80))?,
+        &dir.join("run"),
+        &["--kill-agent", "0", "--at-tick", "15"],
+    )?;
+    let done = run.finish(TIMEOUT)?;
+    let (summary, log) = check_run(&done)?;
+    ensure!(
+        status_of(&log, 15, 0) == Some(AgentStatus::Dead),
+        "not dead"
+    );
+    for t in &log.ticks {
+        let marked: Vec<usize> = (0..9).filter(|&j| t.inert[j]).collect();
+        let want: Vec<usize> = if t.tick > 15 { vec![0] } else { vec![] };
+        ensure!(marked == want, "tick {}: marked {marked:?}", t.tick);
+    }
+    let missed: Vec<u32> = summary
+        .agents
+        .iter()
+        .filter(|a| a.robot != 0 && !a.reached)
+        .map(|a| a.robot)
+        .collect();
+    ensure!(
+        missed.is_empty(),
+        "live robots short of their goals: {missed:?}"
+    );
+    ensure!(
+        summary.collisions == 0,
+        "collisions {:?}",
+        summary.collision_pairs
+    );
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
 fn killed_quadrotor_agent_hovers_and_the_others_go_on() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("kill-quad")?;
