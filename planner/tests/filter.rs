@@ -336,6 +336,10 @@ fn an_inert_neighbour_gives_the_ego_its_whole_share() -> Result<(), planner::Pla
         "{before} -> {after}"
     );
     assert!(b.change < a.change);
+    // Robot 1 marked inert itself brakes, whatever it wanted.
+    let mut own = [0.0; 2];
+    f.filter(1, &states, &[false, true], &[-3.0, 1.0], &mut own)?;
+    assert_eq!(own, brake(&states[4..]));
     Ok(())
 }
 

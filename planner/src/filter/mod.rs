@@ -262,7 +262,8 @@ impl SafetyFilter {
     /// Filters `u_des` of robot `me` given every robot's state (`states`, `N * n`,
     /// robot-major) and writes the control to publish into `out`. `inert` is empty or has
     /// one entry per robot: `inert[j]` says robot `j` is known to brake (dead or
-    /// unresponsive), so `me` takes the whole margin of their pair.
+    /// unresponsive), so `me` takes the whole margin of their pair; if `inert[me]`, the
+    /// brake is published (the others count on it).
     pub fn filter(
         &mut self,
         me: usize,
@@ -297,6 +298,25 @@ impl SafetyFilter {
             });
         }
         let ego = self.robot(&states[me * n..(me + 1) * n]);
+        if inert.get(me).copied().unwrap_or(false) {
+            // The others plan with this robot braking and take its pairs' whole margins, so
+            // it must brake (a robot marked unresponsive that answers again).
+            out.copy_from_slice(&ego.brake[..m]);
+            let change = (0..m)
+                .map(|c| (u_des[c] - out[c]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let outcome = if change == 0.0 {
+                FilterOutcome::Unchanged
+            } else {
+                FilterOutcome::Modified
+            };
+            return Ok(FilterReport {
+                outcome,
+                change,
+                neighbours: 0,
+            });
+        }
         self.rows.clear();
         for j in (0..robots).filter(|&j| j != me) {
             let xj = &states[j * n..(j + 1) * n];
