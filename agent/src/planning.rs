@@ -678,34 +678,35 @@ mod tests {
     }
 
     #[test]
-    fn infeasible_filter_brakes_and_says_so() -> Result<(), Box<dyn std::error::Error>> {
+    fn a_pair_that_cannot_stop_apart_brakes_and_says_so() -> Result<(), Box<dyn std::error::Error>>
+    {
         let mut s = scenario("none")?;
         s.limits = Some(scenario::LimitsConfig {
-            control_min: Some(vec![-0.1; 2]),
-            control_max: Some(vec![0.1; 2]),
-            speed_max: None,
+            control_min: Some(vec![-3.0; 2]),
+            control_max: Some(vec![3.0; 2]),
+            speed_max: Some(1.5),
             game_speed_limit: true,
             min_separation: None,
         });
         s.safety = Some(scenario::SafetyConfig {
             filter: scenario::FilterKind::Cbf,
+            kappa: 10.0,
             ..scenario::SafetyConfig::default()
         });
-        // Robot 0 rushes at robot 1, 0.4 m ahead, at 1.5 m/s; 0.1 m/s^2 cannot stop it.
+        // Robot 0 rushes at robot 1, 0.4 m ahead, at 1.5 m/s: it needs 0.45 m to stop, so
+        // the pair is outside the barrier's safe set and only the brake meets its row.
         let mut states = start_states(&s);
         states[4] = states[0] + 0.4;
         states[5] = states[1];
         states[2] = 1.5;
         let out = plan_once(&s, 0, &states)?;
-        let FilterRecord::Infeasible { change } = out.filter else {
-            panic!("expected an infeasible filter, got {:?}", out.filter);
+        let FilterRecord::Modified { change } = out.filter else {
+            panic!("expected a modified control, got {:?}", out.filter);
         };
         assert!(change > 0.0);
-        // Brake: against the velocity, at the largest admissible magnitude (which is also
-        // what this pair's barrier wants); sideways only a little, bent by the rows of the
-        // other robots of the grid.
-        assert!((out.control[0] + 0.1).abs() < 1e-9, "{:?}", out.control);
-        assert!(out.control[1].abs() < 0.01, "{:?}", out.control);
+        // Full braking against the velocity; sideways only what the grid's other rows allow.
+        assert!((out.control[0] + 3.0).abs() < 1e-6, "{:?}", out.control);
+        assert!(out.control[1].abs() < 0.05, "{:?}", out.control);
         Ok(())
     }
 

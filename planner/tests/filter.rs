@@ -298,7 +298,7 @@ fn robots_that_brake_at_random_ticks_or_are_dead_do_not_break_the_guarantee()
 -> Result<(), planner::PlannerError> {
     let clearance = params().guaranteed_clearance(DT);
     // A pseudo-random third of the robot-ticks brake instead of filtering.
-    let faulty = |tick: usize, i: usize| (tick * 7 + i * 13) % 3 == 0;
+    let faulty = |tick: usize, i: usize| (tick * 7 + i * 13).is_multiple_of(3);
     let safe = swap(12, 2.0, true, &faulty, &[])?;
     assert!(safe >= clearance, "min {safe} < {clearance}");
     // Two robots dead from the start, in the middle of everyone's path: known inert.

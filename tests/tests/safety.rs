@@ -237,9 +237,15 @@ fn bad_limits_are_rejected_naming_the_field() -> Result<()> {
         ),
         ("[limits]\nspeed_max = -2.0\n", "limits.speed_max", "(0,"),
         (
-            "[safety]\nfilter = \"cbf\"\nsensing_radius = 0.1\n",
+            "[safety]\nfilter = \"cbf\"\n",
+            "safety.filter",
+            "needs [limits]",
+        ),
+        (
+            "[limits]\ncontrol_min = [-3.0, -3.0]\ncontrol_max = [3.0, 3.0]\nspeed_max = 1.5\n\
+             [safety]\nfilter = \"cbf\"\nsensing_radius = 0.5\n",
             "safety.sensing_radius",
-            "exceed",
+            "must be at least 1.492 m",
         ),
     ] {
         let path = dir.join("bad.toml");
