@@ -23,6 +23,7 @@
 //! cleanly, and exits when its parent pid changes.
 
 pub mod comms;
+pub mod detour;
 pub mod ipc;
 pub mod pack;
 pub mod planning;

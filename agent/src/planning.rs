@@ -157,6 +157,8 @@ pub struct LocalPlanner {
     rest_controls: Vec<f64>,
     /// Per player of the current game: whether it is a fixed (inert) player.
     game_fixed: Vec<bool>,
+    /// The right-hand rule for jams ([`crate::detour`]).
+    detour: crate::detour::Detour,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -216,6 +218,7 @@ impl LocalPlanner {
             rest_states: Vec::new(),
             rest_controls: Vec::new(),
             game_fixed: Vec::new(),
+            detour: crate::detour::Detour::default(),
         })
     }
 
@@ -396,6 +399,7 @@ impl LocalPlanner {
                 None => self.game_costs.push(self.costs[j].clone()),
             }
         }
+        self.apply_detour();
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);
         // Own warm start: last plan shifted by one step.
@@ -502,6 +506,17 @@ impl LocalPlanner {
             }
         }
         Ok(out)
+    }
+
+    /// The right-hand rule: while the ego detours, its game goal is the detour waypoint.
+    fn apply_detour(&mut self) {
+        let pd = self.pd;
+        let mut vel = [0.0; 3];
+        self.model.velocity(&self.x_me, &mut vel[..pd]);
+        let goal = &self.costs[self.me].goal[..pd];
+        if let Some(w) = self.detour.update(&self.x_me[..pd], &vel[..pd], goal) {
+            self.game_costs[0].goal[..pd].copy_from_slice(&w[..pd]);
+        }
     }
 
     /// The `none` method: the model's baseline controller toward the goal (PD for the double
