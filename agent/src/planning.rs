@@ -159,6 +159,9 @@ pub struct LocalPlanner {
     game_fixed: Vec<bool>,
     /// The right-hand rule for jams ([`crate::detour`]).
     detour: crate::detour::Detour,
+    /// How close the ego's game lets it come to an inert robot: the filter's radius plus
+    /// 1 cm, or the collision radius plus 10 cm without a filter.
+    inert_keep: f64,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -219,6 +222,9 @@ impl LocalPlanner {
             rest_controls: Vec::new(),
             game_fixed: Vec::new(),
             detour: crate::detour::Detour::default(),
+            inert_keep: scenario
+                .filter_params()
+                .map_or(scenario.sim.collision_radius + 0.1, |f| f.radius + 0.01),
         })
     }
 
@@ -399,6 +405,9 @@ impl LocalPlanner {
                 None => self.game_costs.push(self.costs[j].clone()),
             }
         }
+        if any_inert {
+            self.shrink_inert_margins();
+        }
         self.apply_detour();
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);
@@ -506,6 +515,36 @@ impl LocalPlanner {
             }
         }
         Ok(out)
+    }
+
+    /// A fixed (inert) player is a static obstacle whose position is known, so the ego's game
+    /// keeps it only [`Self::inert_keep`] away instead of the repulsion radius `R` (which
+    /// leaves room for the uncertain motion of live players): the fixed player is placed
+    /// `R - keep` farther from the ego along their line, so eq. `costex`'s penalty starts at
+    /// `keep` there (exactly at the current positions, approximately along the horizon).
+    /// Safety stays with the filter, which sees the true state. Without it a goal within
+    /// `R` = 0.6 m of a dead robot was out of reach (grid5x5_safe kills: 10 of 25).
+    fn shrink_inert_margins(&mut self) {
+        let (n, pd) = (self.n, self.pd);
+        let shift = self.params.radius - self.inert_keep;
+        if shift <= 0.0 {
+            return;
+        }
+        let ego: Vec<f64> = self.x0[..pd].to_vec();
+        for slot in (1..self.ids.len()).filter(|&s| self.game_fixed[s]) {
+            let p = &mut self.x0[slot * n..slot * n + pd];
+            let dist = p
+                .iter()
+                .zip(&ego)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            if dist > 1e-9 {
+                for (c, e) in p.iter_mut().zip(&ego) {
+                    *c += (*c - e) / dist * shift;
+                }
+            }
+        }
     }
 
     /// The right-hand rule: while the ego detours, its game goal is the detour waypoint.
