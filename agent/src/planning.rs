@@ -792,6 +792,51 @@ mod tests {
     }
 
     #[test]
+    fn a_goal_near_an_inert_robot_stays_in_reach() -> Result<(), Box<dyn std::error::Error>> {
+        // Robot 0 at rest on its goal, robot j at rest 0.4 m from it: inside the repulsion
+        // radius R = 0.6 m, outside the inert margin (no filter: collision radius + 0.1 m).
+        let s = scenario("cbf")?;
+        let mut states = start_states(&s);
+        let goal = s.goal_state(0);
+        // Robot j is the one starting on robot 0's goal (moved aside below).
+        let j = (1..s.n_robots())
+            .min_by(|&a, &b| {
+                let d = |k: usize| (states[k * 4] - goal[0]).hypot(states[k * 4 + 1] - goal[1]);
+                d(a).total_cmp(&d(b))
+            })
+            .ok_or("no robots")?;
+        states[..2].copy_from_slice(&goal[..2]);
+        states[j * 4] = goal[0] + 0.4;
+        states[j * 4 + 1] = goal[1];
+        states[j * 4 + 2..j * 4 + 4].fill(0.0);
+        let controls = vec![0.0; s.n_robots() * 2];
+        let plan = |inert: bool| -> Result<TickOutput, Box<dyn std::error::Error>> {
+            let mut mask = vec![false; s.n_robots()];
+            mask[j] = inert;
+            Ok(LocalPlanner::new(&s, 0)?.plan(&TickInput {
+                tick: 0,
+                states: &states,
+                last_controls: &controls,
+                prev_states: Some(&states),
+                plans: &no_plans,
+                heard: None,
+                inert: &mask,
+            })?)
+        };
+        let (live, dead) = (plan(false)?, plan(true)?);
+        let norm = |u: &[f64]| u[0].hypot(u[1]);
+        // Live, robot j pushes robot 0 off its goal (away from j, along -x); inert, robot 0
+        // stays where it is.
+        assert!(live.control[0] < -0.1, "{:?}", live.control);
+        assert!(
+            norm(&dead.control) < 0.1 * norm(&live.control),
+            "{:?}",
+            dead.control
+        );
+        Ok(())
+    }
+
+    #[test]
     fn an_inert_robot_is_planned_as_a_static_obstacle() -> Result<(), Box<dyn std::error::Error>> {
         let s = scenario("cbf")?;
         let states = start_states(&s);
