@@ -777,14 +777,24 @@ mod tests {
         states[j * 4 + 2..j * 4 + 4].copy_from_slice(&v);
         let mut controls = vec![0.0; s.n_robots() * 2];
         controls[j * 2..j * 2 + 2].copy_from_slice(&u);
+        plan_masked(s, &states, &controls, j, inert)
+    }
+
+    /// Robot 0's first plan from `states` and `controls`, robot `j` marked inert or not.
+    fn plan_masked(
+        s: &Scenario,
+        states: &[f64],
+        controls: &[f64],
+        j: usize,
+        inert: bool,
+    ) -> Result<TickOutput, Box<dyn std::error::Error>> {
         let mut mask = vec![false; s.n_robots()];
         mask[j] = inert;
-        let mut lp = LocalPlanner::new(s, 0)?;
-        Ok(lp.plan(&TickInput {
+        Ok(LocalPlanner::new(s, 0)?.plan(&TickInput {
             tick: 0,
-            states: &states,
-            last_controls: &controls,
-            prev_states: Some(&states),
+            states,
+            last_controls: controls,
+            prev_states: Some(states),
             plans: &no_plans,
             heard: None,
             inert: &mask,
@@ -810,20 +820,8 @@ mod tests {
         states[j * 4 + 1] = goal[1];
         states[j * 4 + 2..j * 4 + 4].fill(0.0);
         let controls = vec![0.0; s.n_robots() * 2];
-        let plan = |inert: bool| -> Result<TickOutput, Box<dyn std::error::Error>> {
-            let mut mask = vec![false; s.n_robots()];
-            mask[j] = inert;
-            Ok(LocalPlanner::new(&s, 0)?.plan(&TickInput {
-                tick: 0,
-                states: &states,
-                last_controls: &controls,
-                prev_states: Some(&states),
-                plans: &no_plans,
-                heard: None,
-                inert: &mask,
-            })?)
-        };
-        let (live, dead) = (plan(false)?, plan(true)?);
+        let live = plan_masked(&s, &states, &controls, j, false)?;
+        let dead = plan_masked(&s, &states, &controls, j, true)?;
         let norm = |u: &[f64]| u[0].hypot(u[1]);
         // Live, robot j pushes robot 0 off its goal (away from j, along -x); inert, robot 0
         // stays where it is.
