@@ -8,6 +8,9 @@ use super::FilterParams;
 /// the only erosion of the barrier, per tick).
 pub(super) const ROW_SLACK: f64 = 1e-12;
 
+/// Relative margin below the speed limit of an accepted control.
+const SPEED_MARGIN: f64 = 1e-9;
+
 /// Bisection steps when a solution is pulled toward the brake (2^-40 of the segment).
 const PULL_STEPS: usize = 40;
 
@@ -198,7 +201,9 @@ pub(super) fn satisfies(
         return false;
     }
     let w = ego.next_velocity(u, dt);
-    if norm(w) > params.speed_limit {
+    // A hair below the limit, so that the coordinator's own speed check (which rounds
+    // differently) never clips a filtered control.
+    if norm(w) > params.speed_limit * (1.0 - SPEED_MARGIN) {
         return false;
     }
     let alpha = params.braking();
