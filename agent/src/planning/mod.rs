@@ -187,10 +187,14 @@ impl LocalPlanner {
         }
         let horizon = scenario.planning.horizon;
         let m = model.control_dim();
-        let filter = if let Some(params) = scenario.filter_params() {
-            Some(SafetyFilter::new(model.clone(), params)?)
-        } else {
-            None
+        let filter_params = scenario.filter_params();
+        // How close the ego's game lets it come to an inert robot (see the field's docs).
+        let inert_keep = filter_params
+            .as_ref()
+            .map_or(scenario.sim.collision_radius + 0.1, |f| f.radius + 0.01);
+        let filter = match filter_params {
+            Some(params) => Some(SafetyFilter::new(model.clone(), params)?),
+            None => None,
         };
         Ok(Self {
             filter,
@@ -222,9 +226,7 @@ impl LocalPlanner {
             rest_controls: Vec::new(),
             game_fixed: Vec::new(),
             detour: crate::detour::Detour::default(),
-            inert_keep: scenario
-                .filter_params()
-                .map_or(scenario.sim.collision_radius + 0.1, |f| f.radius + 0.01),
+            inert_keep,
         })
     }
 
@@ -267,8 +269,9 @@ impl LocalPlanner {
     /// input's, those of the inert robots at rest (module documentation); returns whether
     /// there was any (when not, the buffers are untouched and the input is used as it is).
     fn fill_rest_view(&mut self, input: &TickInput<'_>) -> bool {
-        let (n, m, pd, me) = (self.n, self.m, self.pd, self.me);
-        let inert = |j: usize| j != me && input.inert.get(j).copied() == Some(true);
+        let (n, m, pd) = (self.n, self.m, self.pd);
+        let me = self.me;
+        let inert = |j: usize| other_inert(input.inert, me, j);
         if !(0..self.n_robots).any(inert) {
             return false;
         }
@@ -345,7 +348,7 @@ impl LocalPlanner {
             (input.states, input.last_controls)
         };
         let me = self.me;
-        let inert = |j: usize| any_inert && j != me && input.inert.get(j).copied() == Some(true);
+        let inert = |j: usize| any_inert && other_inert(input.inert, me, j);
         let heard = input.heard;
         let known = |j: usize| heard.is_none_or(|h| h.known.get(j).copied() == Some(true));
         let prev_known =
@@ -530,17 +533,19 @@ impl LocalPlanner {
         if shift <= 0.0 {
             return;
         }
-        let ego: Vec<f64> = self.x0[..pd].to_vec();
+        let mut ego = [0.0; 3];
+        ego[..pd].copy_from_slice(&self.x0[..pd]);
+        let ego = &ego[..pd];
         for slot in (1..self.ids.len()).filter(|&s| self.game_fixed[s]) {
             let p = &mut self.x0[slot * n..slot * n + pd];
             let dist = p
                 .iter()
-                .zip(&ego)
+                .zip(ego)
                 .map(|(a, b)| (a - b) * (a - b))
                 .sum::<f64>()
                 .sqrt();
             if dist > 1e-9 {
-                for (c, e) in p.iter_mut().zip(&ego) {
+                for (c, e) in p.iter_mut().zip(ego) {
                     *c += (*c - e) / dist * shift;
                 }
             }
@@ -586,6 +591,11 @@ impl LocalPlanner {
             filter_ns: 0,
         }
     }
+}
+
+/// Whether robot `j`, not the ego `me`, is marked in `inert` (empty: nobody is).
+fn other_inert(inert: &[bool], me: usize, j: usize) -> bool {
+    j != me && inert.get(j).copied() == Some(true)
 }
 
 /// `dst = src.clone()` without allocating once `dst`'s vectors are large enough (the game's

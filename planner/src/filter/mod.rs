@@ -302,41 +302,14 @@ impl SafetyFilter {
             // The others plan with this robot braking and take its pairs' whole margins, so
             // it must brake (a robot marked unresponsive that answers again).
             out.copy_from_slice(&ego.brake[..m]);
-            let change = (0..m)
-                .map(|c| (u_des[c] - out[c]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            let outcome = if change == 0.0 {
+            let outcome = if out == u_des {
                 FilterOutcome::Unchanged
             } else {
                 FilterOutcome::Modified
             };
-            return Ok(FilterReport {
-                outcome,
-                change,
-                neighbours: 0,
-            });
+            return Ok(report(u_des, out, outcome, 0));
         }
-        self.rows.clear();
-        for j in (0..robots).filter(|&j| j != me) {
-            let xj = &states[j * n..(j + 1) * n];
-            if !xj.iter().all(|v| v.is_finite()) || ego.distance(xj) > self.params.sensing_radius {
-                continue;
-            }
-            let other = self.robot(xj);
-            let share = if inert.get(j).copied().unwrap_or(false) {
-                1.0
-            } else {
-                0.5
-            };
-            self.rows.push(barrier::pair_row(
-                &ego,
-                &other,
-                share,
-                &self.params,
-                self.model.dt(),
-            ));
-        }
+        self.collect_rows(me, states, inert, &ego);
         let neighbours = self.rows.len() as u32;
         let dt = self.model.dt();
         // The coordinator clips a control into the box as an actuator would; clip first, so
@@ -362,17 +335,30 @@ impl SafetyFilter {
                 FilterOutcome::Infeasible
             }
         };
-        let change = u_des
-            .iter()
-            .zip(out.iter())
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-            .sqrt();
-        Ok(FilterReport {
-            outcome,
-            change,
-            neighbours,
-        })
+        Ok(report(u_des, out, outcome, neighbours))
+    }
+
+    /// Fills `rows` with the ego's row against every robot within the sensing radius (half
+    /// the pair's slack, all of it against an inert robot); robots with non-finite states
+    /// are skipped.
+    fn collect_rows(&mut self, me: usize, states: &[f64], inert: &[bool], ego: &Robot) {
+        let n = self.model.state_dim();
+        let dt = self.model.dt();
+        self.rows.clear();
+        for j in (0..states.len() / n).filter(|&j| j != me) {
+            let xj = &states[j * n..(j + 1) * n];
+            if !xj.iter().all(|v| v.is_finite()) || ego.distance(xj) > self.params.sensing_radius {
+                continue;
+            }
+            let other = self.robot(xj);
+            let share = if inert.get(j).copied().unwrap_or(false) {
+                1.0
+            } else {
+                0.5
+            };
+            let row = barrier::pair_row(ego, &other, share, &self.params, dt);
+            self.rows.push(row);
+        }
     }
 
     /// A robot's position, velocity and brake (the model's fallback scaled into the box,
@@ -387,6 +373,21 @@ impl SafetyFilter {
             v: [x[2], x[3]],
             brake,
         }
+    }
+}
+
+/// The report of a filter call that published `out` for `u_des`.
+fn report(u_des: &[f64], out: &[f64], outcome: FilterOutcome, neighbours: u32) -> FilterReport {
+    let change = u_des
+        .iter()
+        .zip(out)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt();
+    FilterReport {
+        outcome,
+        change,
+        neighbours,
     }
 }
 
