@@ -17,6 +17,7 @@ fn params() -> FilterParams {
         sensing_radius: 4.0,
         control_bounds: (vec![-3.0; 2], vec![3.0; 2]),
         speed_limit: 1.5,
+        substeps: 1,
     }
 }
 

@@ -2,9 +2,7 @@
 //! filter, the projection against a brute-force search, the brake's feasibility on random
 //! crowds, and closed-loop invariance in continuous time (blind, braking and dead robots).
 
-use planner::{
-    DoubleIntegrator, Dynamics, FilterOutcome, FilterParams, Model, Quadrotor, SafetyFilter,
-};
+use planner::{DoubleIntegrator, Dynamics, FilterOutcome, FilterParams, Model, SafetyFilter};
 
 const DT: f64 = 0.1;
 
@@ -15,6 +13,7 @@ fn params() -> FilterParams {
         sensing_radius: 4.0,
         control_bounds: (vec![-3.0, -3.0], vec![3.0, 3.0]),
         speed_limit: 1.5,
+        substeps: 1,
     }
 }
 
@@ -282,7 +281,7 @@ fn blind_robots_collide_without_the_filter_and_keep_the_clearance_with_it()
         blind < 0.1,
         "without the filter they must collide, min {blind}"
     );
-    let clearance = params().guaranteed_clearance(DT);
+    let clearance = params().guaranteed_clearance(&di());
     for n in [2, 8, 16] {
         let safe = swap(n, 0.13 * n as f64 + 0.5, true, &never, &[])?;
         assert!(
@@ -296,7 +295,7 @@ fn blind_robots_collide_without_the_filter_and_keep_the_clearance_with_it()
 #[test]
 fn robots_that_brake_at_random_ticks_or_are_dead_do_not_break_the_guarantee()
 -> Result<(), planner::PlannerError> {
-    let clearance = params().guaranteed_clearance(DT);
+    let clearance = params().guaranteed_clearance(&di());
     // A pseudo-random third of the robot-ticks brake instead of filtering.
     let faulty = |tick: usize, i: usize| (tick * 7 + i * 13).is_multiple_of(3);
     let safe = swap(12, 2.0, true, &faulty, &[])?;
@@ -344,9 +343,10 @@ fn an_inert_neighbour_gives_the_ego_its_whole_share() -> Result<(), planner::Pla
 }
 
 #[test]
-fn the_quadrotor_and_unsafe_parameters_are_refused() {
-    let quad = Model::Quadrotor(Quadrotor::new(DT));
-    assert!(SafetyFilter::new(quad, params()).is_err());
+fn unsafe_parameters_are_refused() {
+    let mut p = params();
+    p.substeps = 0;
+    assert!(SafetyFilter::new(di(), p).is_err());
     let mut p = params();
     p.sensing_radius = 1.0;
     let err = SafetyFilter::new(di(), p).err().map(|e| e.to_string());
@@ -367,8 +367,8 @@ fn the_clearance_and_sensing_formulas() {
     let p = params();
     // alpha = 3, u_max = 3 sqrt(2): dt^2 (alpha/4 + u_max).
     let margin = DT * DT * (0.75 + 18f64.sqrt());
-    assert!((p.intra_tick_margin(DT) - margin).abs() < 1e-12);
-    assert!((p.guaranteed_clearance(DT) - (0.3 - margin)).abs() < 1e-12);
+    assert!((p.intra_tick_margin(&di()) - margin).abs() < 1e-12);
+    assert!((p.guaranteed_clearance(&di()) - (0.3 - margin)).abs() < 1e-12);
     let need = 0.3 + 2.0 * sigma(1.5, 3.0) + 2.0 * 1.5 * DT + 18f64.sqrt() * DT * DT;
-    assert!((p.min_sensing_radius(DT) - need).abs() < 1e-12);
+    assert!((p.min_sensing_radius(&di()) - need).abs() < 1e-12);
 }

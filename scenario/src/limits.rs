@@ -160,6 +160,7 @@ impl Scenario {
             sensing_radius: s.sensing_radius,
             control_bounds: self.control_bounds()?,
             speed_limit: self.speed_limit()?,
+            substeps: self.dynamics.substeps,
         })
     }
 
@@ -260,17 +261,6 @@ impl Scenario {
             return Ok(());
         }
         let model = self.model();
-        if !matches!(model, planner::Model::DoubleIntegrator(_)) {
-            return Err(invalid(
-                file,
-                "safety.filter",
-                format!(
-                    "the safety filter exists for the double integrator only (it brakes by its \
-                     control; a {} cannot), so remove [safety] or set filter = \"none\"",
-                    self.dynamics.model.name()
-                ),
-            ));
-        }
         let (Some(_), Some(_)) = (self.control_bounds(), self.speed_limit()) else {
             return Err(invalid(
                 file,
@@ -291,28 +281,27 @@ impl Scenario {
                 format!("kappa * dynamics.dt must be at most 1, got {dt_kappa}"),
             ));
         }
-        let clearance = params.guaranteed_clearance(dt);
-        if clearance < self.sim.collision_radius {
+        let margin = params.intra_tick_margin(&model);
+        if params.guaranteed_clearance(&model) < self.sim.collision_radius {
             return Err(invalid(
                 file,
                 "safety.radius",
                 format!(
-                    "must be at least sim.collision_radius + {:.4} m = {:.4} m (the pair can \
-                     close in by dt^2 (alpha/4 + u_max) between ticks), got {}",
-                    params.intra_tick_margin(dt),
-                    self.sim.collision_radius + params.intra_tick_margin(dt),
+                    "must be at least sim.collision_radius + {margin:.4} m = {:.4} m (how \
+                     much closer a pair can get between ticks), got {}",
+                    self.sim.collision_radius + margin,
                     s.radius
                 ),
             ));
         }
-        let need = params.min_sensing_radius(dt);
+        let need = params.min_sensing_radius(&model);
         if s.sensing_radius < need {
             return Err(invalid(
                 file,
                 "safety.sensing_radius",
                 format!(
-                    "must be at least {need:.3} m (safety.radius + 2 braking distances at \
-                     limits.speed_max + a tick of travel), got {}",
+                    "must be at least {need:.3} m (safety.radius + twice the longest braking \
+                     path at limits.speed_max, plus a tick of travel), got {}",
                     s.sensing_radius
                 ),
             ));

@@ -623,14 +623,14 @@ fn the_filter_is_refused_where_it_has_no_guarantee() -> Result<(), ScenarioError
         "safety.radius",
         "start",
     );
-    // A quadrotor cannot brake in one tick.
+    // The quadrotor's filter: shipped on; a sensing radius below radius + 2 reach is refused.
     let quad = include_str!("../../scenarios/grid3x3x3.toml");
+    parse(quad)?;
     assert_invalid(
-        &format!("{quad}\n[safety]\nfilter = \"cbf\"\n"),
-        "safety.filter",
-        "double integrator only",
+        &quad.replace("sensing_radius = 2.0", "sensing_radius = 1.5"),
+        "safety.sensing_radius",
+        "braking path",
     );
-    parse(&format!("{quad}\n[safety]\nfilter = \"none\"\n"))?;
     assert!(error_of(&with.replace("filter = \"cbf\"", "filter = \"magic\"")).contains("filter"));
     Ok(())
 }

@@ -8,11 +8,12 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, anyhow, ensure};
+use anyhow::{Context, Result, anyhow, ensure};
 use localgames_tests::{
     FinishedRun, children_of, endless, exclusive, scenario_variant, send_signal, short_grid3x3,
     start_run, temp_dir, wait_dead,
 };
+use planner::Dynamics;
 use runlog::Summary;
 use runlog::faults::{FaultKind, FaultRecord, unix_ms};
 use runlog::{AgentStatus, EndReason, RunLog};
@@ -238,10 +239,10 @@ fn killed_robot_is_marked_inert_and_the_live_robots_reach_their_goals() -> Resul
 }
 
 #[test]
-fn killed_quadrotor_agent_hovers_and_the_others_go_on() -> Result<()> {
+fn killed_quadrotor_agent_brakes_and_the_others_go_on() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("kill-quad")?;
-    // Four quadrotors (a 2x2x1 grid), short horizon: the hover fallback with real processes.
+    // Four quadrotors (a 2x2x1 grid), short horizon: the brake fallback with real processes.
     let scenario = scenario_variant("grid3x3x3.toml", &dir, |s| {
         if let Some(g) = s.grid.as_mut() {
             g.size = vec![2, 2, 1];
@@ -262,7 +263,10 @@ fn killed_quadrotor_agent_hovers_and_the_others_go_on() -> Result<()> {
         "faults: {:?}",
         summary.faults
     );
-    let m = 4;
+    let (n, m) = (12, 4);
+    let sc = scenario::Scenario::load(&scenario)?;
+    let model = sc.model();
+    let (lo, hi) = sc.control_bounds().context("grid3x3x3 has a motor box")?;
     for t in log.ticks.iter().filter(|t| t.tick >= 3) {
         ensure!(
             t.agents[1].status == AgentStatus::Dead,
@@ -270,11 +274,14 @@ fn killed_quadrotor_agent_hovers_and_the_others_go_on() -> Result<()> {
             t.tick,
             t.agents[1].status
         );
-        // Hover: the quadrotor's controls are deviations from the hover input.
+        // The brake (the quadrotor's fallback), scaled into the motor box as for any fallback.
         let u = &t.controls[m..2 * m];
+        let mut want = [0.0; 4];
+        model.fallback_control(&t.states[n..2 * n], &mut want);
+        planner::filter::scale_into_box(&mut want, &lo, &hi);
         ensure!(
-            u.iter().all(|&v| v == 0.0),
-            "tick {}: robot 1 control {u:?}",
+            u == want,
+            "tick {}: robot 1 control {u:?}, brake {want:?}",
             t.tick
         );
         for i in [0, 2, 3] {

@@ -162,6 +162,11 @@ pub struct LocalPlanner {
     /// How close the ego's game lets it come to an inert robot: the filter's radius plus
     /// 1 cm, or the collision radius plus 10 cm without a filter.
     inert_keep: f64,
+    /// The state at which `own_plan`'s first control was applied (`n`).
+    plan_origin: Vec<f64>,
+    /// The filter changed the last applied control of a nonlinear robot: the next warm start
+    /// re-tracks the plan ([`LocalPlanner::retrack_own_plan`]).
+    retrack: bool,
 }
 
 fn nanos(since: Instant) -> u64 {
@@ -227,6 +232,8 @@ impl LocalPlanner {
             game_fixed: Vec::new(),
             detour: crate::detour::Detour::default(),
             inert_keep,
+            plan_origin: Vec::new(),
+            retrack: false,
         })
     }
 
@@ -300,6 +307,13 @@ impl LocalPlanner {
             // whole margin (planner::filter docs).
             let report =
                 filter.filter(self.me, sensed, input.inert, &wanted[..m], &mut out.control)?;
+            self.retrack = report.outcome != FilterOutcome::Unchanged
+                && !self.model.is_linear()
+                && self.have_plan;
+            let n = self.n;
+            self.plan_origin.clear();
+            self.plan_origin
+                .extend_from_slice(&input.states[self.me * n..(self.me + 1) * n]);
             out.filter = match report.outcome {
                 FilterOutcome::Unchanged => FilterRecord::Unchanged,
                 FilterOutcome::Modified => FilterRecord::Modified {
@@ -414,8 +428,12 @@ impl LocalPlanner {
         self.apply_detour();
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);
-        // Own warm start: last plan shifted by one step.
-        shift_controls(&mut self.own_plan, 1, t, m);
+        // Own warm start: last plan shifted by one step (re-tracked after a filter change).
+        if std::mem::take(&mut self.retrack) {
+            self.retrack_own_plan();
+        } else {
+            shift_controls(&mut self.own_plan, 1, t, m);
+        }
         self.controls[..t * m].copy_from_slice(&self.own_plan);
         // Neighbours: their plan of tick k-1, shifted by one step; zeros otherwise (and
         // always for a fixed, inert player: it stays at rest).
@@ -518,6 +536,41 @@ impl LocalPlanner {
             }
         }
         Ok(out)
+    }
+
+    /// Shifts `own_plan` by one step for a robot whose last control the filter changed. The
+    /// plain shift would replay the plan open loop from a state it was not made for, and a
+    /// quadrotor diverges from it within the horizon (the game's single shooting then starts
+    /// from residuals of 1e7 and more: 4x4x4 seed 3, robot 48). Instead the plan's states
+    /// `xref` are tracked with the brake's own feedback, `u'_k = u_{k+1} + b(x_k) -
+    /// b(xref_{k+1})` (exactly the shift when the robot is on its plan).
+    fn retrack_own_plan(&mut self) {
+        let (n, m, t) = (self.n, self.m, self.horizon);
+        let old = self.own_plan.clone();
+        let mut xref = self.plan_origin.clone();
+        let mut x = self.x_me.clone();
+        let mut next = vec![0.0; n];
+        let (mut b, mut bref) = (vec![0.0; m], vec![0.0; m]);
+        self.model.step(&xref, &old[..m], &mut next);
+        xref.copy_from_slice(&next);
+        for k in 0..t.saturating_sub(1) {
+            let planned = (k + 1) * m..(k + 2) * m;
+            self.model.fallback_control(&x, &mut b);
+            self.model.fallback_control(&xref, &mut bref);
+            let mut u = vec![0.0; m];
+            for c in 0..m {
+                u[c] = old[planned.start + c] + b[c] - bref[c];
+            }
+            self.model.step(&xref, &old[planned], &mut next);
+            xref.copy_from_slice(&next);
+            self.model.step(&x, &u, &mut next);
+            x.copy_from_slice(&next);
+            self.own_plan[k * m..(k + 1) * m].copy_from_slice(&u);
+        }
+        if !self.own_plan.iter().all(|v| v.is_finite()) {
+            self.own_plan.copy_from_slice(&old);
+            shift_controls(&mut self.own_plan, 1, t, m);
+        }
     }
 
     /// A fixed (inert) player is a static obstacle whose position is known, so the ego's game

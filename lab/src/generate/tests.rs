@@ -102,7 +102,8 @@ fn every_family_renders_a_valid_scenario_with_the_shipped_settings() -> Result<(
             text.ends_with(tail),
             "{args:?}: settings not copied verbatim"
         );
-        assert_eq!(s.safety.is_some(), model == ModelKind::DoubleIntegrator);
+        // Both models ship their safety filter on.
+        assert!(s.filter_on(), "{args:?}");
     }
     Ok(())
 }

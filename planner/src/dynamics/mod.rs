@@ -61,8 +61,9 @@ pub trait Dynamics {
     /// World-frame linear acceleration produced by control `u` at state `x` (length `pos_dim`);
     /// the `a^i` of the CBF second derivative `hddot` (Sec. IV-D).
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]);
-    /// The documented safe fallback control at `x` (length `m`): brake to rest for the double
-    /// integrator, hover for the quadrotor.
+    /// The documented safe fallback control at `x` (length `m`): brake to rest, `-v/dt` for
+    /// the double integrator, the cascaded brake of `Quadrotor::brake_control` for the
+    /// quadrotor (hover thrust alone keeps a tilted quadrotor accelerating).
     fn fallback_control(&self, x: &[f64], out: &mut [f64]);
 }
 
@@ -142,7 +143,7 @@ pub const PD_MAX_ACCEL: f64 = 2.0;
 impl Model {
     /// The no-game baseline controller toward `goal` (the `none` planning method): for the
     /// double integrator a PD law on position and velocity, its acceleration clipped to
-    /// [`PD_MAX_ACCEL`]; for the quadrotor the fallback (hover), since a PD law on its
+    /// [`PD_MAX_ACCEL`]; for the quadrotor the fallback (its brake), since a PD law on its
     /// attitude would need a cascaded controller the project does not need.
     pub fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
         match self {

@@ -1,12 +1,18 @@
 //! The decentralized safety filter: the smallest change of a robot's control (the first
 //! control of its game plan) that keeps every pair of robots within the sensing radius in a
-//! *can-still-stop* set, under the actuator box and the speed limit, solved as a small conic
-//! program with Clarabel. It is safe by construction: the constraint set always contains the
-//! robot's brake, so it is never infeasible, and the applied controls keep every pair apart in
-//! continuous time (the argument below). The double integrator only: the quadrotor's linear
-//! acceleration is not its control (thrust points along the body axis, which takes time to
-//! tilt), so braking is not one tick away and this argument does not hold for it;
-//! [`SafetyFilter::new`] refuses other models.
+//! *can-still-stop* set, under the actuator box and the speed limit. It is safe by
+//! construction: the constraint set always contains the robot's brake (the coordinator's
+//! fallback), so it is never infeasible, and the applied controls keep every pair apart in
+//! continuous time. Two forms, one per kind of model:
+//!
+//! - **Double integrator** (this module's docs below): the braking barrier on the distance
+//!   of the two robots' braking segments, solved as a small conic program with Clarabel.
+//! - **Quadrotor** (module `backup`): its acceleration is not its control (thrust points
+//!   along the body axis, which takes ticks to tilt), so braking is not one tick away and
+//!   has no closed form. Its brake is a cascaded feedback law
+//!   (`Quadrotor::brake_control`); the filter simulates it with the coordinator's own
+//!   integration and keeps the hulls of the committed braking paths apart (a backup-set
+//!   filter), searching the segment from the game's control to the brake.
 //!
 //! # The barrier
 //! Robots `i`, `j` with positions `p`, velocities `v`, control `u` (acceleration) in the box
@@ -72,7 +78,9 @@
 //! The program minimizes `||u - u_game||^2` over that set (module `qp`); when the game's
 //! control already meets every exact row (the common case far from others) none is solved.
 
+mod backup;
 mod barrier;
+mod gjk;
 mod qp;
 
 use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder};
@@ -96,8 +104,12 @@ pub struct FilterParams {
     /// Control bounds `(lower, upper)`, each of length `m`, with `lower < 0 < upper`: the
     /// brake's deceleration `alpha` is the smallest of their magnitudes.
     pub control_bounds: (Vec<f64>, Vec<f64>),
-    /// Speed limit `v_max`, m/s: exact at every tick.
+    /// Speed limit `v_max`, m/s: exact at every tick for the double integrator; for the
+    /// quadrotor it sets the reach cap (the brake's path from level flight at `v_max`).
     pub speed_limit: f64,
+    /// Integration substeps per tick of the coordinator's true motion (the quadrotor filter
+    /// predicts braking with them; the double integrator's motion is exact either way).
+    pub substeps: u32,
 }
 
 impl FilterParams {
@@ -120,30 +132,50 @@ impl FilterParams {
             .sqrt()
     }
 
-    /// How far below `D_s` a pair can dip between two ticks, `dt^2 (alpha/4 + u_max)` (module
-    /// docs, *Continuous time*).
-    pub fn intra_tick_margin(&self, dt: f64) -> f64 {
-        dt * dt * (self.braking() / 4.0 + self.max_control_norm())
+    /// How far below `D_s` a pair can dip between two ticks: `dt^2 (alpha/4 + u_max)` for
+    /// the double integrator (module docs, *Continuous time*); for the quadrotor
+    /// `a_max h_s^2 / 4` plus twice the motion of a settled brake (module `backup`).
+    pub fn intra_tick_margin(&self, model: &Model) -> f64 {
+        let dt = model.dt();
+        match model {
+            Model::Quadrotor(q) => {
+                let h = dt / f64::from(self.substeps.max(1));
+                let thrust = q.params.gravity
+                    + q.params.k_f / q.params.mass * self.control_bounds.1.iter().sum::<f64>();
+                (thrust + q.params.gravity) * h * h / 4.0 + 2.0 * backup::SETTLED_TAIL
+            }
+            Model::DoubleIntegrator(_) => {
+                dt * dt * (self.braking() / 4.0 + self.max_control_norm())
+            }
+        }
     }
 
-    /// The distance every pair keeps at every instant, `D_s - dt^2 (alpha/4 + u_max)`.
-    pub fn guaranteed_clearance(&self, dt: f64) -> f64 {
-        self.radius - self.intra_tick_margin(dt)
+    /// The distance every pair keeps at every instant, `D_s` less
+    /// [`FilterParams::intra_tick_margin`].
+    pub fn guaranteed_clearance(&self, model: &Model) -> f64 {
+        self.radius - self.intra_tick_margin(model)
     }
 
     /// The smallest sensing radius for which a pair outside it cannot reach `h < 0` within a
-    /// tick: `D_s + 2 sigma(v_max) + 2 v_max dt + u_max dt^2`.
-    pub fn min_sensing_radius(&self, dt: f64) -> f64 {
-        let v = self.speed_limit;
-        self.radius
-            + 2.0 * barrier::sigma(v, self.braking(), dt)
-            + 2.0 * v * dt
-            + self.max_control_norm() * dt * dt
+    /// tick: `D_s + 2 sigma(v_max) + 2 v_max dt + u_max dt^2` for the double integrator,
+    /// `D_s + 2 L` for the quadrotor (`L` the reach cap, module `backup`).
+    pub fn min_sensing_radius(&self, model: &Model) -> f64 {
+        let dt = model.dt();
+        match model {
+            Model::Quadrotor(q) => self.radius + 2.0 * backup::BackupFilter::new(q, self).reach,
+            Model::DoubleIntegrator(_) => {
+                let v = self.speed_limit;
+                self.radius
+                    + 2.0 * barrier::sigma(v, self.braking(), dt)
+                    + 2.0 * v * dt
+                    + self.max_control_norm() * dt * dt
+            }
+        }
     }
 
-    /// Checks signs, finiteness, lengths and the sensing radius for a model with control
-    /// dimension `m` and tick `dt`.
-    pub fn validate(&self, m: usize, dt: f64) -> Result<(), PlannerError> {
+    /// Checks signs, finiteness, lengths and the sensing radius for `model`.
+    pub fn validate(&self, model: &Model) -> Result<(), PlannerError> {
+        let (m, dt) = (model.control_dim(), model.dt());
         let bad =
             |what: &'static str, reason: String| PlannerError::InvalidParameter { what, reason };
         for (what, v) in [
@@ -175,7 +207,13 @@ impl FilterParams {
                 format!("need {m} finite pairs with lower < 0 < upper (the brake must fit)"),
             ));
         }
-        let need = self.min_sensing_radius(dt);
+        if !(1..=1000).contains(&self.substeps) {
+            return Err(bad(
+                "FilterParams::substeps",
+                format!("must be in 1..=1000, got {}", self.substeps),
+            ));
+        }
+        let need = self.min_sensing_radius(model);
         if self.sensing_radius < need {
             return Err(bad(
                 "FilterParams::sensing_radius",
@@ -218,22 +256,22 @@ pub struct FilterReport {
 pub struct SafetyFilter {
     model: Model,
     params: FilterParams,
+    /// The planar filter's conic program settings and rows.
     settings: DefaultSettings<f64>,
     rows: Vec<PairRow>,
+    /// The quadrotor's backup-set filter (module `backup`), in place of the planar one.
+    backup: Option<Box<backup::BackupFilter>>,
 }
 
 impl SafetyFilter {
-    /// A filter for robots of `model` (the double integrator; see the module docs).
+    /// A filter for robots of `model`: the braking barrier for the double integrator, the
+    /// backup-set filter for the quadrotor.
     pub fn new(model: Model, params: FilterParams) -> Result<Self, PlannerError> {
-        if !matches!(model, Model::DoubleIntegrator(_)) {
-            return Err(PlannerError::InvalidParameter {
-                what: "SafetyFilter (model)",
-                reason: "the braking-barrier filter needs a model whose control is its \
-                         acceleration (the double integrator)"
-                    .into(),
-            });
-        }
-        params.validate(model.control_dim(), model.dt())?;
+        params.validate(&model)?;
+        let backup = match &model {
+            Model::Quadrotor(q) => Some(Box::new(backup::BackupFilter::new(q, &params))),
+            Model::DoubleIntegrator(_) => None,
+        };
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)
@@ -251,6 +289,7 @@ impl SafetyFilter {
             params,
             settings,
             rows: Vec::new(),
+            backup,
         })
     }
 
@@ -296,6 +335,10 @@ impl SafetyFilter {
             return Err(PlannerError::NonFinite {
                 what: "SafetyFilter::filter (own state or control)",
             });
+        }
+        if let Some(b) = &mut self.backup {
+            let (outcome, rows) = b.filter(me, states, inert, &self.params, u_des, out);
+            return Ok(report(u_des, out, outcome, rows));
         }
         let ego = self.robot(&states[me * n..(me + 1) * n]);
         if inert.get(me).copied().unwrap_or(false) {

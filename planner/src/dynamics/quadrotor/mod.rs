@@ -56,6 +56,8 @@
 //! `d x+ / d p = [I; 0]` and `d x+ / d v = [dt I; I; 0]` exactly (the position rows, the velocity
 //! rows and the rest); those columns are written in closed form.
 
+mod brake;
+
 use super::Dynamics;
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec64, DualNum};
@@ -707,7 +709,7 @@ impl Dynamics for Quadrotor {
         out[..3].copy_from_slice(&d[6..9]);
     }
     /// Hover: the zero deviation from the hover input.
-    fn fallback_control(&self, _x: &[f64], out: &mut [f64]) {
-        out[..M].fill(0.0);
+    fn fallback_control(&self, x: &[f64], out: &mut [f64]) {
+        self.brake_control(x, out);
     }
 }
