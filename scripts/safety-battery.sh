@@ -7,7 +7,7 @@
 #   writes OUT_DIR/scenes/*.toml (coordinator generate), OUT_DIR/runs/<tag>/ (one run each,
 #   replaced with --force on a rerun) and <tag>.stdout/.stderr/.rc next to them.
 # Environment (each a space-separated list; defaults = the whole battery):
-#   FAMILIES  grid10 grid16 circle box quad4 kill5
+#   FAMILIES  grid10 grid16 circle box quad4 quad3 kill5 qkill
 #               grid10  scenarios/grid10x10.toml, run --seed S            (SEEDS 1..10)
 #               grid16  scenarios/grid16x16.toml, run --seed S            (SEEDS 1..10)
 #               circle  antipodal circle, neighbours 0.8 m apart, N in CIRCLE_N (16 32 64 128),
@@ -15,8 +15,11 @@
 #               box     random permutation in a box, N in BOX_N (50 100 200), density in
 #                       BOX_DENSITY (0.5 1.0) robots/m^2                  (SEEDS 1..5)
 #               quad4   4x4x4 quadrotor grid                               (SEEDS 1..3)
+#               quad3   scenarios/grid3x3x3.toml, run --seed S             (SEEDS 1..5)
 #               kill5   scenarios/grid5x5_safe.toml, robot K killed at tick 5, K in KILL (0..24)
 #                                                                          (SEEDS 1)
+#               qkill   scenarios/grid3x3x3.toml, robot K killed at tick 5, K in QKILL
+#                       (0 4 13 22 26: corners, a face centre, the middle)  (SEEDS 1)
 #   SEEDS     overrides the seeds of every family chosen
 #   JOBS      runs at once (default 1: the runs' timings are only comparable one at a time)
 #   C         the coordinator binary (default target/release/coordinator of this checkout)
@@ -27,7 +30,7 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-runs/safety-battery}
 C=${C:-$root/target/release/coordinator}
-families=${FAMILIES:-grid10 grid16 circle box quad4 kill5}
+families=${FAMILIES:-grid10 grid16 circle box quad4 quad3 kill5 qkill}
 jobs_max=${JOBS:-1}
 [ -x "$C" ] || { echo "safety-battery: $C not found: cargo build --release first" >&2; exit 1; }
 case $jobs_max in '' | *[!0-9]* | 0) echo "safety-battery: JOBS must be a positive integer" >&2; exit 1 ;; esac
@@ -72,13 +75,21 @@ for family in $families; do
             gen grid --size 4x4x4 --model quadrotor --seed "$s" --out "$f"
             add "quad4-s$s $f --seed $s"
         done ;;
+    quad3)
+        for s in $(seeds "$(seq 1 5)"); do add "quad3-s$s $root/scenarios/grid3x3x3.toml --seed $s"; done ;;
+    qkill)
+        for k in ${QKILL:-0 4 13 22 26}; do
+            for s in $(seeds 1); do
+                add "qkill-k$k-s$s $root/scenarios/grid3x3x3.toml --seed $s --kill-agent $k --at-tick 5"
+            done
+        done ;;
     kill5)
         for k in ${KILL:-$(seq 0 24)}; do
             for s in $(seeds 1); do
                 add "kill5-k$k-s$s $root/scenarios/grid5x5_safe.toml --seed $s --kill-agent $k --at-tick 5"
             done
         done ;;
-    *) echo "safety-battery: unknown family $family (grid10 grid16 circle box quad4 kill5)" >&2; exit 1 ;;
+    *) echo "safety-battery: unknown family $family (grid10 grid16 circle box quad4 quad3 kill5 qkill)" >&2; exit 1 ;;
     esac
 done
 

@@ -213,9 +213,13 @@ fn quadrotor_dimensions_defaults_and_hover_input() {
     assert!((qc.hover_input() - 1.3 * 9.81 / (4.0 * 2.5)).abs() < 1e-15);
 
     let x = random_quad_state(&mut rng(4));
+    // The fallback is the brake (not hover: a tilted quadrotor at hover thrust accelerates).
     let mut f = [1.0; 4];
     q.fallback_control(&x, &mut f);
-    assert_eq!(f, [0.0; 4]);
+    let mut b = [0.0; 4];
+    q.brake_control(&x, &mut b);
+    assert_eq!(f, b);
+    assert_ne!(f, [0.0; 4]);
     let mut v = [0.0; 3];
     q.velocity(&x, &mut v);
     assert_eq!(v, [x[6], x[7], x[8]]);
@@ -233,9 +237,9 @@ fn quadrotor_hover_is_an_equilibrium() {
             x0[5] = r.random_range(-3.0..3.0);
         }
         let mut x = x0.clone();
-        let mut f = [0.0; 4];
+        // Hover, the zero control (the brake would also turn the heading to zero).
+        let f = [0.0; 4];
         for _ in 0..100 {
-            q.fallback_control(&x, &mut f);
             x = step_vec(&q, &x, &f);
         }
         for i in 0..12 {

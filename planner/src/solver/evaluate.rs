@@ -124,6 +124,7 @@ pub(super) fn evaluate<D: Dynamics>(
     let linear = dynamics.is_linear();
     let mut norm2 = 0.0;
     let mut norm_inf = 0.0_f64;
+    let mut scale = 0.0_f64;
     for i in 0..np {
         let lb = |k: usize| (i * (t + 1) + k) * n;
         let cost = &problem.costs[i];
@@ -165,8 +166,10 @@ pub(super) fn evaluate<D: Dynamics>(
                 potential += control_potential(cost.r[c], params, al, idx, c, u);
                 let bcol = &b.as_slice()[c * n..(c + 1) * n];
                 let next = &pt.lam[lb(k + 1)..lb(k + 1) + n];
-                let mut g = 2.0 * cost.r[c] * u;
-                g += bcol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
+                let own = 2.0 * cost.r[c] * u;
+                let coupled = bcol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
+                scale = scale.max(own.abs()).max(coupled.abs());
+                let mut g = own + coupled;
                 if let Some((lo, hi)) = &params.control_bounds {
                     g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
                     g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);
@@ -184,6 +187,7 @@ pub(super) fn evaluate<D: Dynamics>(
         return;
     }
     pt.norm2 = norm2.sqrt();
+    pt.scale = scale;
     pt.norm_inf = if norm2.is_finite() {
         norm_inf
     } else {

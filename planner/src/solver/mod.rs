@@ -105,6 +105,9 @@ struct Point {
     g: Vec<f64>,
     norm2: f64,
     norm_inf: f64,
+    /// The largest magnitude of the two terms each first-order condition is the difference
+    /// of, `|2 r u|` and `|B' lambda|` (the scale of the relative stop, `Settings::tolerance`).
+    scale: f64,
     /// The game's potential `Phi` (see the module docs), including augmented-Lagrangian terms.
     potential: f64,
 }
@@ -225,6 +228,7 @@ impl<D: Dynamics> Solver<D> {
             g: vec![0.0; n_players * t * m],
             norm2: 0.0,
             norm_inf: 0.0,
+            scale: 0.0,
             potential: 0.0,
         };
         let pairs = n_players * (n_players - 1) / 2;
@@ -346,23 +350,38 @@ impl<D: Dynamics> Solver<D> {
         } else {
             1
         };
+        // The line search made no more progress at the current point.
+        let mut stalled = false;
         let status = loop {
-            if self.cur.norm_inf > self.settings.tolerance {
+            let tol = self.settings.tolerance;
+            // Where Newton stops without reaching `tol` (stalled, or at the iteration cap), the
+            // residual is judged relative to the scale of the terms it is the difference of
+            // (a rounding floor; `Settings::tolerance`).
+            let capped = inner >= self.settings.max_newton_iterations;
+            let floor = (stalled || capped) && self.cur.norm_inf <= tol * self.cur.scale.max(1.0);
+            if self.cur.norm_inf > tol && !floor {
+                if stalled {
+                    break SolveStatus::LineSearchStalled;
+                }
                 if let Some(budget) = self.settings.time_budget
                     && started.elapsed() >= budget
                 {
                     break SolveStatus::OutOfTime;
                 }
-                if inner >= self.settings.max_newton_iterations {
+                if capped {
                     break SolveStatus::MaxIterations;
                 }
                 inner += 1;
                 iterations += 1;
                 match self.newton_step(problem, &mut reg) {
                     StepOutcome::Accepted => continue,
-                    StepOutcome::Stalled => break SolveStatus::LineSearchStalled,
+                    StepOutcome::Stalled => {
+                        stalled = true;
+                        continue;
+                    }
                 }
             }
+            stalled = false;
             // First-order conditions hold: constraints next, then the second-order check.
             if constrained && self.violation(problem) > self.settings.constraint_tolerance {
                 if outer >= max_outer {

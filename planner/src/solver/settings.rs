@@ -13,7 +13,13 @@ use std::time::Duration;
 #[serde(default, deny_unknown_fields)]
 pub struct Settings {
     /// Stop when the infinity norm of the stacked first-order conditions is below this.
-    /// Default `1e-6`.
+    /// Where Newton stops short of it (the line search can make no more progress, or the
+    /// iteration cap), the residual is instead judged relative to the scale `s` of the two
+    /// terms each condition is the difference of (`|2 r u|` and `|B' lambda|`): below
+    /// `tolerance * max(1, s)` it counts as converged (like IPOPT's scaled and acceptable
+    /// stops); the second-order certificate is still required. Dense games with the stiff
+    /// collision penalty (`mu = 1000`) sit on a rounding floor just above `1e-6` (circle of
+    /// 64: 3.3 % of solves stalled at a median residual of 2.6e-6). Default `1e-6`.
     pub tolerance: f64,
     /// Newton iterations per augmented-Lagrangian outer iteration (escapes from saddles
     /// included). Default `150`: warm-started solves need a handful, but cold quadrotor swaps
