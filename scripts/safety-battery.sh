@@ -15,10 +15,10 @@
 #               box     random permutation in a box, N in BOX_N (50 100 200), density in
 #                       BOX_DENSITY (0.5 1.0) robots/m^2                  (SEEDS 1..5)
 #               quad4   4x4x4 quadrotor grid                               (SEEDS 1..3)
-#               quad3   scenarios/grid3x3x3.toml, run --seed S             (SEEDS 1..5)
+#               quad3   scenarios/grid3x3x3_safe.toml, run --seed S            (SEEDS 1..5)
 #               kill5   scenarios/grid5x5_safe.toml, robot K killed at tick 5, K in KILL (0..24)
 #                                                                          (SEEDS 1)
-#               qkill   scenarios/grid3x3x3.toml, robot K killed at tick 5, K in QKILL
+#               qkill   scenarios/grid3x3x3_safe.toml, robot K killed at tick 5, K in QKILL
 #                       (0 4 13 22 26: corners, a face centre, the middle)  (SEEDS 1)
 #   SEEDS     overrides the seeds of every family chosen
 #   JOBS      runs at once (default 1: the runs' timings are only comparable one at a time)
@@ -76,11 +76,11 @@ for family in $families; do
             add "quad4-s$s $f --seed $s"
         done ;;
     quad3)
-        for s in $(seeds "$(seq 1 5)"); do add "quad3-s$s $root/scenarios/grid3x3x3.toml --seed $s"; done ;;
+        for s in $(seeds "$(seq 1 5)"); do add "quad3-s$s $root/scenarios/grid3x3x3_safe.toml --seed $s"; done ;;
     qkill)
         for k in ${QKILL:-0 4 13 22 26}; do
             for s in $(seeds 1); do
-                add "qkill-k$k-s$s $root/scenarios/grid3x3x3.toml --seed $s --kill-agent $k --at-tick 5"
+                add "qkill-k$k-s$s $root/scenarios/grid3x3x3_safe.toml --seed $s --kill-agent $k --at-tick 5"
             done
         done ;;
     kill5)

@@ -75,6 +75,7 @@ fn shipped_scenarios_are_valid() -> Result<(), ScenarioError> {
         ("grid3x3.toml", 9, ModelKind::DoubleIntegrator),
         ("grid5x5.toml", 25, ModelKind::DoubleIntegrator),
         ("grid3x3x3.toml", 27, ModelKind::Quadrotor),
+        ("grid3x3x3_safe.toml", 27, ModelKind::Quadrotor),
         ("grid16x16.toml", 256, ModelKind::DoubleIntegrator),
     ] {
         let s = Scenario::load(&dir.join(file))?;
@@ -624,7 +625,7 @@ fn the_filter_is_refused_where_it_has_no_guarantee() -> Result<(), ScenarioError
         "start",
     );
     // The quadrotor's filter: shipped on; a sensing radius below radius + 2 reach is refused.
-    let quad = include_str!("../../scenarios/grid3x3x3.toml");
+    let quad = include_str!("../../scenarios/grid3x3x3_safe.toml");
     parse(quad)?;
     assert_invalid(
         &quad.replace("sensing_radius = 2.0", "sensing_radius = 1.5"),

@@ -243,7 +243,7 @@ fn killed_quadrotor_agent_brakes_and_the_others_go_on() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("kill-quad")?;
     // Four quadrotors (a 2x2x1 grid), short horizon: the brake fallback with real processes.
-    let scenario = scenario_variant("grid3x3x3.toml", &dir, |s| {
+    let scenario = scenario_variant("grid3x3x3_safe.toml", &dir, |s| {
         if let Some(g) = s.grid.as_mut() {
             g.size = vec![2, 2, 1];
         }
