@@ -6,7 +6,7 @@
 //!   directory, and a rerun never mixes its files with an earlier run's.
 //! - An explicit **`--out DIR`** that exists and is not empty is refused, unless `--force`;
 //!   with `--force` the run first removes the files a run and its analysis write there
-//!   ([`is_run_file`]: `log.bin`, `timings.bin`, `summary.json`, `scenario.toml`,
+//!   ([`runlog::files::is_run_file`]: `log.bin`, `timings.bin`, `summary.json`, `scenario.toml`,
 //!   `agents/agent-NNN.log` (and `agents/copy-HOST.log` of `coordinator launch`), the `--profile` outputs, the exports and the run figures of
 //!   `coordinator plot`) and nothing else: any other file stays as it is.
 //! - Every run holds an exclusive lock (`flock`) on `DIR/.lock` for its whole life; a second
@@ -17,70 +17,10 @@ use std::fs::{File, OpenOptions, TryLockError};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use runlog::files::{AGENT_LOG_DIR, FIGURES_DIR, LOCK_FILE, is_run_file};
 
-/// The lock file inside a run directory.
-pub const LOCK_FILE: &str = ".lock";
 /// How many numbered alternatives of the default directory are tried.
 const MAX_SUFFIX: u32 = 10_000;
-
-/// Files directly in a run directory that a run (or its analysis: `--profile`, `coordinator
-/// profile`, `coordinator export`) writes.
-pub const RUN_FILES: &[&str] = &[
-    LOCK_FILE,
-    runlog::LOG_FILE,
-    runlog::TIMINGS_FILE,
-    runlog::SUMMARY_FILE,
-    crate::run::SCENARIO_FILE,
-    "latency.csv",
-    "profile.json",
-    "latency_hist.svg",
-    "latency_hist.png",
-    "solve_vs_p.svg",
-    "solve_vs_p.png",
-    "trajectories.csv",
-    "trajectories.jsonl",
-    "trajectories.mcap",
-    crate::session::SECRET_FILE,
-    crate::session::COMMANDS_FILE,
-    crate::session::LAUNCH_FILE,
-];
-
-/// Suffixes of the figures `coordinator plot` draws of a run into `DIR/figures/`.
-pub const RUN_FIGURE_SUFFIXES: &[&str] = &[
-    "-snapshots.svg",
-    "-snapshots.png",
-    "-animation.gif",
-    "-animation.png",
-];
-/// The figure directory of a run (`coordinator plot`'s default).
-pub const FIGURES_DIR: &str = "figures";
-
-/// Whether `rel` (a path relative to the run directory) is a file a run writes.
-pub fn is_run_file(rel: &Path) -> bool {
-    let parts: Vec<&str> = rel.iter().filter_map(|c| c.to_str()).collect();
-    match parts.as_slice() {
-        [name] => RUN_FILES.contains(name),
-        [dir, name] if *dir == crate::run::AGENT_LOG_DIR => is_agent_log(name) || is_copy_log(name),
-        [dir, name] if *dir == FIGURES_DIR => RUN_FIGURE_SUFFIXES
-            .iter()
-            .any(|s| name.ends_with(s) && name.len() > s.len()),
-        _ => false,
-    }
-}
-
-/// `agent-NNN.log` (three or more digits).
-fn is_agent_log(name: &str) -> bool {
-    name.strip_prefix("agent-")
-        .and_then(|s| s.strip_suffix(".log"))
-        .is_some_and(|d| d.len() >= 3 && d.bytes().all(|b| b.is_ascii_digit()))
-}
-
-/// `copy-HOST.log`: `coordinator launch`'s scenario copy to a host.
-fn is_copy_log(name: &str) -> bool {
-    name.strip_prefix("copy-")
-        .and_then(|s| s.strip_suffix(".log"))
-        .is_some_and(|h| !h.is_empty())
-}
 
 /// A claimed run directory; the lock is held until this is dropped.
 #[derive(Debug)]
@@ -208,7 +148,7 @@ fn walk(root: &Path, rel: &Path, out: &mut Vec<(PathBuf, bool)>) -> std::io::Res
         let r = rel.join(e.file_name());
         let is_dir = e.file_type()?.is_dir();
         let known_dir = rel.as_os_str().is_empty()
-            && (r == Path::new(crate::run::AGENT_LOG_DIR) || r == Path::new(FIGURES_DIR));
+            && (r == Path::new(AGENT_LOG_DIR) || r == Path::new(FIGURES_DIR));
         if is_dir && known_dir {
             let before = out.len();
             walk(root, &r, out)?;
@@ -235,32 +175,6 @@ mod tests {
         ));
         let _ = std::fs::remove_dir_all(&d);
         d
-    }
-
-    #[test]
-    fn run_files_are_known_and_others_are_not() {
-        for f in [
-            "log.bin",
-            "summary.json",
-            "agents/agent-007.log",
-            "agents/agent-1234.log",
-            "figures/grid3x3-cbf-p2-s1-snapshots.png",
-            "latency_hist.svg",
-            ".lock",
-        ] {
-            assert!(is_run_file(Path::new(f)), "{f}");
-        }
-        for f in [
-            "notes.txt",
-            "agents/notes.log",
-            "agents/agent-1.log",
-            "figures/mine.png",
-            "figures/-snapshots.png",
-            "sub/log.bin",
-            "stdout.txt",
-        ] {
-            assert!(!is_run_file(Path::new(f)), "{f}");
-        }
     }
 
     #[test]

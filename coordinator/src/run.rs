@@ -13,8 +13,10 @@ use messages::{
 use planner::Dynamics;
 use runlog::{
     AgentStatus, AgentSummary, ContinuousSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog,
-    FilterSummary, LogHeader, LogWriter, RealtimeSummary, SUMMARY_FILE, Samples, Summary,
-    TimingHeader, TimingRecord, summary::count_statuses,
+    FilterSummary, LogHeader, LogWriter, RealtimeSummary, Samples, Summary, TimingHeader,
+    TimingRecord,
+    files::{AGENT_LOG_DIR, SCENARIO_FILE, SUMMARY_FILE},
+    summary::count_statuses,
 };
 use scenario::{Overrides, Scenario};
 
@@ -28,11 +30,6 @@ use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
 use crate::sim::{Simulator, TickInputs};
 use crate::transport::{TransportKind, TransportOptions};
-
-/// Name of the resolved scenario inside the run directory.
-pub const SCENARIO_FILE: &str = "scenario.toml";
-/// Directory of the agents' stderr logs inside the run directory.
-pub const AGENT_LOG_DIR: &str = "agents";
 
 /// Options of one run (the command line of `coordinator run`).
 #[derive(Debug, Clone, Default, PartialEq)]

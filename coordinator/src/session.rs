@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
 use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret};
+use runlog::files::{COMMANDS_FILE, LAUNCH_FILE, SECRET_FILE};
 use runlog::{FaultKind, FaultLog, MAX_CONTROL_MAGNITUDE, RejectKind};
 
 use crate::children::Agents;
@@ -196,7 +197,7 @@ impl Session {
                 .chain(zenoh_args.iter().cloned())
                 .chain(self.faults.agent_args(robot))
                 .collect();
-                let stderr = agent_logs.join(format!("agent-{robot:03}.log"));
+                let stderr = agent_logs.join(runlog::files::agent_log(robot));
                 self.agents
                     .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
             }
@@ -243,15 +244,8 @@ fn robot_list(robots: &[u32]) -> String {
     s.join(", ")
 }
 
-/// Name of the secret file a `--remote-agents` run writes into its run directory.
-pub const SECRET_FILE: &str = "agent-secret";
-/// Name of the file with one agent command line per robot (`--remote-agents`).
-pub const COMMANDS_FILE: &str = "agent-commands.txt";
-/// Name of the machine-readable [`RemoteLaunch`] file of a `--remote-agents` run.
-pub const LAUNCH_FILE: &str = "agent-launch.json";
-
 /// What a launcher (`coordinator launch`) needs to start the agents of a `--remote-agents`
-/// run: written into the run directory as [`LAUNCH_FILE`] last, after the scenario copy and
+/// run: written into the run directory as [`runlog::files::LAUNCH_FILE`] last, after the scenario copy and
 /// the secret file, so that its presence means the run waits for its agents.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]

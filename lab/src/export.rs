@@ -57,7 +57,7 @@ pub enum Format {
 }
 
 impl Format {
-    /// The file extension.
+    /// The file extension (one of [`runlog::files::EXPORT_EXTENSIONS`]).
     pub fn extension(self) -> &'static str {
         match self {
             Format::Csv => "csv",
@@ -66,9 +66,6 @@ impl Format {
         }
     }
 }
-
-/// Base name of the default output file (`trajectories.<ext>`).
-pub const DEFAULT_STEM: &str = "trajectories";
 
 /// The names of a model's state components: the double integrator's `[x, y, vx, vy]`; the
 /// quadrotor's 12 states as `planner::dynamics::quadrotor` defines them (position, ZYX Euler
@@ -142,10 +139,13 @@ pub fn export(args: &ExportArgs) -> Result<(PathBuf, u64)> {
             dir.display()
         )
     };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| dir.join(format!("{DEFAULT_STEM}.{}", args.format.extension())));
+    let out = args.out.clone().unwrap_or_else(|| {
+        dir.join(format!(
+            "{}.{}",
+            runlog::files::EXPORT_STEM,
+            args.format.extension()
+        ))
+    });
     let tmp = tmp_path(&out);
     let result = write_all(&sources, args.format, &tmp)
         .with_context(|| format!("cannot write {}", out.display()));
@@ -599,6 +599,21 @@ fn write_mcap<W: Write + std::io::Seek>(sources: &[Source], w: W) -> Result<u64>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_format_writes_a_run_file() {
+        // `run --force` must know the default output of every format.
+        for f in Format::value_variants() {
+            assert!(
+                runlog::files::EXPORT_EXTENSIONS.contains(&f.extension()),
+                "{f:?}"
+            );
+        }
+        assert_eq!(
+            Format::value_variants().len(),
+            runlog::files::EXPORT_EXTENSIONS.len()
+        );
+    }
 
     #[test]
     fn names_match_the_model_dimensions() {

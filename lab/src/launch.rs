@@ -20,7 +20,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
-use coordinator::session::{LAUNCH_FILE, RemoteLaunch};
+use coordinator::session::RemoteLaunch;
+use runlog::files::{self, LAUNCH_FILE};
 use serde::Deserialize;
 
 /// `coordinator launch`.
@@ -397,7 +398,7 @@ pub fn main_launch(args: &LaunchArgs) -> Result<()> {
     }
     // The run's own agent log directory: the same names as agents the coordinator spawns
     // (`agents/agent-NNN.log`), so `--force` and `coordinator plot` treat them alike.
-    let logs = args.run_dir.join(coordinator::run::AGENT_LOG_DIR);
+    let logs = args.run_dir.join(files::AGENT_LOG_DIR);
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     // The scenario copies first (all hosts at once), then every agent.
     let mut agents: Vec<(String, u32, Child)> = Vec::new();
@@ -406,7 +407,7 @@ pub fn main_launch(args: &LaunchArgs) -> Result<()> {
     let mut copies = Vec::new();
     for (h, steps) in &all {
         for s in steps.iter().filter(|s| s.robot.is_none()) {
-            let log = logs.join(format!("copy-{}.log", h.name));
+            let log = logs.join(files::copy_log(&h.name));
             copies.push((h.name.as_str(), log.clone(), spawn(s, &log)?));
         }
     }
@@ -421,7 +422,7 @@ pub fn main_launch(args: &LaunchArgs) -> Result<()> {
     for (h, steps) in &all {
         for s in steps {
             if let Some(robot) = s.robot {
-                let log = logs.join(format!("agent-{robot:03}.log"));
+                let log = logs.join(files::agent_log(robot));
                 agents.push((h.name.clone(), robot, spawn(s, &log)?));
             }
         }

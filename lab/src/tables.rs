@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use runlog::files::FAILED_FILE;
 use runlog::{EndReason, SUMMARY_FILE, Summary};
 use scenario::{PlanMethod, Scenario};
 use serde::{Deserialize, Serialize};
@@ -23,8 +24,6 @@ pub const RESULTS_CSV: &str = "results.csv";
 pub const SUMMARY_CSV: &str = "summary.csv";
 /// The headline table (mean ± std of min distance / R) in Markdown.
 pub const SUMMARY_MD: &str = "summary.md";
-/// Written into a run directory when the run failed.
-pub const FAILED_FILE: &str = "failed.json";
 /// The everyone-game reference.
 pub const FULL: PlanMethod = PlanMethod::Game(planner::Method::FullGame);
 

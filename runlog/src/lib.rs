@@ -12,6 +12,8 @@
 //!   one [`TimingRecord`] per tick (the coordinator's tick round trip and every agent's
 //!   latency and phase timings).
 //! - `summary.json`: the [`Summary`] (safety metrics, statuses, latencies, [faults]).
+//! - Every file name of a run directory, and which files `run --force` replaces, is in
+//!   [`files`].
 //!
 //! Both binary files are framed bincode ([`codec`]); every frame is flushed when written, so
 //! after a crash they are readable up to the last complete tick ([`RunLog::truncated`]).
@@ -22,6 +24,7 @@
 
 pub mod codec;
 pub mod faults;
+pub mod files;
 pub mod records;
 pub mod stats;
 pub mod status;
@@ -37,13 +40,10 @@ pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};
 pub use summary::{
     AgentSummary, CommsSummary, ContinuousSummary, FilterSummary, MAX_CONTROL_MAGNITUDE,
-    RealtimeSummary, RejectCounts, RejectKind, Rejections, SUMMARY_FILE, StatusCounts, Summary,
+    RealtimeSummary, RejectCounts, RejectKind, Rejections, StatusCounts, Summary,
 };
 
-/// File name of the deterministic log inside a run directory.
-pub const LOG_FILE: &str = "log.bin";
-/// File name of the timing log inside a run directory.
-pub const TIMINGS_FILE: &str = "timings.bin";
+pub use files::{LOG_FILE, SUMMARY_FILE, TIMINGS_FILE};
 /// Version of the log format (bump on any change of the records; the order of
 /// [`AgentStatus`]'s variants is part of it).
 pub const FORMAT_VERSION: u32 = 6;

@@ -12,9 +12,6 @@ use crate::faults::{FaultKind, FaultRecord};
 use crate::records::EndReason;
 use crate::stats::LatencyStats;
 
-/// Name of the summary inside the run directory.
-pub const SUMMARY_FILE: &str = "summary.json";
-
 /// Agent-ticks per status (`summary.json`: the status names as keys).
 pub type StatusCounts = BTreeMap<AgentStatus, u64>;
 

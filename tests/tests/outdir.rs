@@ -160,3 +160,88 @@ fn a_directory_in_use_is_refused_even_with_force() -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
+
+/// Every file under `root`, relative to it.
+fn files_under(root: &Path, rel: &Path, out: &mut Vec<std::path::PathBuf>) -> Result<()> {
+    for e in std::fs::read_dir(root.join(rel))? {
+        let e = e?;
+        let r = rel.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            files_under(root, &r, out)?;
+        } else {
+            out.push(r);
+        }
+    }
+    Ok(())
+}
+
+/// The list of run files (`runlog::files`) is complete: after a run with `--profile` (with
+/// a communication radius, so that the number of players varies and the solve-vs-p figure
+/// is drawn), an export in every format and the run's figures, every file in the run
+/// directory is one `run --force` knows; and `--force` then leaves none of them stale.
+#[test]
+fn every_file_a_run_and_its_analysis_write_is_a_run_file() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("outdir-run-files")?;
+    let scenario = localgames_tests::scenario_variant("grid3x3.toml", &dir, |s| {
+        s.planning.horizon = 10;
+        s.planning.comm_radius = Some(1.0);
+        s.sim.max_ticks = 12;
+    })?;
+    let out = dir.join("run");
+    start_run(&scenario, &out, &["--profile"])?.finish(TIMEOUT)?;
+    let out_s = out.to_str().context("path")?;
+    let analyses: Vec<Vec<&str>> = runlog::files::EXPORT_EXTENSIONS
+        .iter()
+        .map(|f| vec!["export", out_s, "--format", f])
+        .chain([vec!["plot", out_s]])
+        .collect();
+    for (i, args) in analyses.iter().enumerate() {
+        let tag = format!("analysis-{i}");
+        let child = Command::new(binary("coordinator")?)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join(format!("{tag}.stderr")))?)
+            .spawn()
+            .context("spawning the coordinator")?;
+        let status = ProcessGuard::new(child).wait_timeout(TIMEOUT)?;
+        ensure!(
+            status.success(),
+            "{args:?}: {status}\n{}",
+            stderr(&dir, &tag)
+        );
+    }
+    let mut found = Vec::new();
+    files_under(&out, Path::new(""), &mut found)?;
+    let unknown: Vec<_> = found
+        .iter()
+        .filter(|f| !runlog::files::is_run_file(f))
+        .collect();
+    ensure!(unknown.is_empty(), "not in runlog::files: {unknown:?}");
+    // Every kind of writer ran (a silent no-op would make the check above vacuous).
+    for f in [
+        runlog::files::LOG_FILE,
+        runlog::files::LATENCY_CSV,
+        "solve_vs_p.png",
+        "trajectories.mcap",
+        "agents/agent-008.log",
+        "figures/grid3x3-cbf-p2-s1-snapshots.svg",
+        "figures/grid3x3-cbf-p2-s1-animation.gif",
+    ] {
+        ensure!(
+            found.iter().any(|p| p == Path::new(f)),
+            "{f} not written: {found:?}"
+        );
+    }
+    // --force replaces every one of them.
+    let mut left = Vec::new();
+    {
+        let _claimed = coordinator::outdir::claim(Some(&out), Path::new("unused"), true)?;
+        files_under(&out, Path::new(""), &mut left)?;
+    }
+    left.retain(|f| f != Path::new(runlog::files::LOCK_FILE));
+    ensure!(left.is_empty(), "--force left {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}

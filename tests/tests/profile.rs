@@ -7,8 +7,9 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
-use lab::profile::{CSV_COLUMNS, HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, Profile};
+use lab::profile::{CSV_COLUMNS, Profile};
 use localgames_tests::{ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir};
+use runlog::files::{HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, SOLVE_VS_P_FIGURE};
 
 const TIMEOUT: Duration = Duration::from_secs(60);
 
@@ -104,9 +105,7 @@ fn profile_writes_latency_csv_and_figures() -> Result<()> {
     for ext in ["svg", "png"] {
         non_empty(&done.out.join(format!("{HIST_FIGURE}.{ext}")))?;
         // Every agent-tick had p = 2 players: no solve-vs-p figure of a single point.
-        let svp = done
-            .out
-            .join(format!("{}.{ext}", lab::profile::SOLVE_VS_P_FIGURE));
+        let svp = done.out.join(format!("{SOLVE_VS_P_FIGURE}.{ext}"));
         ensure!(!svp.exists(), "{} drawn for a single p", svp.display());
     }
     done.assert_no_leftovers()?;

@@ -33,8 +33,8 @@ mod run;
 
 pub use run::{RunData, animate, plot_run};
 
-/// Default figure directory inside a run or sweep directory.
-pub const FIGURES_DIR: &str = "figures";
+// The default figure directory inside a run or sweep directory.
+use runlog::files::FIGURES_DIR;
 
 /// `coordinator plot` options.
 #[derive(Debug, Clone, Parser)]

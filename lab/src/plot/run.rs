@@ -7,6 +7,7 @@ use anyhow::{Context, Result, ensure};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use runlog::RunLog;
+use runlog::files::{ANIMATION_SUFFIX, SNAPSHOTS_SUFFIX};
 use scenario::PlanMethod;
 
 use super::{EGO, IGNORED, PlotArgs, SELECTED, de, method_label};
@@ -484,8 +485,8 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
         Some(e) => format!("{}-ego{e}", d.stem()),
         None => d.stem(),
     };
-    let svg = out.join(format!("{stem}-snapshots.svg"));
-    let png = out.join(format!("{stem}-snapshots.png"));
+    let svg = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.svg"));
+    let png = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.png"));
     // Two panels per row; one row is half as high.
     let size = (900, if ks.len() > 2 { 940 } else { 500 });
     draw_snapshots(
@@ -504,7 +505,7 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     if !args.no_animation {
         files.extend(animate(
             &d,
-            &out.join(format!("{stem}-animation.gif")),
+            &out.join(format!("{stem}{ANIMATION_SUFFIX}.gif")),
             args,
         )?);
     }

@@ -44,14 +44,10 @@ use serde::{Deserialize, Serialize};
 
 pub use runlog::{Quantiles, Samples};
 
-/// One row per (tick, agent) with the phase timings.
-pub const LATENCY_CSV: &str = "latency.csv";
-/// The [`Profile`] as JSON.
-pub const PROFILE_JSON: &str = "profile.json";
-/// Histogram figure of the phase latencies (`.svg` and `.png`).
-pub const HIST_FIGURE: &str = "latency_hist";
-/// Solve time versus the number of other players in the game (`.svg` and `.png`).
-pub const SOLVE_VS_P_FIGURE: &str = "solve_vs_p";
+// The files a profile writes into the run directory (`latency.csv`, one row per (tick,
+// agent); the `Profile` as JSON; the latency histogram and solve time against p, each as SVG
+// and PNG) are named in `runlog::files`, with every other file of a run directory.
+use runlog::files::{HIST_FIGURE, LATENCY_CSV, PROFILE_JSON, SOLVE_VS_P_FIGURE};
 
 /// The columns of `latency.csv` (times in nanoseconds; empty when the control was missed).
 pub const CSV_COLUMNS: [&str; 19] = [

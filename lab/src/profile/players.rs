@@ -203,7 +203,7 @@ fn write_files(rows: &[PlayersRow], out: &Path) -> Result<()> {
         // One value of p: a figure of one point says nothing (the table has the numbers).
         return Ok(());
     }
-    solve_vs_players(&points, &title, &out.join(super::SOLVE_VS_P_FIGURE)).map(|_| ())
+    solve_vs_players(&points, &title, &out.join(runlog::files::SOLVE_VS_P_FIGURE)).map(|_| ())
 }
 
 /// The table printed by `coordinator profile`.

@@ -18,7 +18,8 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::task::JoinSet;
 
 use super::write_json;
-use crate::tables::{FAILED_FILE, FailedRun, RunSpec, completed};
+use crate::tables::{FailedRun, RunSpec, completed};
+use runlog::files::{FAILED_FILE, STDERR_FILE, STDOUT_FILE};
 
 /// What every run of a sweep shares.
 #[derive(Debug, Clone)]
@@ -98,7 +99,7 @@ async fn execute(batch: &Batch, spec: &RunSpec, running: &Running) -> Result<(),
         std::fs::File::create(run_dir.join(name))
             .map_err(|e| fail(None, format!("creating {name}: {e}")))
     };
-    let (stdout, stderr) = (open("stdout.txt")?, open("stderr.txt")?);
+    let (stdout, stderr) = (open(STDOUT_FILE)?, open(STDERR_FILE)?);
     let mut child = Command::new(&batch.exe)
         .args(batch.args(spec).to_argv())
         .stdin(Stdio::null())
@@ -127,7 +128,7 @@ async fn execute(batch: &Batch, spec: &RunSpec, running: &Running) -> Result<(),
             ));
         }
     };
-    let tail = || last_lines(&run_dir.join("stderr.txt"), 8);
+    let tail = || last_lines(&run_dir.join(STDERR_FILE), 8);
     if !status.success() {
         let what = match status.code() {
             Some(130) => "interrupted".to_string(),

@@ -303,7 +303,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let figures = if args.no_plot || rows.iter().all(|r| r.summary.is_none()) {
         Vec::new()
     } else {
-        crate::plot::plot_sweep(&dir, &dir.join(crate::plot::FIGURES_DIR), &rows)?
+        crate::plot::plot_sweep(&dir, &dir.join(runlog::files::FIGURES_DIR), &rows)?
     };
     Ok(SweepOutcome {
         dir,
