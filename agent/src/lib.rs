@@ -28,22 +28,22 @@ pub mod ipc;
 pub mod pack;
 pub mod planning;
 pub mod signals;
+mod tick;
 pub mod transport;
 pub mod zenoh;
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, Result, bail, ensure};
+use anyhow::{Context, Result, ensure};
 use clap::Parser;
-use messages::{ControlMsg, PROTOCOL_VERSION, PhaseTimings, RunId, RunSecret, TickState};
+use messages::{PROTOCOL_VERSION, RunId, RunSecret};
 use scenario::Scenario;
 
-use crate::comms::Knowledge;
 use crate::ipc::AgentPorts;
-use crate::pack::{Inbox, pack_control};
-use crate::planning::{Heard, LocalPlanner, TickInput};
-use crate::transport::{AgentTransport, Wake};
+use crate::planning::LocalPlanner;
+use crate::tick::TickLoop;
+use crate::transport::AgentTransport;
 use crate::zenoh::{Connect, ZenohAgent};
 
 /// The transport between this agent and its coordinator.
@@ -177,10 +177,6 @@ fn set_parent_death_signal(_parent: u32) -> Result<()> {
     Ok(())
 }
 
-fn nanos(d: Duration) -> u64 {
-    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
-}
-
 /// Runs one agent until the coordinator stops it.
 pub fn run(args: &Args) -> Result<Exit> {
     if let Some(parent) = args.parent_pid {
@@ -199,13 +195,19 @@ pub fn run(args: &Args) -> Result<Exit> {
         me < n_robots,
         "--robot {me} is out of range: the scenario has {n_robots} robots"
     );
-    let (n, m) = (scenario.state_dim(), scenario.control_dim());
-    let horizon = scenario.planning.horizon;
     let mut planner = LocalPlanner::new(&scenario, me).context("setting up the planner")?;
     if args.inject_nan {
         planner.inject_non_finite(args.fault_ticks());
     }
+    let ports = open_transport(args, &run_id, n_robots)?;
+    ports.send_ready()?;
+    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
+    TickLoop::new(args, &scenario, me, planner, ports).run()
+}
 
+/// The run secret (`--secret-stdin`, `--secret-file` or none) and the transport it
+/// authenticates.
+fn open_transport(args: &Args, run_id: &RunId, n_robots: usize) -> Result<Box<dyn AgentTransport>> {
     let (secret, coordinator) = if args.secret_stdin {
         read_secret()?
     } else if let Some(path) = &args.secret_file {
@@ -216,9 +218,9 @@ pub fn run(args: &Args) -> Result<Exit> {
         );
         (RunSecret::default(), None)
     };
-    let ports: Box<dyn AgentTransport> = match args.transport {
+    Ok(match args.transport {
         Transport::Shm => Box::new(AgentPorts::open(
-            &run_id,
+            run_id,
             args.robot,
             n_robots,
             args.parent_pid,
@@ -237,7 +239,7 @@ pub fn run(args: &Args) -> Result<Exit> {
                 timeout: Duration::from_secs_f64(args.connect_timeout),
             };
             Box::new(ZenohAgent::open(
-                &run_id,
+                run_id,
                 args.robot,
                 n_robots,
                 args.parent_pid,
@@ -245,213 +247,7 @@ pub fn run(args: &Args) -> Result<Exit> {
                 &connect,
             )?)
         }
-    };
-    ports.send_ready()?;
-    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
-
-    let mut tick_state = TickState::with_robots(n_robots);
-    let mut inbox = Inbox::new(n_robots, n, m);
-    // Broadcast mode: the channel model between the tick state and the planner (see `comms`).
-    let mut knowledge = scenario.broadcast_channel().map(|channel| {
-        let kn = Knowledge::new(
-            me,
-            n_robots,
-            (n, m, scenario.pos_dim()),
-            scenario.planning.comm_radius,
-            channel,
-        );
-        if scenario.comms_config().predict {
-            kn.with_prediction(scenario.model())
-        } else {
-            kn
-        }
-    });
-    let mut reported = vec![false; n_robots];
-    let mut control = Box::new(ControlMsg::zeroed());
-    let mut last_tick: Option<u64> = None;
-    let mut idle_since = Instant::now();
-
-    loop {
-        let cpu_at_wait = messages::clock::thread_cpu_ns();
-        match ports.wait_tick(last_tick, &mut tick_state)? {
-            Wake::Tick => {}
-            Wake::Stop => return Ok(Exit::Stopped),
-            Wake::Terminated => return Ok(Exit::Terminated),
-            Wake::ParentGone => return Ok(Exit::ParentGone),
-        }
-        let received = Instant::now();
-        let received_at_ns = messages::clock::monotonic_ns();
-        let cpu_at_receive = messages::clock::thread_cpu_ns();
-        let wait_tick_ns = nanos(received - idle_since);
-        let ts = &tick_state;
-        if ts.n_robots as usize != n_robots
-            || ts.robots.len() != n_robots
-            || ts.state_dim as usize != n
-            || ts.control_dim as usize != m
-        {
-            bail!(
-                "tick {} has {} robots, n = {}, m = {}; the scenario says {n_robots}, {n}, {m}",
-                ts.tick,
-                ts.n_robots,
-                ts.state_dim,
-                ts.control_dim
-            );
-        }
-        let k = ts.tick;
-        // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase. Disabled
-        // (the default), each macro is one check of a cached level; nothing is formatted.
-        let _tick_span = tracing::debug_span!("tick", robot = me, tick = k).entered();
-        tracing::debug!(wait_tick_us = wait_tick_ns / 1000, "tick state received");
-        let have_prev = last_tick.is_some_and(|t| t + 1 == k);
-        inbox.read_tick(ts);
-        if let Some(kn) = &mut knowledge {
-            for (j, r) in reported.iter_mut().enumerate() {
-                *r = ts.robots.get(j).is_some_and(|t| t.reported == 1);
-            }
-            kn.receive(
-                k,
-                &inbox.states,
-                &inbox.last_controls,
-                &reported,
-                &inbox.inert,
-            );
-            let r = kn.receptions;
-            tracing::debug!(
-                heard = r.heard,
-                dropped = r.dropped,
-                out_of_range = r.out_of_range,
-                known = r.known,
-                "broadcasts received"
-            );
-        }
-        let knowledge = knowledge.as_ref();
-
-        // The plan of robot j for tick k-1, read when the planner asks for it (its selected
-        // players only), and only of robots whose tick-(k-1) control was accepted.
-        let reading_ns = std::cell::Cell::new(0u64);
-        let missing = std::cell::Cell::new(0u32);
-        let read_plan = |j: usize, out: &mut [f64]| {
-            if j == me || k == 0 || j >= n_robots || ts.robots[j].reported != 1 {
-                return false;
-            }
-            if knowledge.is_some_and(|kn| !kn.plan_heard[j]) {
-                return false;
-            }
-            let start = Instant::now();
-            let found = ports.read_plan(j as u32, k - 1, horizon, m, out);
-            missing.set(missing.get() + u32::from(!found));
-            reading_ns.set(reading_ns.get() + nanos(start.elapsed()));
-            found
-        };
-        let input = match knowledge {
-            None => TickInput {
-                tick: k,
-                states: &inbox.states,
-                last_controls: &inbox.last_controls,
-                prev_states: have_prev.then_some(&inbox.prev_states[..]),
-                plans: &read_plan,
-                heard: None,
-                inert: &inbox.inert,
-            },
-            Some(kn) => TickInput {
-                tick: k,
-                states: kn.planning_states(),
-                last_controls: &kn.last_controls,
-                prev_states: Some(&kn.prev_states),
-                plans: &read_plan,
-                heard: Some(Heard {
-                    known: &kn.known,
-                    prev_known: &kn.prev_known,
-                    sensed_states: &inbox.states,
-                }),
-                inert: &inbox.inert,
-            },
-        };
-        let out = planner.plan(&input)?;
-        let latency_ns = nanos(received.elapsed());
-        let wait_neighbours_ns = reading_ns.get();
-        if missing.get() > 0 {
-            // By the protocol an accepted robot's plan is in the blackboard before the tick
-            // state; only a violation (or a coordinator that moved on past a deadline) gets here.
-            tracing::warn!(
-                tick = k,
-                missing = missing.get(),
-                "plans of the previous tick missing for accepted robots"
-            );
-        }
-        tracing::debug!(
-            phase = "selection",
-            us = out.selection_ns / 1000,
-            candidates = out.candidates,
-            selected = ?out.selected.iter().map(|&(j, _)| j).collect::<Vec<_>>(),
-            "players selected"
-        );
-        tracing::debug!(
-            phase = "solve",
-            build_us = out.build_ns / 1000,
-            us = out.solve_ns / 1000,
-            cpu_us = out.solve_cpu_ns / 1000,
-            status = out.status.name(),
-            iterations = out.iterations,
-            residual = out.residual,
-            warm_started = out.warm_started,
-            "game solved"
-        );
-        let compute_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_receive);
-        if let Some(ms) = args.inject_slow_ms
-            && args.fault_ticks().contains(&k)
-        {
-            tracing::warn!(tick = k, ms, "fault injection: slow agent, sleeping");
-            std::thread::sleep(Duration::from_millis(ms));
-        }
-
-        let publish_start = Instant::now();
-        // A fresh message each tick (no stale entries beyond this tick's lengths), written
-        // into the same box.
-        control.reset();
-
-        let timings = PhaseTimings {
-            wait_tick_ns,
-            wait_neighbours_ns,
-            selection_ns: out.selection_ns,
-            build_ns: out.build_ns,
-            solve_ns: out.solve_ns,
-            publish_ns: nanos(publish_start.elapsed()),
-            solve_cpu_ns: out.solve_cpu_ns,
-            compute_cpu_ns,
-            filter_ns: out.filter_ns,
-            received_at_ns,
-            sent_at_ns: 0,
-            tick_cpu_ns: 0,
-        };
-        pack_control(
-            &mut control,
-            args.robot,
-            k,
-            &out,
-            planner.own_plan(),
-            latency_ns,
-            timings,
-        );
-        if let Some(v) = args.inject_control
-            && args.fault_ticks().contains(&k)
-        {
-            tracing::warn!(tick = k, v, "fault injection: raw control value sent");
-            let m = out.control.len().min(control.control.len());
-            control.control[..m].fill(v);
-        }
-        control.timings.tick_cpu_ns = messages::clock::thread_cpu_ns().saturating_sub(cpu_at_wait);
-        control.timings.sent_at_ns = messages::clock::monotonic_ns();
-        ports.send_control(&control)?;
-        tracing::debug!(
-            phase = "publish",
-            us = timings.publish_ns / 1000,
-            latency_us = latency_ns / 1000,
-            "control sent"
-        );
-        idle_since = Instant::now();
-        last_tick = Some(k);
-    }
+    })
 }
 
 /// The agent's `main`: parses the command line, sets up logging, runs, maps the exit.

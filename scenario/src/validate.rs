@@ -109,8 +109,28 @@ fn check_weights(
 }
 
 impl Scenario {
-    /// Checks every field; errors name `file`, the field and the reason.
+    /// Checks every field; errors name `file`, the field and the reason. The steps run in
+    /// this order, and the first error found is the one reported.
     pub fn validate(&self, file: &Path) -> Result<(), ScenarioError> {
+        self.validate_name(file)?;
+        self.validate_dynamics(file)?;
+        self.validate_grid(file)?;
+        let count = self.validate_robots(file)?;
+        self.validate_cost(file)?;
+        self.validate_planning(file, count)?;
+        self.validate_solver(file)?;
+        self.validate_sim(file)?;
+        self.validate_limits(file)?;
+        self.validate_safety(file)?;
+        self.validate_comms(file)?;
+        // After the tables above, so that a file with several errors reports the same one
+        // as it always has.
+        self.validate_deadline_max(file)?;
+        self.validate_positions(file)
+    }
+
+    /// `name`: 1-64 characters of A-Z, a-z, 0-9, '-', '_' (it names files and directories).
+    fn validate_name(&self, file: &Path) -> Result<(), ScenarioError> {
         if self.name.is_empty()
             || self.name.len() > 64
             || !self
@@ -124,10 +144,11 @@ impl Scenario {
                 "must be 1-64 characters of A-Z, a-z, 0-9, '-', '_'",
             ));
         }
-        let pd = self.pos_dim();
-        let (n, m) = (self.state_dim(), self.control_dim());
+        Ok(())
+    }
 
-        // Dynamics.
+    /// `[dynamics]`: the time step and the substeps.
+    fn validate_dynamics(&self, file: &Path) -> Result<(), ScenarioError> {
         check_positive_max(file, "dynamics.dt", self.dynamics.dt, MAX_DT, " s")?;
         if !(1..=1000).contains(&self.dynamics.substeps) {
             return Err(invalid(
@@ -146,8 +167,77 @@ impl Scenario {
                 ),
             ));
         }
+        Ok(())
+    }
 
-        // Robots.
+    /// `[grid]`, when there is one: its size, spacing, jitter and extent.
+    fn validate_grid(&self, file: &Path) -> Result<(), ScenarioError> {
+        let Some(g) = &self.grid else {
+            return Ok(());
+        };
+        let pd = self.pos_dim();
+        if g.size.len() != pd {
+            return Err(invalid(
+                file,
+                "grid.size",
+                format!(
+                    "needs {pd} entries for the {} model, got {}",
+                    self.dynamics.model.name(),
+                    g.size.len()
+                ),
+            ));
+        }
+        if g.size.contains(&0) {
+            return Err(invalid(file, "grid.size", "every entry must be >= 1"));
+        }
+        if let Some(&big) = g.size.iter().find(|&&s| s > MAX_ROBOTS) {
+            return Err(invalid(
+                file,
+                "grid.size",
+                format!(
+                    "every entry must be <= {MAX_ROBOTS} (the number of robots is at most {MAX_ROBOTS}), got {big}"
+                ),
+            ));
+        }
+        check_positive_max(file, "grid.spacing", g.spacing, MAX_SPACING, " m")?;
+        if !(g.jitter.is_finite() && g.jitter >= 0.0 && g.jitter < 0.25 * g.spacing) {
+            return Err(invalid(
+                file,
+                "grid.jitter",
+                format!(
+                    "must be >= 0 and below a quarter of the spacing, got {}",
+                    g.jitter
+                ),
+            ));
+        }
+        if let Some(o) = &g.origin
+            && (o.len() != pd || o.iter().any(|v| !v.is_finite()))
+        {
+            return Err(invalid(
+                file,
+                "grid.origin",
+                format!("needs {pd} finite numbers"),
+            ));
+        }
+        let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; pd]);
+        for (a, (&o, &s)) in origin.iter().zip(&g.size).enumerate() {
+            let far = o + (s - 1) as f64 * g.spacing;
+            if o.abs() > MAX_COORDINATE || far.abs() > MAX_COORDINATE {
+                return Err(invalid(
+                    file,
+                    "grid.origin",
+                    format!(
+                        "the grid spans [{o}, {far}] m along axis {a}; coordinates must be within +-{MAX_COORDINATE} m"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A `[grid]` or `[robots]` section, the number of robots, and `[robots]`' positions;
+    /// returns the number of robots.
+    fn validate_robots(&self, file: &Path) -> Result<usize, ScenarioError> {
         if self.grid.is_none() && self.robots.is_none() {
             return Err(invalid(
                 file,
@@ -155,64 +245,7 @@ impl Scenario {
                 "a scenario needs a [grid] or a [robots] section",
             ));
         }
-        if let Some(g) = &self.grid {
-            if g.size.len() != pd {
-                return Err(invalid(
-                    file,
-                    "grid.size",
-                    format!(
-                        "needs {pd} entries for the {} model, got {}",
-                        self.dynamics.model.name(),
-                        g.size.len()
-                    ),
-                ));
-            }
-            if g.size.contains(&0) {
-                return Err(invalid(file, "grid.size", "every entry must be >= 1"));
-            }
-            if let Some(&big) = g.size.iter().find(|&&s| s > MAX_ROBOTS) {
-                return Err(invalid(
-                    file,
-                    "grid.size",
-                    format!(
-                        "every entry must be <= {MAX_ROBOTS} (the number of robots is at most {MAX_ROBOTS}), got {big}"
-                    ),
-                ));
-            }
-            check_positive_max(file, "grid.spacing", g.spacing, MAX_SPACING, " m")?;
-            if !(g.jitter.is_finite() && g.jitter >= 0.0 && g.jitter < 0.25 * g.spacing) {
-                return Err(invalid(
-                    file,
-                    "grid.jitter",
-                    format!(
-                        "must be >= 0 and below a quarter of the spacing, got {}",
-                        g.jitter
-                    ),
-                ));
-            }
-            if let Some(o) = &g.origin
-                && (o.len() != pd || o.iter().any(|v| !v.is_finite()))
-            {
-                return Err(invalid(
-                    file,
-                    "grid.origin",
-                    format!("needs {pd} finite numbers"),
-                ));
-            }
-            let origin = g.origin.clone().unwrap_or_else(|| vec![0.0; pd]);
-            for (a, (&o, &s)) in origin.iter().zip(&g.size).enumerate() {
-                let far = o + (s - 1) as f64 * g.spacing;
-                if o.abs() > MAX_COORDINATE || far.abs() > MAX_COORDINATE {
-                    return Err(invalid(
-                        file,
-                        "grid.origin",
-                        format!(
-                            "the grid spans [{o}, {far}] m along axis {a}; coordinates must be within +-{MAX_COORDINATE} m"
-                        ),
-                    ));
-                }
-            }
-        }
+        let pd = self.pos_dim();
         let count = self.n_robots();
         if !(2..=MAX_ROBOTS).contains(&count) {
             return Err(invalid(
@@ -266,8 +299,12 @@ impl Scenario {
                 }
             }
         }
+        Ok(count)
+    }
 
-        // Cost.
+    /// `[cost]`: the weights (one per state or control component), `mu` and the radius.
+    fn validate_cost(&self, file: &Path) -> Result<(), ScenarioError> {
+        let (n, m) = (self.state_dim(), self.control_dim());
         check_weights(file, "cost.q", &self.cost.q, n, false)?;
         check_weights(file, "cost.qf", &self.cost.qf, n, false)?;
         check_weights(file, "cost.r", &self.cost.r, m, true)?;
@@ -286,8 +323,12 @@ impl Scenario {
             ));
         }
         check_positive_max(file, "cost.radius", self.cost.radius, MAX_DISTANCE, " m")?;
+        Ok(())
+    }
 
-        // Planning.
+    /// `[planning]`: the horizon, the players (fewer than the `count` robots), kappa and the
+    /// communication radius.
+    fn validate_planning(&self, file: &Path, count: usize) -> Result<(), ScenarioError> {
         let p = &self.planning;
         if !(1..=MAX_HORIZON).contains(&p.horizon) {
             return Err(invalid(
@@ -318,8 +359,12 @@ impl Scenario {
         if let Some(c) = p.comm_radius {
             check_positive_max(file, "planning.comm_radius", c, MAX_DISTANCE, " m")?;
         }
+        Ok(())
+    }
 
-        // Solver: the planner's own checks, reported with the file's field names.
+    /// `[solver]`.
+    fn validate_solver(&self, file: &Path) -> Result<(), ScenarioError> {
+        // The planner's own checks first, reported with the file's field names.
         if let Err(e) = self.solver.validate() {
             let (field, reason) = match &e {
                 planner::PlannerError::InvalidParameter { what, reason } => (
@@ -342,8 +387,11 @@ impl Scenario {
         ] {
             check_positive_max(file, field, v, MAX_SOLVER_VALUE, "")?;
         }
+        Ok(())
+    }
 
-        // Simulation.
+    /// `[sim]`, except the upper bound of the deadline ([`Self::validate_deadline_max`]).
+    fn validate_sim(&self, file: &Path) -> Result<(), ScenarioError> {
         let sim = &self.sim;
         if sim.max_ticks == 0 {
             return Err(invalid(file, "sim.max_ticks", "must be >= 1"));
@@ -383,20 +431,22 @@ impl Scenario {
         if sim.deadline_ms == 0 {
             return Err(invalid(file, "sim.deadline_ms", "must be >= 1"));
         }
-        self.validate_limits(file)?;
-        self.validate_safety(file)?;
-        self.validate_comms(file)?;
-        if sim.deadline_ms > MAX_DEADLINE_MS {
+        Ok(())
+    }
+
+    /// `sim.deadline_ms` at most [`MAX_DEADLINE_MS`].
+    fn validate_deadline_max(&self, file: &Path) -> Result<(), ScenarioError> {
+        if self.sim.deadline_ms > MAX_DEADLINE_MS {
             return Err(invalid(
                 file,
                 "sim.deadline_ms",
                 format!(
                     "must be at most {MAX_DEADLINE_MS} (one hour), got {}",
-                    sim.deadline_ms
+                    self.sim.deadline_ms
                 ),
             ));
         }
-        self.validate_positions(file)
+        Ok(())
     }
 
     /// Positions: no two starts (or goals) closer than `sim.collision_radius` (they would
