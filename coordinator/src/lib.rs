@@ -28,6 +28,7 @@ pub mod cleanup;
 pub mod cli;
 pub mod faults;
 pub mod ipc;
+mod lockstep;
 pub mod metrics;
 pub mod outdir;
 pub mod progress;

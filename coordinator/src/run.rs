@@ -1,20 +1,17 @@
 //! `coordinator run`: one lockstep simulation with N agent processes. [`run`] sets up the
-//! run directory and the [`Session`], runs the tick loop (publish, collect, [`Simulator`]
-//! step, log) and writes `summary.json`.
+//! run directory and the [`Session`], runs the tick loop (`crate::lockstep`: publish,
+//! collect, [`crate::sim::Simulator`] step, log) and writes `summary.json`.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::progress::Progress;
 use anyhow::{Context, Result, anyhow, ensure};
-use messages::{
-    ControlMsg, PROTOCOL_VERSION, RunId, RunSecret, TickState, iceoryx_config, iceoryx_prefix,
-};
+use messages::{PROTOCOL_VERSION, RunId, RunSecret, iceoryx_config, iceoryx_prefix};
 use planner::Dynamics;
 use runlog::{
-    AgentStatus, AgentSummary, ContinuousSummary, EndReason, EndRecord, FORMAT_VERSION, FaultLog,
-    FilterSummary, LogHeader, LogWriter, RealtimeSummary, Samples, Summary, TimingHeader,
-    TimingRecord,
+    AgentStatus, AgentSummary, ContinuousSummary, EndReason, FORMAT_VERSION, FaultLog, LogHeader,
+    LogWriter, Summary, TimingHeader,
     files::{AGENT_LOG_DIR, SCENARIO_FILE, SUMMARY_FILE},
     summary::count_statuses,
 };
@@ -23,12 +20,10 @@ use scenario::{Overrides, Scenario};
 use crate::children::Agents;
 use crate::cleanup;
 use crate::faults::FaultInjection;
-use crate::ipc::{Collected, CoordinatorPorts};
-use crate::metrics::{CommsMetrics, ContinuousMetrics, SafetyMetrics};
+use crate::ipc::CoordinatorPorts;
+use crate::lockstep::{SimResult, simulate};
 use crate::outdir::{self, OutDir};
-use crate::realtime::RealtimeClock;
-use crate::session::{Session, collect_controls, record_fault};
-use crate::sim::{Simulator, TickInputs};
+use crate::session::Session;
 use crate::transport::{TransportKind, TransportOptions};
 
 /// Options of one run (the command line of `coordinator run`).
@@ -120,26 +115,6 @@ fn validate_transport(t: &TransportOptions, faults: &FaultInjection) -> Result<(
         ensure!(!d.is_zero(), "--startup-timeout must be positive");
     }
     Ok(())
-}
-
-/// What the tick loop produced.
-struct SimResult {
-    ticks: u64,
-    reason: EndReason,
-    safety: SafetyMetrics,
-    comms: Option<CommsMetrics>,
-    reached: Vec<bool>,
-    first_reached: Vec<Option<u64>>,
-    statuses: Vec<Vec<AgentStatus>>,
-    latency_all: Samples,
-    latency_agent: Vec<Samples>,
-    round_trip: Samples,
-    realtime: Option<RealtimeSummary>,
-    continuous: ContinuousMetrics,
-    clipped: u64,
-    filter: FilterSummary,
-    compute_cpu: Samples,
-    error: Option<String>,
 }
 
 /// Claims the run directory ([`crate::outdir`]: a fresh default directory, or `--out`,
@@ -403,259 +378,9 @@ fn summarize(
     }
 }
 
-/// The lockstep tick loop.
-fn simulate(
-    sc: &Scenario,
-    session: &mut Session,
-    writer: &mut LogWriter,
-    progress: &Progress,
-    realtime: bool,
-) -> Result<SimResult> {
-    let n = sc.n_robots();
-    let model = sc.model();
-    let (nx, pd) = (model.state_dim(), model.pos_dim());
-    let deadline = Duration::from_millis(sc.sim.deadline_ms);
-    let mut sim = Simulator::new(sc);
-    let mut safety = SafetyMetrics::new(nx, pd, sc.sim.collision_radius);
-    safety.observe(0, sim.states());
-    let mut comms = CommsMetrics::of(sc);
-    let mut reached = vec![false; n];
-    let mut first_reached: Vec<Option<u64>> = vec![None; n];
-    let mut statuses: Vec<Vec<AgentStatus>> = vec![Vec::new(); n];
-    let mut latency_all = Samples::new();
-    let mut latency_agent = vec![Samples::new(); n];
-    let mut round_trip = Samples::new();
-    let mut filter = FilterSummary::default();
-    let mut compute_cpu = Samples::new();
-    let mut ts = TickState::with_robots(n);
-    let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; n];
-    let mut tick: u64 = 0;
-    let mut clock = realtime.then(|| RealtimeClock::new(sc.dynamics.dt, deadline));
-    let mut error = None;
-
-    let update_reached =
-        |tick: u64, sim: &Simulator, reached: &mut [bool], first: &mut [Option<u64>]| {
-            for i in 0..n {
-                reached[i] = sc.at_goal(&sim.states()[i * nx..(i + 1) * nx], sim.goal(i));
-                if reached[i] && first[i].is_none() {
-                    first[i] = Some(tick);
-                }
-            }
-        };
-
-    let reason = loop {
-        update_reached(tick, &sim, &mut reached, &mut first_reached);
-        if reached.iter().all(|&r| r) {
-            break EndReason::AllReached;
-        }
-        if tick >= sc.sim.max_ticks {
-            break EndReason::MaxTicks;
-        }
-        if session.ports()?.interrupted() {
-            break EndReason::Interrupted;
-        }
-        if !session.live.iter().any(|&l| l) {
-            error = Some(format!(
-                "every agent process has exited (by tick {tick}): nothing plans any more; see the faults in summary.json and the agents' logs"
-            ));
-            break EndReason::NoAgentAlive;
-        }
-
-        // Debug logging (LOCALGAMES_LOG=debug): a span per tick, an event per phase; with
-        // the default level each macro is one check of a cached level, nothing is formatted.
-        let _tick_span = tracing::debug_span!("tick", tick).entered();
-        // Publish the true states of tick k.
-        sim.pack_tick_state(tick, &mut ts);
-        if let Some(c) = &mut comms {
-            c.observe(tick, sim.states());
-        }
-        session.last_tick = tick;
-        // Realtime: publish at the tick's wall-clock boundary, collect until
-        // min(dt, deadline) after it.
-        let (boundary, start_lag_ns) = match &mut clock {
-            Some(c) => {
-                let (b, lag) = c.wait_for_tick(tick);
-                (Some(b), lag)
-            }
-            None => (None, 0),
-        };
-        let published_at_ns = messages::clock::monotonic_ns();
-        let sent = Instant::now();
-        let tick_deadline = match (&clock, boundary) {
-            (Some(c), Some(b)) => c.deadline(b, sent + deadline),
-            _ => sent + deadline,
-        };
-        if let Some(robot) = session.faults.kill_agent
-            && tick == session.faults.at_tick
-            && session.agents.kill_robot(robot)
-        {
-            tracing::warn!(robot, tick, "fault injection: SIGKILL sent to the agent");
-            session.killed_at = Some((robot, Instant::now()));
-        }
-        let reached_subs = session.ports()?.publish_tick(&mut ts)?;
-        if reached_subs < n {
-            tracing::warn!(
-                tick,
-                reached_subs,
-                "tick state reached fewer agents than expected"
-            );
-        }
-
-        // Collect the controls of tick k; anything of another tick is discarded.
-        tracing::debug!(phase = "publish", reached_subs, "tick state published");
-        let collected = collect_controls(session, tick, tick_deadline, &mut slots)?;
-        let rt = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        // Before the next tick is published: the plans its agents may read.
-        session.ports()?.write_plans(tick, &slots)?;
-        round_trip.record(rt);
-        tracing::debug!(
-            phase = "collect",
-            round_trip_us = rt / 1000,
-            controls = slots.iter().filter(|s| s.is_some()).count(),
-            outcome = ?collected,
-            "controls collected"
-        );
-        if collected == Collected::Deadline {
-            let missing: Vec<usize> = (0..n).filter(|&i| slots[i].is_none()).collect();
-            tracing::warn!(
-                tick,
-                ?missing,
-                "deadline passed; fallback controls for the missing robots"
-            );
-        }
-        if collected == Collected::Interrupted {
-            break EndReason::Interrupted;
-        }
-
-        // Apply (the agent's control if it arrived and is finite, the fallback otherwise),
-        // log, integrate.
-        let step = sim.apply_tick(&TickInputs {
-            tick,
-            controls: &slots,
-            live: &session.live,
-            waited_ms: tick_deadline.saturating_duration_since(sent).as_secs_f64() * 1e3,
-            deadline_ms: sc.sim.deadline_ms,
-        });
-        tracing::debug!(
-            phase = "integrate",
-            faults = step.faults.len(),
-            "controls applied, dynamics integrated"
-        );
-        for f in step.faults {
-            record_fault(
-                &mut session.fault_log,
-                f.kind,
-                f.robot,
-                tick,
-                f.detail,
-                f.detection_ms,
-            );
-        }
-        for (i, t) in step.timings.iter().enumerate() {
-            if let Some(t) = t
-                && step.accepted[i]
-            {
-                latency_all.record(t.latency_ns);
-                latency_agent[i].record(t.latency_ns);
-                compute_cpu.record(t.phases.compute_cpu_ns);
-            }
-            statuses[i].push(step.record.agents[i].status);
-            filter.add(step.record.agents[i].filter);
-        }
-        writer
-            .tick(
-                &step.record,
-            &TimingRecord {
-                tick,
-                round_trip_ns: rt,
-                published_at_ns,
-                start_lag_ns,
-                agents: step.timings,
-            },
-        )
-        .context("writing the run log (the run was stopped; log.bin is readable up to the last complete tick)")?;
-        tracing::debug!(phase = "log", "tick record written");
-        if let (Some(c), Some(b)) = (&mut clock, boundary) {
-            c.end_tick(b, slots.iter().filter(|s| s.is_none()).count() as u64);
-        }
-        tick += 1;
-        // Values checked at the boundary: a non-finite true state ends the run (its metrics
-        // would be meaningless: NaN distances count as no collision).
-        if let Some(detail) = non_finite_states(sim.states(), nx) {
-            error = Some(format!(
-                "the true state became non-finite after tick {}: {detail}; the run was stopped (log.bin holds the ticks up to it)",
-                tick - 1
-            ));
-            break EndReason::NonFiniteState;
-        }
-        safety.observe(tick, sim.states());
-        progress.update(
-            tick,
-            format!(
-                "{} at goal, min d/R {:.2}",
-                reached.iter().filter(|&&r| r).count(),
-                safety.min_distance / sc.cost.radius
-            ),
-        );
-    };
-    if reason != EndReason::AllReached {
-        update_reached(tick, &sim, &mut reached, &mut first_reached);
-    }
-    writer
-        .end(&EndRecord {
-            ticks: tick,
-            final_states: sim.states().to_vec(),
-            reached: reached.clone(),
-            first_reached: first_reached.clone(),
-            reason,
-        })
-        .context("closing the run log")?;
-    Ok(SimResult {
-        ticks: tick,
-        reason,
-        safety,
-        comms,
-        reached,
-        first_reached,
-        statuses,
-        latency_all,
-        latency_agent,
-        round_trip,
-        realtime: clock.map(|c| c.summary()),
-        continuous: sim.continuous().clone(),
-        clipped: sim.clipped_total(),
-        filter,
-        compute_cpu,
-        error,
-    })
-}
-
-/// `None` when every state is finite, else which robots are not (for the error message).
-fn non_finite_states(states: &[f64], nx: usize) -> Option<String> {
-    if states.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let bad: Vec<usize> = states
-        .chunks(nx.max(1))
-        .enumerate()
-        .filter(|(_, x)| x.iter().any(|v| !v.is_finite()))
-        .map(|(i, _)| i)
-        .collect();
-    Some(format!("robot(s) {bad:?}"))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn non_finite_true_states_are_found_and_named() {
-        assert_eq!(non_finite_states(&[0.0, 1.0, 2.0, 3.0], 2), None);
-        assert_eq!(
-            non_finite_states(&[0.0, 1.0, f64::NAN, 3.0, 4.0, f64::INFINITY], 2),
-            Some("robot(s) [1, 2]".to_owned())
-        );
-    }
 
     #[test]
     fn killed_agents_are_explained() {
