@@ -336,14 +336,17 @@ impl Summary {
     /// The table printed on stdout at the end of a run.
     pub fn table(&self, out_dir: &std::path::Path) -> String {
         let mut t = String::new();
-        // The slowest agent is the one with the worst tick (then the worst p99): a median can
-        // hide a max many times the overall median.
-        let slowest = self.agents.iter().max_by(|a, b| {
-            a.latency
-                .max_ms
-                .total_cmp(&b.latency.max_ms)
-                .then(a.latency.p99_ms.total_cmp(&b.latency.p99_ms))
-        });
+        self.write_outcome(&mut t);
+        self.write_safety(&mut t);
+        self.write_timing(&mut t);
+        self.write_rejections_and_faults(&mut t);
+        let _ = writeln!(t, "  wall time                 {:.1} s", self.wall_time_s);
+        let _ = writeln!(t, "  output                    {}", out_dir.display());
+        t
+    }
+
+    /// The run, its length and why it ended, the goals, the broadcast losses.
+    fn write_outcome(&self, t: &mut String) {
         let _ = writeln!(
             t,
             "run {} — method {}, p = {}, seed {}",
@@ -380,6 +383,11 @@ impl Summary {
                 c.out_of_range
             );
         }
+    }
+
+    /// Collisions and the minimum distance (continuous time when measured), the safety
+    /// filter's and the limits' interventions.
+    fn write_safety(&self, t: &mut String) {
         if let Some(c) = &self.continuous {
             let _ = writeln!(
                 t,
@@ -441,6 +449,18 @@ impl Summary {
                 self.clipped_controls
             );
         }
+    }
+
+    /// Latencies, CPU, the slowest agent, the solver statuses, the round trip, realtime.
+    fn write_timing(&self, t: &mut String) {
+        // The slowest agent is the one with the worst tick (then the worst p99): a median can
+        // hide a max many times the overall median.
+        let slowest = self.agents.iter().max_by(|a, b| {
+            a.latency
+                .max_ms
+                .total_cmp(&b.latency.max_ms)
+                .then(a.latency.p99_ms.total_cmp(&b.latency.p99_ms))
+        });
         let _ = writeln!(
             t,
             "  planning latency          {}",
@@ -489,6 +509,10 @@ impl Summary {
                 rt.start_lag.p99_ms
             );
         }
+    }
+
+    /// Rejected messages and faults (every agent exit, then the first five others).
+    fn write_rejections_and_faults(&self, t: &mut String) {
         if !self.rejected_messages.is_empty() {
             let counts: Vec<String> = self
                 .rejected_messages
@@ -535,9 +559,6 @@ impl Summary {
                 );
             }
         }
-        let _ = writeln!(t, "  wall time                 {:.1} s", self.wall_time_s);
-        let _ = writeln!(t, "  output                    {}", out_dir.display());
-        t
     }
 }
 
