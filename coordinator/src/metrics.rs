@@ -319,6 +319,62 @@ mod tests {
         assert!(below > 500, "only {below} interior minima");
     }
 
+    /// The metric over many robots (with the pair pruning of `observe_quadratic`): never
+    /// above the minimum at the tick samples, and equal to a brute-force fine sampling of
+    /// every pair over every tick. A pruning that skips a pair it must not skip reports a
+    /// larger minimum than the samples show.
+    #[test]
+    fn continuous_minimum_of_many_robots_is_never_above_the_samples() {
+        let mut st = 11_u64;
+        let h = 0.1;
+        for case in 0..200 {
+            let pd = if case % 2 == 0 { 2 } else { 3 };
+            let robots = 6;
+            let mut pos: Vec<f64> = (0..robots * pd).map(|_| 1.5 * lcg(&mut st)).collect();
+            let mut vel: Vec<f64> = (0..robots * pd).map(|_| 3.0 * lcg(&mut st)).collect();
+            let mut m = ContinuousMetrics::new(pd, 0.2);
+            let (mut sampled, mut brute) = (f64::INFINITY, f64::INFINITY);
+            let all_pairs = |p: &[f64]| {
+                let mut d = f64::INFINITY;
+                for i in 0..robots {
+                    for j in i + 1..robots {
+                        d = d.min(pair_distance(p, pd, pd, i, j));
+                    }
+                }
+                d
+            };
+            sampled = sampled.min(all_pairs(&pos));
+            for tick in 0..5_u64 {
+                let acc: Vec<f64> = (0..robots * pd).map(|_| 20.0 * lcg(&mut st)).collect();
+                m.observe_quadratic(tick, tick as f64 * h, h, &pos, &vel, &acc);
+                let at = |t: f64| -> Vec<f64> {
+                    (0..robots * pd)
+                        .map(|c| pos[c] + vel[c] * t + 0.5 * acc[c] * t * t)
+                        .collect()
+                };
+                let samples = 2_000;
+                for s in 0..=samples {
+                    brute = brute.min(all_pairs(&at(h * f64::from(s) / f64::from(samples))));
+                }
+                pos = at(h);
+                for c in 0..robots * pd {
+                    vel[c] += acc[c] * h;
+                }
+                sampled = sampled.min(all_pairs(&pos));
+            }
+            assert!(
+                m.min_distance <= sampled + 1e-12,
+                "case {case}: continuous {} above the samples' {sampled}",
+                m.min_distance
+            );
+            assert!(
+                m.min_distance <= brute + 1e-12 && brute - m.min_distance < 1e-4,
+                "case {case}: continuous {}, brute force {brute}",
+                m.min_distance
+            );
+        }
+    }
+
     #[test]
     fn a_fast_head_on_pass_is_a_collision_the_samples_miss() {
         // Robots 0.23 m either side of each other at the tick samples, passing through.

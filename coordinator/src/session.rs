@@ -337,6 +337,43 @@ fn write_remote_launch(
 /// The per-tick deadline of the tick loop: collects the controls of tick `tick` into
 /// `slots` (cleared first) until every live agent's control is in or `deadline` passes
 /// (lockstep: publish time + `sim.deadline_ms`; `--realtime` passes its own deadline).
+/// What [`collect_controls`] does with one authenticated message while it collects `tick`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Admission {
+    /// Counted as rejected (a ready message after the handshake, a message of a dead robot).
+    Reject(RejectKind),
+    /// Fills the robot's slot.
+    Accept,
+    /// Counted as discarded: a control of another tick, a duplicate, an unknown robot.
+    Discard,
+}
+
+/// The one rule of which message fills which slot (see [`collect_controls`]): a control of
+/// exactly `tick`, of a live robot whose slot is still empty. A late control of an earlier
+/// tick is discarded, never applied to a later tick.
+fn admission(
+    msg: &ControlMsg,
+    tick: u64,
+    live: &[bool],
+    slots: &[Option<Box<ControlMsg>>],
+) -> Admission {
+    let id = msg.robot as usize;
+    let n = slots.len();
+    if msg.kind() == Some(ControlKind::Ready) {
+        Admission::Reject(RejectKind::DuplicateReady)
+    } else if id < n && !live[id] {
+        Admission::Reject(RejectKind::DeadRobot)
+    } else if msg.kind() == Some(ControlKind::Control)
+        && msg.tick == tick
+        && id < n
+        && slots[id].is_none()
+    {
+        Admission::Accept
+    } else {
+        Admission::Discard
+    }
+}
+
 /// Only a control message of exactly this tick fills a slot: anything else (a late control
 /// of an earlier tick, a duplicate) is counted as discarded, so a late control is never
 /// applied to a later tick. A robot without a slot afterwards gets the fallback control.
@@ -375,15 +412,10 @@ pub fn collect_controls(
         |msg, rejected| {
             let id = msg.robot as usize;
             let mut slots = slots.borrow_mut();
-            if msg.kind() == Some(ControlKind::Ready) {
-                rejected.count(RejectKind::DuplicateReady);
-            } else if id < n && !live.borrow()[id] {
-                rejected.count(RejectKind::DeadRobot);
-            } else if msg.kind() == Some(ControlKind::Control)
-                && msg.tick == tick
-                && id < n
-                && slots[id].is_none()
-            {
+            let admission = admission(msg, tick, &live.borrow(), &slots);
+            if let Admission::Reject(kind) = admission {
+                rejected.count(kind);
+            } else if admission == Admission::Accept {
                 let mut msg = Box::new(msg.clone());
                 // Values checked at the boundary: a non-finite or absurd control gets the
                 // fallback (the simulator applies it for any non-finite entry).
@@ -450,6 +482,8 @@ pub fn collect_controls(
 mod tests {
     use planner::Dynamics;
 
+    use super::*;
+
     /// With the compile-time assertion above, the one check that every scenario the format
     /// accepts fits the wire format's arrays.
     #[test]
@@ -462,5 +496,59 @@ mod tests {
                 kind.name()
             );
         }
+    }
+
+    fn control(robot: u32, tick: u64) -> ControlMsg {
+        let mut c = ControlMsg::zeroed();
+        c.kind = ControlKind::Control as u32;
+        c.robot = robot;
+        c.tick = tick;
+        c
+    }
+
+    /// The rule docs/errors.md promises: only a control of exactly the tick being collected
+    /// fills a slot; a late control of an earlier tick (robot 2's control of tick 4 while
+    /// tick 5 is collected) is discarded, never applied to tick 5, and so is one of a later
+    /// tick.
+    #[test]
+    fn only_a_control_of_this_tick_fills_a_slot() {
+        let live = [true, true, true, false];
+        let mut slots: Vec<Option<Box<ControlMsg>>> = vec![None; 4];
+        assert_eq!(
+            admission(&control(2, 5), 5, &live, &slots),
+            Admission::Accept
+        );
+        assert_eq!(
+            admission(&control(2, 4), 5, &live, &slots),
+            Admission::Discard
+        );
+        assert_eq!(
+            admission(&control(2, 0), 5, &live, &slots),
+            Admission::Discard
+        );
+        assert_eq!(
+            admission(&control(2, 6), 5, &live, &slots),
+            Admission::Discard
+        );
+        // A duplicate of an accepted control, a robot out of range, a dead robot, a ready.
+        slots[1] = Some(Box::new(control(1, 5)));
+        assert_eq!(
+            admission(&control(1, 5), 5, &live, &slots),
+            Admission::Discard
+        );
+        assert_eq!(
+            admission(&control(9, 5), 5, &live, &slots),
+            Admission::Discard
+        );
+        assert_eq!(
+            admission(&control(3, 5), 5, &live, &slots),
+            Admission::Reject(RejectKind::DeadRobot)
+        );
+        let mut ready = control(0, 5);
+        ready.kind = ControlKind::Ready as u32;
+        assert_eq!(
+            admission(&ready, 5, &live, &slots),
+            Admission::Reject(RejectKind::DuplicateReady)
+        );
     }
 }

@@ -288,12 +288,38 @@ pub struct FinishedRun {
     pub stderr: String,
 }
 
+/// What holds of every run's summary, checked wherever a test reads one: the continuous-time
+/// minimum distance covers every instant, the tick samples included, so it is never above
+/// the sampled minimum (beyond roundoff), and it never sees fewer colliding pairs.
+pub fn check_summary(s: &Summary) -> Result<()> {
+    let Some(c) = &s.continuous else {
+        return Ok(());
+    };
+    if c.min_distance.is_finite() && s.min_distance.is_finite() {
+        ensure!(
+            c.min_distance <= s.min_distance + 1e-9,
+            "continuous-time minimum {} m above the sampled minimum {} m",
+            c.min_distance,
+            s.min_distance
+        );
+    }
+    ensure!(
+        c.collisions >= s.collisions,
+        "{} colliding pairs in continuous time, {} at the samples",
+        c.collisions,
+        s.collisions
+    );
+    Ok(())
+}
+
 impl FinishedRun {
-    /// `summary.json`.
+    /// `summary.json`, checked for what must hold of every run (see [`check_summary`]).
     pub fn summary(&self) -> Result<Summary> {
-        let text = std::fs::read_to_string(self.out.join("summary.json"))
+        let text = std::fs::read_to_string(self.out.join(runlog::SUMMARY_FILE))
             .context("reading summary.json")?;
-        serde_json::from_str(&text).context("parsing summary.json")
+        let summary: Summary = serde_json::from_str(&text).context("parsing summary.json")?;
+        check_summary(&summary).with_context(|| self.out.display().to_string())?;
+        Ok(summary)
     }
 
     /// The bytes of `log.bin`.

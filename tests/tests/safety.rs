@@ -268,3 +268,31 @@ fn bad_limits_are_rejected_naming_the_field() -> Result<()> {
     }
     Ok(())
 }
+
+/// Issue 26: the continuous-time minimum is never above the minimum at the tick samples, on
+/// a whole shipped run of each model (grid3x3 seed 1 is where a broken pair pruning once
+/// reported 0.968 m against 0.516 m at the samples). `FinishedRun::summary` checks it
+/// (`localgames_tests::check_summary`) on every run a test reads; here it is checked
+/// explicitly as well, so this test fails even if that check were removed.
+#[test]
+fn continuous_minimum_is_never_above_the_samples_on_shipped_runs() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("continuous-vs-sampled")?;
+    let root = localgames_tests::workspace_root().join("scenarios");
+    for (name, extra) in [
+        ("grid3x3.toml", vec!["--seed", "1"]),
+        ("grid3x3x3.toml", vec!["--max-ticks", "15"]),
+    ] {
+        let done = run(&root.join(name), &dir.join(name), &extra)?;
+        let s = done.summary()?;
+        let c = s.continuous.context("no continuous metrics")?;
+        ensure!(
+            c.min_distance <= s.min_distance + 1e-9,
+            "{name}: continuous {} m above the samples' {} m",
+            c.min_distance,
+            s.min_distance
+        );
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
