@@ -8,9 +8,10 @@
 //!   `(x-x_f)'Q(x-x_f) + u'Ru + sum_j mu/2 max(0, R - ||p_i - p_j||)^2`
 //!   and the open-loop generalized Nash equilibrium problem (eq. `gnep`).
 //! - [`solver`]: an ALGAMES-style solver: the stacked first-order conditions of all players,
-//!   Newton's method with a backtracking line search on the residual norm, an augmented
-//!   Lagrangian outer loop for inequality constraints, and a time-banded (Riccati-like)
-//!   elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
+//!   Newton's method with a backtracking line search on a merit function (by default the
+//!   game's potential, [`Merit::Potential`]; ALGAMES' residual norm is [`Merit::Residual`]),
+//!   an augmented Lagrangian outer loop for inequality constraints, and a time-banded
+//!   (Riccati-like) elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
 //! - [`selection`]: the player-selection schemes of Sec. IV (nearest neighbour, cost evolution
 //!   eq. `costevo`, Jacobian and Hessian of eq. `colcos`, BF and CBF) plus the full game.
 //! - [`channel`]: the seeded lossy, delayed broadcast channel of `[comms] mode = "broadcast"`
