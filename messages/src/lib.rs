@@ -113,6 +113,7 @@ mod control;
 mod names;
 mod plan;
 mod run;
+pub mod signals;
 mod tick;
 pub mod wire;
 
