@@ -341,17 +341,7 @@ fn ignore_sighup() {
 }
 
 fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("LOCALGAMES_LOG")
-        // Zenoh's own info lines (session ids, opened and closed sessions) are not the
-        // agent's; its warnings and errors are.
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        // The agent's stderr is a file in the run directory: on a full disk its writes fail,
-        // which must not turn into a panic (exit 101); the agent goes on without its log.
-        .log_internal_errors(false)
-        .try_init();
+    // Zenoh's own info lines (session ids, opened and closed sessions) are not the agent's;
+    // its warnings and errors are.
+    messages::logging::init_stderr_logging("info,zenoh=warn");
 }

@@ -135,14 +135,5 @@ fn exit_of(r: anyhow::Result<()>) -> ExitCode {
 }
 
 fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("LOCALGAMES_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        // A failing stderr (a full disk) must not turn into a panic.
-        .log_internal_errors(false)
-        .try_init();
+    messages::logging::init_stderr_logging("warn");
 }

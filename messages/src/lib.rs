@@ -110,6 +110,7 @@
 
 pub mod clock;
 mod control;
+pub mod logging;
 mod names;
 mod plan;
 mod run;
