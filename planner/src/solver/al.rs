@@ -3,7 +3,7 @@
 //! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` in every involved player's cost, with the
 //! outer updates `nu <- max(0, nu + rho c)`, `rho <- growth * rho`.
 
-use super::evaluate::dist;
+use super::geometry::{dist, speed2};
 use super::{Problem, Solver};
 use crate::dynamics::Dynamics;
 
@@ -100,20 +100,6 @@ impl<D: Dynamics> Solver<D> {
         }
         self.al.rho = (rho * self.settings.penalty_growth).min(self.settings.penalty_max);
     }
-}
-
-/// `||v||^2` of player `i` at step `k` (velocity `x[vo..vo + pd]` of its state).
-pub(super) fn speed2(
-    x: &[f64],
-    i: usize,
-    k: usize,
-    t: usize,
-    n: usize,
-    vo: usize,
-    pd: usize,
-) -> f64 {
-    let b = (i * (t + 1) + k) * n + vo;
-    x[b..b + pd].iter().map(|v| v * v).sum()
 }
 
 /// Augmented-Lagrangian term `psi = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` given

@@ -1,21 +1,11 @@
 //! Evaluation of a primal point: rollout, Jacobians, costates, the stacked first-order
 //! conditions `G` and the potential `Phi`.
 
-use super::al::{Multipliers, al_penalty, speed2};
+use super::al::{Multipliers, al_penalty};
+use super::geometry::speed2;
 use super::{Point, Problem};
 use crate::dynamics::Dynamics;
 use crate::game::{MIN_DIST, collision_derivatives, collision_penalty, rollout};
-
-pub(super) fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, pd: usize) -> f64 {
-    let xi = &x[(i * (t + 1) + k) * n..][..pd];
-    let xj = &x[(j * (t + 1) + k) * n..][..pd];
-    xi.iter()
-        .zip(xj)
-        .map(|(a, b)| (a - b) * (a - b))
-        .sum::<f64>()
-        .sqrt()
-        .max(0.0)
-}
 
 /// Rolls out `pt.u` and evaluates the potential and, with `derivatives`, the Jacobians
 /// (nonlinear dynamics), costates and the stacked first-order conditions `G` with their norms.

@@ -61,6 +61,7 @@
 mod al;
 mod certificate;
 mod evaluate;
+mod geometry;
 mod newton;
 mod settings;
 

@@ -1,7 +1,7 @@
 //! The Newton step: Hessian blocks at the current point, the time-banded (Riccati)
 //! elimination of the Newton system, and the backtracking line search on the merit.
 
-use super::al::speed2;
+use super::geometry::speed2;
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
 use crate::game::collision_derivatives;
