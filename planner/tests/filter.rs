@@ -2,6 +2,8 @@
 //! filter, the projection against a brute-force search, the brake's feasibility on random
 //! crowds, and closed-loop invariance in continuous time (blind, braking and dead robots).
 
+mod common;
+use common::Lcg;
 use planner::{DoubleIntegrator, Dynamics, FilterOutcome, FilterParams, Model, SafetyFilter};
 
 const DT: f64 = 0.1;
@@ -19,18 +21,6 @@ fn params() -> FilterParams {
 
 fn di() -> Model {
     Model::DoubleIntegrator(DoubleIntegrator::new(DT))
-}
-
-/// A small deterministic generator in [-1, 1].
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
 }
 
 fn sigma(s: f64, alpha: f64) -> f64 {

@@ -4,6 +4,8 @@
 //! guaranteed clearance apart at every finely sampled instant, whatever the desired
 //! controls (aggressive, random, tilted starts, dead neighbours).
 
+mod common;
+use common::Lcg;
 use planner::{Dynamics, FilterOutcome, FilterParams, Model, Quadrotor, SafetyFilter};
 
 const DT: f64 = 0.1;
@@ -23,18 +25,6 @@ fn params() -> FilterParams {
 
 fn quad() -> Model {
     Model::Quadrotor(Quadrotor::new(DT))
-}
-
-/// A small deterministic generator in [-1, 1].
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
 }
 
 /// The brake as the coordinator applies it (scaled into the box).

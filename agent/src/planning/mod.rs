@@ -310,10 +310,7 @@ impl LocalPlanner {
             self.retrack = report.outcome != FilterOutcome::Unchanged
                 && !self.model.is_linear()
                 && self.have_plan;
-            let n = self.n;
-            self.plan_origin.clear();
-            self.plan_origin
-                .extend_from_slice(&input.states[self.me * n..(self.me + 1) * n]);
+            self.plan_origin.clone_from(&self.x_me);
             out.filter = match report.outcome {
                 FilterOutcome::Unchanged => FilterRecord::Unchanged,
                 FilterOutcome::Modified => FilterRecord::Modified {
@@ -550,14 +547,13 @@ impl LocalPlanner {
         let mut xref = self.plan_origin.clone();
         let mut x = self.x_me.clone();
         let mut next = vec![0.0; n];
-        let (mut b, mut bref) = (vec![0.0; m], vec![0.0; m]);
+        let (mut b, mut bref, mut u) = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
         self.model.step(&xref, &old[..m], &mut next);
         xref.copy_from_slice(&next);
         for k in 0..t.saturating_sub(1) {
             let planned = (k + 1) * m..(k + 2) * m;
             self.model.fallback_control(&x, &mut b);
             self.model.fallback_control(&xref, &mut bref);
-            let mut u = vec![0.0; m];
             for c in 0..m {
                 u[c] = old[planned.start + c] + b[c] - bref[c];
             }

@@ -183,7 +183,8 @@ impl BackupFilter {
             out.copy_from_slice(&clipped);
             return (changed(u_des, out), self.rows.len() as u32);
         }
-        if !self.passes(x, &brake) {
+        // The brake commits to `B(x)`, already simulated for the rows (`E(x, brake) = B(x)`).
+        if !self.admits(&self.ego_brake) {
             // The invariant was broken from outside (a pair that started too close, or a
             // neighbour whose control is not filtered): the brake is the safest choice.
             out.copy_from_slice(&brake);
@@ -249,18 +250,23 @@ impl BackupFilter {
         self.other = other;
     }
 
-    /// Whether `u` commits to a settled set within the reach cap that meets every row.
+    /// Whether `u` commits to a set that [`Self::admits`].
     fn passes(&mut self, x: &[f64], u: &[f64]) -> bool {
         let mut cand = std::mem::take(&mut self.candidate);
         self.commit(x, Some(u), &mut cand);
-        let ok = cand.settled
-            && cand.length <= self.reach * (1.0 + 1e-12) + 1e-12
+        let ok = self.admits(&cand);
+        self.candidate = cand;
+        ok
+    }
+
+    /// Whether a committed set is settled, within the reach cap and meets every row.
+    fn admits(&self, set: &Committed) -> bool {
+        set.settled
+            && set.length <= self.reach * (1.0 + 1e-12) + 1e-12
             && self
                 .rows
                 .iter()
-                .all(|r| min_along(&cand.points, &r.n) >= r.bound - ROW_SLACK);
-        self.candidate = cand;
-        ok
+                .all(|r| min_along(&set.points, &r.n) >= r.bound - ROW_SLACK)
     }
 }
 

@@ -708,7 +708,7 @@ impl Dynamics for Quadrotor {
         let d = continuous(&self.params, &to_array::<N>(x), &to_array::<M>(u));
         out[..3].copy_from_slice(&d[6..9]);
     }
-    /// Hover: the zero deviation from the hover input.
+    /// The brake ([`Quadrotor::brake_control`]); hover would not slow a tilted quadrotor.
     fn fallback_control(&self, x: &[f64], out: &mut [f64]) {
         self.brake_control(x, out);
     }
