@@ -478,8 +478,8 @@ impl Dynamics for Tanh3 {
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         out[..3].copy_from_slice(&x[3..6]);
     }
-    fn velocity_offset(&self) -> usize {
-        3
+    fn speed_coords(&self) -> (usize, usize) {
+        (3, 3)
     }
     fn acceleration(&self, _x: &[f64], u: &[f64], out: &mut [f64]) {
         for d in 0..3 {
@@ -816,8 +816,8 @@ impl Dynamics for Huge {
     fn step(&self, _: &[f64], _: &[f64], _: &mut [f64]) {}
     fn jacobians(&self, _: &[f64], _: &[f64], _: &mut DMatrix<f64>, _: &mut DMatrix<f64>) {}
     fn velocity(&self, _: &[f64], _: &mut [f64]) {}
-    fn velocity_offset(&self) -> usize {
-        2
+    fn speed_coords(&self) -> (usize, usize) {
+        (2, 2)
     }
     fn acceleration(&self, _: &[f64], _: &[f64], _: &mut [f64]) {}
     fn fallback_control(&self, _: &[f64], _: &mut [f64]) {}

@@ -58,8 +58,8 @@ impl Dynamics for DoubleIntegrator {
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         out[..2].copy_from_slice(&x[2..4]);
     }
-    fn velocity_offset(&self) -> usize {
-        2
+    fn speed_coords(&self) -> (usize, usize) {
+        (2, 2)
     }
     fn acceleration(&self, _x: &[f64], u: &[f64], out: &mut [f64]) {
         out[..2].copy_from_slice(&u[..2]);

@@ -55,9 +55,11 @@ pub trait Dynamics {
     }
     /// World-frame linear velocity (length `pos_dim`), written into `out`.
     fn velocity(&self, x: &[f64], out: &mut [f64]);
-    /// Where the world-frame velocity sits in the state: `x[o..o + pos_dim]` (every model
-    /// stores it as state coordinates, so a speed limit is a convex function of the state).
-    fn velocity_offset(&self) -> usize;
+    /// The state coordinates `x[o..o + len]`, returned as `(o, len)`, whose Euclidean norm
+    /// is the robot's speed: the world-frame velocity of the double integrator and the
+    /// quadrotor, the signed forward speed of the unicycle. The speed limit of the game is
+    /// then `||x[o..o + len]||^2 <= v_max^2`, a convex function of the state.
+    fn speed_coords(&self) -> (usize, usize);
     /// World-frame linear acceleration produced by control `u` at state `x` (length `pos_dim`);
     /// the `a^i` of the CBF second derivative `hddot` (Sec. IV-D).
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]);
@@ -122,8 +124,8 @@ impl Dynamics for Model {
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         delegate!(self, velocity(x, out))
     }
-    fn velocity_offset(&self) -> usize {
-        delegate!(self, velocity_offset())
+    fn speed_coords(&self) -> (usize, usize) {
+        delegate!(self, speed_coords())
     }
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
         delegate!(self, acceleration(x, u, out))

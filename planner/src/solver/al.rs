@@ -46,10 +46,10 @@ impl<D: Dynamics> Solver<D> {
             }
         }
         if let Some(vmax) = problem.params.speed_limit {
-            let vo = self.dynamics.velocity_offset();
+            let (vo, vl) = self.dynamics.speed_coords();
             for k in 1..=t {
                 for i in 0..np {
-                    let v = speed2(&self.cur.x, i, k, t, n, vo, pd).sqrt();
+                    let v = speed2(&self.cur.x, i, k, t, n, vo, vl).sqrt();
                     worst = worst.max(v - vmax);
                 }
             }
@@ -89,10 +89,10 @@ impl<D: Dynamics> Solver<D> {
             }
         }
         if let Some(vmax) = problem.params.speed_limit {
-            let vo = self.dynamics.velocity_offset();
+            let (vo, vl) = self.dynamics.speed_coords();
             for k in 1..=t {
                 for i in 0..np {
-                    let c = speed2(&self.cur.x, i, k, t, n, vo, pd) - vmax * vmax;
+                    let c = speed2(&self.cur.x, i, k, t, n, vo, vl) - vmax * vmax;
                     let idx = (k - 1) * np + i;
                     self.al.speed[idx] = (self.al.speed[idx] + rho * c).max(0.0);
                 }

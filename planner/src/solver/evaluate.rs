@@ -24,7 +24,7 @@ pub(super) fn evaluate<D: Dynamics>(
     let n = dynamics.state_dim();
     let m = dynamics.control_dim();
     let pd = dynamics.pos_dim();
-    let vo = dynamics.velocity_offset();
+    let (vo, vl) = dynamics.speed_coords();
     let np = problem.costs.len();
     let params = problem.params;
     rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
@@ -57,12 +57,12 @@ pub(super) fn evaluate<D: Dynamics>(
             if let Some(vmax) = params.speed_limit {
                 // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
                 let vb = base + vo;
-                let v2 = speed2(&pt.x, i, k, t, n, vo, pd);
+                let v2 = speed2(&pt.x, i, k, t, n, vo, vl);
                 let nu = al.speed[(k - 1) * np + i];
                 let lin = nu + al.rho * (v2 - vmax * vmax);
                 potential += al_penalty(nu, lin, al.rho);
                 if lin > 0.0 {
-                    for a in 0..pd {
+                    for a in 0..vl {
                         stage_grad[vb + a] += 2.0 * lin * pt.x[vb + a];
                     }
                 }

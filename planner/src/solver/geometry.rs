@@ -15,7 +15,8 @@ pub(super) fn dist(x: &[f64], i: usize, j: usize, k: usize, t: usize, n: usize, 
         .max(0.0)
 }
 
-/// `||v||^2` of player `i` at step `k` (velocity `x[vo..vo + pd]` of its state).
+/// Squared speed of player `i` at step `k`: `||x[vo..vo + vl]||^2` of its state
+/// (`Dynamics::speed_coords`).
 pub(super) fn speed2(
     x: &[f64],
     i: usize,
@@ -23,8 +24,8 @@ pub(super) fn speed2(
     t: usize,
     n: usize,
     vo: usize,
-    pd: usize,
+    vl: usize,
 ) -> f64 {
     let b = (i * (t + 1) + k) * n + vo;
-    x[b..b + pd].iter().map(|v| v * v).sum()
+    x[b..b + vl].iter().map(|v| v * v).sum()
 }

@@ -150,7 +150,7 @@ impl<D: Dynamics> Solver<D> {
             }
         }
         let pd = self.dynamics.pos_dim();
-        let vo = self.dynamics.velocity_offset();
+        let (vo, vl) = self.dynamics.speed_coords();
         let params = problem.params;
         let rho = self.al.rho;
         let mut dvec = [0.0; 3];
@@ -179,13 +179,13 @@ impl<D: Dynamics> Solver<D> {
                     // psi(c), c = ||v||^2 - v_max^2: hess = rho 4 v v' + psi' 2 I on the
                     // velocity block (positive semidefinite: the constraint is convex).
                     let vb = (i * (t + 1) + k) * n + vo;
-                    let v = &self.cur.x[vb..vb + pd];
-                    let v2 = speed2(&self.cur.x, i, k, t, n, vo, pd);
+                    let v = &self.cur.x[vb..vb + vl];
+                    let v2 = speed2(&self.cur.x, i, k, t, n, vo, vl);
                     let lin = self.al.speed[(k - 1) * np + i] + rho * (v2 - vmax * vmax);
                     if lin > 0.0 {
                         let o = i * n + vo;
-                        for a in 0..pd {
-                            for b in 0..pd {
+                        for a in 0..vl {
+                            for b in 0..vl {
                                 mk[(o + a, o + b)] += rho * 4.0 * v[a] * v[b];
                             }
                             mk[(o + a, o + a)] += 2.0 * lin;

@@ -700,8 +700,8 @@ impl Dynamics for Quadrotor {
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         out[..3].copy_from_slice(&x[6..9]);
     }
-    fn velocity_offset(&self) -> usize {
-        6
+    fn speed_coords(&self) -> (usize, usize) {
+        (6, 3)
     }
     /// World-frame `F / m = g + R(phi, theta, psi) [0, 0, k_f sum(w_i)] / m` at `(x, u)`.
     fn acceleration(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
