@@ -2,6 +2,7 @@
 //! run directory and the [`Session`], runs the tick loop (`crate::lockstep`: publish,
 //! collect, [`crate::sim::Simulator`] step, log) and writes `summary.json`.
 
+use planner::RobotModel;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -354,9 +355,10 @@ fn summarize(
         fault_counts: fault_log.counts,
         faults: fault_log.records,
         continuous: Some(ContinuousSummary {
-            method: match scenario.dynamics.model {
-                scenario::ModelKind::DoubleIntegrator => "exact".into(),
-                scenario::ModelKind::Quadrotor => "sampled".into(),
+            method: if scenario.model().quadratic_within_tick() {
+                "exact".into()
+            } else {
+                "sampled".into()
             },
             min_distance: sim.continuous.min_distance,
             min_distance_normalized: sim.continuous.min_distance / scenario.cost.radius,

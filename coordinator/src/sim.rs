@@ -30,7 +30,7 @@
 //! substep and a finer sampling for the quadrotor.
 
 use messages::{ControlMsg, TickState};
-use planner::{Dynamics, Model};
+use planner::{Dynamics, Model, RobotModel};
 use runlog::{
     AgentRecord, AgentStatus, AgentTiming, ControlSource, FallbackCause, FaultKind, FilterRecord,
     TickRecord,
@@ -259,7 +259,6 @@ impl Simulator {
                 self.speed_max,
                 x,
                 u,
-                self.dt,
                 accepted[i],
             );
             self.clipped_total += u64::from(rec.clipped);
@@ -314,39 +313,36 @@ impl Simulator {
         let (n, nx, m) = (self.n, self.nx, self.m);
         let pd = self.plan_model.pos_dim();
         let t0 = tick as f64 * self.dt;
-        match &self.plan_model {
-            Model::DoubleIntegrator(_) => {
+        if self.plan_model.quadratic_within_tick() {
+            for i in 0..n {
+                let x = &self.states[i * nx..(i + 1) * nx];
+                self.pos[i * pd..(i + 1) * pd].copy_from_slice(&x[..pd]);
+                self.plan_model
+                    .velocity(x, &mut self.vel[i * pd..(i + 1) * pd]);
+                self.plan_model.acceleration(
+                    x,
+                    &self.controls[i * m..(i + 1) * m],
+                    &mut self.acc[i * pd..(i + 1) * pd],
+                );
+            }
+            self.continuous
+                .observe_quadratic(tick, t0, self.dt, &self.pos, &self.vel, &self.acc);
+        } else {
+            // Integrate copies with the finer step; sample after every fine step (the
+            // substep ends included, up to the finer integration's accuracy).
+            let steps = self.substeps * FINE_SAMPLES;
+            let h = self.dt / f64::from(steps);
+            self.fine_states.copy_from_slice(&self.states);
+            for s in 1..=steps {
                 for i in 0..n {
-                    let x = &self.states[i * nx..(i + 1) * nx];
+                    let x = &mut self.fine_states[i * nx..(i + 1) * nx];
+                    self.fine_model
+                        .step(x, &self.controls[i * m..(i + 1) * m], &mut self.fine);
+                    x.copy_from_slice(&self.fine);
                     self.pos[i * pd..(i + 1) * pd].copy_from_slice(&x[..pd]);
-                    self.plan_model
-                        .velocity(x, &mut self.vel[i * pd..(i + 1) * pd]);
-                    self.plan_model.acceleration(
-                        x,
-                        &self.controls[i * m..(i + 1) * m],
-                        &mut self.acc[i * pd..(i + 1) * pd],
-                    );
                 }
                 self.continuous
-                    .observe_quadratic(tick, t0, self.dt, &self.pos, &self.vel, &self.acc);
-            }
-            Model::Quadrotor(_) => {
-                // Integrate copies with the finer step; sample after every fine step (the
-                // substep ends included, up to the finer integration's accuracy).
-                let steps = self.substeps * FINE_SAMPLES;
-                let h = self.dt / f64::from(steps);
-                self.fine_states.copy_from_slice(&self.states);
-                for s in 1..=steps {
-                    for i in 0..n {
-                        let x = &mut self.fine_states[i * nx..(i + 1) * nx];
-                        self.fine_model
-                            .step(x, &self.controls[i * m..(i + 1) * m], &mut self.fine);
-                        x.copy_from_slice(&self.fine);
-                        self.pos[i * pd..(i + 1) * pd].copy_from_slice(&x[..pd]);
-                    }
-                    self.continuous
-                        .observe_positions(tick, t0 + h * f64::from(s), &self.pos);
-                }
+                    .observe_positions(tick, t0 + h * f64::from(s), &self.pos);
             }
         }
     }
@@ -362,7 +358,6 @@ fn saturate(
     speed_max: Option<f64>,
     x: &[f64],
     u: &mut [f64],
-    dt: f64,
     own: bool,
 ) -> bool {
     let before: [f64; 4] = std::array::from_fn(|c| u.get(c).copied().unwrap_or(0.0));
@@ -375,16 +370,11 @@ fn saturate(
             planner::filter::scale_into_box(u, lo, hi);
         }
     }
-    if let (Some(vmax), Model::DoubleIntegrator(_)) = (speed_max, model) {
-        // v' = v + a dt; where |v'| > vmax, remove the excess along v' (then the box again).
-        let (vx, vy) = (x[2] + u[0] * dt, x[3] + u[1] * dt);
-        let speed = (vx * vx + vy * vy).sqrt();
-        if speed > vmax {
-            let excess = (speed - vmax) / (speed * dt);
-            u[0] -= excess * vx;
-            u[1] -= excess * vy;
+    if let Some(vmax) = speed_max {
+        // The model's clamp of the next tick's speed, then the box again.
+        if model.limit_speed(x, u, vmax) {
             if let Some((lo, hi)) = bounds {
-                for c in 0..2 {
+                for c in 0..u.len() {
                     u[c] = u[c].clamp(lo[c], hi[c]);
                 }
             }

@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail, ensure};
 use clap::{Parser, ValueEnum};
 use runlog::{RunLog, TickRecord};
+use planner::RobotModel;
 use scenario::ModelKind;
 use serde_json::{Map, Value, json};
 
@@ -67,26 +68,20 @@ impl Format {
     }
 }
 
-/// The names of a model's state components: the double integrator's `[x, y, vx, vy]`; the
-/// quadrotor's 12 states as `planner::dynamics::quadrotor` defines them (position, ZYX Euler
-/// angles roll/pitch/yaw, world velocity, body rates).
+/// The names of a model's state components (`planner::RobotModel::state_names`; the
+/// quadrotor's are its position, ZYX Euler angles roll/pitch/yaw, world velocity, body
+/// rates).
 pub fn state_names(model: ModelKind) -> &'static [&'static str] {
-    match model {
-        ModelKind::DoubleIntegrator => &["x", "y", "vx", "vy"],
-        ModelKind::Quadrotor => &[
-            "x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "wx", "wy", "wz",
-        ],
-    }
+    model.model(NAMES_DT).state_names()
 }
 
-/// The names of a model's control components: the double integrator's accelerations
-/// `[ux, uy]`, the quadrotor's four motor inputs relative to hover `[u1, u2, u3, u4]`.
+/// The names of a model's control components (`planner::RobotModel::control_names`).
 pub fn control_names(model: ModelKind) -> &'static [&'static str] {
-    match model {
-        ModelKind::DoubleIntegrator => &["ux", "uy"],
-        ModelKind::Quadrotor => &["u1", "u2", "u3", "u4"],
-    }
+    model.model(NAMES_DT).control_names()
 }
+
+/// Any time step: a model's names and pose do not depend on it.
+const NAMES_DT: f64 = 0.1;
 
 /// The run-identifying columns of a sweep export.
 pub const RUN_COLUMNS: [&str; 3] = ["method", "p", "seed"];
@@ -401,10 +396,7 @@ impl Record<'_> {
     /// The `foxglove.PoseInFrame` message of this record.
     fn pose(&self) -> Value {
         let s = self.state();
-        let (position, q) = match self.model {
-            ModelKind::DoubleIntegrator => ([s[0], s[1], 0.0], [0.0, 0.0, 0.0, 1.0]),
-            ModelKind::Quadrotor => ([s[0], s[1], s[2]], quaternion_zyx(s[3], s[4], s[5])),
-        };
+        let (position, q) = self.model.model(NAMES_DT).pose(s);
         let (sec, nsec) = split_ns(time_ns(self.time()));
         json!({
             "timestamp": { "sec": sec, "nsec": nsec },
@@ -414,25 +406,6 @@ impl Record<'_> {
                 "orientation": { "x": q[0], "y": q[1], "z": q[2], "w": q[3] },
             }
         })
-    }
-}
-
-/// The quaternion `[x, y, z, w]` of the rotation `Rz(psi) Ry(theta) Rx(phi)` (ZYX Euler
-/// angles roll `phi`, pitch `theta`, yaw `psi`, as the quadrotor model defines them).
-pub fn quaternion_zyx(phi: f64, theta: f64, psi: f64) -> [f64; 4] {
-    let (sr, cr) = (phi / 2.0).sin_cos();
-    let (sp, cp) = (theta / 2.0).sin_cos();
-    let (sy, cy) = (psi / 2.0).sin_cos();
-    let q = [
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    ];
-    if q.iter().all(|v| v.is_finite()) {
-        q
-    } else {
-        [0.0, 0.0, 0.0, 1.0]
     }
 }
 
@@ -632,21 +605,21 @@ mod tests {
 
     #[test]
     fn quaternion_of_pure_rotations() {
-        let q = quaternion_zyx(0.0, 0.0, 0.0);
+        let q = planner::dynamics::quaternion_zyx(0.0, 0.0, 0.0);
         assert_eq!(q, [0.0, 0.0, 0.0, 1.0]);
         // Yaw by 90 degrees: rotation about z.
-        let q = quaternion_zyx(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let q = planner::dynamics::quaternion_zyx(0.0, 0.0, std::f64::consts::FRAC_PI_2);
         let h = std::f64::consts::FRAC_1_SQRT_2;
         for (a, b) in q.iter().zip([0.0, 0.0, h, h]) {
             assert!((a - b).abs() < 1e-12, "{q:?}");
         }
         // Roll about x.
-        let q = quaternion_zyx(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
+        let q = planner::dynamics::quaternion_zyx(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
         for (a, b) in q.iter().zip([h, 0.0, 0.0, h]) {
             assert!((a - b).abs() < 1e-12, "{q:?}");
         }
         // Unit norm for a general rotation.
-        let q = quaternion_zyx(0.3, -0.2, 1.1);
+        let q = planner::dynamics::quaternion_zyx(0.3, -0.2, 1.1);
         let norm: f64 = q.iter().map(|v| v * v).sum();
         assert!((norm - 1.0).abs() < 1e-12);
     }

@@ -33,7 +33,9 @@ pub mod linalg;
 pub mod selection;
 pub mod solver;
 
-pub use dynamics::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams};
+pub use dynamics::{
+    DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, RobotModel, Unicycle,
+};
 pub use error::PlannerError;
 pub use filter::{FilterOutcome, FilterParams, FilterReport, SafetyFilter};
 pub use game::{GameParams, PlayerCost};

@@ -23,7 +23,7 @@ use std::str::FromStr;
 
 use planner::{
     DoubleIntegrator, Dynamics, GameParams, Method, Model, PlayerCost, Quadrotor, SelectionParams,
-    Settings,
+    Settings, Unicycle,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -191,11 +191,18 @@ pub enum ModelKind {
     DoubleIntegrator,
     /// 12-state quadrotor (paper Sec. V-B), control = motor inputs relative to hover.
     Quadrotor,
+    /// Planar unicycle (differential drive), state `[px, py, theta, v]`, control
+    /// `[a, omega]`.
+    Unicycle,
 }
 
 impl ModelKind {
     /// Every model.
-    pub const ALL: [ModelKind; 2] = [ModelKind::DoubleIntegrator, ModelKind::Quadrotor];
+    pub const ALL: [ModelKind; 3] = [
+        ModelKind::DoubleIntegrator,
+        ModelKind::Quadrotor,
+        ModelKind::Unicycle,
+    ];
 
     /// The planner's model with time step `dt` (its dimensions, fallback control and
     /// baseline controller are the planner's).
@@ -203,6 +210,7 @@ impl ModelKind {
         match self {
             ModelKind::DoubleIntegrator => Model::DoubleIntegrator(DoubleIntegrator::new(dt)),
             ModelKind::Quadrotor => Model::Quadrotor(Quadrotor::new(dt)),
+            ModelKind::Unicycle => Model::Unicycle(Unicycle::new(dt)),
         }
     }
 
@@ -211,6 +219,7 @@ impl ModelKind {
         match self {
             ModelKind::DoubleIntegrator => "double_integrator",
             ModelKind::Quadrotor => "quadrotor",
+            ModelKind::Unicycle => "unicycle",
         }
     }
 }

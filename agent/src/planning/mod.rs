@@ -19,6 +19,7 @@
 //! is braking to rest, not yet at rest).
 //! [`LocalPlanner::plan`] is deterministic: the same inputs give the same outputs bit for bit.
 
+use planner::RobotModel;
 use std::collections::BTreeMap;
 use std::time::Instant;
 

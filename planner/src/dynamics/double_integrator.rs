@@ -2,7 +2,7 @@
 //! discretized exactly under a zero-order hold:
 //! `p+ = p + dt v + dt^2/2 u`, `v+ = v + dt u`.
 
-use super::Dynamics;
+use super::{Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel};
 use nalgebra::DMatrix;
 
 /// Exactly discretized (zero-order hold) planar double integrator.
@@ -68,6 +68,64 @@ impl Dynamics for DoubleIntegrator {
     fn fallback_control(&self, x: &[f64], out: &mut [f64]) {
         for d in 0..2 {
             out[d] = -x[2 + d] / self.dt;
+        }
+    }
+}
+
+impl RobotModel for DoubleIntegrator {
+    fn state_names(&self) -> &'static [&'static str] {
+        &["x", "y", "vx", "vy"]
+    }
+    fn control_names(&self) -> &'static [&'static str] {
+        &["ux", "uy"]
+    }
+    fn pose(&self, x: &[f64]) -> ([f64; 3], [f64; 4]) {
+        ([x[0], x[1], 0.0], [0.0, 0.0, 0.0, 1.0])
+    }
+    /// `v+ = v + u dt`; where `|v+| > v_max`, removes the excess along `v+`.
+    fn limit_speed(&self, x: &[f64], u: &mut [f64], v_max: f64) -> bool {
+        let dt = self.dt;
+        let (vx, vy) = (x[2] + u[0] * dt, x[3] + u[1] * dt);
+        let speed = (vx * vx + vy * vy).sqrt();
+        if speed <= v_max {
+            return false;
+        }
+        let excess = (speed - v_max) / (speed * dt);
+        u[0] -= excess * vx;
+        u[1] -= excess * vy;
+        true
+    }
+    fn at_rest(&self, x: &[f64], tol: f64) -> bool {
+        (x[2] * x[2] + x[3] * x[3]).sqrt() < tol
+    }
+    fn cruising_state(&self, speed: f64, out: &mut [f64]) {
+        out[..4].fill(0.0);
+        out[2] = speed;
+    }
+    fn with_dt(&self, dt: f64) -> Self {
+        Self::new(dt)
+    }
+    fn quadratic_within_tick(&self) -> bool {
+        true
+    }
+    /// The control is the acceleration: the box's largest norm.
+    fn max_acceleration(&self, lo: &[f64], hi: &[f64], _v_max: f64) -> f64 {
+        lo.iter()
+            .zip(hi)
+            .map(|(l, h)| l.abs().max(h.abs()).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+    /// A PD law on position and velocity, its acceleration clipped to [`PD_MAX_ACCEL`].
+    fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
+        for a in 0..2 {
+            out[a] = PD_KP * (goal[a] - x[a]) - PD_KD * x[2 + a];
+        }
+        let norm = out[..2].iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm > PD_MAX_ACCEL {
+            for v in &mut out[..2] {
+                *v *= PD_MAX_ACCEL / norm;
+            }
         }
     }
 }

@@ -6,9 +6,11 @@
 
 mod double_integrator;
 mod quadrotor;
+mod unicycle;
 
 pub use double_integrator::DoubleIntegrator;
-pub use quadrotor::{Quadrotor, QuadrotorParams};
+pub use quadrotor::{Quadrotor, QuadrotorParams, quaternion_zyx};
+pub use unicycle::Unicycle;
 
 use nalgebra::DMatrix;
 
@@ -69,6 +71,41 @@ pub trait Dynamics {
     fn fallback_control(&self, x: &[f64], out: &mut [f64]);
 }
 
+/// What the runtime needs to know of a robot platform beyond its step: the names and pose
+/// the export writes, the speed clamp of the coordinator's true dynamics, how the backup-set
+/// safety filter recognises rest, and the no-game baseline controller. Each model answers
+/// in its own file, so the coordinator, the filter and the export never branch on the model.
+pub trait RobotModel: Dynamics + Sized {
+    /// Names of the state coordinates (export column headers), `state_dim` of them.
+    fn state_names(&self) -> &'static [&'static str];
+    /// Names of the control inputs, `control_dim` of them.
+    fn control_names(&self) -> &'static [&'static str];
+    /// World position (`z = 0` for planar models) and orientation quaternion `[x, y, z, w]`
+    /// of state `x` (a planar model without heading faces +x).
+    fn pose(&self, x: &[f64]) -> ([f64; 3], [f64; 4]);
+    /// The coordinator's speed clamp: removes from control `u` at state `x` what would take
+    /// the speed after one tick above `v_max`; returns whether it changed `u` (the caller
+    /// clamps to the actuator box again). A model whose speed is not an input's integral
+    /// (the quadrotor's thrust tilts first) leaves `u` and says why in its docs.
+    fn limit_speed(&self, x: &[f64], u: &mut [f64], v_max: f64) -> bool;
+    /// Whether state `x` is at rest to within `tol` (speed, and whatever else still moves
+    /// the robot under its brake).
+    fn at_rest(&self, x: &[f64], tol: f64) -> bool;
+    /// Writes into `out` (length `n`) a state at the origin moving at `speed` along +x, at
+    /// equilibrium otherwise: the start of the longest brake within a speed limit.
+    fn cruising_state(&self, speed: f64, out: &mut [f64]);
+    /// The same model with time step `dt` (the coordinator's substep model).
+    fn with_dt(&self, dt: f64) -> Self;
+    /// Whether the position is exactly quadratic in time within a tick under a held control
+    /// (then the continuous-time metric is exact; otherwise it samples finer steps).
+    fn quadratic_within_tick(&self) -> bool;
+    /// The largest world-frame acceleration the box `[lo, hi]` allows at speeds up to
+    /// `v_max`, m/s^2 (bounds how far a path bends between two samples).
+    fn max_acceleration(&self, lo: &[f64], hi: &[f64], v_max: f64) -> f64;
+    /// The no-game baseline controller toward `goal` (the `none` planning method).
+    fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]);
+}
+
 /// The dynamics models a scenario can choose, dispatched by `match` (no trait objects on
 /// the hot path, and `Copy`-cheap to hand to a solver).
 #[derive(Debug, Clone, PartialEq)]
@@ -77,6 +114,8 @@ pub enum Model {
     DoubleIntegrator(DoubleIntegrator),
     /// 12-state quadrotor.
     Quadrotor(Quadrotor),
+    /// Planar unicycle (differential drive).
+    Unicycle(Unicycle),
 }
 
 macro_rules! delegate {
@@ -84,6 +123,7 @@ macro_rules! delegate {
         match $self {
             Model::DoubleIntegrator(d) => d.$m($($arg),*),
             Model::Quadrotor(q) => q.$m($($arg),*),
+            Model::Unicycle(c) => c.$m($($arg),*),
         }
     };
 }
@@ -135,33 +175,46 @@ impl Dynamics for Model {
     }
 }
 
-/// Position gain of [`Model::baseline_control`]'s PD law (1/s^2).
+/// Position gain of the planar baseline controllers (1/s^2).
 pub const PD_KP: f64 = 1.0;
 /// Velocity gain of the PD law (1/s): critically damped with [`PD_KP`].
 pub const PD_KD: f64 = 2.0;
 /// Acceleration limit of the PD law, m/s^2.
 pub const PD_MAX_ACCEL: f64 = 2.0;
 
-impl Model {
-    /// The no-game baseline controller toward `goal` (the `none` planning method): for the
-    /// double integrator a PD law on position and velocity, its acceleration clipped to
-    /// [`PD_MAX_ACCEL`]; for the quadrotor the fallback (its brake), since a PD law on its
-    /// attitude would need a cascaded controller the project does not need.
-    pub fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
+impl RobotModel for Model {
+    fn state_names(&self) -> &'static [&'static str] {
+        delegate!(self, state_names())
+    }
+    fn control_names(&self) -> &'static [&'static str] {
+        delegate!(self, control_names())
+    }
+    fn pose(&self, x: &[f64]) -> ([f64; 3], [f64; 4]) {
+        delegate!(self, pose(x))
+    }
+    fn limit_speed(&self, x: &[f64], u: &mut [f64], v_max: f64) -> bool {
+        delegate!(self, limit_speed(x, u, v_max))
+    }
+    fn at_rest(&self, x: &[f64], tol: f64) -> bool {
+        delegate!(self, at_rest(x, tol))
+    }
+    fn cruising_state(&self, speed: f64, out: &mut [f64]) {
+        delegate!(self, cruising_state(speed, out))
+    }
+    fn with_dt(&self, dt: f64) -> Self {
         match self {
-            Model::DoubleIntegrator(_) => {
-                let pd = self.pos_dim();
-                for a in 0..pd {
-                    out[a] = PD_KP * (goal[a] - x[a]) - PD_KD * x[pd + a];
-                }
-                let norm = out[..pd].iter().map(|v| v * v).sum::<f64>().sqrt();
-                if norm > PD_MAX_ACCEL {
-                    for v in &mut out[..pd] {
-                        *v *= PD_MAX_ACCEL / norm;
-                    }
-                }
-            }
-            Model::Quadrotor(_) => self.fallback_control(x, out),
+            Model::DoubleIntegrator(d) => Model::DoubleIntegrator(d.with_dt(dt)),
+            Model::Quadrotor(q) => Model::Quadrotor(q.with_dt(dt)),
+            Model::Unicycle(c) => Model::Unicycle(c.with_dt(dt)),
         }
+    }
+    fn quadratic_within_tick(&self) -> bool {
+        delegate!(self, quadratic_within_tick())
+    }
+    fn max_acceleration(&self, lo: &[f64], hi: &[f64], v_max: f64) -> f64 {
+        delegate!(self, max_acceleration(lo, hi, v_max))
+    }
+    fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
+        delegate!(self, baseline_control(x, goal, out))
     }
 }

@@ -1,12 +1,13 @@
-//! The safety filter of a model whose control is not its acceleration (the quadrotor): a
-//! *backup-set* filter. Every robot's fallback is a time-invariant brake (its model's
+//! The safety filter of a model whose control is not its acceleration (the quadrotor, the
+//! unicycle): a *backup-set* filter. Every robot's fallback is a time-invariant brake (its model's
 //! `fallback_control`, scaled into the box as the coordinator applies it); the filter
 //! predicts where a braking robot goes by simulating that brake with the coordinator's own
 //! integration (the same model, the same substeps), so the prediction is the true motion.
 //!
 //! # The sets
 //! `B(x)`: the positions of the brake's trajectory from state `x` at every substep end, until
-//! it settles (speed, tilt and rates below [`SETTLED`]) or [`HORIZON_TICKS`] pass. Because
+//! it settles (`RobotModel::at_rest` within [`SETTLED`]: for the quadrotor speed, tilt and
+//! rates, for the unicycle its speed) or [`HORIZON_TICKS`] pass. Because
 //! the brake is time-invariant, the trajectory from the next state of a braking robot is the
 //! tail of the one from this state: **braking never leaves `B`**, `B(x+) ⊂ B(x)`. A robot
 //! that applies `u` for one tick and then brakes commits to `E(x, u)`: the substep positions
@@ -26,7 +27,8 @@
 //!
 //! # The reach cap
 //! Rows bind only robots within the sensing radius. Every candidate set is also capped in
-//! path length at `L` (the brake's path from level flight at the speed limit): the brake's
+//! path length at `L` (the brake's path from `RobotModel::cruising_state` at the speed
+//! limit: level flight, or straight driving): the brake's
 //! set is the tail of the last accepted one, so it is never longer, and every committed
 //! position stays within `L` of the robot. A pair farther apart than `D_s + 2 L` (the least
 //! sensing radius) is then separated whatever it commits to.
@@ -40,7 +42,7 @@
 //! control (clipped into the box) if it meets every row and the cap, otherwise the point
 //! closest to it on the segment toward the brake (bisection; the brake end always passes).
 
-use crate::dynamics::{Dynamics, Model, Quadrotor};
+use crate::dynamics::{Dynamics, Model, RobotModel};
 
 use super::gjk::{P3, separating_direction};
 use super::{FilterOutcome, FilterParams, scale_into_box};
@@ -51,6 +53,9 @@ pub(super) const HORIZON_TICKS: usize = 120;
 pub(super) const SETTLED: f64 = 1e-3;
 /// Bound on how far a settled brake still moves, m (tested: `planner/tests/filter.rs`).
 pub(super) const SETTLED_TAIL: f64 = 1e-3;
+/// Largest state and control dimensions of a model the filter takes (the quadrotor's).
+const MAX_N: usize = 12;
+const MAX_M: usize = 4;
 /// Bisection steps toward the brake (2^-12 of the segment).
 const SEARCH_STEPS: usize = 12;
 /// Roundoff allowed in a row, metres.
@@ -71,9 +76,13 @@ struct Row {
     bound: f64,
 }
 
-/// The quadrotor filter's model, integration and buffers.
+/// The backup-set filter's model, integration and buffers.
 #[derive(Debug)]
 pub(super) struct BackupFilter {
+    /// State, control and position dimensions of the model.
+    n: usize,
+    m: usize,
+    pd: usize,
     /// The tick model (its brake).
     plan: Model,
     /// The coordinator's substep model (the true motion).
@@ -93,12 +102,17 @@ fn dot(a: &P3, b: &P3) -> f64 {
 }
 
 impl BackupFilter {
-    /// The filter of quadrotor `q` (the tick model) with the coordinator's `substeps`.
-    pub(super) fn new(q: &Quadrotor, params: &FilterParams) -> Self {
-        let sub = q.dt / f64::from(params.substeps);
+    /// The filter of `model` (the tick model) with the coordinator's `substeps`.
+    pub(super) fn new(model: &Model, params: &FilterParams) -> Self {
+        let sub = model.dt() / f64::from(params.substeps);
+        let (n, m, pd) = (model.state_dim(), model.control_dim(), model.pos_dim());
+        debug_assert!(n <= MAX_N && m <= MAX_M && pd <= 3);
         let mut f = Self {
-            plan: Model::Quadrotor(*q),
-            truth: Model::Quadrotor(Quadrotor::with_params(q.params, sub)),
+            n,
+            m,
+            pd,
+            plan: model.clone(),
+            truth: model.with_dt(sub),
             substeps: params.substeps,
             bounds: params.control_bounds.clone(),
             reach: 0.0,
@@ -107,10 +121,10 @@ impl BackupFilter {
             other: Committed::default(),
             candidate: Committed::default(),
         };
-        let mut level = [0.0; 12];
-        level[6] = params.speed_limit;
+        let mut cruising = [0.0; MAX_N];
+        model.cruising_state(params.speed_limit, &mut cruising[..n]);
         let mut set = Committed::default();
-        f.commit(&level, None, &mut set);
+        f.commit(&cruising[..n], None, &mut set);
         f.reach = set.length;
         f
     }
@@ -123,27 +137,30 @@ impl BackupFilter {
 
     /// `E(x, first)`: one tick of `first` (the brake when `None`), then the brake.
     fn commit(&self, x0: &[f64], first: Option<&[f64]>, set: &mut Committed) {
+        let (n, m) = (self.n, self.m);
         set.points.clear();
-        set.points.push([x0[0], x0[1], x0[2]]);
+        set.points.push(self.point(x0));
         set.length = 0.0;
         set.settled = false;
-        let mut x = [0.0; 12];
-        x.copy_from_slice(&x0[..12]);
-        let mut next = [0.0; 12];
-        let mut u = [0.0; 4];
+        let mut xb = [0.0; MAX_N];
+        let x = &mut xb[..n];
+        x.copy_from_slice(&x0[..n]);
+        let mut next = [0.0; MAX_N];
+        let mut ub = [0.0; MAX_M];
+        let u = &mut ub[..m];
         for tick in 0..HORIZON_TICKS {
-            if tick > 0 && settled(&x) {
+            if tick > 0 && self.plan.at_rest(x, SETTLED) {
                 set.settled = true;
                 return;
             }
             match (tick, first) {
-                (0, Some(f)) => u.copy_from_slice(f),
-                _ => self.brake(&x, &mut u),
+                (0, Some(f)) => u.copy_from_slice(&f[..m]),
+                _ => self.brake(x, u),
             }
             for _ in 0..self.substeps {
-                self.truth.step(&x, &u, &mut next);
-                x = next;
-                let p = [x[0], x[1], x[2]];
+                self.truth.step(x, u, &mut next[..n]);
+                x.copy_from_slice(&next[..n]);
+                let p = self.point(x);
                 let last = set.points[set.points.len() - 1];
                 set.length += ((p[0] - last[0]).powi(2)
                     + (p[1] - last[1]).powi(2)
@@ -155,7 +172,13 @@ impl BackupFilter {
                 return;
             }
         }
-        set.settled = settled(&x);
+        set.settled = self.plan.at_rest(x, SETTLED);
+    }
+
+    /// The position of state `x` as a 3-D point (`z = 0` for a planar model).
+    #[inline]
+    fn point(&self, x: &[f64]) -> P3 {
+        std::array::from_fn(|a| if a < self.pd { x[a] } else { 0.0 })
     }
 
     /// Filters `u_des` (see the module docs); returns the outcome and the row count.
@@ -168,53 +191,62 @@ impl BackupFilter {
         u_des: &[f64],
         out: &mut [f64],
     ) -> (FilterOutcome, u32) {
-        let x = &states[me * 12..(me + 1) * 12];
-        let mut brake = [0.0; 4];
-        self.brake(x, &mut brake);
+        let (n, m) = (self.n, self.m);
+        let x = &states[me * n..(me + 1) * n];
+        let mut brake_buf = [0.0; MAX_M];
+        let brake = &mut brake_buf[..m];
+        self.brake(x, brake);
         if inert.get(me).copied().unwrap_or(false) {
-            out.copy_from_slice(&brake);
+            out.copy_from_slice(brake);
             return (changed(u_des, out), 0);
         }
         self.collect_rows(me, states, inert, params);
         let (lo, hi) = &self.bounds;
-        let clipped: [f64; 4] = std::array::from_fn(|c| u_des[c].clamp(lo[c], hi[c]));
-        let mut cand = [0.0; 4];
-        if self.passes(x, &clipped) {
-            out.copy_from_slice(&clipped);
+        let mut clipped_buf = [0.0; MAX_M];
+        let clipped = &mut clipped_buf[..m];
+        for c in 0..m {
+            clipped[c] = u_des[c].clamp(lo[c], hi[c]);
+        }
+        let mut cand_buf = [0.0; MAX_M];
+        let cand = &mut cand_buf[..m];
+        if self.passes(x, clipped) {
+            out.copy_from_slice(clipped);
             return (changed(u_des, out), self.rows.len() as u32);
         }
         // The brake commits to `B(x)`, already simulated for the rows (`E(x, brake) = B(x)`).
         if !self.admits(&self.ego_brake) {
             // The invariant was broken from outside (a pair that started too close, or a
             // neighbour whose control is not filtered): the brake is the safest choice.
-            out.copy_from_slice(&brake);
+            out.copy_from_slice(brake);
             return (FilterOutcome::Infeasible, self.rows.len() as u32);
         }
         let (mut good, mut bad) = (1.0_f64, 0.0_f64);
         for _ in 0..SEARCH_STEPS {
             let mid = 0.5 * (good + bad);
-            blend(&clipped, &brake, mid, &mut cand);
-            if self.passes(x, &cand) {
+            blend(clipped, brake, mid, cand);
+            if self.passes(x, cand) {
                 good = mid;
             } else {
                 bad = mid;
             }
         }
-        blend(&clipped, &brake, good, out);
+        blend(clipped, brake, good, out);
         (FilterOutcome::Modified, self.rows.len() as u32)
     }
 
     /// The rows against every robot within the sensing radius with a finite state.
     fn collect_rows(&mut self, me: usize, states: &[f64], inert: &[bool], params: &FilterParams) {
-        let x = &states[me * 12..(me + 1) * 12];
-        let mut ego = std::mem::take(&mut self.ego_brake);
+        let n = self.n;
+        let x = &states[me * n..(me + 1) * n];
+        let (pi, mut ego) = (self.point(x), std::mem::take(&mut self.ego_brake));
         let mut other = std::mem::take(&mut self.other);
         self.commit(x, None, &mut ego);
         self.rows.clear();
-        for j in (0..states.len() / 12).filter(|&j| j != me) {
-            let xj = &states[j * 12..(j + 1) * 12];
-            let d =
-                ((x[0] - xj[0]).powi(2) + (x[1] - xj[1]).powi(2) + (x[2] - xj[2]).powi(2)).sqrt();
+        for j in (0..states.len() / n).filter(|&j| j != me) {
+            let xj = &states[j * n..(j + 1) * n];
+            let pj = self.point(xj);
+            let d = ((pi[0] - pj[0]).powi(2) + (pi[1] - pj[1]).powi(2) + (pi[2] - pj[2]).powi(2))
+                .sqrt();
             if !xj.iter().all(|v| v.is_finite()) || d > params.sensing_radius {
                 continue;
             }
@@ -228,7 +260,7 @@ impl BackupFilter {
             // Touching hulls: no separating direction; the pair's line of centres keeps the
             // ego from closing in further (the brake meets it, `S = 0`).
             let n = n.unwrap_or_else(|| {
-                let v = [x[0] - xj[0], x[1] - xj[1], x[2] - xj[2]];
+                let v = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
                 let l = dot(&v, &v).sqrt().max(1e-12);
                 v.map(|c| c / l)
             });
@@ -270,13 +302,6 @@ impl BackupFilter {
     }
 }
 
-/// Whether a state is at rest: speed, tilt and body rates below [`SETTLED`].
-fn settled(x: &[f64; 12]) -> bool {
-    let speed = (x[6] * x[6] + x[7] * x[7] + x[8] * x[8]).sqrt();
-    let rates = (x[9] * x[9] + x[10] * x[10] + x[11] * x[11]).sqrt();
-    speed < SETTLED && x[3].abs() < SETTLED && x[4].abs() < SETTLED && rates < SETTLED
-}
-
 fn min_along(points: &[P3], n: &P3) -> f64 {
     points
         .iter()
@@ -285,8 +310,8 @@ fn min_along(points: &[P3], n: &P3) -> f64 {
 }
 
 /// `(1 - t) a + t b`.
-fn blend(a: &[f64; 4], b: &[f64; 4], t: f64, out: &mut [f64]) {
-    for c in 0..4 {
+fn blend(a: &[f64], b: &[f64], t: f64, out: &mut [f64]) {
+    for c in 0..a.len() {
         out[c] = (1.0 - t) * a[c] + t * b[c];
     }
 }

@@ -86,7 +86,7 @@ mod qp;
 use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder};
 
 use crate::PlannerError;
-use crate::dynamics::{Dynamics, Model};
+use crate::dynamics::{Dynamics, Model, RobotModel};
 use barrier::{PairRow, Robot};
 
 /// Parameters of the filter; every field is required (the guarantee needs them all).
@@ -133,21 +133,16 @@ impl FilterParams {
     }
 
     /// How far below `D_s` a pair can dip between two ticks: `dt^2 (alpha/4 + u_max)` for
-    /// the double integrator (module docs, *Continuous time*); for the quadrotor
+    /// the double integrator (module docs, *Continuous time*); for the backup-set filter
     /// `a_max h_s^2 / 4` plus twice the motion of a settled brake (module `backup`).
     pub fn intra_tick_margin(&self, model: &Model) -> f64 {
         let dt = model.dt();
-        match model {
-            Model::Quadrotor(q) => {
-                let h = dt / f64::from(self.substeps.max(1));
-                let thrust = q.params.gravity
-                    + q.params.k_f / q.params.mass * self.control_bounds.1.iter().sum::<f64>();
-                (thrust + q.params.gravity) * h * h / 4.0 + 2.0 * backup::SETTLED_TAIL
-            }
-            Model::DoubleIntegrator(_) => {
-                dt * dt * (self.braking() / 4.0 + self.max_control_norm())
-            }
+        if uses_barrier(model) {
+            return dt * dt * (self.braking() / 4.0 + self.max_control_norm());
         }
+        let h = dt / f64::from(self.substeps.max(1));
+        let (lo, hi) = &self.control_bounds;
+        model.max_acceleration(lo, hi, self.speed_limit) * h * h / 4.0 + 2.0 * backup::SETTLED_TAIL
     }
 
     /// The distance every pair keeps at every instant, `D_s` less
@@ -158,19 +153,17 @@ impl FilterParams {
 
     /// The smallest sensing radius for which a pair outside it cannot reach `h < 0` within a
     /// tick: `D_s + 2 sigma(v_max) + 2 v_max dt + u_max dt^2` for the double integrator,
-    /// `D_s + 2 L` for the quadrotor (`L` the reach cap, module `backup`).
+    /// `D_s + 2 L` for the backup-set filter (`L` the reach cap, module `backup`).
     pub fn min_sensing_radius(&self, model: &Model) -> f64 {
         let dt = model.dt();
-        match model {
-            Model::Quadrotor(q) => self.radius + 2.0 * backup::BackupFilter::new(q, self).reach,
-            Model::DoubleIntegrator(_) => {
-                let v = self.speed_limit;
-                self.radius
-                    + 2.0 * barrier::sigma(v, self.braking(), dt)
-                    + 2.0 * v * dt
-                    + self.max_control_norm() * dt * dt
-            }
+        if uses_barrier(model) {
+            let v = self.speed_limit;
+            return self.radius
+                + 2.0 * barrier::sigma(v, self.braking(), dt)
+                + 2.0 * v * dt
+                + self.max_control_norm() * dt * dt;
         }
+        self.radius + 2.0 * backup::BackupFilter::new(model, self).reach
     }
 
     /// Checks signs, finiteness, lengths and the sensing radius for `model`.
@@ -227,6 +220,12 @@ impl FilterParams {
     }
 }
 
+/// Whether `model` gets the braking barrier (its control is its acceleration, so braking is
+/// one tick away and has a closed form) rather than the backup-set filter.
+fn uses_barrier(model: &Model) -> bool {
+    matches!(model, Model::DoubleIntegrator(_))
+}
+
 /// What the filter did to a control.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FilterOutcome {
@@ -268,10 +267,8 @@ impl SafetyFilter {
     /// backup-set filter for the quadrotor.
     pub fn new(model: Model, params: FilterParams) -> Result<Self, PlannerError> {
         params.validate(&model)?;
-        let backup = match &model {
-            Model::Quadrotor(q) => Some(Box::new(backup::BackupFilter::new(q, &params))),
-            Model::DoubleIntegrator(_) => None,
-        };
+        let backup =
+            (!uses_barrier(&model)).then(|| Box::new(backup::BackupFilter::new(&model, &params)));
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)

@@ -57,6 +57,9 @@
 //! rows and the rest); those columns are written in closed form.
 
 mod brake;
+mod robot;
+
+pub use robot::quaternion_zyx;
 
 use super::Dynamics;
 use nalgebra::DMatrix;
