@@ -37,6 +37,10 @@ run g3-cbf-p1-s3 "$root/scenarios/grid3x3.toml" --method cbf --players 1 --seed 
 run g3-nn-p3-s4 "$root/scenarios/grid3x3.toml" --method nn --players 3 --seed 4
 run g5-cbf-p2 "$root/scenarios/grid5x5.toml" --method cbf --players 2
 run g3x3x3-q "$root/scenarios/grid3x3x3.toml" --max-ticks 15
+# The safety filters: the planar barrier and the quadrotor's backup set, with a kill.
+run g5-safe "$root/scenarios/grid5x5_safe.toml" --max-ticks 40
+run q-safe "$root/scenarios/grid3x3x3_safe.toml" --max-ticks 25
+run q-safe-kill "$root/scenarios/grid3x3x3_safe.toml" --kill-agent 13 --at-tick 4 --max-ticks 20
 run g3-kill "$root/scenarios/grid3x3.toml" --kill-agent 4 --at-tick 5 --max-ticks 30
 run q-kill "$root/scenarios/grid3x3x3.toml" --kill-agent 2 --at-tick 3 --max-ticks 10
 run g3-slow "$root/scenarios/grid3x3.toml" --slow-agent 2 --slow-ms 400 --deadline-ms 150 --at-tick 3 --fault-ticks 2 --max-ticks 25

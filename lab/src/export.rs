@@ -26,8 +26,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::{Parser, ValueEnum};
-use runlog::{RunLog, TickRecord};
 use planner::RobotModel;
+use runlog::{RunLog, TickRecord};
 use scenario::ModelKind;
 use serde_json::{Map, Value, json};
 

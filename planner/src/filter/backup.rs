@@ -207,6 +207,13 @@ impl BackupFilter {
         for c in 0..m {
             clipped[c] = u_des[c].clamp(lo[c], hi[c]);
         }
+        // The coordinator's speed clamp, so that the set checked is the motion applied (the
+        // brake only slows down, so every blend toward it keeps the limit too).
+        if self.plan.limit_speed(x, clipped, params.speed_limit) {
+            for c in 0..m {
+                clipped[c] = clipped[c].clamp(lo[c], hi[c]);
+            }
+        }
         let mut cand_buf = [0.0; MAX_M];
         let cand = &mut cand_buf[..m];
         if self.passes(x, clipped) {

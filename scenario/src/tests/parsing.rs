@@ -32,6 +32,7 @@ fn shipped_scenarios_are_valid() -> Result<(), ScenarioError> {
         ("grid3x3x3.toml", 27, ModelKind::Quadrotor),
         ("grid3x3x3_safe.toml", 27, ModelKind::Quadrotor),
         ("grid16x16.toml", 256, ModelKind::DoubleIntegrator),
+        ("unicycle5x5.toml", 25, ModelKind::Unicycle),
     ] {
         let s = Scenario::load(&dir.join(file))?;
         assert_eq!(s.n_robots(), robots, "{file}");
