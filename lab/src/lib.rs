@@ -19,7 +19,6 @@
 //! `generate -> scenario` (nothing else of the workspace);
 //! `cli -> everything`; nothing points back.
 
-pub mod bench_wake;
 pub mod cli;
 pub mod export;
 pub mod generate;
