@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, anyhow, bail, ensure};
 use clap::Parser;
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use planner::Method;
@@ -182,6 +183,85 @@ pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<Path
     Ok(vec![svg, png])
 }
 
+/// The sweep figure's chart: p on x (with a margin for the error bars), min distance / R on y.
+type SweepChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// What the sweep figure shows: the methods' lines, the full game's levels and the axes.
+struct SweepLayout<'a> {
+    lines: Vec<&'a SummaryRow>,
+    full: Vec<&'a SummaryRow>,
+    pmin: usize,
+    pmax: usize,
+    ymax: f64,
+    runs: usize,
+}
+
+/// A method's (p, mean, sem) points.
+type Points = Vec<(usize, f64, f64)>;
+
+/// An error bar's half height: the standard error of the mean.
+fn sem(r: &SummaryRow) -> f64 {
+    r.min_distance_normalized.1 / (r.runs as f64).sqrt().max(1.0)
+}
+
+impl<'a> SweepLayout<'a> {
+    fn new(summary: &'a [SummaryRow]) -> Self {
+        let lines: Vec<&SummaryRow> = summary
+            .iter()
+            .filter(|r| r.method != FULL && r.runs > 0)
+            .collect();
+        let full: Vec<&SummaryRow> = summary
+            .iter()
+            .filter(|r| r.method == FULL && r.runs > 0)
+            .collect();
+        let (pmin, pmax) = lines
+            .iter()
+            .map(|r| r.players)
+            .fold((usize::MAX, 0), |(a, b), p| (a.min(p), b.max(p)));
+        let (pmin, pmax) = if pmin > pmax { (1, 4) } else { (pmin, pmax) };
+        let ymax = summary
+            .iter()
+            .filter(|r| r.runs > 0)
+            .map(|r| r.min_distance_normalized.0 + sem(r))
+            .fold(1.0f64, f64::max)
+            * 1.05;
+        let runs = summary.iter().map(|r| r.runs).max().unwrap_or(0);
+        SweepLayout {
+            lines,
+            full,
+            pmin,
+            pmax,
+            ymax,
+            runs,
+        }
+    }
+
+    fn x_range(&self) -> (f64, f64) {
+        (self.pmin as f64 - 0.3, self.pmax as f64 + 0.3)
+    }
+
+    /// The methods in the order of their first row, and each one's (p, mean, sem) points.
+    fn series(&self) -> (Vec<PlanMethod>, Vec<Points>) {
+        let mut methods: Vec<PlanMethod> = Vec::new();
+        for r in &self.lines {
+            if !methods.contains(&r.method) {
+                methods.push(r.method);
+            }
+        }
+        let series = methods
+            .iter()
+            .map(|&m| {
+                self.lines
+                    .iter()
+                    .filter(|r| r.method == m)
+                    .map(|r| (r.players, r.min_distance_normalized.0, sem(r)))
+                    .collect()
+            })
+            .collect();
+        (methods, series)
+    }
+}
+
 fn draw_sweep<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     name: &str,
@@ -191,81 +271,19 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(de)?;
-    let lines: Vec<&SummaryRow> = summary
-        .iter()
-        .filter(|r| r.method != FULL && r.runs > 0)
-        .collect();
-    let full: Vec<&SummaryRow> = summary
-        .iter()
-        .filter(|r| r.method == FULL && r.runs > 0)
-        .collect();
-    let (pmin, pmax) = lines
-        .iter()
-        .map(|r| r.players)
-        .fold((usize::MAX, 0), |(a, b), p| (a.min(p), b.max(p)));
-    let (pmin, pmax) = if pmin > pmax { (1, 4) } else { (pmin, pmax) };
-    let sem = |r: &SummaryRow| r.min_distance_normalized.1 / (r.runs as f64).sqrt().max(1.0);
-    let ymax = summary
-        .iter()
-        .filter(|r| r.runs > 0)
-        .map(|r| r.min_distance_normalized.0 + sem(r))
-        .fold(1.0f64, f64::max)
-        * 1.05;
-    let runs = summary.iter().map(|r| r.runs).max().unwrap_or(0);
-    let (x0, x1) = (pmin as f64 - 0.3, pmax as f64 + 0.3);
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            format!("{name}: mean normalized minimum distance ({runs} runs)"),
-            ("sans-serif", 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, 0.0..ymax)
-        .map_err(de)?;
-    chart
-        .configure_mesh()
-        .x_labels(pmax - pmin + 1)
-        .x_label_formatter(&|x| {
-            if (x - x.round()).abs() < 1e-6 {
-                format!("{}", x.round())
-            } else {
-                String::new()
-            }
-        })
-        .x_desc("p (other players in each local game)")
-        .y_desc("min distance / R")
-        .label_style(("sans-serif", 16))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(de)?;
-    let n_lines = lines
+    let layout = SweepLayout::new(summary);
+    let mut chart = sweep_chart(root, name, &layout)?;
+    let n_lines = layout
+        .lines
         .iter()
         .map(|r| r.method)
         .collect::<std::collections::BTreeSet<_>>()
         .len()
         .max(1);
-    let mut methods: Vec<PlanMethod> = Vec::new();
-    for r in &lines {
-        if !methods.contains(&r.method) {
-            methods.push(r.method);
-        }
-    }
-    // The (p, mean, sem) points of each method; methods with exactly the same points are
-    // drawn with different markers and dashes and say so in the legend (otherwise the later
-    // line hides the earlier one).
-    let series: Vec<Vec<(usize, f64, f64)>> = methods
-        .iter()
-        .map(|&m| {
-            lines
-                .iter()
-                .filter(|r| r.method == m)
-                .map(|r| (r.players, r.min_distance_normalized.0, sem(r)))
-                .collect()
-        })
-        .collect();
+    // Methods with exactly the same points are drawn with different markers and dashes and
+    // say so in the legend (otherwise the later line hides the earlier one).
+    let (methods, series) = layout.series();
     for (i, &m) in methods.iter().enumerate() {
-        let color = method_color(m);
         // Small horizontal offsets keep the error bars of different methods apart.
         let dx = (i as f64 - (n_lines as f64 - 1.0) / 2.0) * 0.04;
         let pts: Vec<(f64, f64, f64)> = series[i]
@@ -281,63 +299,137 @@ where
         } else {
             format!("{} (same values as {})", method_label(m), same.join(", "))
         };
-        let marker = i % 4;
-        let style = color.stroke_width(2);
-        if i % 2 == 0 {
-            chart
-                .draw_series(LineSeries::new(pts.iter().map(|&(x, y, _)| (x, y)), style))
-                .map_err(de)?
-                .label(label)
-                .legend(move |(x, y)| {
-                    EmptyElement::at((0, 0))
-                        + PathElement::new(vec![(x, y), (x + 20, y)], style)
-                        + Polygon::new(
-                            marker_shape(marker)
-                                .into_iter()
-                                .map(|(a, b)| (x + 10 + a, y + b))
-                                .collect::<Vec<_>>(),
-                            color.filled(),
-                        )
-                });
-        } else {
-            chart
-                .draw_series(DashedLineSeries::new(
-                    pts.iter().map(|&(x, y, _)| (x, y)),
-                    7,
-                    4,
-                    style,
-                ))
-                .map_err(de)?
-                .label(label)
-                .legend(move |(x, y)| {
-                    EmptyElement::at((0, 0))
-                        + plotters::element::DashedPathElement::new(
-                            vec![(x, y), (x + 20, y)],
-                            4,
-                            3,
-                            style,
-                        )
-                        + Polygon::new(
-                            marker_shape(marker)
-                                .into_iter()
-                                .map(|(a, b)| (x + 10 + a, y + b))
-                                .collect::<Vec<_>>(),
-                            color.filled(),
-                        )
-                });
-        }
-        chart
-            .draw_series(pts.iter().map(|&(x, y, _)| {
-                EmptyElement::at((x, y)) + Polygon::new(marker_shape(marker), color.filled())
-            }))
-            .map_err(de)?;
-        chart
-            .draw_series(pts.iter().map(|&(x, y, e)| {
-                ErrorBar::new_vertical(x, y - e, y, y + e, color.stroke_width(1), 6)
-            }))
-            .map_err(de)?;
+        draw_method(&mut chart, i, m, &pts, label)?;
     }
-    for r in &full {
+    draw_full_games(&mut chart, &layout)?;
+    draw_sweep_legend(&mut chart)?;
+    root.present().map_err(de)?;
+    Ok(())
+}
+
+/// The caption, the axes and the mesh.
+fn sweep_chart<'a, DB: DrawingBackend + 'a>(
+    root: &'a DrawingArea<DB, Shift>,
+    name: &str,
+    layout: &SweepLayout<'_>,
+) -> Result<SweepChart<'a, DB>>
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1) = layout.x_range();
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!(
+                "{name}: mean normalized minimum distance ({} runs)",
+                layout.runs
+            ),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, 0.0..layout.ymax)
+        .map_err(de)?;
+    chart
+        .configure_mesh()
+        .x_labels(layout.pmax - layout.pmin + 1)
+        .x_label_formatter(&|x| {
+            if (x - x.round()).abs() < 1e-6 {
+                format!("{}", x.round())
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("p (other players in each local game)")
+        .y_desc("min distance / R")
+        .label_style(("sans-serif", 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(de)?;
+    Ok(chart)
+}
+
+/// Marker `kind`, filled, centred at the pixel (x, y) (in a legend entry).
+fn legend_marker(kind: usize, x: i32, y: i32, color: RGBColor) -> Polygon<(i32, i32)> {
+    Polygon::new(
+        marker_shape(kind)
+            .into_iter()
+            .map(|(a, b)| (x + 10 + a, y + b))
+            .collect::<Vec<_>>(),
+        color.filled(),
+    )
+}
+
+/// Method number `i`'s line (solid for even `i`, dashed for odd), markers and error bars.
+fn draw_method<'a, DB: DrawingBackend + 'a>(
+    chart: &mut SweepChart<'a, DB>,
+    i: usize,
+    m: PlanMethod,
+    pts: &[(f64, f64, f64)],
+    label: String,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let color = method_color(m);
+    let marker = i % 4;
+    let style = color.stroke_width(2);
+    if i.is_multiple_of(2) {
+        chart
+            .draw_series(LineSeries::new(pts.iter().map(|&(x, y, _)| (x, y)), style))
+            .map_err(de)?
+            .label(label)
+            .legend(move |(x, y)| {
+                EmptyElement::at((0, 0))
+                    + PathElement::new(vec![(x, y), (x + 20, y)], style)
+                    + legend_marker(marker, x, y, color)
+            });
+    } else {
+        chart
+            .draw_series(DashedLineSeries::new(
+                pts.iter().map(|&(x, y, _)| (x, y)),
+                7,
+                4,
+                style,
+            ))
+            .map_err(de)?
+            .label(label)
+            .legend(move |(x, y)| {
+                EmptyElement::at((0, 0))
+                    + plotters::element::DashedPathElement::new(
+                        vec![(x, y), (x + 20, y)],
+                        4,
+                        3,
+                        style,
+                    )
+                    + legend_marker(marker, x, y, color)
+            });
+    }
+    chart
+        .draw_series(pts.iter().map(|&(x, y, _)| {
+            EmptyElement::at((x, y)) + Polygon::new(marker_shape(marker), color.filled())
+        }))
+        .map_err(de)?;
+    chart
+        .draw_series(
+            pts.iter().map(|&(x, y, e)| {
+                ErrorBar::new_vertical(x, y - e, y, y + e, color.stroke_width(1), 6)
+            }),
+        )
+        .map_err(de)?;
+    Ok(())
+}
+
+/// The full game's mean, a dashed horizontal line across the figure per row.
+fn draw_full_games<'a, DB: DrawingBackend + 'a>(
+    chart: &mut SweepChart<'a, DB>,
+    layout: &SweepLayout<'_>,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1) = layout.x_range();
+    for r in &layout.full {
         let y = r.min_distance_normalized.0;
         chart
             .draw_series(DashedLineSeries::new(
@@ -357,7 +449,14 @@ where
                 )
             });
     }
-    // What the bars are, as a legend entry of its own.
+    Ok(())
+}
+
+/// The legend, with what the bars are as an entry of its own.
+fn draw_sweep_legend<'a, DB: DrawingBackend + 'a>(chart: &mut SweepChart<'a, DB>) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     chart
         .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
         .map_err(de)?
@@ -376,6 +475,5 @@ where
         .border_style(RGBColor(160, 160, 160))
         .draw()
         .map_err(de)?;
-    root.present().map_err(de)?;
     Ok(())
 }
