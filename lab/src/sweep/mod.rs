@@ -202,10 +202,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let full_game = args.full_game || full_named;
     let players = args.players.0.clone();
     ensure!(args.runs >= 1, "--runs must be at least 1");
-    let text = std::fs::read_to_string(&args.scenario)
-        .with_context(|| format!("reading {}", args.scenario.display()))?;
-    let sc = Scenario::parse(&text, &args.scenario)?;
-    sc.validate(&args.scenario)?;
+    let (text, sc) = read_scenario(&args.scenario)?;
     let n = sc.n_robots();
     if let Some(&pmax) = players.iter().max() {
         ensure!(
@@ -220,8 +217,51 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     std::fs::create_dir_all(dir.join(RUNS_DIR))
         .with_context(|| format!("creating {}", dir.display()))?;
     let dir = std::path::absolute(&dir).context("absolute sweep directory")?;
+    let copy = pin_scenario(&dir, &text, args)?;
 
-    // The scenario copy pins the sweep: a restart must sweep the same scenario and overrides.
+    let specs = plan(&methods, &players, args.runs, full_game, n);
+    let runs_dir = dir.join(RUNS_DIR);
+    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = specs
+        .iter()
+        .cloned()
+        .partition(|s| completed(&runs_dir.join(s.id())).is_none());
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, todo.len().max(1));
+    let executed = execute(args, &sc.name, copy, runs_dir, &todo, done.len(), jobs)?;
+
+    let record = SweepRecord {
+        scenario_file: args.scenario.clone(),
+        scenario: sc.name.clone(),
+        methods,
+        players,
+        runs: args.runs,
+        full_game,
+        max_ticks: args.run.max_ticks,
+        deadline_ms: args.run.deadline_ms,
+        jobs,
+        planned: specs.len(),
+        ran: todo.len(),
+        skipped: done.len(),
+        failed: executed.failed,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+    };
+    finish(args, dir, record, executed.interrupted)
+}
+
+/// The scenario file's text and the validated scenario.
+fn read_scenario(path: &Path) -> Result<(String, Scenario)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let sc = Scenario::parse(&text, path)?;
+    sc.validate(path)?;
+    Ok((text, sc))
+}
+
+/// Copies the scenario into the sweep directory, or checks that a restart sweeps the same
+/// scenario with the same overrides as before (the copy pins the sweep); returns the copy.
+fn pin_scenario(dir: &Path, text: &str, args: &SweepArgs) -> Result<PathBuf> {
     let copy = dir.join(SWEEP_SCENARIO);
     if let Ok(old) = std::fs::read_to_string(&copy) {
         ensure!(
@@ -231,7 +271,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
             args.scenario.display()
         );
     } else {
-        std::fs::write(&copy, &text).with_context(|| format!("writing {}", copy.display()))?;
+        std::fs::write(&copy, text).with_context(|| format!("writing {}", copy.display()))?;
     }
     if let Ok(old) = std::fs::read_to_string(dir.join(SWEEP_FILE))
         && let Ok(old) = serde_json::from_str::<SweepRecord>(&old)
@@ -249,54 +289,47 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
             shown(args.run.deadline_ms)
         );
     }
+    Ok(copy)
+}
 
-    let specs = plan(&methods, &players, args.runs, full_game, n);
-    let runs_dir = dir.join(RUNS_DIR);
-    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = specs
-        .iter()
-        .cloned()
-        .partition(|s| completed(&runs_dir.join(s.id())).is_none());
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .clamp(1, todo.len().max(1));
+/// Executes the runs still to do, `jobs` at once, with the sweep's progress bar.
+fn execute(
+    args: &SweepArgs,
+    name: &str,
+    scenario: PathBuf,
+    runs_dir: PathBuf,
+    todo: &[RunSpec],
+    skipped: usize,
+    jobs: usize,
+) -> Result<exec::Executed> {
     let exe = std::env::current_exe().context("locating the coordinator executable")?;
-
     let progress = Progress::new(
         args.run.quiet || todo.is_empty(),
         todo.len() as u64,
         "runs",
-        format!("sweep {}", sc.name),
+        format!("sweep {name}"),
         "{prefix} [{bar:25}] {pos}/{len} runs [{elapsed_precise}, ETA {eta_precise}] {msg}",
     );
-    progress.update(0, format!("{} complete runs skipped", done.len()));
+    progress.update(0, format!("{skipped} complete runs skipped"));
     let batch = exec::Batch {
         exe,
-        scenario: copy.clone(),
+        scenario,
         runs_dir,
         flags: args.run.clone(),
         timeout: Duration::from_secs(args.run_timeout_s.max(1)),
     };
-    let executed = exec::run_all(batch, todo.clone(), jobs, done.len(), &progress)?;
-    let failed = executed.failed;
+    let executed = exec::run_all(batch, todo.to_vec(), jobs, skipped, &progress)?;
     progress.finish();
+    Ok(executed)
+}
 
-    let record = SweepRecord {
-        scenario_file: args.scenario.clone(),
-        scenario: sc.name.clone(),
-        methods,
-        players,
-        runs: args.runs,
-        full_game,
-        max_ticks: args.run.max_ticks,
-        deadline_ms: args.run.deadline_ms,
-        jobs,
-        planned: specs.len(),
-        ran: todo.len(),
-        skipped: done.len(),
-        failed,
-        wall_time_s: wall.elapsed().as_secs_f64(),
-    };
+/// Writes `sweep.json` and the tables, and draws the figures.
+fn finish(
+    args: &SweepArgs,
+    dir: PathBuf,
+    record: SweepRecord,
+    interrupted: bool,
+) -> Result<SweepOutcome> {
     write_json(&dir.join(SWEEP_FILE), &record)?;
     let rows = collect(&dir)?;
     write_tables(&dir, &rows)?;
@@ -310,7 +343,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         record,
         rows,
         figures,
-        interrupted: executed.interrupted,
+        interrupted,
     })
 }
 
