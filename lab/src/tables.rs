@@ -450,80 +450,37 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
 /// The headline table: mean ± std of min distance / R, methods as rows, p as columns (the
 /// full game in its own column), then collisions per run.
 pub fn summary_markdown(rows: &[SummaryRow]) -> String {
-    let mut ps: Vec<usize> = rows
-        .iter()
-        .filter(|r| r.method != FULL)
-        .map(|r| r.players)
-        .collect();
-    ps.sort_unstable();
-    ps.dedup();
-    let mut methods: Vec<PlanMethod> = Vec::new();
-    for r in rows {
-        if r.method != FULL && !methods.contains(&r.method) {
-            methods.push(r.method);
-        }
-    }
-    let full: Vec<&SummaryRow> = rows.iter().filter(|r| r.method == FULL).collect();
+    let grid = MarkdownGrid::new(rows);
     let runs = rows.iter().map(|r| r.runs).max().unwrap_or(0);
     let mut t = String::new();
     let _ = writeln!(
         t,
         "min distance / R, mean ± std over {runs} runs (collisions per run in brackets)\n"
     );
-    let mut head = "| method |".to_string();
-    let mut sep = "|---|".to_string();
-    for p in &ps {
-        let _ = write!(head, " p = {p} |");
-        sep += "---|";
-    }
-    t += &head;
-    t += "\n";
-    t += &sep;
-    t += "\n";
-    for m in &methods {
-        let _ = write!(t, "| {m} |");
-        for p in &ps {
-            match rows.iter().find(|r| r.method == *m && r.players == *p) {
-                Some(r) => {
-                    let _ = write!(
-                        t,
-                        " {:.3} ± {:.3} ({:.2}){} |",
-                        r.min_distance_normalized.0,
-                        r.min_distance_normalized.1,
-                        r.collisions.0,
-                        if r.failed > 0 {
-                            format!(", {} failed", r.failed)
-                        } else {
-                            String::new()
-                        }
-                    );
-                }
-                None => t += " |",
-            }
+    let sampled = |r: &SummaryRow| {
+        format!(
+            " {:.3} ± {:.3} ({:.2})",
+            r.min_distance_normalized.0, r.min_distance_normalized.1, r.collisions.0
+        )
+    };
+    let failed = |r: &SummaryRow| {
+        if r.failed > 0 {
+            format!(", {} failed", r.failed)
+        } else {
+            String::new()
         }
-        t.push('\n');
-    }
-    for r in &full {
-        let _ = writeln!(
-            t,
-            "| full game (p = {}) | {:.3} ± {:.3} ({:.2}) |{}",
-            r.players,
-            r.min_distance_normalized.0,
-            r.min_distance_normalized.1,
-            r.collisions.0,
-            " |".repeat(ps.len().saturating_sub(1))
-        );
-    }
+    };
+    grid.write(
+        &mut t,
+        |r| sampled(r) + &failed(r) + " |",
+        |r| sampled(r) + " |",
+    );
     // The same in continuous time (between the tick samples), and the filter's activity.
     let _ = writeln!(
         t,
         "\nin continuous time: min distance / R, mean ± std (collisions per run in brackets; \
          share of controls the safety filter changed after the slash, where it ran)\n"
     );
-    t += &head;
-    t += "\n";
-    t += &sep;
-    t += "\n";
     let cell = |r: &SummaryRow| {
         let mut c = format!(
             " {:.3} ± {:.3} ({:.2})",
@@ -534,26 +491,78 @@ pub fn summary_markdown(rows: &[SummaryRow]) -> String {
         }
         c + " |"
     };
-    for m in &methods {
-        let _ = write!(t, "| {m} |");
-        for p in &ps {
-            match rows.iter().find(|r| r.method == *m && r.players == *p) {
-                Some(r) => t += &cell(r),
-                None => t += " |",
+    grid.write(&mut t, cell, cell);
+    t
+}
+
+/// The layout of the tables of `summary.md`: a row per method, a column per p, then a row
+/// per full game (its value in the first column).
+struct MarkdownGrid<'a> {
+    rows: &'a [SummaryRow],
+    ps: Vec<usize>,
+    methods: Vec<PlanMethod>,
+    full: Vec<&'a SummaryRow>,
+}
+
+impl<'a> MarkdownGrid<'a> {
+    fn new(rows: &'a [SummaryRow]) -> Self {
+        let mut ps: Vec<usize> = rows
+            .iter()
+            .filter(|r| r.method != FULL)
+            .map(|r| r.players)
+            .collect();
+        ps.sort_unstable();
+        ps.dedup();
+        let mut methods: Vec<PlanMethod> = Vec::new();
+        for r in rows {
+            if r.method != FULL && !methods.contains(&r.method) {
+                methods.push(r.method);
             }
         }
+        MarkdownGrid {
+            rows,
+            ps,
+            methods,
+            full: rows.iter().filter(|r| r.method == FULL).collect(),
+        }
+    }
+
+    /// Appends the table: `cell` of a method's row (ending in `" |"`), `full_cell` of a full
+    /// game's.
+    fn write(
+        &self,
+        t: &mut String,
+        cell: impl Fn(&SummaryRow) -> String,
+        full_cell: impl Fn(&SummaryRow) -> String,
+    ) {
+        t.push_str("| method |");
+        for p in &self.ps {
+            let _ = write!(t, " p = {p} |");
+        }
         t.push('\n');
+        t.push_str("|---|");
+        t.push_str(&"---|".repeat(self.ps.len()));
+        t.push('\n');
+        for m in &self.methods {
+            let _ = write!(t, "| {m} |");
+            for p in &self.ps {
+                match self.rows.iter().find(|r| r.method == *m && r.players == *p) {
+                    Some(r) => t.push_str(&cell(r)),
+                    None => t.push_str(" |"),
+                }
+            }
+            t.push('\n');
+        }
+        for r in &self.full {
+            let _ = writeln!(
+                t,
+                "| full game (p = {}) |{}{}",
+                r.players,
+                full_cell(r),
+                " |".repeat(self.ps.len().saturating_sub(1))
+            );
+        }
     }
-    for r in &full {
-        let _ = writeln!(
-            t,
-            "| full game (p = {}) |{}{}",
-            r.players,
-            cell(r),
-            " |".repeat(ps.len().saturating_sub(1))
-        );
-    }
-    t
 }
 
 /// Writes `results.csv`, `summary.csv` and `summary.md` into the sweep directory.
