@@ -38,7 +38,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
 use coordinator::cli::{PlayerList, RunFlags};
-use runlog::{AgentStatus, AgentTiming, RunLog, TimingRecord};
+use runlog::{AgentStatus, AgentTiming, RunLog, TickRecord, TimingRecord};
 use scenario::PlanMethod;
 use serde::{Deserialize, Serialize};
 
@@ -181,6 +181,114 @@ pub struct Profile {
     pub incomplete_ticks: usize,
 }
 
+/// The samples of [`Profile::from_log`], one tick record at a time.
+struct Accumulator {
+    /// Per phase, in [`PHASES`] order.
+    phases: Vec<Samples>,
+    /// Per agent: latency, solve, solve CPU.
+    agents: Vec<[Samples; 3]>,
+    /// Per agent: ticks whose control it missed.
+    missed: Vec<u64>,
+    /// Per complete tick, in the order of [`transport_of`]'s values.
+    transport: [Samples; 6],
+    /// Per number of other players: solve, solve CPU, Newton iterations.
+    by_players: std::collections::BTreeMap<usize, (Samples, Samples, Vec<u32>)>,
+    /// Ticks with a missed control.
+    incomplete: usize,
+}
+
+impl Accumulator {
+    fn new(n: usize) -> Self {
+        Accumulator {
+            phases: PHASES.iter().map(|_| Samples::new()).collect(),
+            agents: (0..n).map(|_| Default::default()).collect(),
+            missed: vec![0u64; n],
+            transport: [(); 6].map(|_| Samples::new()),
+            by_players: Default::default(),
+            incomplete: 0,
+        }
+    }
+
+    /// One tick's timings, with the tick's record of the log when it is the same tick (for
+    /// the game sizes).
+    fn record(&mut self, rec: &TimingRecord, agents_rec: Option<&TickRecord>) {
+        let n = self.agents.len();
+        let mut complete = true;
+        for (i, a) in rec.agents.iter().enumerate().take(n) {
+            let Some(a) = a else {
+                self.missed[i] += 1;
+                complete = false;
+                continue;
+            };
+            for (hist, (_, f)) in self.phases.iter_mut().zip(PHASES.iter()) {
+                hist.record(f(a));
+            }
+            self.agents[i][0].record(a.latency_ns);
+            self.agents[i][1].record(a.phases.solve_ns);
+            self.agents[i][2].record(a.phases.solve_cpu_ns);
+            if let Some(r) = agents_rec.and_then(|r| r.agents.get(i))
+                && r.status != AgentStatus::NoGame
+            {
+                let e = self.by_players.entry(r.selected.len()).or_default();
+                e.0.record(a.phases.solve_ns);
+                e.1.record(a.phases.solve_cpu_ns);
+                e.2.push(r.iterations);
+            }
+        }
+        if !complete {
+            self.incomplete += 1;
+            return;
+        }
+        if let Some(tr) = transport_of(rec) {
+            for (hist, v) in self.transport.iter_mut().zip(tr) {
+                hist.record(v);
+            }
+        }
+    }
+
+    fn agent_profiles(&self) -> Vec<AgentProfile> {
+        self.agents
+            .iter()
+            .enumerate()
+            .map(|(i, [l, s, c])| AgentProfile {
+                robot: i as u32,
+                latency: l.quantiles(),
+                solve: s.quantiles(),
+                solve_cpu: c.quantiles(),
+                missed: self.missed[i],
+            })
+            .collect()
+    }
+
+    fn transport_stats(&self) -> TransportStats {
+        let t = &self.transport;
+        TransportStats {
+            round_trip: t[0].quantiles(),
+            slowest_compute: t[1].quantiles(),
+            transport: t[2].quantiles(),
+            publish_to_first_wake: t[3].quantiles(),
+            publish_to_last_wake: t[4].quantiles(),
+            collection: t[5].quantiles(),
+        }
+    }
+
+    fn solve_by_players(&self) -> Vec<SolveByPlayers> {
+        self.by_players
+            .iter()
+            .map(|(&p, (s, c, it))| {
+                let mut it = it.clone();
+                it.sort_unstable();
+                SolveByPlayers {
+                    players: p,
+                    solve: s.quantiles(),
+                    solve_cpu: c.quantiles(),
+                    iterations_median: it.get(it.len() / 2).copied().unwrap_or(0) as f64,
+                }
+            })
+            .collect()
+    }
+}
+
 /// Histograms of a run, kept for the figures.
 #[derive(Debug, Clone, Default)]
 pub struct Hists {
@@ -205,46 +313,9 @@ impl Profile {
         let h = &log.header;
         let sc = h.scenario().context("the scenario in log.bin")?;
         let n = h.n_robots;
-        let mut phases: Vec<Samples> = PHASES.iter().map(|_| Samples::new()).collect();
-        let mut agent_h: Vec<[Samples; 3]> = (0..n).map(|_| Default::default()).collect();
-        let mut missed = vec![0u64; n];
-        let mut t = [(); 6].map(|_| Samples::new());
-        let mut by_players: std::collections::BTreeMap<usize, (Samples, Samples, Vec<u32>)> =
-            Default::default();
-        let mut incomplete = 0;
+        let mut acc = Accumulator::new(n);
         for (k, rec) in log.timings.iter().enumerate() {
-            let agents_rec = log.ticks.get(k).filter(|r| r.tick == rec.tick);
-            let mut complete = true;
-            for (i, a) in rec.agents.iter().enumerate().take(n) {
-                let Some(a) = a else {
-                    missed[i] += 1;
-                    complete = false;
-                    continue;
-                };
-                for (hist, (_, f)) in phases.iter_mut().zip(PHASES.iter()) {
-                    hist.record(f(a));
-                }
-                agent_h[i][0].record(a.latency_ns);
-                agent_h[i][1].record(a.phases.solve_ns);
-                agent_h[i][2].record(a.phases.solve_cpu_ns);
-                if let Some(r) = agents_rec.and_then(|r| r.agents.get(i))
-                    && r.status != AgentStatus::NoGame
-                {
-                    let e = by_players.entry(r.selected.len()).or_default();
-                    e.0.record(a.phases.solve_ns);
-                    e.1.record(a.phases.solve_cpu_ns);
-                    e.2.push(r.iterations);
-                }
-            }
-            if !complete {
-                incomplete += 1;
-                continue;
-            }
-            if let Some(tr) = transport_of(rec) {
-                for (hist, v) in t.iter_mut().zip(tr) {
-                    hist.record(v);
-                }
-            }
+            acc.record(rec, log.ticks.get(k).filter(|r| r.tick == rec.tick));
         }
         let profile = Profile {
             scenario: sc.name.clone(),
@@ -255,50 +326,22 @@ impl Profile {
             dt: h.dt,
             phases: PHASES
                 .iter()
-                .zip(&phases)
+                .zip(&acc.phases)
                 .map(|((name, _), hist)| PhaseStats {
                     phase: (*name).to_owned(),
                     q: hist.quantiles(),
                 })
                 .collect(),
-            agents: agent_h
-                .iter()
-                .enumerate()
-                .map(|(i, [l, s, c])| AgentProfile {
-                    robot: i as u32,
-                    latency: l.quantiles(),
-                    solve: s.quantiles(),
-                    solve_cpu: c.quantiles(),
-                    missed: missed[i],
-                })
-                .collect(),
-            transport: TransportStats {
-                round_trip: t[0].quantiles(),
-                slowest_compute: t[1].quantiles(),
-                transport: t[2].quantiles(),
-                publish_to_first_wake: t[3].quantiles(),
-                publish_to_last_wake: t[4].quantiles(),
-                collection: t[5].quantiles(),
-            },
-            solve_by_players: by_players
-                .into_iter()
-                .map(|(p, (s, c, mut it))| {
-                    it.sort_unstable();
-                    SolveByPlayers {
-                        players: p,
-                        solve: s.quantiles(),
-                        solve_cpu: c.quantiles(),
-                        iterations_median: it.get(it.len() / 2).copied().unwrap_or(0) as f64,
-                    }
-                })
-                .collect(),
-            incomplete_ticks: incomplete,
+            agents: acc.agent_profiles(),
+            transport: acc.transport_stats(),
+            solve_by_players: acc.solve_by_players(),
+            incomplete_ticks: acc.incomplete,
         };
-        let [round_trip, _, transport, ..] = t;
+        let [round_trip, _, transport, ..] = acc.transport;
         Ok((
             profile,
             Hists {
-                phases,
+                phases: acc.phases,
                 round_trip,
                 transport,
             },

@@ -6,7 +6,7 @@
 //! are so small that no run ends early: every run has exactly `ticks` ticks.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
 use coordinator::cli::RunFlags;
@@ -159,56 +159,73 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
         std::fs::write(&file, scenario_text(n, opts.ticks))
             .with_context(|| format!("writing {}", file.display()))?;
         for &kind in &opts.transports {
-            let listen = match kind {
-                TransportKind::Shm => None,
-                TransportKind::Zenoh => Some(format!("tcp/127.0.0.1:{}", free_local_port()?)),
-            };
-            let outcome = run(&RunOptions {
-                scenario: file.clone(),
-                overrides: Overrides {
-                    max_ticks: opts.run.max_ticks,
-                    deadline_ms: opts.run.deadline_ms,
-                    ..Overrides::default()
-                },
-                out: Some(opts.out.join(format!("n{n}-{}", kind.name()))),
-                quiet: opts.run.quiet,
-                agent_bin: opts.run.agent_bin.clone(),
-                // A sub-directory of this command's own output directory.
-                force: true,
-                transport: TransportOptions {
-                    kind,
-                    listen,
-                    ..TransportOptions::default()
-                },
-                ..Default::default()
-            })
-            .with_context(|| format!("{} transport run with {n} robots", kind.name()))?;
-            let log = runlog::RunLog::read(&outcome.out_dir)
-                .with_context(|| format!("reading the run in {}", outcome.out_dir.display()))?;
-            let (profile, _) = Profile::from_log(&log)?;
-            let phase = |name: &str| profile.phase(name).unwrap_or_default();
-            rows.push(BenchRow {
-                robots: n,
-                link: kind.name().to_owned(),
-                ticks: outcome.summary.ticks,
-                agent: AgentCost {
-                    compute_cpu: phase("compute_cpu"),
-                    tick_cpu: phase("tick_cpu"),
-                    wait_neighbours: phase("wait_neighbours"),
-                    selection: phase("selection"),
-                    build: phase("build"),
-                    solve: phase("solve"),
-                },
-                cpu_per_tick: cpu_per_tick(&log),
-                transport: profile.transport,
-                wall_time_s: outcome.summary.wall_time_s,
-            });
+            rows.push(bench_one(opts, n, kind, &file)?);
         }
     }
+    std::fs::write(opts.out.join("transport.csv"), transport_csv(&rows))
+        .context("writing transport.csv")?;
+    std::fs::write(
+        opts.out.join("transport.json"),
+        serde_json::to_string_pretty(&rows)? + "\n",
+    )
+    .context("writing transport.json")?;
+    Ok(rows)
+}
+
+/// One run of the generated scenario `file` (`n` robots) over transport `kind`, and its row.
+fn bench_one(opts: &BenchOptions, n: usize, kind: TransportKind, file: &Path) -> Result<BenchRow> {
+    let listen = match kind {
+        TransportKind::Shm => None,
+        TransportKind::Zenoh => Some(format!("tcp/127.0.0.1:{}", free_local_port()?)),
+    };
+    let outcome = run(&RunOptions {
+        scenario: file.to_path_buf(),
+        overrides: Overrides {
+            max_ticks: opts.run.max_ticks,
+            deadline_ms: opts.run.deadline_ms,
+            ..Overrides::default()
+        },
+        out: Some(opts.out.join(format!("n{n}-{}", kind.name()))),
+        quiet: opts.run.quiet,
+        agent_bin: opts.run.agent_bin.clone(),
+        // A sub-directory of this command's own output directory.
+        force: true,
+        transport: TransportOptions {
+            kind,
+            listen,
+            ..TransportOptions::default()
+        },
+        ..Default::default()
+    })
+    .with_context(|| format!("{} transport run with {n} robots", kind.name()))?;
+    let log = runlog::RunLog::read(&outcome.out_dir)
+        .with_context(|| format!("reading the run in {}", outcome.out_dir.display()))?;
+    let (profile, _) = Profile::from_log(&log)?;
+    let phase = |name: &str| profile.phase(name).unwrap_or_default();
+    Ok(BenchRow {
+        robots: n,
+        link: kind.name().to_owned(),
+        ticks: outcome.summary.ticks,
+        agent: AgentCost {
+            compute_cpu: phase("compute_cpu"),
+            tick_cpu: phase("tick_cpu"),
+            wait_neighbours: phase("wait_neighbours"),
+            selection: phase("selection"),
+            build: phase("build"),
+            solve: phase("solve"),
+        },
+        cpu_per_tick: cpu_per_tick(&log),
+        transport: profile.transport,
+        wall_time_s: outcome.summary.wall_time_s,
+    })
+}
+
+/// `transport.csv`: one row per (N, transport), times in µs.
+fn transport_csv(rows: &[BenchRow]) -> String {
     let mut csv = String::from(
         "robots,transport,ticks,round_trip_median_us,round_trip_p99_us,transport_median_us,transport_p99_us,share_of_100ms_tick_pct,first_wake_median_us,last_wake_median_us,last_wake_p99_us,collection_median_us,slowest_compute_median_us,compute_cpu_median_us,compute_cpu_p99_us,tick_cpu_median_us,tick_cpu_p99_us,plan_reads_median_us,selection_median_us,build_median_us,solve_median_us,sum_compute_cpu_median_us,sum_compute_cpu_p99_us,sum_tick_cpu_median_us,sum_tick_cpu_p99_us\n",
     );
-    for r in &rows {
+    for r in rows {
         let t = &r.transport;
         let _ = writeln!(
             csv,
@@ -240,13 +257,7 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
             r.cpu_per_tick.tick_cpu.p99_us,
         );
     }
-    std::fs::write(opts.out.join("transport.csv"), csv).context("writing transport.csv")?;
-    std::fs::write(
-        opts.out.join("transport.json"),
-        serde_json::to_string_pretty(&rows)? + "\n",
-    )
-    .context("writing transport.json")?;
-    Ok(rows)
+    csv
 }
 
 /// The transport time as a share of a 100 ms tick (`dt` of the paper's scenarios), %.
