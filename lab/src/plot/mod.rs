@@ -236,6 +236,8 @@ impl<'a> SweepLayout<'a> {
         }
     }
 
+    /// The x axis: 0.3 beyond the outer values of p, so that the offset markers and error
+    /// bars there stay inside the plot.
     fn x_range(&self) -> (f64, f64) {
         (self.pmin as f64 - 0.3, self.pmax as f64 + 0.3)
     }
