@@ -201,7 +201,7 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
 
 #[test]
 fn bench_wake_measures_every_variant() -> Result<()> {
-    use lab::bench_wake::{Plans, RunResult, Wake};
+    use bench::{Plans, RunResult, Wake};
     let _lock = exclusive();
     let dir = temp_dir("bench-wake")?;
     let out = dir.join("results.jsonl");
