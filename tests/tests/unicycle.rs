@@ -20,9 +20,18 @@ fn unicycle5x5_reaches_every_goal_without_collisions() -> Result<()> {
     let _g = exclusive();
     let dir = temp_dir("unicycle5x5")?;
     let s = run(&dir.join("run"), &["--seed", "2"])?.summary()?;
-    ensure!(s.goals_reached == s.robots, "{}/{} at goal", s.goals_reached, s.robots);
+    ensure!(
+        s.goals_reached == s.robots,
+        "{}/{} at goal",
+        s.goals_reached,
+        s.robots
+    );
     let c = s.continuous.context("no continuous metrics")?;
-    ensure!(c.collisions == 0 && s.collisions == 0, "collisions {:?}", c.collision_pairs);
+    ensure!(
+        c.collisions == 0 && s.collisions == 0,
+        "collisions {:?}",
+        c.collision_pairs
+    );
     ensure!(c.min_distance > 0.2, "min {} m", c.min_distance);
     let f = s.filter.context("the scenario ships the filter on")?;
     ensure!(f.infeasible == 0, "{f:?}");

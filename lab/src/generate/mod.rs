@@ -24,12 +24,15 @@ use clap::{Parser, Subcommand, ValueEnum};
 use scenario::{ModelKind, Scenario};
 
 use geometry::{GeometryError, Placement};
+use planner::Dynamics;
 
 /// The shipped settings of the planar double integrator.
 pub const DOUBLE_INTEGRATOR_SETTINGS: &str =
     include_str!("../../../scenarios/settings/double_integrator.toml");
 /// The shipped settings of the quadrotor.
 pub const QUADROTOR_SETTINGS: &str = include_str!("../../../scenarios/settings/quadrotor.toml");
+/// The shipped unicycle settings (`scenarios/settings/unicycle.toml`).
+pub const UNICYCLE_SETTINGS: &str = include_str!("../../../scenarios/settings/unicycle.toml");
 /// The speed at which [`max_ticks`] lets a robot cover its way to the goal, m/s: well below
 /// the speed limit (1.5 m/s), because robots wait for each other in the crowd. With it the
 /// shipped scenes' limits come out as they were set by hand (crossing: 8 m, 400 ticks;
@@ -74,6 +77,9 @@ pub enum ModelArg {
     /// 12-state quadrotor (scenarios/settings/quadrotor.toml); the planar families fly at 1 m.
     #[value(name = "quadrotor")]
     Quadrotor,
+    /// Planar unicycle, differential drive (scenarios/settings/unicycle.toml).
+    #[value(name = "unicycle")]
+    Unicycle,
 }
 
 impl ModelArg {
@@ -81,6 +87,7 @@ impl ModelArg {
         match self {
             ModelArg::DoubleIntegrator => ModelKind::DoubleIntegrator,
             ModelArg::Quadrotor => ModelKind::Quadrotor,
+            ModelArg::Unicycle => ModelKind::Unicycle,
         }
     }
 
@@ -92,6 +99,7 @@ impl ModelArg {
                 "scenarios/settings/double_integrator.toml",
             ),
             ModelArg::Quadrotor => (QUADROTOR_SETTINGS, "scenarios/settings/quadrotor.toml"),
+            ModelArg::Unicycle => (UNICYCLE_SETTINGS, "scenarios/settings/unicycle.toml"),
         }
     }
 }
@@ -281,7 +289,7 @@ impl Family {
             ),
         };
         let placement = match model {
-            ModelArg::DoubleIntegrator => placement,
+            ModelArg::DoubleIntegrator | ModelArg::Unicycle => placement,
             ModelArg::Quadrotor => placement.lifted(ALTITUDE),
         };
         Ok(Scene {
@@ -296,10 +304,7 @@ impl Family {
 
 fn grid_scene(a: &GridArgs) -> Result<Scene, GeometryError> {
     let model = a.common.model;
-    let axes = match model {
-        ModelArg::DoubleIntegrator => 2,
-        ModelArg::Quadrotor => 3,
-    };
+    let axes = model.kind().model(0.1).pos_dim();
     let size = &a.size.0;
     let text = size.iter().map(usize::to_string).collect::<Vec<_>>();
     if size.len() != axes {

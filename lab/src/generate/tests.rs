@@ -95,6 +95,7 @@ fn every_family_renders_a_valid_scenario_with_the_shipped_settings() -> Result<(
         let (settings, _) = ModelArg::settings(match model {
             ModelKind::DoubleIntegrator => ModelArg::DoubleIntegrator,
             ModelKind::Quadrotor => ModelArg::Quadrotor,
+            ModelKind::Unicycle => ModelArg::Unicycle,
         });
         // Every section after [sim]'s header is the settings text, byte for byte.
         let tail = settings.split("[sim]\n").nth(1).context("no [sim]")?;
