@@ -61,6 +61,31 @@ pub fn temp_dir(name: &str) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// Whether this is a CI run (`CI=true`, as `.ci/run` sets it).
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v.eq_ignore_ascii_case("true") || v == "1")
+}
+
+/// A check that this machine cannot run (`why`: what is missing). Under CI (see [`in_ci`]) an
+/// error, so that the test fails instead of passing without its check (`.ci/run` installs
+/// what these tests need); elsewhere `Ok(())` and a `SKIPPED` line written straight to the
+/// process's stderr, which the test harness does not capture, so it shows without
+/// `--nocapture`.
+pub fn skip_unless_ci(test: &str, why: &str) -> Result<()> {
+    if in_ci() {
+        bail!(
+            "{test} cannot run on this machine under CI=true: {why} (.ci/run installs what it needs)"
+        );
+    }
+    use std::io::Write as _;
+    // Not `eprintln!`: the harness captures that; `io::stderr()` itself it does not.
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {test}: {why} (under CI=true this fails)"
+    );
+    Ok(())
+}
+
 /// Serializes the heavy multi-process tests of one test binary (a 2-core machine should not
 /// run two 10-process simulations at once unless a test wants exactly that).
 pub fn exclusive() -> MutexGuard<'static, ()> {

@@ -91,5 +91,6 @@ fn lossless_broadcast_equals_global_and_lossy_runs_repeat_exactly() -> Result<()
     let z = (c.dropped as f64 - 0.3 * n) / (n * 0.3 * 0.7).sqrt();
     ensure!(c.links == 72 * 25 && z.abs() < 5.0, "{c:?}: z = {z:.2}");
     first.assert_no_leftovers()?;
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

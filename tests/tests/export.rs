@@ -11,8 +11,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, ensure};
 use lab::export::{POSE_SCHEMA, STATUS_SCHEMA, columns, control_names, state_names};
 use localgames_tests::{
-    ProcessGuard, binary, exclusive, scenario_variant, short_grid3x3, start_run, temp_dir,
-    workspace_root,
+    ProcessGuard, binary, exclusive, scenario_variant, short_grid3x3, skip_unless_ci, start_run,
+    temp_dir, workspace_root,
 };
 use scenario::ModelKind;
 
@@ -255,8 +255,9 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
 }
 
 /// The README's pandas snippet, run on `csv` with `python3` when pandas and matplotlib can
-/// be imported; otherwise the columns it uses are checked with Python's `csv` module (or
-/// skipped without `python3`), with a message saying so.
+/// be imported (`.ci/run` installs them; under `CI=true` their absence fails the test);
+/// otherwise the columns it uses are checked with Python's `csv` module (or skipped without
+/// `python3`), with a visible `SKIPPED` line saying so.
 fn readme_snippet(dir: &Path, csv: &Path) -> Result<()> {
     let readme = std::fs::read_to_string(workspace_root().join("README.md"))?;
     let start = readme
@@ -291,14 +292,15 @@ fn readme_snippet(dir: &Path, csv: &Path) -> Result<()> {
         ensure!(dir.join("robot0.png").is_file(), "no robot0.png");
         return Ok(());
     }
+    const TEST: &str = "the README's pandas snippet";
     if !has("csv") {
-        eprintln!("SKIPPED: the README's pandas snippet (no python3 on this machine)");
-        return Ok(());
+        return skip_unless_ci(TEST, "no python3 on this machine");
     }
-    eprintln!(
-        "SKIPPED: running the README's pandas snippet (pandas or matplotlib not importable); \
-         checking its columns with Python's csv module instead"
-    );
+    skip_unless_ci(
+        TEST,
+        "pandas or matplotlib not importable by python3; checking its columns with \
+         Python's csv module instead",
+    )?;
     let check = format!(
         "import csv\nrows = list(csv.DictReader(open({csv_s:?})))\n\
          r0 = [r for r in rows if r['robot'] == '0']\n\

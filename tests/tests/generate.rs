@@ -54,6 +54,7 @@ fn a_generated_scene_is_reproducible_and_runs() -> Result<()> {
         .filter
         .context("no filter counts: [safety] was not copied")?;
     ensure!(filter.total() == 4 * 30, "filter counts {filter:?}");
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 
@@ -84,5 +85,6 @@ fn a_box_too_crowded_is_refused_and_nothing_is_written() -> Result<()> {
         out.status.code() == Some(1) && err.contains("--size"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

@@ -413,10 +413,10 @@ fn as_nobody() -> Option<Command> {
 fn a_second_user_cannot_open_the_run_s_shared_memory() -> Result<()> {
     let _x = exclusive();
     let Some(_) = as_nobody() else {
-        println!(
-            "SKIPPED: needs root and setpriv to act as the unprivileged user nobody (uid 65534)"
+        return localgames_tests::skip_unless_ci(
+            "a_second_user_cannot_open_the_run_s_shared_memory",
+            "needs root and setpriv to act as the unprivileged user nobody (uid 65534)",
         );
-        return Ok(());
     };
     let dir = temp_dir("hostile-nobody")?;
     let clean = clean_run(&fixed_ticks(&dir, 300)?, &dir.join("clean"), &[])?;

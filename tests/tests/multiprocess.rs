@@ -331,6 +331,7 @@ fn progress_is_printed_when_stderr_is_not_a_terminal() -> Result<()> {
         "no start line in {err}"
     );
     ensure!(err.contains(" 12/12 ticks, "), "no end line in {err}");
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 
@@ -364,5 +365,6 @@ fn collisions_warn_and_fail_on_request() -> Result<()> {
             "no collision warning in {err}"
         );
     }
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

@@ -101,6 +101,7 @@ fn a_pass_between_samples_is_a_continuous_time_collision() -> Result<()> {
         "{}",
         done.stderr
     );
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 
@@ -163,6 +164,7 @@ fn limits_saturate_the_true_dynamics_and_are_counted() -> Result<()> {
         done.stdout
     );
     ensure!(s.filter.is_none(), "no filter in this scenario");
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 
@@ -215,6 +217,7 @@ fn the_filter_keeps_apart_robots_that_do_not_select_each_other() -> Result<()> {
     }
     ensure!(modified == f.modified, "{modified} vs {}", f.modified);
     ensure!(done.stdout.contains("safety filter"), "{}", done.stdout);
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 
@@ -266,6 +269,7 @@ fn bad_limits_are_rejected_naming_the_field() -> Result<()> {
         ensure!(err.contains("bad.toml"), "file not named: {err}");
         ensure!(!dir.join("never").exists(), "a run directory was created");
     }
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
 

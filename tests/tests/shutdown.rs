@@ -185,19 +185,22 @@ fn a_full_disk_ends_the_run_with_a_clear_error() -> Result<()> {
         .args(["-t", "tmpfs", "-o", "size=96k", "tmpfs"])
         .arg(&mnt)
         .output();
-    match mounted {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => {
-            println!(
-                "SKIPPED: cannot mount a tmpfs here ({}); the disk-full case needs root",
-                String::from_utf8_lossy(&o.stderr).trim()
-            );
-            return Ok(());
-        }
-        Err(e) => {
-            println!("SKIPPED: cannot run mount ({e}); the disk-full case needs root");
-            return Ok(());
-        }
+    let cannot = match mounted {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(format!(
+            "cannot mount a tmpfs here ({}); the disk-full case needs root",
+            String::from_utf8_lossy(&o.stderr).trim()
+        )),
+        Err(e) => Some(format!(
+            "cannot run mount ({e}); the disk-full case needs root and the mount tool"
+        )),
+    };
+    if let Some(why) = cannot {
+        std::fs::remove_dir_all(&dir)?;
+        return localgames_tests::skip_unless_ci(
+            "a_full_disk_ends_the_run_with_a_clear_error",
+            &why,
+        );
     }
     let result = (|| -> Result<()> {
         let out = mnt.join("run");

@@ -377,5 +377,6 @@ fn resuming_with_other_run_options_is_refused_in_plain_words() -> Result<()> {
             && !err.contains("Some("),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

@@ -358,10 +358,12 @@ fn agents_in_another_network_namespace_with_a_private_dev_shm() -> Result<()> {
     let pair = match NetnsPair::create() {
         Ok(p) => p,
         Err(e) => {
-            println!(
-                "skipped: cannot create network namespaces and a veth pair here ({e:#}); needs root or CAP_NET_ADMIN and the ip tool"
+            return localgames_tests::skip_unless_ci(
+                "agents_in_another_network_namespace_with_a_private_dev_shm",
+                &format!(
+                    "cannot create network namespaces and a veth pair here ({e:#}); needs root or CAP_NET_ADMIN and the ip tool"
+                ),
             );
-            return Ok(());
         }
     };
     let dir = temp_dir("zenoh-netns")?;

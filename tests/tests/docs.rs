@@ -1,0 +1,393 @@
+//! Docs that cannot go stale silently (issue 26): every repository path and every
+//! `crate::item` that README.md, ARCHITECTURE.md, EXPERIMENTS.md or docs/*.md names exists.
+//!
+//! - A **path** is a run of path characters with a `/` in it (`planner/src/filter/mod.rs`,
+//!   `scenarios/settings/*.toml`, `.ci/run`). It is checked when its first segment is a
+//!   top-level directory of the repository, or when it names a source file (`.rs`, `.sh`,
+//!   `.py`) wherever it points; it must then exist (a `*` matches within one segment, one
+//!   `{a,b}` group is expanded). Other paths are not the repository's: output files a run
+//!   creates (`runs/...`, `sweeps/...`, `agents/agent-NNN.log`), addresses (`tcp/HOST`),
+//!   ratios (`21/25`) and units (`m/s`); see [`RUNTIME_DIRS`], the one allowlist.
+//! - An **item** is `crate::a::b` with `crate` a workspace library (`planner`, `runlog`, ...):
+//!   each segment must be defined somewhere in that crate's `src/` (`fn`, `struct`, `enum`,
+//!   `trait`, `mod`, `const`, `type`, `static`, `union`, `macro_rules!`, a `pub use`, an enum
+//!   variant, or a module file or directory).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, ensure};
+use localgames_tests::workspace_root;
+
+/// Top-level directories that runs create (and `.gitignore` keeps out of the repository): a
+/// path under them names an output, not a file of the repository. Also never checked, as
+/// these are created at run time: `target/`.
+const RUNTIME_DIRS: &[&str] = &["runs", "sweeps", "target"];
+
+/// The documents checked, relative to the workspace root.
+fn documents(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut docs: Vec<PathBuf> = ["README.md", "ARCHITECTURE.md", "EXPERIMENTS.md"]
+        .iter()
+        .map(PathBuf::from)
+        .collect();
+    let mut more: Vec<PathBuf> = std::fs::read_dir(root.join("docs"))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "md"))
+        .filter_map(|p| p.strip_prefix(root).ok().map(Path::to_path_buf))
+        .collect();
+    more.sort();
+    docs.extend(more);
+    Ok(docs)
+}
+
+fn is_path_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || "_.*{},-/".contains(c)
+}
+
+fn is_ident_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || c == '_'
+}
+
+/// Path-like tokens of `text` with their 1-based line numbers.
+fn path_tokens(text: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let chars: Vec<char> = line.chars().collect();
+        let mut i = 0;
+        while i < chars.len() {
+            if !is_path_char(chars[i]) {
+                i += 1;
+                continue;
+            }
+            let start = i;
+            while i < chars.len() && is_path_char(chars[i]) {
+                i += 1;
+            }
+            // `scheme://...`, `crate::a/b` and `~/x` are not repository paths.
+            if start > 0 && matches!(chars[start - 1], ':' | '~' | '$' | '@') {
+                continue;
+            }
+            let token: String = chars[start..i].iter().collect();
+            let token = token.trim_end_matches(['.', ',']).trim_start_matches(',');
+            if token.contains('/') && !token.starts_with('/') {
+                out.push((n + 1, token.to_string()));
+            }
+        }
+    }
+    out
+}
+
+/// Whether `token` claims to be a file of the repository (see the module doc).
+fn is_repository_path(root: &Path, token: &str) -> bool {
+    let first = token.split('/').next().unwrap_or_default();
+    if RUNTIME_DIRS.contains(&first) {
+        return false;
+    }
+    let top_level_dir = !first.contains(['*', '{']) && root.join(first).is_dir();
+    let source = [".rs", ".sh", ".py"]
+        .iter()
+        .any(|e| token.trim_end_matches('/').ends_with(e));
+    top_level_dir || source
+}
+
+/// `pattern` (with `*` wildcards) matches `name`.
+fn wildcard(pattern: &str, name: &str) -> bool {
+    match pattern.split_once('*') {
+        None => pattern == name,
+        Some((head, rest)) => {
+            let Some(tail) = name.strip_prefix(head) else {
+                return false;
+            };
+            (0..=tail.len()).any(|k| tail.is_char_boundary(k) && wildcard(rest, &tail[k..]))
+        }
+    }
+}
+
+/// The existing files or directories `pattern` (relative to `dir`) names.
+fn matches(dir: &Path, pattern: &str) -> usize {
+    let pattern = pattern.trim_end_matches('/');
+    let (seg, rest) = match pattern.split_once('/') {
+        Some((s, r)) => (s, Some(r)),
+        None => (pattern, None),
+    };
+    let found: Vec<PathBuf> = if seg.contains('*') {
+        std::fs::read_dir(dir)
+            .map(|rd| {
+                rd.flatten()
+                    .filter(|e| wildcard(seg, &e.file_name().to_string_lossy()))
+                    .map(|e| e.path())
+                    .collect()
+            })
+            .unwrap_or_default()
+    } else {
+        let p = dir.join(seg);
+        if p.exists() { vec![p] } else { vec![] }
+    };
+    match rest {
+        None => found.len(),
+        Some(r) => found.iter().map(|p| matches(p, r)).sum(),
+    }
+}
+
+/// `a/{b,c}/d` -> `a/b/d`, `a/c/d` (one group).
+fn expand_braces(token: &str) -> Vec<String> {
+    if let (Some(open), Some(close)) = (token.find('{'), token.find('}'))
+        && open < close
+    {
+        return token[open + 1..close]
+            .split(',')
+            .map(|alt| format!("{}{}{}", &token[..open], alt.trim(), &token[close + 1..]))
+            .collect();
+    }
+    vec![token.to_string()]
+}
+
+/// The repository paths that `text` names and that do not exist.
+fn missing_paths(root: &Path, text: &str) -> Vec<(usize, String)> {
+    path_tokens(text)
+        .into_iter()
+        .filter(|(_, t)| is_repository_path(root, t))
+        .filter(|(_, t)| expand_braces(t).iter().any(|p| matches(root, p) == 0))
+        .collect()
+}
+
+/// The workspace's library crates: name as used in Rust paths -> its `src/` directory.
+fn workspace_crates(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    let manifest: toml::Table = std::fs::read_to_string(root.join("Cargo.toml"))?.parse()?;
+    let members = manifest
+        .get("workspace")
+        .and_then(|w| w.get("members"))
+        .and_then(|m| m.as_array())
+        .context("no [workspace] members")?;
+    let mut crates = BTreeMap::new();
+    for m in members {
+        let dir = root.join(m.as_str().context("member")?);
+        let own: toml::Table = std::fs::read_to_string(dir.join("Cargo.toml"))?.parse()?;
+        let name = own
+            .get("package")
+            .and_then(|p| p.get("name"))
+            .and_then(|n| n.as_str())
+            .with_context(|| format!("{}: no package name", dir.display()))?;
+        crates.insert(name.replace('-', "_"), dir.join("src"));
+    }
+    Ok(crates)
+}
+
+/// `crate::a::b` paths of `text` whose crate is one of `crates`.
+fn item_tokens(text: &str, crates: &BTreeMap<String, PathBuf>) -> Vec<(usize, Vec<String>)> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let chars: Vec<char> = line.chars().collect();
+        let mut i = 0;
+        while i < chars.len() {
+            if !is_ident_char(chars[i]) || (i > 0 && (is_ident_char(chars[i - 1]))) {
+                i += 1;
+                continue;
+            }
+            // A path not rooted here (`x::planner::y`) is not a crate path.
+            let rooted = !(i >= 2 && chars[i - 1] == ':' && chars[i - 2] == ':');
+            let mut segs = Vec::new();
+            let mut j = i;
+            loop {
+                let s = j;
+                while j < chars.len() && is_ident_char(chars[j]) {
+                    j += 1;
+                }
+                segs.push(chars[s..j].iter().collect::<String>());
+                let more = j + 2 < chars.len()
+                    && chars[j] == ':'
+                    && chars[j + 1] == ':'
+                    && is_ident_char(chars[j + 2]);
+                if !more {
+                    break;
+                }
+                j += 2;
+            }
+            if rooted && segs.len() > 1 && crates.contains_key(&segs[0]) {
+                out.push((n + 1, segs));
+            }
+            i = j.max(i + 1);
+        }
+    }
+    out
+}
+
+/// The text of every `.rs` file under `dir`, and the names of its files (stems) and
+/// directories.
+#[derive(Default)]
+struct CrateSource {
+    text: String,
+    modules: Vec<String>,
+}
+
+impl CrateSource {
+    fn read(dir: &Path) -> Result<Self> {
+        let mut src = Self::default();
+        let mut stack = vec![dir.to_path_buf()];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).with_context(|| d.display().to_string())? {
+                let p = e?.path();
+                let stem = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                if p.is_dir() {
+                    src.modules.push(stem);
+                    stack.push(p);
+                } else if p.extension().is_some_and(|x| x == "rs") {
+                    src.modules.push(stem);
+                    src.text.push_str(&std::fs::read_to_string(&p)?);
+                    src.text.push('\n');
+                }
+            }
+        }
+        Ok(src)
+    }
+
+    /// `name` is defined (or re-exported) somewhere in this source.
+    fn defines(&self, name: &str) -> bool {
+        if self.modules.iter().any(|m| m == name) {
+            return true;
+        }
+        let word = |s: &str| {
+            s.strip_prefix(name)
+                .is_some_and(|rest| !rest.starts_with(is_ident_char))
+        };
+        self.text.lines().any(|line| {
+            let l = line.trim_start();
+            let l = l
+                .strip_prefix("pub(crate) ")
+                .or_else(|| l.strip_prefix("pub "))
+                .unwrap_or(l);
+            let l = l
+                .strip_prefix("async ")
+                .or_else(|| l.strip_prefix("unsafe "))
+                .or_else(|| l.strip_prefix("const fn "))
+                .map_or(l, |r| r);
+            let keyword = [
+                "fn ",
+                "struct ",
+                "enum ",
+                "trait ",
+                "mod ",
+                "const ",
+                "type ",
+                "static ",
+                "union ",
+                "macro_rules! ",
+            ]
+            .iter()
+            .any(|k| l.strip_prefix(k).is_some_and(word));
+            // An enum variant: the name alone at the start of a line, then `,` `(` `{` `=`.
+            let variant = word(l)
+                && l[name.len()..]
+                    .trim_start()
+                    .chars()
+                    .next()
+                    .is_none_or(|c| ",({=".contains(c));
+            let reexport =
+                l.starts_with("use ") && l.split(|c: char| !is_ident_char(c)).any(|w| w == name);
+            keyword || variant || reexport
+        })
+    }
+}
+
+/// The `crate::item` paths of `text` with a segment that its crate does not define.
+fn missing_items(
+    text: &str,
+    crates: &BTreeMap<String, PathBuf>,
+    sources: &mut BTreeMap<String, CrateSource>,
+) -> Result<Vec<(usize, String)>> {
+    let mut out = Vec::new();
+    for (line, segs) in item_tokens(text, crates) {
+        let krate = &segs[0];
+        if !sources.contains_key(krate) {
+            sources.insert(krate.clone(), CrateSource::read(&crates[krate])?);
+        }
+        let src = &sources[krate];
+        if let Some(bad) = segs[1..].iter().find(|s| !src.defines(s)) {
+            out.push((
+                line,
+                format!("{} ({bad} is not defined in {krate})", segs.join("::")),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+#[test]
+fn every_path_and_item_the_docs_name_exists() -> Result<()> {
+    let root = workspace_root();
+    let crates = workspace_crates(&root)?;
+    ensure!(crates.contains_key("planner"), "crates: {crates:?}");
+    let mut sources = BTreeMap::new();
+    let mut stale = Vec::new();
+    let (mut paths, mut items) = (0, 0);
+    for doc in documents(&root)? {
+        let text = std::fs::read_to_string(root.join(&doc))
+            .with_context(|| format!("reading {}", doc.display()))?;
+        paths += path_tokens(&text)
+            .iter()
+            .filter(|(_, t)| is_repository_path(&root, t))
+            .count();
+        items += item_tokens(&text, &crates).len();
+        for (line, what) in missing_paths(&root, &text) {
+            stale.push(format!("{}:{line}: no such path: {what}", doc.display()));
+        }
+        for (line, what) in missing_items(&text, &crates, &mut sources)? {
+            stale.push(format!("{}:{line}: no such item: {what}", doc.display()));
+        }
+    }
+    println!("checked {paths} repository paths and {items} crate::item paths");
+    // The check found something to check: a tokenizer that finds nothing passes vacuously.
+    ensure!(paths > 50 && items > 30, "{paths} paths, {items} items");
+    ensure!(
+        stale.is_empty(),
+        "the docs name {} things that do not exist (the code is the truth: fix the docs):\n{}",
+        stale.len(),
+        stale.join("\n")
+    );
+    Ok(())
+}
+
+/// The checker finds planted stale names, and passes the good ones next to them.
+#[test]
+fn the_docs_check_catches_planted_stale_names() -> Result<()> {
+    let root = workspace_root();
+    let crates = workspace_crates(&root)?;
+    let mut sources = BTreeMap::new();
+    let text = "See `planner/src/filter/backup.rs` and scenarios/grid5x5.toml.\n\
+                Also scripts/x.sh, planner/src/filter/mod.rs and `scenarios/settings/*.toml`.\n\
+                planner/src/{dynamics,filter}/mod.rs and planner/src/{dynamics,nothing}/mod.rs\n\
+                Output goes to runs/grid3x3/log.bin over tcp/HOST:7447 at 21/25 m/s.\n\
+                Items: `planner::filter::SafetyFilter`, planner::filter::NoSuchFilter,\n\
+                runlog::files, runlog::nothing::RUN_FILES and scenario::ModelKind::Quadrotor.\n\
+                https://example.org/planner/src/x.rs is not ours.\n";
+    let paths: Vec<String> = missing_paths(&root, text)
+        .into_iter()
+        .map(|(l, p)| format!("{l}:{p}"))
+        .collect();
+    ensure!(
+        paths
+            == [
+                "1:planner/src/filter/backup.rs",
+                "2:scripts/x.sh",
+                "3:planner/src/{dynamics,nothing}/mod.rs"
+            ],
+        "{paths:?}"
+    );
+    let items: Vec<String> = missing_items(text, &crates, &mut sources)?
+        .into_iter()
+        .map(|(l, p)| format!("{l}:{p}"))
+        .collect();
+    ensure!(
+        items
+            == [
+                "5:planner::filter::NoSuchFilter (NoSuchFilter is not defined in planner)",
+                "6:runlog::nothing::RUN_FILES (nothing is not defined in runlog)"
+            ],
+        "{items:?}"
+    );
+    Ok(())
+}
