@@ -357,7 +357,7 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
     let root = workspace_root();
     let crates = workspace_crates(&root)?;
     let mut sources = BTreeMap::new();
-    let text = "See `planner/src/filter/backup.rs` and scenarios/grid5x5.toml.\n\
+    let text = "See `planner/src/filter/backup.rs` and scenarios/grid5x5.toml, planner/src/filter/gone.rs.\n\
                 Also scripts/x.sh, planner/src/filter/mod.rs and `scenarios/settings/*.toml`.\n\
                 planner/src/{dynamics,filter}/mod.rs and planner/src/{dynamics,nothing}/mod.rs\n\
                 Output goes to runs/grid3x3/log.bin over tcp/HOST:7447 at 21/25 m/s.\n\
@@ -371,7 +371,7 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
     ensure!(
         paths
             == [
-                "1:planner/src/filter/backup.rs",
+                "1:planner/src/filter/gone.rs",
                 "2:scripts/x.sh",
                 "3:planner/src/{dynamics,nothing}/mod.rs"
             ],
@@ -388,6 +388,258 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
                 "6:runlog::nothing::RUN_FILES (nothing is not defined in runlog)"
             ],
         "{items:?}"
+    );
+    Ok(())
+}
+
+/// Each workspace member's `[dependencies]` and `[dev-dependencies]`, by member directory.
+fn manifest_dependencies(root: &Path) -> Result<BTreeMap<String, Vec<String>>> {
+    let manifest: toml::Table = std::fs::read_to_string(root.join("Cargo.toml"))?.parse()?;
+    let members = manifest
+        .get("workspace")
+        .and_then(|w| w.get("members"))
+        .and_then(|m| m.as_array())
+        .context("no [workspace] members")?;
+    let mut out = BTreeMap::new();
+    for m in members {
+        let m = m.as_str().context("member")?;
+        let own: toml::Table = std::fs::read_to_string(root.join(m).join("Cargo.toml"))?.parse()?;
+        let deps = ["dependencies", "dev-dependencies"]
+            .iter()
+            .filter_map(|k| own.get(*k).and_then(|d| d.as_table()))
+            .flat_map(|t| t.keys().cloned())
+            .collect();
+        out.insert(m.to_string(), deps);
+    }
+    Ok(out)
+}
+
+/// `text` without its parenthesized parts.
+fn without_parentheses(text: &str) -> String {
+    let mut depth = 0usize;
+    text.chars()
+        .filter(|&c| {
+            match c {
+                '(' => depth += 1,
+                ')' => depth = depth.saturating_sub(1),
+                _ => return depth == 0,
+            }
+            false
+        })
+        .collect()
+}
+
+/// ARCHITECTURE.md's crate table: crate -> the names in its "uses" column (before any `;`,
+/// without parenthesized remarks).
+fn crate_table(architecture: &str) -> BTreeMap<String, Vec<String>> {
+    let mut out = BTreeMap::new();
+    for line in architecture.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        if cells.len() < 4 || !cells[1].starts_with('`') {
+            continue;
+        }
+        let name = cells[1].trim_start_matches('`');
+        let name = name[..name.find('`').unwrap_or(name.len())].to_string();
+        let uses = cells[2].split(';').next().unwrap_or_default();
+        let uses = without_parentheses(uses)
+            .split(',')
+            .map(|u| u.trim().to_string())
+            .filter(|u| !u.is_empty())
+            .collect();
+        out.insert(name, uses);
+    }
+    out
+}
+
+/// ARCHITECTURE.md's layers: crate -> layer number.
+fn layers(architecture: &str) -> BTreeMap<String, usize> {
+    let mut out = BTreeMap::new();
+    for line in architecture.lines() {
+        let Some(rest) = line.strip_prefix("layer ") else {
+            continue;
+        };
+        let mut words = rest.splitn(2, ' ');
+        let Some(n) = words.next().and_then(|n| n.parse().ok()) else {
+            continue;
+        };
+        for name in without_parentheses(words.next().unwrap_or_default()).split(',') {
+            out.insert(name.trim().to_string(), n);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_crate_table_and_layers_match_the_manifests() -> Result<()> {
+    let root = workspace_root();
+    let text = std::fs::read_to_string(root.join("ARCHITECTURE.md"))?;
+    let manifests = manifest_dependencies(&root)?;
+    let table = crate_table(&text);
+    let layers = layers(&text);
+    let member = |dep: &str| manifests.contains_key(dep);
+    let mut wrong = Vec::new();
+    for (krate, deps) in &manifests {
+        let Some(listed) = table.get(krate) else {
+            wrong.push(format!("the crate table has no row for `{krate}`"));
+            continue;
+        };
+        for d in listed {
+            if !deps.contains(d) {
+                wrong.push(format!(
+                    "`{krate}` uses {d}, says the table; its Cargo.toml does not"
+                ));
+            }
+        }
+        for d in deps.iter().filter(|d| member(d)) {
+            if !listed.contains(d) {
+                wrong.push(format!(
+                    "`{krate}` uses {d} (Cargo.toml); the table does not say so"
+                ));
+            }
+            match (layers.get(krate), layers.get(d)) {
+                (Some(a), Some(b)) if b < a => {}
+                (Some(a), Some(b)) => wrong.push(format!(
+                    "`{krate}` (layer {a}) uses {d} (layer {b}): an arrow must point to a lower layer"
+                )),
+                _ => wrong.push(format!("no layer for `{krate}` or {d}")),
+            }
+        }
+    }
+    for krate in table.keys().chain(layers.keys()) {
+        if !member(krate) {
+            wrong.push(format!(
+                "ARCHITECTURE.md names the crate {krate}, not a workspace member"
+            ));
+        }
+    }
+    ensure!(
+        wrong.is_empty(),
+        "ARCHITECTURE.md's crates do not match the code:\n{}",
+        wrong.join("\n")
+    );
+    Ok(())
+}
+
+/// The modules `crate_dir/src/lib.rs` declares, each with the modules of the same crate it
+/// names as `crate::m` (lines that are not comments, in the module's file or directory, up to
+/// its first `#[cfg(test)]`; files named `tests.rs` and directories `tests/` left out).
+fn module_imports(
+    crate_dir: &Path,
+) -> Result<BTreeMap<String, std::collections::BTreeSet<String>>> {
+    let src = crate_dir.join("src");
+    let lib = std::fs::read_to_string(src.join("lib.rs"))?;
+    let mut modules = BTreeMap::new();
+    let mut test_next = false;
+    for line in lib.lines().map(str::trim) {
+        let decl = line.strip_prefix("pub ").unwrap_or(line);
+        if let Some(m) = decl.strip_prefix("mod ").and_then(|m| m.strip_suffix(';'))
+            && !test_next
+        {
+            modules.insert(m.to_string(), std::collections::BTreeSet::new());
+        }
+        test_next = line.starts_with("#[cfg(test)]");
+    }
+    let names: Vec<String> = modules.keys().cloned().collect();
+    for (m, uses) in modules.iter_mut() {
+        let mut files = vec![src.join(format!("{m}.rs"))];
+        let mut stack = vec![src.join(m)];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                let p = e.path();
+                let name = e.file_name().to_string_lossy().into_owned();
+                if p.is_dir() && name != "tests" {
+                    stack.push(p);
+                } else if name.ends_with(".rs") && name != "tests.rs" {
+                    files.push(p);
+                }
+            }
+        }
+        for f in files.iter().filter(|f| f.is_file()) {
+            let text = std::fs::read_to_string(f)?;
+            for line in text.lines().map(str::trim) {
+                if line.starts_with("#[cfg(test)]") {
+                    break;
+                }
+                if line.starts_with("//") {
+                    continue;
+                }
+                for (i, _) in line.match_indices("crate::") {
+                    let rest = &line[i + "crate::".len()..];
+                    let used: String = rest.chars().take_while(|&c| is_ident_char(c)).collect();
+                    if used != *m && names.contains(&used) {
+                        uses.insert(used);
+                    }
+                }
+            }
+        }
+    }
+    Ok(modules)
+}
+
+/// The `<crate> modules` block of ARCHITECTURE.md: module -> the modules its arrow names.
+fn module_arrows(
+    architecture: &str,
+    krate: &str,
+) -> Result<BTreeMap<String, std::collections::BTreeSet<String>>> {
+    let header = format!("{krate} modules");
+    let start = architecture
+        .lines()
+        .position(|l| l.trim() == header)
+        .with_context(|| format!("ARCHITECTURE.md has no block starting `{header}`"))?;
+    let mut out = BTreeMap::new();
+    for line in architecture.lines().skip(start + 1) {
+        if line.starts_with("```") {
+            break;
+        }
+        let (from, to) = line
+            .split_once("->")
+            .with_context(|| format!("not an arrow: {line}"))?;
+        let to: std::collections::BTreeSet<String> = to
+            .split(',')
+            .map(|t| t.trim().to_string())
+            .filter(|t| !t.is_empty() && t != "nothing")
+            .collect();
+        for f in from.split(',') {
+            ensure!(
+                out.insert(f.trim().to_string(), to.clone()).is_none(),
+                "{krate}: {} has two arrows",
+                f.trim()
+            );
+        }
+    }
+    Ok(out)
+}
+
+#[test]
+fn the_module_arrows_match_the_imports() -> Result<()> {
+    let root = workspace_root();
+    let text = std::fs::read_to_string(root.join("ARCHITECTURE.md"))?;
+    let mut wrong = Vec::new();
+    for krate in ["coordinator", "lab"] {
+        let actual = module_imports(&root.join(krate))?;
+        let said = module_arrows(&text, krate)?;
+        ensure!(actual.len() > 5, "{krate}: modules {actual:?}");
+        for (m, uses) in &actual {
+            match said.get(m) {
+                None => wrong.push(format!("{krate}: no arrow for module {m} (uses {uses:?})")),
+                Some(s) if s != uses => wrong.push(format!(
+                    "{krate}: {m} -> {}, says ARCHITECTURE.md; it uses {}",
+                    s.iter().cloned().collect::<Vec<_>>().join(", "),
+                    uses.iter().cloned().collect::<Vec<_>>().join(", ")
+                )),
+                Some(_) => {}
+            }
+        }
+        for m in said.keys().filter(|m| !actual.contains_key(*m)) {
+            wrong.push(format!(
+                "{krate}: ARCHITECTURE.md has an arrow for {m}, not a module"
+            ));
+        }
+    }
+    ensure!(
+        wrong.is_empty(),
+        "ARCHITECTURE.md's module arrows do not match the code:\n{}",
+        wrong.join("\n")
     );
     Ok(())
 }
