@@ -298,8 +298,8 @@ fn readme_snippet(dir: &Path, csv: &Path) -> Result<()> {
     }
     skip_unless_ci(
         TEST,
-        "pandas or matplotlib not importable by python3; checking its columns with \
-         Python's csv module instead",
+        "pandas or matplotlib not importable by python3 (outside CI its columns are checked \
+         with Python's csv module instead)",
     )?;
     let check = format!(
         "import csv\nrows = list(csv.DictReader(open({csv_s:?})))\n\
