@@ -61,10 +61,11 @@ fn constant_turn_follows_the_circle_to_rk4_accuracy() {
     let d = Unicycle::new(DT);
     let (theta, v, w) = (0.4_f64, 1.2, 1.7);
     let next = step(&d, &[0.0, 0.0, theta, v], &[0.0, w]);
-    let r = v / w;
+    // The axle turns on a circle of radius v / w; the reference point is `l` ahead of it.
+    let (r, l, t1) = (v / w, d.offset, theta + w * DT);
     let want = [
-        r * ((theta + w * DT).sin() - theta.sin()),
-        -r * ((theta + w * DT).cos() - theta.cos()),
+        -l * theta.cos() + r * (t1.sin() - theta.sin()) + l * t1.cos(),
+        -l * theta.sin() - r * (t1.cos() - theta.cos()) + l * t1.sin(),
     ];
     // RK4's local error is O((w dt)^5 v dt): about 1e-7 here.
     for c in 0..2 {
@@ -104,6 +105,17 @@ fn jacobian(d: &Unicycle, x: &[f64], u: &[f64]) -> DMatrix<f64> {
     j.view_mut((0, 0), (4, 4)).copy_from(&a);
     j.view_mut((0, 4), (4, 2)).copy_from(&b);
     j
+}
+
+#[test]
+fn turning_in_place_moves_the_reference_point_sideways() {
+    // At rest, the goal-tracking games need a first-order effect of the turn rate.
+    let d = Unicycle::new(DT);
+    let j = jacobian(&d, &[0.0, 0.0, 0.0, 0.0], &[0.0, 0.0]);
+    assert!((j[(1, 5)] - d.offset * DT).abs() < 1e-15, "{j}");
+    let next = step(&d, &[0.0, 0.0, 0.0, 0.0], &[0.0, 1.0]);
+    let want = [d.offset * (DT.cos() - 1.0), d.offset * DT.sin()];
+    assert!((next[0] - want[0]).abs() < 1e-9 && (next[1] - want[1]).abs() < 1e-9);
 }
 
 #[test]

@@ -2,13 +2,24 @@
 //! multi-robot fleets.
 //!
 //! State `x = [px, py, theta, v]` (position, heading, signed forward speed), control
-//! `u = [a, omega]` (forward acceleration, turn rate). The continuous dynamics
+//! `u = [a, omega]` (forward acceleration, turn rate). The position is the robot's reference
+//! point a distance `l` ([`Unicycle::offset`]) ahead of the wheel axle, on its heading (the
+//! body centre of a robot whose wheels are at the back). The continuous dynamics
 //!
-//! `pxdot = v cos(theta)`, `pydot = v sin(theta)`, `thetadot = omega`, `vdot = a`
+//! `pxdot = v cos(theta) - l omega sin(theta)`, `pydot = v sin(theta) + l omega cos(theta)`,
+//! `thetadot = omega`, `vdot = a`
 //!
 //! are integrated by one classical RK4 step per tick with `u` held, as the quadrotor's. The
 //! zero control keeps the robot going straight at its speed (no acceleration), as for the
 //! other models; the robot can reverse (`v < 0`).
+//!
+//! **Why the offset.** The axle point of a unicycle at rest cannot move sideways, and to
+//! first order it cannot move at all under a turn: at `v = 0` its position does not depend
+//! on `omega`, so "stand still" is a stationary point of every goal-tracking game even when
+//! the goal is beside the robot (the game then parks robots 10-20 cm off their goals). The
+//! point `l` ahead moves sideways at `l omega` when the robot turns in place, so both inputs
+//! move it at first order from any state and the games converge onto the goal (the same
+//! point the classic feedback-linearizing unicycle controllers steer).
 //!
 //! # Derivatives
 //! The step is affine in the position (`d x+ / d(px, py)` is the identity on the position
@@ -34,17 +45,26 @@ const M: usize = 2;
 /// Directions of the derivatives: `theta, v, a, omega` (the step is affine in the position).
 const NDIR: usize = 4;
 
+/// Distance of the reference point ahead of the wheel axle by default, m.
+pub const DEFAULT_OFFSET: f64 = 0.1;
+
 /// Planar unicycle with acceleration and turn-rate inputs, integrated by RK4.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Unicycle {
     /// Time step, seconds.
     pub dt: f64,
+    /// Distance `l` of the reference point (the state's position) ahead of the wheel axle,
+    /// m; default [`DEFAULT_OFFSET`].
+    pub offset: f64,
 }
 
 impl Unicycle {
-    /// A unicycle with time step `dt`.
+    /// A unicycle with time step `dt` and the default offset.
     pub fn new(dt: f64) -> Self {
-        Self { dt }
+        Self {
+            dt,
+            offset: DEFAULT_OFFSET,
+        }
     }
 
     /// The heading `theta` wrapped into `(-pi, pi]`.
@@ -58,21 +78,22 @@ impl Unicycle {
     }
 }
 
-/// `f_c(x, u)`, generic over the scalar (plain numbers or dual numbers).
+/// `f_c(x, u)` with offset `l`, generic over the scalar (plain numbers or dual numbers).
 #[inline]
-fn continuous<D: DualNum<Primitive = f64> + Copy>(x: &[D; N], u: &[D; M]) -> [D; N] {
+fn continuous<D: DualNum<Primitive = f64> + Copy>(l: f64, x: &[D; N], u: &[D; M]) -> [D; N] {
     let (s, c) = x[2].sin_cos();
-    [x[3] * c, x[3] * s, u[1], u[0]]
+    let turn = u[1] * l;
+    [x[3] * c - turn * s, x[3] * s + turn * c, u[1], u[0]]
 }
 
 /// One classical RK4 step of length `dt` with `u` held.
 #[inline]
-fn rk4<D: DualNum<Primitive = f64> + Copy>(dt: f64, x: &[D; N], u: &[D; M]) -> [D; N] {
+fn rk4<D: DualNum<Primitive = f64> + Copy>(l: f64, dt: f64, x: &[D; N], u: &[D; M]) -> [D; N] {
     let axpy = |h: f64, k: &[D; N]| -> [D; N] { std::array::from_fn(|i| x[i] + k[i] * h) };
-    let k1 = continuous(x, u);
-    let k2 = continuous(&axpy(0.5 * dt, &k1), u);
-    let k3 = continuous(&axpy(0.5 * dt, &k2), u);
-    let k4 = continuous(&axpy(dt, &k3), u);
+    let k1 = continuous(l, x, u);
+    let k2 = continuous(l, &axpy(0.5 * dt, &k1), u);
+    let k3 = continuous(l, &axpy(0.5 * dt, &k2), u);
+    let k4 = continuous(l, &axpy(dt, &k3), u);
     let h = dt / 6.0;
     std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * h)
 }
@@ -118,7 +139,12 @@ impl Dynamics for Unicycle {
         false
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
-        let next = rk4(self.dt, &[x[0], x[1], x[2], x[3]], &[u[0], u[1]]);
+        let next = rk4(
+            self.offset,
+            self.dt,
+            &[x[0], x[1], x[2], x[3]],
+            &[u[0], u[1]],
+        );
         x_next[..N].copy_from_slice(&next);
     }
     /// Exact Jacobians by first-order duals along `theta, v, a, omega`; the position columns
@@ -128,7 +154,7 @@ impl Dynamics for Unicycle {
         debug_assert_eq!(b.shape(), (N, M));
         type J = DualSVec64<NDIR>;
         let (xd, ud) = seeded(x, u, |v, d| J::from_re(v).derivative(d));
-        let next = rk4(self.dt, &xd, &ud);
+        let next = rk4(self.offset, self.dt, &xd, &ud);
         a.fill(0.0);
         b.fill(0.0);
         for (r, out) in next.iter().enumerate() {
@@ -157,7 +183,7 @@ impl Dynamics for Unicycle {
     ) {
         type J2 = Dual2SVec64<NDIR>;
         let (xd, ud) = seeded(x, u, |v, d| J2::from_re(v).derivative(d));
-        let next = rk4(self.dt, &xd, &ud);
+        let next = rk4(self.offset, self.dt, &xd, &ud);
         let mut l = J2::from_re(0.0);
         for (r, v) in next.iter().enumerate() {
             l += *v * lambda[r];
@@ -178,6 +204,8 @@ impl Dynamics for Unicycle {
             }
         }
     }
+    /// The velocity the state alone gives, `v (cos, sin)`: the reference point's velocity
+    /// while the robot does not turn (its turning part `l omega` is a control's).
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         let (s, c) = x[2].sin_cos();
         out[0] = x[3] * c;
@@ -199,9 +227,6 @@ impl Dynamics for Unicycle {
         out[1] = 0.0;
     }
 }
-
-/// Turn-rate gain of the baseline controller (1/s).
-const TURN_GAIN: f64 = 2.0;
 
 impl RobotModel for Unicycle {
     fn state_names(&self) -> &'static [&'static str] {
@@ -238,30 +263,31 @@ impl RobotModel for Unicycle {
         out[3] = speed;
     }
     fn with_dt(&self, dt: f64) -> Self {
-        Self::new(dt)
+        Self { dt, ..*self }
     }
     fn quadratic_within_tick(&self) -> bool {
         false
     }
-    /// `|(a, v omega)|` at the largest `|a|` and `|omega|` of the box and `|v| = v_max`.
+    /// With `omega` held, the reference point accelerates by `(a - l omega^2)` along the
+    /// heading and `v omega` across it: at most `|(a_max + l w_max^2, v_max w_max)|`.
     fn max_acceleration(&self, lo: &[f64], hi: &[f64], v_max: f64) -> f64 {
         let a = lo[0].abs().max(hi[0].abs());
         let w = lo[1].abs().max(hi[1].abs());
-        a.hypot(v_max * w)
+        (a + self.offset * w * w).hypot(v_max * w)
     }
-    /// Drive along the heading axis toward the goal, forward or in reverse, whichever faces
-    /// it (the bearing error wrapped into `[-pi/2, pi/2]`): a PD law on the distance along
-    /// the heading, its acceleration clipped to [`PD_MAX_ACCEL`], and a proportional turn.
+    /// Feedback linearization of the reference point (it moves at `R(theta) [v, l omega]`):
+    /// the velocity `PD_KP (goal - p)`, capped at 1 m/s, mapped back to a forward speed and
+    /// a turn rate; the forward speed is tracked with gain [`PD_KD`], the acceleration
+    /// clipped to [`PD_MAX_ACCEL`].
     fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {
-        let (ex, ey) = (goal[0] - x[0], goal[1] - x[1]);
+        let (mut wx, mut wy) = (PD_KP * (goal[0] - x[0]), PD_KP * (goal[1] - x[1]));
+        let norm = wx.hypot(wy);
+        if norm > 1.0 {
+            (wx, wy) = (wx / norm, wy / norm);
+        }
         let (s, c) = x[2].sin_cos();
-        let along = ex * c + ey * s;
-        let across = -ex * s + ey * c;
-        out[0] = (PD_KP * along - PD_KD * x[3]).clamp(-PD_MAX_ACCEL, PD_MAX_ACCEL);
-        out[1] = if along == 0.0 && across == 0.0 {
-            0.0
-        } else {
-            TURN_GAIN * (across / along).atan()
-        };
+        let v_des = c * wx + s * wy;
+        out[0] = (PD_KD * (v_des - x[3])).clamp(-PD_MAX_ACCEL, PD_MAX_ACCEL);
+        out[1] = (-s * wx + c * wy) / self.offset.max(1e-3);
     }
 }
