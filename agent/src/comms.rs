@@ -6,7 +6,7 @@
 //! robot's state and last control (read by all agents, so a tick stays `O(N p)`), and the plan
 //! blackboard carries the plans. In broadcast mode the agent still reads that one sample, but
 //! passes it through its own channel model ([`Knowledge::receive`], with
-//! [`planner::channel::Channel`]) and keeps only what it *heard*: the planner never sees the
+//! [`scenario::channel::Channel`]) and keeps only what it *heard*: the planner never sees the
 //! rest. Nothing changes on the wire or in the coordinator, and global mode does not run this
 //! code at all.
 //!
@@ -44,8 +44,8 @@
 
 use std::collections::VecDeque;
 
-use planner::channel::Channel;
 use planner::{Dynamics, Model};
+use scenario::channel::Channel;
 
 /// One tick's true data as the coordinator published it.
 #[derive(Debug, Clone)]

@@ -418,7 +418,7 @@ pub struct CommsMetrics {
     n: usize,
     pd: usize,
     radius: Option<f64>,
-    channel: planner::channel::Channel,
+    channel: scenario::channel::Channel,
     /// Ordered sender-receiver pairs within range, over the published ticks.
     pub links: u64,
     /// Of those, dropped by the channel.

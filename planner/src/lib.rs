@@ -14,8 +14,6 @@
 //!   (Riccati-like) elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
 //! - [`selection`]: the player-selection schemes of Sec. IV (nearest neighbour, cost evolution
 //!   eq. `costevo`, Jacobian and Hessian of eq. `colcos`, BF and CBF) plus the full game.
-//! - [`channel`]: the seeded lossy, delayed broadcast channel of `[comms] mode = "broadcast"`
-//!   (a pure function of seed, tick, sender and receiver).
 //! - [`filter`]: the optional safety filter: the minimal change of a control subject to the
 //!   pairwise high-order CBF constraints of Sec. IV-D against every nearby robot (a QP solved
 //!   with Clarabel), a speed barrier and the actuator limits.
@@ -24,7 +22,6 @@
 //! stored player-major, `u[(i * T + k) * m + c]` for player `i`, step `k in 0..T`; states are
 //! stored `x[(i * (T + 1) + k) * n + s]` with `k = 0` the initial state.
 
-pub mod channel;
 pub mod dynamics;
 pub mod error;
 pub mod filter;

@@ -92,9 +92,9 @@ impl Scenario {
     /// The broadcast channel of `[comms] mode = "broadcast"` (`None` in global mode): the one
     /// place its draws are parameterised, so the agents' channel model and the coordinator's
     /// count of it (`summary.json` `comms`) cannot disagree.
-    pub fn broadcast_channel(&self) -> Option<planner::channel::Channel> {
+    pub fn broadcast_channel(&self) -> Option<crate::channel::Channel> {
         let c = self.comms_config();
-        (c.mode == CommsMode::Broadcast).then_some(planner::channel::Channel {
+        (c.mode == CommsMode::Broadcast).then_some(crate::channel::Channel {
             seed: self.seed,
             drop: c.drop,
             delay: c.delay_ticks,

@@ -14,6 +14,10 @@
 //! 3. the resolved scenario is written into the run directory ([`Scenario::to_toml`]) and
 //!    every agent loads that file, so all processes plan with identical parameters.
 //!
+//! The broadcast channel model of `[comms] mode = "broadcast"` ([`channel`]: a pure function
+//! of seed, tick, sender and receiver) lives here too, beside the section it models, so
+//! agents, coordinator and analyses draw the same losses.
+//!
 //! Everything that has a default is documented at its field. See `scenarios/grid3x3.toml`
 //! for an annotated example.
 
@@ -659,6 +663,7 @@ impl Scenario {
     }
 }
 
+pub mod channel;
 mod comms;
 mod limits;
 /// The number of points of a grid of `size` (checked: `usize::MAX` when the product
