@@ -370,14 +370,13 @@ fn saturate(
             planner::filter::scale_into_box(u, lo, hi);
         }
     }
-    if let Some(vmax) = speed_max {
-        // The model's clamp of the next tick's speed, then the box again.
-        if model.limit_speed(x, u, vmax) {
-            if let Some((lo, hi)) = bounds {
-                for c in 0..u.len() {
-                    u[c] = u[c].clamp(lo[c], hi[c]);
-                }
-            }
+    if let Some(vmax) = speed_max
+        && model.limit_speed(x, u, vmax)
+        && let Some((lo, hi)) = bounds
+    {
+        // The model's clamp of the next tick's speed changed `u`: the box again.
+        for c in 0..u.len() {
+            u[c] = u[c].clamp(lo[c], hi[c]);
         }
     }
     u.iter().zip(before).any(|(a, b)| *a != b)
