@@ -182,12 +182,34 @@ pub fn run(args: &Args) -> Result<Exit> {
     if let Some(parent) = args.parent_pid {
         set_parent_death_signal(parent)?;
     }
+    check_protocol(args)?;
+    let run_id = RunId::new(&args.run_id).context("--run-id")?;
+    let (scenario, planner) = prepare(args)?;
+    let ports = open_transport(args, &run_id, scenario.n_robots())?;
+    serve(args, &scenario, planner, ports)
+}
+
+/// Runs one agent over a transport the caller opened (no parent-death signal, no secret
+/// read: the transport carries the secret), until the coordinator stops it. For an agent
+/// on a thread of a test process, over an in-process link (`localgames-tests`); `args`
+/// names the scenario, the robot and the fault injections as for [`run`].
+pub fn run_over(args: &Args, transport: Box<dyn AgentTransport>) -> Result<Exit> {
+    check_protocol(args)?;
+    let (scenario, planner) = prepare(args)?;
+    serve(args, &scenario, planner, transport)
+}
+
+fn check_protocol(args: &Args) -> Result<()> {
     ensure!(
         args.protocol == PROTOCOL_VERSION,
         "protocol version mismatch: the coordinator speaks v{}, this agent v{PROTOCOL_VERSION} (rebuild both binaries)",
         args.protocol
     );
-    let run_id = RunId::new(&args.run_id).context("--run-id")?;
+    Ok(())
+}
+
+/// The resolved scenario and this robot's planner (with the injected NaN fault, if any).
+fn prepare(args: &Args) -> Result<(Scenario, LocalPlanner)> {
     let scenario = Scenario::load(&args.scenario)?.resolve();
     let n_robots = scenario.n_robots();
     let me = args.robot as usize;
@@ -199,10 +221,20 @@ pub fn run(args: &Args) -> Result<Exit> {
     if args.inject_nan {
         planner.inject_non_finite(args.fault_ticks());
     }
-    let ports = open_transport(args, &run_id, n_robots)?;
+    Ok((scenario, planner))
+}
+
+/// Announces readiness and ticks until the coordinator stops the agent.
+fn serve(
+    args: &Args,
+    scenario: &Scenario,
+    planner: LocalPlanner,
+    ports: Box<dyn AgentTransport>,
+) -> Result<Exit> {
+    let me = args.robot as usize;
     ports.send_ready()?;
-    tracing::info!(robot = me, run = %run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
-    TickLoop::new(args, &scenario, me, planner, ports).run()
+    tracing::info!(robot = me, run = %args.run_id, method = %scenario.planning.method, transport = args.transport.name(), "agent ready");
+    TickLoop::new(args, scenario, me, planner, ports).run()
 }
 
 /// The run secret (`--secret-stdin`, `--secret-file` or none) and the transport it

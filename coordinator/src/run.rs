@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::progress::Progress;
-use anyhow::{Context, Result, anyhow, ensure};
+use anyhow::{Context, Result, anyhow, bail, ensure};
 use messages::{PROTOCOL_VERSION, RunId, RunSecret, iceoryx_config, iceoryx_prefix};
 use planner::Dynamics;
 use runlog::{
@@ -24,7 +24,7 @@ use crate::ipc::CoordinatorPorts;
 use crate::lockstep::{SimResult, simulate};
 use crate::outdir::{self, OutDir};
 use crate::session::Session;
-use crate::transport::{TransportKind, TransportOptions};
+use crate::transport::{CoordinatorLink, TransportKind, TransportOptions};
 
 /// Options of one run (the command line of `coordinator run`).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -154,15 +154,56 @@ fn progress_bar(quiet: bool, sc: &Scenario) -> Progress {
     progress
 }
 
+/// Agents this coordinator does not spawn, for [`run_in_process`]: reached through `link`
+/// (any [`CoordinatorLink`]) and started by `start` once the run directory, the log and
+/// the ports exist. Made for tests that run the whole tick protocol in one process (the
+/// agents on threads over `localgames-tests`' in-process link): the provenance checks, the
+/// handshake, the deadlines and the fault handling are the ones agent processes get.
+pub struct InProcessAgents<'a> {
+    /// The link the agents are reached through.
+    pub link: Box<dyn CoordinatorLink>,
+    /// Starts the agents; each must then report ready over `link` within the startup
+    /// timeout.
+    pub start: Box<dyn FnOnce(&AgentLaunch<'_>) -> Result<()> + 'a>,
+}
+
+/// What the agents of a run are told when they start (a spawned agent gets it on its
+/// command line and its stdin).
+#[derive(Debug, Clone, Copy)]
+pub struct AgentLaunch<'a> {
+    /// The run id.
+    pub run_id: &'a RunId,
+    /// The resolved scenario the agents read (`<run dir>/scenario.toml`).
+    pub scenario_file: &'a Path,
+    /// The run's secret.
+    pub secret: RunSecret,
+    /// The id of the tick publisher the agents accept tick states from.
+    pub tick_publisher: u128,
+}
+
 /// Runs one scenario end to end (see the crate documentation).
 pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
+    run_with(opts, None)
+}
+
+/// Runs one scenario end to end with agents this coordinator does not spawn (see
+/// [`InProcessAgents`]); `opts.transport` and `opts.agent_bin` are not used.
+pub fn run_in_process(opts: &RunOptions, agents: InProcessAgents<'_>) -> Result<RunOutcome> {
+    run_with(opts, Some(agents))
+}
+
+fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Result<RunOutcome> {
     let wall = Instant::now();
     crate::signals::install().context("installing the signal handlers")?;
     let mut scenario = Scenario::load(&opts.scenario)?;
     scenario.apply(&opts.overrides)?;
     let scenario = scenario.resolve();
     let n = scenario.n_robots();
-    let agent_bin = agent_binary(opts.agent_bin.as_deref())?;
+    // Agents started by the caller need no executable.
+    let agent_bin = match in_process {
+        None => Some(agent_binary(opts.agent_bin.as_deref())?),
+        Some(_) => None,
+    };
     opts.faults.validate(n)?;
     validate_transport(&opts.transport, &opts.faults)?;
     let claimed = prepare_out_dir(opts, &scenario)?;
@@ -170,15 +211,65 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
 
     let run_id = RunId::generate()?;
     let secret = RunSecret::generate()?;
-    let cfg = iceoryx_config(&run_id)?;
-    let stale = cleanup::remove_stale_runs(&cleanup::root_path(&cfg));
-    if !stale.is_empty() {
-        tracing::info!(?stale, "removed the iceoryx2 files of dead earlier runs");
+    let (link, start) = match in_process {
+        Some(a) => (Some(a.link), Some(a.start)),
+        None => (None, None),
+    };
+    let mut session = open_session(opts, &scenario, &run_id, secret, link)?;
+    let mut writer = create_log(&out_dir, &scenario, &run_id)?;
+    let scenario_file = out_dir.join(SCENARIO_FILE);
+    match (start, agent_bin) {
+        (Some(start), _) => {
+            start(&AgentLaunch {
+                run_id: &run_id,
+                scenario_file: &scenario_file,
+                secret,
+                tick_publisher: session.ports()?.tick_publisher_id(),
+            })?;
+            session.wait_ready()?;
+        }
+        (None, Some(bin)) => session.start_agents(
+            &run_id,
+            &bin,
+            &scenario_file,
+            &out_dir.join(AGENT_LOG_DIR),
+            &secret,
+        )?,
+        (None, None) => bail!("no agent executable and no in-process agents"),
+    }
+    let progress = progress_bar(opts.quiet, &scenario);
+    let sim = simulate(
+        &scenario,
+        &mut session,
+        &mut writer,
+        &progress,
+        opts.realtime,
+    )?;
+    progress.finish();
+    finish_run(&scenario, sim, session, &run_id, wall, out_dir)
+}
+
+/// The run's [`Session`] with its ports: over `link` when given (agents this coordinator
+/// does not spawn, no iceoryx2 files), else over the transport of `opts`.
+fn open_session(
+    opts: &RunOptions,
+    scenario: &Scenario,
+    run_id: &RunId,
+    secret: RunSecret,
+    link: Option<Box<dyn CoordinatorLink>>,
+) -> Result<Session> {
+    let n = scenario.n_robots();
+    let cfg = iceoryx_config(run_id)?;
+    if link.is_none() {
+        let stale = cleanup::remove_stale_runs(&cleanup::root_path(&cfg));
+        if !stale.is_empty() {
+            tracing::info!(?stale, "removed the iceoryx2 files of dead earlier runs");
+        }
     }
     let mut session = Session {
         ports: None,
         agents: Agents::new(),
-        prefix: iceoryx_prefix(&run_id),
+        prefix: iceoryx_prefix(run_id),
         root: cleanup::root_path(&cfg),
         last_tick: 0,
         faults: opts.faults.clone(),
@@ -188,16 +279,22 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         killed_at: None,
         transport: opts.transport.clone(),
     };
-    session.ports = Some(match opts.transport.kind {
-        TransportKind::Shm => CoordinatorPorts::create(&run_id, &cfg, n, secret)?,
-        TransportKind::Zenoh => {
-            let link = crate::zenoh::ZenohLink::create(&run_id, opts.transport.listen(), n)?;
+    session.ports = Some(match (link, opts.transport.kind) {
+        (Some(link), _) => CoordinatorPorts::over(link, n, secret),
+        (None, TransportKind::Shm) => CoordinatorPorts::create(run_id, &cfg, n, secret)?,
+        (None, TransportKind::Zenoh) => {
+            let link = crate::zenoh::ZenohLink::create(run_id, opts.transport.listen(), n)?;
             tracing::info!(listen = opts.transport.listen(), zid = %link.zid(), "Zenoh router open");
             CoordinatorPorts::over(Box::new(link), n, secret)
         }
     });
+    Ok(session)
+}
 
+/// Creates `log.bin` and `timings.bin` with their headers.
+fn create_log(out_dir: &Path, scenario: &Scenario, run_id: &RunId) -> Result<LogWriter> {
     let model = scenario.model();
+    let n = scenario.n_robots();
     let header = LogHeader {
         format_version: FORMAT_VERSION,
         protocol_version: PROTOCOL_VERSION,
@@ -213,24 +310,19 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
         n_robots: n,
         run_id: run_id.to_string(),
     };
-    let mut writer = LogWriter::create(&out_dir, &header, &timing_header)?;
+    Ok(LogWriter::create(out_dir, &header, &timing_header)?)
+}
 
-    session.start_agents(
-        &run_id,
-        &agent_bin,
-        &out_dir.join(SCENARIO_FILE),
-        &out_dir.join(AGENT_LOG_DIR),
-        &secret,
-    )?;
-    let progress = progress_bar(opts.quiet, &scenario);
-    let sim = simulate(
-        &scenario,
-        &mut session,
-        &mut writer,
-        &progress,
-        opts.realtime,
-    )?;
-    progress.finish();
+/// After the tick loop: the message counters, the teardown of the session (stop, reap,
+/// clean up) and `summary.json`.
+fn finish_run(
+    scenario: &Scenario,
+    sim: SimResult,
+    mut session: Session,
+    run_id: &RunId,
+    wall: Instant,
+    out_dir: PathBuf,
+) -> Result<RunOutcome> {
     let discarded = session.ports.as_ref().map_or(0, |p| p.discarded);
     let rejected = session
         .ports
@@ -249,7 +341,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
     let fault_log = std::mem::take(&mut session.fault_log);
     drop(session);
 
-    let mut summary = summarize(&scenario, &sim, fault_log, discarded, &run_id, wall);
+    let mut summary = summarize(scenario, &sim, fault_log, discarded, run_id, wall);
     summary.rejected_messages = rejected;
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     let summary_path = out_dir.join(SUMMARY_FILE);

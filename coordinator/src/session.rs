@@ -202,6 +202,15 @@ impl Session {
                     .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
             }
         }
+        self.wait_ready()
+    }
+
+    /// Waits until every agent reported ready (the startup handshake; an agent process
+    /// that exits meanwhile ends the startup with its stderr), within the startup timeout.
+    /// Separate from [`Session::start_agents`] for agents this coordinator does not spawn
+    /// ([`crate::run::run_in_process`]).
+    pub fn wait_ready(&mut self) -> Result<()> {
+        let n = self.live.len();
         let timeout = self.transport.startup_timeout.unwrap_or(STARTUP_TIMEOUT);
         let Session { ports, agents, .. } = self;
         let ports = ports.as_mut().ok_or_else(|| anyhow!("no ports"))?;

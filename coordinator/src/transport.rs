@@ -62,6 +62,11 @@ pub trait CoordinatorLink {
     fn tick_publisher_id(&self) -> u128;
 }
 
+/// The endpoint `coordinator run --transport zenoh` listens on by default (Zenoh's port).
+/// Here, not in [`crate::zenoh`], because the run options need it and `zenoh` implements
+/// this module's [`CoordinatorLink`]: defined there, the two modules would import each other.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
 /// Which transport a run uses (`coordinator run --transport`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum TransportKind {
@@ -87,8 +92,7 @@ impl TransportKind {
 pub struct TransportOptions {
     /// The transport.
     pub kind: TransportKind,
-    /// Zenoh: the endpoint the router listens on ([`crate::zenoh::DEFAULT_LISTEN`] when
-    /// `None`).
+    /// Zenoh: the endpoint the router listens on ([`DEFAULT_LISTEN`] when `None`).
     pub listen: Option<String>,
     /// Zenoh: spawn no agents; they are started elsewhere (see `agent-commands.txt` in the
     /// run directory) and connect to `listen`.
@@ -101,8 +105,6 @@ pub struct TransportOptions {
 impl TransportOptions {
     /// The listen endpoint of a Zenoh run.
     pub fn listen(&self) -> &str {
-        self.listen
-            .as_deref()
-            .unwrap_or(crate::zenoh::DEFAULT_LISTEN)
+        self.listen.as_deref().unwrap_or(DEFAULT_LISTEN)
     }
 }

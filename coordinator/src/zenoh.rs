@@ -33,9 +33,6 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::transport::{CoordinatorLink, Incoming};
 
-/// The endpoint `coordinator run --transport zenoh` listens on by default (Zenoh's port).
-pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
-
 /// Sender ids of Zenoh controls: this tag plus the robot of the key (never an iceoryx2
 /// publisher id of the same run: the two transports are never mixed in one run).
 const KEY_ORIGIN: u128 = 1 << 100;
