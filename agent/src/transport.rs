@@ -1,7 +1,8 @@
 //! The agent's side of the lockstep protocol (see the `messages` crate) behind one small
 //! interface, [`AgentTransport`], with two implementations: iceoryx2 shared memory
 //! ([`crate::ipc::AgentPorts`], the default, zero-copy) and Zenoh
-//! ([`crate::zenoh::ZenohAgent`], `--transport zenoh`, for agents on other hosts).
+//! ([`crate::zenoh::ZenohAgent`], `--transport zenoh`, for agents on other hosts); tests
+//! add an in-process one (`localgames-tests`' `inproc`, run through [`crate::run_over`]).
 //!
 //! The operations are the protocol's, not a transport's: announce readiness, wait for tick
 //! `k`, read the plan of robot `j` for tick `k-1`, publish the control (which carries this

@@ -3,7 +3,9 @@
 //! ([`crate::ipc::ShmLink`], the default, zero-copy) and Zenoh ([`crate::zenoh::ZenohLink`],
 //! `--transport zenoh`, agents on other hosts). What is the same for both — the provenance
 //! checks, the startup handshake, the per-tick collection with deadlines — is
-//! [`crate::ipc::CoordinatorPorts`], written once over a link.
+//! [`crate::ipc::CoordinatorPorts`], written once over a link. A third link, for tests,
+//! is the in-process one of `localgames-tests` (`tests/src/inproc.rs`, through
+//! [`crate::run::run_in_process`]): the whole protocol in one process, agents on threads.
 //!
 //! The operations: publish a tick state (or the stop command), hand over the pending
 //! controls, wait until more may have arrived, write an accepted plan where the agents read

@@ -15,6 +15,7 @@ use anyhow::{Context, Result, anyhow, bail, ensure};
 use runlog::Summary;
 
 pub mod foreign;
+pub mod inproc;
 
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.
