@@ -164,8 +164,11 @@ pub struct InProcessAgents<'a> {
     pub link: Box<dyn CoordinatorLink>,
     /// Starts the agents; each must then report ready over `link` within the startup
     /// timeout.
-    pub start: Box<dyn FnOnce(&AgentLaunch<'_>) -> Result<()> + 'a>,
+    pub start: StartAgents<'a>,
 }
+
+/// Starts the agents of a run given what they are told ([`InProcessAgents::start`]).
+pub type StartAgents<'a> = Box<dyn FnOnce(&AgentLaunch<'_>) -> Result<()> + 'a>;
 
 /// What the agents of a run are told when they start (a spawned agent gets it on its
 /// command line and its stdin).
