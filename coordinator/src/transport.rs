@@ -3,7 +3,9 @@
 //! ([`crate::ipc::ShmLink`], the default, zero-copy) and Zenoh ([`crate::zenoh::ZenohLink`],
 //! `--transport zenoh`, agents on other hosts). What is the same for both — the provenance
 //! checks, the startup handshake, the per-tick collection with deadlines — is
-//! [`crate::ipc::CoordinatorPorts`], written once over a link.
+//! [`crate::ipc::CoordinatorPorts`], written once over a link. A third link, for tests,
+//! is the in-process one of `localgames-tests` (`tests/src/inproc.rs`, through
+//! [`crate::run::run_in_process`]): the whole protocol in one process, agents on threads.
 //!
 //! The operations: publish a tick state (or the stop command), hand over the pending
 //! controls, wait until more may have arrived, write an accepted plan where the agents read
@@ -62,6 +64,11 @@ pub trait CoordinatorLink {
     fn tick_publisher_id(&self) -> u128;
 }
 
+/// The endpoint `coordinator run --transport zenoh` listens on by default (Zenoh's port).
+/// Here, not in [`crate::zenoh`], because the run options need it and `zenoh` implements
+/// this module's [`CoordinatorLink`]: defined there, the two modules would import each other.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
 /// Which transport a run uses (`coordinator run --transport`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum TransportKind {
@@ -87,8 +94,7 @@ impl TransportKind {
 pub struct TransportOptions {
     /// The transport.
     pub kind: TransportKind,
-    /// Zenoh: the endpoint the router listens on ([`crate::zenoh::DEFAULT_LISTEN`] when
-    /// `None`).
+    /// Zenoh: the endpoint the router listens on ([`DEFAULT_LISTEN`] when `None`).
     pub listen: Option<String>,
     /// Zenoh: spawn no agents; they are started elsewhere (see `agent-commands.txt` in the
     /// run directory) and connect to `listen`.
@@ -101,8 +107,6 @@ pub struct TransportOptions {
 impl TransportOptions {
     /// The listen endpoint of a Zenoh run.
     pub fn listen(&self) -> &str {
-        self.listen
-            .as_deref()
-            .unwrap_or(crate::zenoh::DEFAULT_LISTEN)
+        self.listen.as_deref().unwrap_or(DEFAULT_LISTEN)
     }
 }
