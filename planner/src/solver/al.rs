@@ -20,6 +20,20 @@ pub(super) struct Multipliers {
     pub(super) rho: f64,
 }
 
+impl Multipliers {
+    /// Zero multipliers and penalty for `n_players` players, horizon `t`, `m` controls.
+    pub(super) fn zeros(n_players: usize, t: usize, m: usize) -> Self {
+        let pairs = n_players * (n_players - 1) / 2;
+        Multipliers {
+            upper: vec![0.0; n_players * t * m],
+            lower: vec![0.0; n_players * t * m],
+            sep: vec![0.0; t * pairs],
+            speed: vec![0.0; t * n_players],
+            rho: 0.0,
+        }
+    }
+}
+
 impl<D: Dynamics> Solver<D> {
     pub(super) fn violation(&self, problem: &Problem<'_>) -> f64 {
         let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);

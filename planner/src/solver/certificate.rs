@@ -73,7 +73,7 @@ impl<D: Dynamics> Solver<D> {
     /// player fails it, `self.du` holds the direction of non-positive curvature of the module
     /// docs (non-zero only in that player's block).
     pub(super) fn certify(&mut self, problem: &Problem<'_>) -> SecondOrder {
-        let (np, t, n, m) = (self.n_players, self.horizon, self.n, self.m);
+        let np = self.n_players;
         let linear = self.dynamics.is_linear();
         // With linear dynamics a player none of whose pairs is ever inside the collision
         // radius (or at an active separation constraint) has the reduced Hessian of a convex
@@ -91,97 +91,131 @@ impl<D: Dynamics> Solver<D> {
             return SecondOrder::Certified;
         }
         self.build_hessians_with(problem, true, true, false);
-        let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
-        let tol = self.settings.certificate_tolerance;
-        let second = self.second_order;
         for i in 0..np {
             if self.fixed[i] || (linear && !self.cert.coupled[i]) {
                 continue;
             }
-            let c = &mut self.cert;
-            c.p.copy_from(&self.hess[t].view((i * n, i * n), (n, n)));
-            for k in (0..t).rev() {
-                let ik = i * t + k;
-                // Column-major slices; the matrices are small (n <= 12, m <= 4), where plain
-                // loops beat nalgebra's general products by their per-call overhead.
-                let a = self.cur.a[jac(i, k)].as_slice();
-                let b = self.cur.b[jac(i, k)].as_slice();
-                let p = c.p.as_slice();
-                let pa = c.pa.as_mut_slice();
-                let pb = c.pb.as_mut_slice();
-                for col in 0..n {
-                    for r in 0..n {
-                        pa[col * n + r] = (0..n).map(|q| p[q * n + r] * a[col * n + q]).sum();
-                    }
-                }
-                for col in 0..m {
-                    for r in 0..n {
-                        pb[col * n + r] = (0..n).map(|q| p[q * n + r] * b[col * n + q]).sum();
-                    }
-                }
-                let quu = c.quu.as_mut_slice();
-                let qux = c.qux.as_mut_slice();
-                for col in 0..m {
-                    for r in 0..m {
-                        quu[col * m + r] = (0..n).map(|q| b[r * n + q] * pb[col * n + q]).sum();
-                    }
-                    quu[col * m + col] += self.rhat[ik * m + col];
-                }
-                for col in 0..n {
-                    for r in 0..m {
-                        qux[col * m + r] = (0..n).map(|q| b[r * n + q] * pa[col * n + q]).sum();
-                    }
-                }
-                if second {
-                    c.quu += &self.luu[ik];
-                    for r in 0..m {
-                        for s in 0..n {
-                            c.qux[(r, s)] += self.lxu[ik][(s, r)];
-                        }
-                    }
-                }
-                for r in 0..m {
-                    for s in r + 1..m {
-                        let v = 0.5 * (c.quu[(r, s)] + c.quu[(s, r)]);
-                        c.quu[(r, s)] = v;
-                        c.quu[(s, r)] = v;
-                    }
-                }
-                c.quu_saved.copy_from(&c.quu);
-                if !cholesky_factor(&mut c.quu, tol) {
-                    let curvature = self.negative_curvature_direction(i, k);
-                    return SecondOrder::Indefinite {
-                        player: i,
-                        stage: k,
-                        curvature,
-                    };
-                }
-                let kk = &mut c.k[k];
-                kk.copy_from(&c.qux);
-                cholesky_solve(&c.quu, kk);
-                kk.neg_mut();
-                if k == 0 {
-                    break;
-                }
-                // P_k = M_k + L_xx + A'PA + Qux' K, kept exactly symmetric.
-                c.p.copy_from(&self.hess[k].view((i * n, i * n), (n, n)));
-                if second {
-                    c.p += &self.lxx[ik];
-                }
-                let (pa, qux, kk) = (c.pa.as_slice(), c.qux.as_slice(), c.k[k].as_slice());
-                let p = c.p.as_mut_slice();
-                for col in 0..n {
-                    for r in col..n {
-                        let apa: f64 = (0..n).map(|q| a[r * n + q] * pa[col * n + q]).sum();
-                        let qk: f64 = (0..m).map(|q| qux[r * m + q] * kk[col * m + q]).sum();
-                        let v = 0.5 * (p[col * n + r] + p[r * n + col]) + apa + qk;
-                        p[col * n + r] = v;
-                        p[r * n + col] = v;
-                    }
-                }
+            if let Some(k) = self.first_indefinite_stage(i) {
+                let curvature = self.negative_curvature_direction(i, k);
+                return SecondOrder::Indefinite {
+                    player: i,
+                    stage: k,
+                    curvature,
+                };
             }
         }
         SecondOrder::Certified
+    }
+
+    /// Player `i`'s reduced-Hessian recursion (module docs), backward from `T - 1`: the step
+    /// whose `Quu_k` fails the Cholesky test (its matrix left in `cert.quu_saved`, the later
+    /// steps' feedback in `cert.k`), or `None` when every `Quu_k` is positive definite.
+    #[inline]
+    fn first_indefinite_stage(&mut self, i: usize) -> Option<usize> {
+        let (t, n) = (self.horizon, self.n);
+        let tol = self.settings.certificate_tolerance;
+        self.cert
+            .p
+            .copy_from(&self.hess[t].view((i * n, i * n), (n, n)));
+        for k in (0..t).rev() {
+            self.cert_stage_q(i, k);
+            let c = &mut self.cert;
+            c.quu_saved.copy_from(&c.quu);
+            if !cholesky_factor(&mut c.quu, tol) {
+                return Some(k);
+            }
+            let kk = &mut c.k[k];
+            kk.copy_from(&c.qux);
+            cholesky_solve(&c.quu, kk);
+            kk.neg_mut();
+            if k == 0 {
+                break;
+            }
+            self.cert_value_update(i, k);
+        }
+        None
+    }
+
+    /// Player `i`'s `Quu_k = Rtilde_k + B'P B + L_uu` (made exactly symmetric) and `Qux_k =
+    /// B'P A + L_ux` from `cert.p` (`P_{k+1}`), with `cert.pa = P A` and `cert.pb = P B`.
+    #[inline]
+    fn cert_stage_q(&mut self, i: usize, k: usize) {
+        let (t, n, m) = (self.horizon, self.n, self.m);
+        let linear = self.dynamics.is_linear();
+        let jac = |i: usize, k: usize| if linear { 0 } else { i * t + k };
+        let c = &mut self.cert;
+        let ik = i * t + k;
+        // Column-major slices; the matrices are small (n <= 12, m <= 4), where plain
+        // loops beat nalgebra's general products by their per-call overhead.
+        let a = self.cur.a[jac(i, k)].as_slice();
+        let b = self.cur.b[jac(i, k)].as_slice();
+        let p = c.p.as_slice();
+        let pa = c.pa.as_mut_slice();
+        let pb = c.pb.as_mut_slice();
+        for col in 0..n {
+            for r in 0..n {
+                pa[col * n + r] = (0..n).map(|q| p[q * n + r] * a[col * n + q]).sum();
+            }
+        }
+        for col in 0..m {
+            for r in 0..n {
+                pb[col * n + r] = (0..n).map(|q| p[q * n + r] * b[col * n + q]).sum();
+            }
+        }
+        let quu = c.quu.as_mut_slice();
+        let qux = c.qux.as_mut_slice();
+        for col in 0..m {
+            for r in 0..m {
+                quu[col * m + r] = (0..n).map(|q| b[r * n + q] * pb[col * n + q]).sum();
+            }
+            quu[col * m + col] += self.rhat[ik * m + col];
+        }
+        for col in 0..n {
+            for r in 0..m {
+                qux[col * m + r] = (0..n).map(|q| b[r * n + q] * pa[col * n + q]).sum();
+            }
+        }
+        if self.second_order {
+            c.quu += &self.luu[ik];
+            for r in 0..m {
+                for s in 0..n {
+                    c.qux[(r, s)] += self.lxu[ik][(s, r)];
+                }
+            }
+        }
+        for r in 0..m {
+            for s in r + 1..m {
+                let v = 0.5 * (c.quu[(r, s)] + c.quu[(s, r)]);
+                c.quu[(r, s)] = v;
+                c.quu[(s, r)] = v;
+            }
+        }
+    }
+
+    /// Player `i`'s `P_k = M_k + L_xx + A'PA + Qux' K`, kept exactly symmetric, into
+    /// `cert.p`.
+    #[inline]
+    fn cert_value_update(&mut self, i: usize, k: usize) {
+        let (t, n, m) = (self.horizon, self.n, self.m);
+        let linear = self.dynamics.is_linear();
+        let ik = i * t + k;
+        let a = self.cur.a[if linear { 0 } else { ik }].as_slice();
+        let c = &mut self.cert;
+        c.p.copy_from(&self.hess[k].view((i * n, i * n), (n, n)));
+        if self.second_order {
+            c.p += &self.lxx[ik];
+        }
+        let (pa, qux, kk) = (c.pa.as_slice(), c.qux.as_slice(), c.k[k].as_slice());
+        let p = c.p.as_mut_slice();
+        for col in 0..n {
+            for r in col..n {
+                let apa: f64 = (0..n).map(|q| a[r * n + q] * pa[col * n + q]).sum();
+                let qk: f64 = (0..m).map(|q| qux[r * m + q] * kk[col * m + q]).sum();
+                let v = 0.5 * (p[col * n + r] + p[r * n + col]) + apa + qk;
+                p[col * n + r] = v;
+                p[r * n + col] = v;
+            }
+        }
     }
 
     /// Marks in `self.cert.coupled` the players with a pair inside the (smoothed) collision

@@ -22,153 +22,39 @@ pub(super) fn evaluate<D: Dynamics>(
     derivatives: bool,
 ) {
     let n = dynamics.state_dim();
-    let m = dynamics.control_dim();
-    let pd = dynamics.pos_dim();
-    let (vo, vl) = dynamics.speed_coords();
     let np = problem.costs.len();
-    let params = problem.params;
     rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
     if derivatives && !dynamics.is_linear() {
-        for i in 0..np {
-            for k in 0..t {
-                let x = &pt.x[(i * (t + 1) + k) * n..][..n];
-                let u = &pt.u[(i * t + k) * m..][..m];
-                let ik = i * t + k;
-                dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
-            }
-        }
+        linearize(dynamics, np, t, pt);
     }
+    let game = Game {
+        dynamics,
+        problem,
+        al,
+        t,
+    };
     // Stage-cost gradients with respect to each player's own state, and the potential.
-    let pairs = np * (np.max(1) - 1) / 2;
     let mut potential = 0.0;
-    let mut dvec = [0.0; 3];
-    let mut grad = [0.0; 3];
-    let mut h = [0.0; 9];
     for k in 1..=t {
-        for i in 0..np {
-            let c = &problem.costs[i];
-            let w = if k == t { &c.qf } else { &c.q };
-            let base = (i * (t + 1) + k) * n;
-            for s in 0..n {
-                let e = pt.x[base + s] - c.goal[s];
-                stage_grad[base + s] = 2.0 * w[s] * e;
-                potential += w[s] * e * e;
-            }
-            if let Some(vmax) = params.speed_limit {
-                // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
-                let vb = base + vo;
-                let v2 = speed2(&pt.x, i, k, t, n, vo, vl);
-                let nu = al.speed[(k - 1) * np + i];
-                let lin = nu + al.rho * (v2 - vmax * vmax);
-                potential += al_penalty(nu, lin, al.rho);
-                if lin > 0.0 {
-                    for a in 0..vl {
-                        stage_grad[vb + a] += 2.0 * lin * pt.x[vb + a];
-                    }
-                }
-            }
-        }
-        let mut pair = 0;
-        for i in 0..np {
-            for j in i + 1..np {
-                let bi = (i * (t + 1) + k) * n;
-                let bj = (j * (t + 1) + k) * n;
-                for a in 0..pd {
-                    dvec[a] = pt.x[bi + a] - pt.x[bj + a];
-                }
-                potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
-                if collision_derivatives(
-                    params.mu,
-                    params.radius,
-                    &dvec[..pd],
-                    &mut grad,
-                    &mut h,
-                    false,
-                ) {
-                    for a in 0..pd {
-                        stage_grad[bi + a] += grad[a];
-                        stage_grad[bj + a] -= grad[a];
-                    }
-                }
-                if let Some(rmin) = params.min_separation {
-                    let d2: f64 = dvec[..pd]
-                        .iter()
-                        .map(|v| v * v)
-                        .sum::<f64>()
-                        .max(MIN_DIST * MIN_DIST);
-                    let nu = al.sep[(k - 1) * pairs + pair];
-                    let lin = nu + al.rho * (rmin * rmin - d2);
-                    potential += al_penalty(nu, lin, al.rho);
-                    if lin > 0.0 {
-                        for a in 0..pd {
-                            stage_grad[bi + a] += -2.0 * lin * dvec[a];
-                            stage_grad[bj + a] -= -2.0 * lin * dvec[a];
-                        }
-                    }
-                }
-                pair += 1;
-            }
-        }
+        own_stage_terms(&game, k, &pt.x, stage_grad, &mut potential);
+        pair_stage_terms(&game, k, &pt.x, stage_grad, &mut potential);
     }
     // Costates and first-order conditions.
     let linear = dynamics.is_linear();
-    let mut norm2 = 0.0;
-    let mut norm_inf = 0.0_f64;
-    let mut scale = 0.0_f64;
+    let mut norms = Norms {
+        norm2: 0.0,
+        norm_inf: 0.0,
+        scale: 0.0,
+    };
     for i in 0..np {
-        let lb = |k: usize| (i * (t + 1) + k) * n;
-        let cost = &problem.costs[i];
         if !derivatives {
-            for k in 0..t {
-                for c in 0..m {
-                    let idx = (i * t + k) * m + c;
-                    if fixed[i] {
-                        continue;
-                    }
-                    potential += control_potential(cost.r[c], params, al, idx, c, pt.u[idx]);
-                }
+            if !fixed[i] {
+                control_potentials(problem, al, t, i, &pt.u, &mut potential);
             }
             continue;
         }
-        pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
-        for k in (1..t).rev() {
-            let a = pt.a[if linear { 0 } else { i * t + k }].as_slice();
-            // lambda_k = grad + A' lambda_{k+1}: row r of A' is column r of A (contiguous).
-            let (head, tail) = pt.lam.split_at_mut(lb(k + 1));
-            let next = &tail[..n];
-            for ((l, g), acol) in head[lb(k)..]
-                .iter_mut()
-                .zip(&stage_grad[lb(k)..lb(k) + n])
-                .zip(a.chunks_exact(n))
-            {
-                *l = g + acol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
-            }
-        }
-        for k in 0..t {
-            let b = &pt.b[if linear { 0 } else { i * t + k }];
-            for c in 0..m {
-                let idx = (i * t + k) * m + c;
-                if fixed[i] {
-                    pt.g[idx] = 0.0;
-                    continue;
-                }
-                let u = pt.u[idx];
-                potential += control_potential(cost.r[c], params, al, idx, c, u);
-                let bcol = &b.as_slice()[c * n..(c + 1) * n];
-                let next = &pt.lam[lb(k + 1)..lb(k + 1) + n];
-                let own = 2.0 * cost.r[c] * u;
-                let coupled = bcol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
-                scale = scale.max(own.abs()).max(coupled.abs());
-                let mut g = own + coupled;
-                if let Some((lo, hi)) = &params.control_bounds {
-                    g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
-                    g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);
-                }
-                pt.g[idx] = g;
-                norm2 += g * g;
-                norm_inf = norm_inf.max(g.abs());
-            }
-        }
+        costates(pt, stage_grad, linear, t, n, i);
+        first_order_conditions(&game, fixed, i, pt, &mut potential, &mut norms);
     }
     pt.potential = potential;
     if !derivatives {
@@ -176,13 +62,233 @@ pub(super) fn evaluate<D: Dynamics>(
         pt.norm_inf = f64::NAN;
         return;
     }
-    pt.norm2 = norm2.sqrt();
-    pt.scale = scale;
-    pt.norm_inf = if norm2.is_finite() {
-        norm_inf
+    pt.norm2 = norms.norm2.sqrt();
+    pt.scale = norms.scale;
+    pt.norm_inf = if norms.norm2.is_finite() {
+        norms.norm_inf
     } else {
         f64::INFINITY
     };
+}
+
+/// What every step of an evaluation reads: the model, the game, the multipliers, the horizon.
+struct Game<'a, 'p, D> {
+    dynamics: &'a D,
+    problem: &'a Problem<'p>,
+    al: &'a Multipliers,
+    t: usize,
+}
+
+/// Running sums of the first-order conditions: `||G||_2^2`, `||G||_inf` and the scale of the
+/// relative stop ([`Point::scale`]).
+struct Norms {
+    norm2: f64,
+    norm_inf: f64,
+    scale: f64,
+}
+
+/// The Jacobians `A_{i,k}`, `B_{i,k}` of nonlinear dynamics along the rolled-out trajectory.
+#[inline]
+fn linearize<D: Dynamics>(dynamics: &D, np: usize, t: usize, pt: &mut Point) {
+    let n = dynamics.state_dim();
+    let m = dynamics.control_dim();
+    for i in 0..np {
+        for k in 0..t {
+            let x = &pt.x[(i * (t + 1) + k) * n..][..n];
+            let u = &pt.u[(i * t + k) * m..][..m];
+            let ik = i * t + k;
+            dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
+        }
+    }
+}
+
+/// Step `k`'s terms of each player's own: tracking, and the speed limit's `psi`. Writes the
+/// gradients with respect to the own state into `stage_grad`.
+#[inline]
+fn own_stage_terms<D: Dynamics>(
+    game: &Game<'_, '_, D>,
+    k: usize,
+    x: &[f64],
+    stage_grad: &mut [f64],
+    potential: &mut f64,
+) {
+    let (dynamics, problem, al, t) = (game.dynamics, game.problem, game.al, game.t);
+    let n = dynamics.state_dim();
+    let (vo, vl) = dynamics.speed_coords();
+    let np = problem.costs.len();
+    let params = problem.params;
+    for i in 0..np {
+        let c = &problem.costs[i];
+        let w = if k == t { &c.qf } else { &c.q };
+        let base = (i * (t + 1) + k) * n;
+        for s in 0..n {
+            let e = x[base + s] - c.goal[s];
+            stage_grad[base + s] = 2.0 * w[s] * e;
+            *potential += w[s] * e * e;
+        }
+        if let Some(vmax) = params.speed_limit {
+            // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
+            let vb = base + vo;
+            let v2 = speed2(x, i, k, t, n, vo, vl);
+            let nu = al.speed[(k - 1) * np + i];
+            let lin = nu + al.rho * (v2 - vmax * vmax);
+            *potential += al_penalty(nu, lin, al.rho);
+            if lin > 0.0 {
+                for a in 0..vl {
+                    stage_grad[vb + a] += 2.0 * lin * x[vb + a];
+                }
+            }
+        }
+    }
+}
+
+/// Step `k`'s pairwise terms: the collision penalty of eq. `costex` and the minimum
+/// separation's `psi`, added to both players' gradients (opposite signs: `d = p_i - p_j`).
+#[inline]
+fn pair_stage_terms<D: Dynamics>(
+    game: &Game<'_, '_, D>,
+    k: usize,
+    x: &[f64],
+    stage_grad: &mut [f64],
+    potential: &mut f64,
+) {
+    let (dynamics, problem, al, t) = (game.dynamics, game.problem, game.al, game.t);
+    let n = dynamics.state_dim();
+    let pd = dynamics.pos_dim();
+    let np = problem.costs.len();
+    let params = problem.params;
+    let pairs = np * (np.max(1) - 1) / 2;
+    let mut dvec = [0.0; 3];
+    let mut grad = [0.0; 3];
+    let mut h = [0.0; 9];
+    let mut pair = 0;
+    for i in 0..np {
+        for j in i + 1..np {
+            let bi = (i * (t + 1) + k) * n;
+            let bj = (j * (t + 1) + k) * n;
+            for a in 0..pd {
+                dvec[a] = x[bi + a] - x[bj + a];
+            }
+            *potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
+            if collision_derivatives(
+                params.mu,
+                params.radius,
+                &dvec[..pd],
+                &mut grad,
+                &mut h,
+                false,
+            ) {
+                for a in 0..pd {
+                    stage_grad[bi + a] += grad[a];
+                    stage_grad[bj + a] -= grad[a];
+                }
+            }
+            if let Some(rmin) = params.min_separation {
+                let d2: f64 = dvec[..pd]
+                    .iter()
+                    .map(|v| v * v)
+                    .sum::<f64>()
+                    .max(MIN_DIST * MIN_DIST);
+                let nu = al.sep[(k - 1) * pairs + pair];
+                let lin = nu + al.rho * (rmin * rmin - d2);
+                *potential += al_penalty(nu, lin, al.rho);
+                if lin > 0.0 {
+                    for a in 0..pd {
+                        stage_grad[bi + a] += -2.0 * lin * dvec[a];
+                        stage_grad[bj + a] -= -2.0 * lin * dvec[a];
+                    }
+                }
+            }
+            pair += 1;
+        }
+    }
+}
+
+/// Player `i`'s control terms of the potential alone (no derivatives: a line-search trial).
+#[inline]
+fn control_potentials(
+    problem: &Problem<'_>,
+    al: &Multipliers,
+    t: usize,
+    i: usize,
+    u: &[f64],
+    potential: &mut f64,
+) {
+    let m = problem.costs[i].r.len();
+    let cost = &problem.costs[i];
+    for k in 0..t {
+        for c in 0..m {
+            let idx = (i * t + k) * m + c;
+            *potential += control_potential(cost.r[c], problem.params, al, idx, c, u[idx]);
+        }
+    }
+}
+
+/// Player `i`'s costates, backward: `lambda_T = grad l_T`, `lambda_k = grad l_k + A'
+/// lambda_{k+1}`.
+#[inline]
+fn costates(pt: &mut Point, stage_grad: &[f64], linear: bool, t: usize, n: usize, i: usize) {
+    let lb = |k: usize| (i * (t + 1) + k) * n;
+    pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
+    for k in (1..t).rev() {
+        let a = pt.a[if linear { 0 } else { i * t + k }].as_slice();
+        // lambda_k = grad + A' lambda_{k+1}: row r of A' is column r of A (contiguous).
+        let (head, tail) = pt.lam.split_at_mut(lb(k + 1));
+        let next = &tail[..n];
+        for ((l, g), acol) in head[lb(k)..]
+            .iter_mut()
+            .zip(&stage_grad[lb(k)..lb(k) + n])
+            .zip(a.chunks_exact(n))
+        {
+            *l = g + acol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
+        }
+    }
+}
+
+/// Player `i`'s first-order conditions `G_{i,k} = 2 R_i u + B' lambda_{k+1}` (+ control-bound
+/// terms) into `pt.g`, its control terms of the potential, and the running norms. A fixed
+/// player's conditions are zero (and its controls are not part of the potential).
+#[inline]
+fn first_order_conditions<D: Dynamics>(
+    game: &Game<'_, '_, D>,
+    fixed: &[bool],
+    i: usize,
+    pt: &mut Point,
+    potential: &mut f64,
+    norms: &mut Norms,
+) {
+    let (problem, al, t) = (game.problem, game.al, game.t);
+    let n = game.dynamics.state_dim();
+    let linear = game.dynamics.is_linear();
+    let lb = |k: usize| (i * (t + 1) + k) * n;
+    let cost = &problem.costs[i];
+    let m = cost.r.len();
+    let params = problem.params;
+    for k in 0..t {
+        let b = &pt.b[if linear { 0 } else { i * t + k }];
+        for c in 0..m {
+            let idx = (i * t + k) * m + c;
+            if fixed[i] {
+                pt.g[idx] = 0.0;
+                continue;
+            }
+            let u = pt.u[idx];
+            *potential += control_potential(cost.r[c], params, al, idx, c, u);
+            let bcol = &b.as_slice()[c * n..(c + 1) * n];
+            let next = &pt.lam[lb(k + 1)..lb(k + 1) + n];
+            let own = 2.0 * cost.r[c] * u;
+            let coupled = bcol.iter().zip(next).map(|(x, y)| x * y).sum::<f64>();
+            norms.scale = norms.scale.max(own.abs()).max(coupled.abs());
+            let mut g = own + coupled;
+            if let Some((lo, hi)) = &params.control_bounds {
+                g += (al.upper[idx] + al.rho * (u - hi[c])).max(0.0);
+                g -= (al.lower[idx] + al.rho * (lo[c] - u)).max(0.0);
+            }
+            pt.g[idx] = g;
+            norms.norm2 += g * g;
+            norms.norm_inf = norms.norm_inf.max(g.abs());
+        }
+    }
 }
 
 /// One control's share of the potential: `r u^2` plus its control-bound terms.

@@ -193,25 +193,7 @@ impl<D: Dynamics> Solver<D> {
         horizon: usize,
         settings: Settings,
     ) -> Result<Self, PlannerError> {
-        if n_players == 0 {
-            return Err(PlannerError::InvalidParameter {
-                what: "n_players",
-                reason: "need at least one player".into(),
-            });
-        }
-        if horizon == 0 {
-            return Err(PlannerError::InvalidParameter {
-                what: "horizon",
-                reason: "must be >= 1".into(),
-            });
-        }
-        let dt = dynamics.dt();
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(PlannerError::InvalidParameter {
-                what: "dt",
-                reason: format!("must be finite and > 0, got {dt}"),
-            });
-        }
+        check_game_size(n_players, horizon, dynamics.dt())?;
         validate_settings(&settings)?;
         let n = dynamics.state_dim();
         let m = dynamics.control_dim();
@@ -219,20 +201,9 @@ impl<D: Dynamics> Solver<D> {
         let nn = n * n_players;
         let nm = m * n_players;
         let linear = dynamics.is_linear();
-        let n_jac = if linear { 1 } else { n_players * t };
-        let point = Point {
-            u: vec![0.0; n_players * t * m],
-            x: vec![0.0; n_players * (t + 1) * n],
-            a: vec![DMatrix::zeros(n, n); n_jac],
-            b: vec![DMatrix::zeros(n, m); n_jac],
-            lam: vec![0.0; n_players * (t + 1) * n],
-            g: vec![0.0; n_players * t * m],
-            norm2: 0.0,
-            norm_inf: 0.0,
-            scale: 0.0,
-            potential: 0.0,
-        };
-        let pairs = n_players * (n_players - 1) / 2;
+        let point = Point::zeros(n, m, n_players, t, linear);
+        // Hessians of the dynamics per (player, step); none for linear dynamics.
+        let n_curv = if linear { 0 } else { n_players * t };
         let mut solver = Self {
             settings,
             n_players,
@@ -242,13 +213,7 @@ impl<D: Dynamics> Solver<D> {
             cur: point.clone(),
             trial: point,
             al_warm: false,
-            al: Multipliers {
-                upper: vec![0.0; n_players * t * m],
-                lower: vec![0.0; n_players * t * m],
-                sep: vec![0.0; t * pairs],
-                speed: vec![0.0; t * n_players],
-                rho: 0.0,
-            },
+            al: Multipliers::zeros(n_players, t, m),
             stage_grad: vec![0.0; n_players * (t + 1) * n],
             hess: vec![DMatrix::zeros(nn, nn); t + 1],
             rhat: vec![0.0; n_players * t * m],
@@ -270,22 +235,10 @@ impl<D: Dynamics> Solver<D> {
             second_order: false,
             full_step: false,
             slow: false,
-            lxx: vec![DMatrix::zeros(n, n); if linear { 0 } else { n_players * t }],
-            lxu: vec![DMatrix::zeros(n, m); if linear { 0 } else { n_players * t }],
-            luu: vec![DMatrix::zeros(m, m); if linear { 0 } else { n_players * t }],
-            cert: CertWorkspace {
-                p: DMatrix::zeros(n, n),
-                pa: DMatrix::zeros(n, n),
-                pb: DMatrix::zeros(n, m),
-                quu: DMatrix::zeros(m, m),
-                quu_saved: DMatrix::zeros(m, m),
-                qux: DMatrix::zeros(m, n),
-                k: vec![DMatrix::zeros(m, n); t],
-                dx: DVector::zeros(n),
-                dx_next: DVector::zeros(n),
-                duj: DVector::zeros(m),
-                coupled: vec![false; n_players],
-            },
+            lxx: vec![DMatrix::zeros(n, n); n_curv],
+            lxu: vec![DMatrix::zeros(n, m); n_curv],
+            luu: vec![DMatrix::zeros(m, m); n_curv],
+            cert: CertWorkspace::zeros(n, m, n_players, t),
             dynamics,
         };
         if solver.dynamics.is_linear() {
@@ -314,6 +267,39 @@ impl<D: Dynamics> Solver<D> {
             None => self.fixed.fill(false),
         }
         let constrained = problem.params.is_constrained();
+        self.start_multipliers(constrained);
+        self.cur.u.copy_from_slice(controls);
+        self.full_step = false;
+        self.slow = false;
+        self.evaluate_cur(problem);
+        let initial_residual = self.cur.norm_inf;
+        let mut count = Counts {
+            iterations: 0,
+            outer: 1,
+            inner: 0,
+            escapes: 0,
+        };
+        let status = self.iterate(problem, constrained, started, &mut count);
+        controls.copy_from_slice(&self.cur.u);
+        Ok(SolveReport {
+            status,
+            iterations: count.iterations,
+            outer_iterations: count.outer,
+            escapes: count.escapes,
+            residual: self.cur.norm_inf,
+            initial_residual,
+            constraint_violation: if constrained {
+                self.violation(problem)
+            } else {
+                0.0
+            },
+            elapsed: started.elapsed(),
+        })
+    }
+
+    /// The multipliers and penalty a solve starts from: the previous solve's, shifted, when
+    /// warm-starting a constrained game ([`Settings::warm_multipliers`]), else zero.
+    fn start_multipliers(&mut self, constrained: bool) {
         let warm = constrained && self.settings.warm_multipliers && self.al_warm;
         let last_rho = self.al.rho;
         if warm {
@@ -334,17 +320,18 @@ impl<D: Dynamics> Solver<D> {
         } else {
             0.0
         };
+    }
 
-        self.cur.u.copy_from_slice(controls);
-        self.full_step = false;
-        self.slow = false;
-        self.evaluate_cur(problem);
-        let initial_residual = self.cur.norm_inf;
-
-        let mut iterations = 0;
-        let mut outer = 1;
-        let mut inner = 0;
-        let mut escapes = 0;
+    /// The solve's iterations from the evaluated warm start: Newton steps until the
+    /// first-order conditions hold, then the multiplier updates (constrained games) and the
+    /// second-order check with its escapes. Returns how the solve ended.
+    fn iterate(
+        &mut self,
+        problem: &Problem<'_>,
+        constrained: bool,
+        started: Instant,
+        count: &mut Counts,
+    ) -> SolveStatus {
         let mut reg = self.settings.regularization_initial;
         let max_outer = if constrained {
             self.settings.max_outer_iterations.max(1)
@@ -353,78 +340,58 @@ impl<D: Dynamics> Solver<D> {
         };
         // The line search made no more progress at the current point.
         let mut stalled = false;
-        let status = loop {
+        loop {
             let tol = self.settings.tolerance;
             // Where Newton stops without reaching `tol` (stalled, or at the iteration cap), the
             // residual is judged relative to the scale of the terms it is the difference of
             // (a rounding floor; `Settings::tolerance`).
-            let capped = inner >= self.settings.max_newton_iterations;
+            let capped = count.inner >= self.settings.max_newton_iterations;
             let floor = (stalled || capped) && self.cur.norm_inf <= tol * self.cur.scale.max(1.0);
             if self.cur.norm_inf > tol && !floor {
                 if stalled {
-                    break SolveStatus::LineSearchStalled;
+                    return SolveStatus::LineSearchStalled;
                 }
                 if let Some(budget) = self.settings.time_budget
                     && started.elapsed() >= budget
                 {
-                    break SolveStatus::OutOfTime;
+                    return SolveStatus::OutOfTime;
                 }
                 if capped {
-                    break SolveStatus::MaxIterations;
+                    return SolveStatus::MaxIterations;
                 }
-                inner += 1;
-                iterations += 1;
-                match self.newton_step(problem, &mut reg) {
-                    StepOutcome::Accepted => continue,
-                    StepOutcome::Stalled => {
-                        stalled = true;
-                        continue;
-                    }
-                }
+                count.inner += 1;
+                count.iterations += 1;
+                stalled = matches!(self.newton_step(problem, &mut reg), StepOutcome::Stalled);
+                continue;
             }
             stalled = false;
             // First-order conditions hold: constraints next, then the second-order check.
             if constrained && self.violation(problem) > self.settings.constraint_tolerance {
-                if outer >= max_outer {
-                    break SolveStatus::MaxIterations;
+                if count.outer >= max_outer {
+                    return SolveStatus::MaxIterations;
                 }
                 self.update_multipliers(problem);
                 self.evaluate_cur(problem);
-                outer += 1;
-                inner = 0;
+                count.outer += 1;
+                count.inner = 0;
                 continue;
             }
             match self.certify(problem) {
-                SecondOrder::Certified => break SolveStatus::Converged,
+                SecondOrder::Certified => return SolveStatus::Converged,
                 SecondOrder::Indefinite { curvature, .. } => {
                     // An escape costs an iteration; a point that stays uncertified is a saddle.
-                    if escapes >= self.settings.max_escapes
-                        || inner >= self.settings.max_newton_iterations
+                    if count.escapes >= self.settings.max_escapes
+                        || count.inner >= self.settings.max_newton_iterations
                         || !self.escape(problem, curvature)
                     {
-                        break SolveStatus::Saddle;
+                        return SolveStatus::Saddle;
                     }
-                    escapes += 1;
-                    inner += 1;
-                    iterations += 1;
+                    count.escapes += 1;
+                    count.inner += 1;
+                    count.iterations += 1;
                 }
             }
-        };
-        controls.copy_from_slice(&self.cur.u);
-        Ok(SolveReport {
-            status,
-            iterations,
-            outer_iterations: outer,
-            escapes,
-            residual: self.cur.norm_inf,
-            initial_residual,
-            constraint_violation: if constrained {
-                self.violation(problem)
-            } else {
-                0.0
-            },
-            elapsed: started.elapsed(),
-        })
+        }
     }
 
     /// Forgets the augmented-Lagrangian multipliers of earlier solves (see
@@ -626,6 +593,78 @@ impl<D: Dynamics> Solver<D> {
             check_len("Problem::fixed", np, f.len())?;
         }
         Ok(())
+    }
+}
+
+/// Iteration counts of a solve (see [`SolveReport`]); `inner` restarts with every outer
+/// (multiplier) iteration.
+struct Counts {
+    iterations: usize,
+    outer: usize,
+    inner: usize,
+    escapes: usize,
+}
+
+/// The checks of [`Solver::new`] on the game's size and the dynamics' time step.
+fn check_game_size(n_players: usize, horizon: usize, dt: f64) -> Result<(), PlannerError> {
+    if n_players == 0 {
+        return Err(PlannerError::InvalidParameter {
+            what: "n_players",
+            reason: "need at least one player".into(),
+        });
+    }
+    if horizon == 0 {
+        return Err(PlannerError::InvalidParameter {
+            what: "horizon",
+            reason: "must be >= 1".into(),
+        });
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(PlannerError::InvalidParameter {
+            what: "dt",
+            reason: format!("must be finite and > 0, got {dt}"),
+        });
+    }
+    Ok(())
+}
+
+impl Point {
+    /// A zero point of `n_players` players, horizon `t`; one Jacobian pair for linear
+    /// dynamics, one per (player, step) otherwise.
+    fn zeros(n: usize, m: usize, n_players: usize, t: usize, linear: bool) -> Self {
+        let n_jac = if linear { 1 } else { n_players * t };
+        Point {
+            u: vec![0.0; n_players * t * m],
+            x: vec![0.0; n_players * (t + 1) * n],
+            a: vec![DMatrix::zeros(n, n); n_jac],
+            b: vec![DMatrix::zeros(n, m); n_jac],
+            lam: vec![0.0; n_players * (t + 1) * n],
+            g: vec![0.0; n_players * t * m],
+            norm2: 0.0,
+            norm_inf: 0.0,
+            scale: 0.0,
+            potential: 0.0,
+        }
+    }
+}
+
+impl CertWorkspace {
+    /// Buffers for one player's recursion (`n x n`, `m` controls, horizon `t`) and the
+    /// coupling flags of `n_players`.
+    fn zeros(n: usize, m: usize, n_players: usize, t: usize) -> Self {
+        CertWorkspace {
+            p: DMatrix::zeros(n, n),
+            pa: DMatrix::zeros(n, n),
+            pb: DMatrix::zeros(n, m),
+            quu: DMatrix::zeros(m, m),
+            quu_saved: DMatrix::zeros(m, m),
+            qux: DMatrix::zeros(m, n),
+            k: vec![DMatrix::zeros(m, n); t],
+            dx: DVector::zeros(n),
+            dx_next: DVector::zeros(n),
+            duj: DVector::zeros(m),
+            coupled: vec![false; n_players],
+        }
     }
 }
 
