@@ -415,3 +415,84 @@ fn double_integrator_certificate_matches_dense_hessians() {
 fn quadrotor_certificate_matches_dense_hessians() {
     certificate_matches_dense_hessians(Quadrotor::new(0.1), 2, 6);
 }
+
+/// The certificate's positive-definiteness test at its threshold. Two resting double
+/// integrators 0.5 m apart along x (inside the radius `R = 1`), one step of `dt = 0.5`, no
+/// tracking weights: each player's reduced Hessian is the single stage matrix
+/// `Quu = 2 r I + c^2 H` (`c = dt^2 / 2` the position row of `B`, `H` the exact collision
+/// Hessian), diagonal, with the perpendicular (y) entry `2 r - kappa`, `kappa = c^2 mu gap /
+/// r_s` (`r_s` the smoothed distance, `gap = R - r_s`: the negative curvature of the exact
+/// collision Hessian across the line of centres). With `r = kappa / 2 (1 + delta)` that
+/// pivot is `kappa delta`, about `delta / 2` of the largest diagonal entry, so `delta` puts
+/// the pivot on either side of the margin `Settings::certificate_tolerance` (1e-9) and of 0.
+fn certificate_at_pivot(delta: f64, tolerance: f64) -> (SecondOrder, f64) {
+    let (dt, mu, radius, gap_along_x) = (0.5, 1.0, 1.0, 0.5);
+    let c = 0.5 * dt * dt;
+    let eps = planner::game::SMOOTHING * radius;
+    let r_s = (gap_along_x * gap_along_x + eps * eps).sqrt();
+    let kappa = c * c * mu * (radius - r_s) / r_s;
+    let r = 0.5 * kappa * (1.0 + delta);
+    let cost = |x: f64| PlayerCost {
+        goal: vec![x, 0.0, 0.0, 0.0],
+        q: vec![0.0; 4],
+        qf: vec![0.0; 4],
+        r: vec![r, r],
+    };
+    let costs = [cost(0.0), cost(gap_along_x)];
+    let x0 = [0.0, 0.0, 0.0, 0.0, gap_along_x, 0.0, 0.0, 0.0];
+    let params = GameParams::new(mu, radius);
+    let settings = Settings {
+        certificate_tolerance: tolerance,
+        ..Settings::default()
+    };
+    let mut solver = Solver::new(DoubleIntegrator::new(dt), 2, 1, settings).unwrap();
+    let problem = Problem {
+        x0: &x0,
+        costs: &costs,
+        params: &params,
+        fixed: None,
+    };
+    let u = [0.0; 4];
+    let mut dir = [0.0; 4];
+    let check = solver
+        .second_order_conditions(&problem, &u, &mut dir)
+        .unwrap();
+    (check, kappa * delta)
+}
+
+/// Refused at step 0 for player 0 (the first checked), with the pivot as its curvature.
+fn assert_refused(delta: f64, tolerance: f64) {
+    let (check, pivot) = certificate_at_pivot(delta, tolerance);
+    match check {
+        SecondOrder::Indefinite {
+            player,
+            stage,
+            curvature,
+        } => {
+            assert_eq!((player, stage), (0, 0), "delta {delta}");
+            assert!(
+                (curvature - pivot).abs() <= 1e-15,
+                "delta {delta}: curvature {curvature}, pivot {pivot}"
+            );
+        }
+        SecondOrder::Certified => panic!(
+            "delta {delta}, tolerance {tolerance}: pivot {pivot:.3e} certified as positive definite"
+        ),
+    }
+}
+
+#[test]
+fn the_certificate_refuses_a_pivot_below_its_margin_and_accepts_one_above() {
+    let tol = Settings::default().certificate_tolerance;
+    // Comfortably positive definite (pivot 5e-7 of the scale): certified.
+    assert_eq!(certificate_at_pivot(1e-6, tol).0, SecondOrder::Certified);
+    // Positive, but below the margin (5e-11 of the scale): refused.
+    assert_refused(1e-10, tol);
+    // Singular up to rounding, and slightly indefinite: refused.
+    assert_refused(0.0, tol);
+    assert_refused(-1e-10, tol);
+    // Without a margin the same small positive pivot passes (the margin, not roundoff,
+    // refused it above), and the indefinite one still fails.
+    assert_eq!(certificate_at_pivot(1e-10, 0.0).0, SecondOrder::Certified);
+    assert_refused(-1e-10, 0.0);
+}

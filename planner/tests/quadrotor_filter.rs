@@ -278,3 +278,85 @@ fn the_quadrotor_margins_follow_the_box() {
     small.sensing_radius = need - 0.01;
     assert!(SafetyFilter::new(quad(), small).is_err());
 }
+
+/// The signs of roll and pitch that accelerate a hovering quadrotor (zero control) toward
+/// `+y` and `+x`: found by simulating one tick, so the test does not restate the model's
+/// attitude convention.
+fn tilt_signs() -> (f64, f64) {
+    let truth = Quadrotor::new(DT);
+    let mut next = [0.0; 12];
+    let mut x = [0.0; 12];
+    x[3] = 0.1;
+    truth.step(&x, &[0.0; 4], &mut next);
+    let roll = next[7].signum();
+    let mut x = [0.0; 12];
+    x[4] = 0.1;
+    truth.step(&x, &[0.0; 4], &mut next);
+    let pitch = next[6].signum();
+    assert!(
+        roll != 0.0 && pitch != 0.0,
+        "a tilt must accelerate sideways"
+    );
+    (roll, pitch)
+}
+
+/// A quadrotor at `p` flying at `speed` along the unit planar direction `dir` and tilted by
+/// `tilt` rad so that its thrust accelerates it further along `dir`: its brake must first
+/// level it, while it keeps drifting on.
+fn tilted_moving(p: [f64; 3], dir: [f64; 2], speed: f64, tilt: f64) -> [f64; 12] {
+    let (roll, pitch) = tilt_signs();
+    let mut x = [0.0; 12];
+    x[..3].copy_from_slice(&p);
+    x[3] = roll * tilt * dir[1];
+    x[4] = pitch * tilt * dir[0];
+    x[6] = speed * dir[0];
+    x[7] = speed * dir[1];
+    x
+}
+
+#[test]
+fn tilted_quadrotors_flying_at_each_other_keep_the_clearance() -> Result<(), planner::PlannerError>
+{
+    let clearance = params().guaranteed_clearance(&quad());
+    // Head-on pairs, tilted and flying toward each other, and rings of four closing in on
+    // their centre; each robot keeps asking to rush at its target. The starts are inside the
+    // filter's invariant (it is never infeasible), the closest pair with a few centimetres
+    // to spare: 1.6 m apart at 1 m/s, the brakes' paths nearly meet.
+    let mut cases: Vec<(Vec<[f64; 12]>, Vec<[f64; 3]>)> = Vec::new();
+    for &(gap, speed, tilt) in &[(1.6, 1.0, 0.2), (1.6, 0.8, 0.3), (2.0, 0.8, 0.3)] {
+        let a = [0.0, 0.0, 1.0];
+        let b = [gap, 0.05, 1.0];
+        cases.push((
+            vec![
+                tilted_moving(a, [1.0, 0.0], speed, tilt),
+                tilted_moving(b, [-1.0, 0.0], speed, tilt),
+            ],
+            vec![b, a],
+        ));
+    }
+    for radius in [1.1, 1.5] {
+        let ring: Vec<[f64; 12]> = (0..4)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 4.0 + 0.1;
+                let (c, s) = (a.cos(), a.sin());
+                tilted_moving([radius * c, radius * s, 1.0], [-c, -s], 0.8, 0.3)
+            })
+            .collect();
+        cases.push((ring, vec![[0.0, 0.0, 1.0]; 4]));
+    }
+    for (case, (starts, targets)) in cases.into_iter().enumerate() {
+        let mut states: Vec<f64> = starts.iter().flatten().copied().collect();
+        let (min, modified) = closed_loop(
+            &mut states,
+            50,
+            |i, _, x| toward(x, targets[i], 1.5),
+            |_, _| false,
+        )?;
+        assert!(modified > 0, "case {case}: the filter should act");
+        assert!(
+            min >= clearance,
+            "case {case}: min {min} < clearance {clearance}"
+        );
+    }
+    Ok(())
+}
