@@ -21,7 +21,6 @@ pub(super) fn evaluate<D: Dynamics>(
     stage_grad: &mut [f64],
     derivatives: bool,
 ) {
-    let n = dynamics.state_dim();
     let np = problem.costs.len();
     rollout(dynamics, np, t, problem.x0, &pt.u, &mut pt.x);
     if derivatives && !dynamics.is_linear() {
@@ -40,7 +39,6 @@ pub(super) fn evaluate<D: Dynamics>(
         pair_stage_terms(&game, k, &pt.x, stage_grad, &mut potential);
     }
     // Costates and first-order conditions.
-    let linear = dynamics.is_linear();
     let mut norms = Norms {
         norm2: 0.0,
         norm_inf: 0.0,
@@ -49,11 +47,11 @@ pub(super) fn evaluate<D: Dynamics>(
     for i in 0..np {
         if !derivatives {
             if !fixed[i] {
-                control_potentials(problem, al, t, i, &pt.u, &mut potential);
+                control_potentials(&game, i, &pt.u, &mut potential);
             }
             continue;
         }
-        costates(pt, stage_grad, linear, t, n, i);
+        costates(&game, pt, stage_grad, i);
         first_order_conditions(&game, fixed, i, pt, &mut potential, &mut norms);
     }
     pt.potential = potential;
@@ -206,15 +204,15 @@ fn pair_stage_terms<D: Dynamics>(
 
 /// Player `i`'s control terms of the potential alone (no derivatives: a line-search trial).
 #[inline]
-fn control_potentials(
-    problem: &Problem<'_>,
-    al: &Multipliers,
-    t: usize,
+fn control_potentials<D: Dynamics>(
+    game: &Game<'_, '_, D>,
     i: usize,
     u: &[f64],
     potential: &mut f64,
 ) {
-    let m = problem.costs[i].r.len();
+    let (problem, al, t) = (game.problem, game.al, game.t);
+    // The model's (often constant) control dimension, not `r.len()`: the inner loops unroll.
+    let m = game.dynamics.control_dim();
     let cost = &problem.costs[i];
     for k in 0..t {
         for c in 0..m {
@@ -227,7 +225,10 @@ fn control_potentials(
 /// Player `i`'s costates, backward: `lambda_T = grad l_T`, `lambda_k = grad l_k + A'
 /// lambda_{k+1}`.
 #[inline]
-fn costates(pt: &mut Point, stage_grad: &[f64], linear: bool, t: usize, n: usize, i: usize) {
+fn costates<D: Dynamics>(game: &Game<'_, '_, D>, pt: &mut Point, stage_grad: &[f64], i: usize) {
+    // The model's state dimension (a constant for a concrete model: the products unroll).
+    let n = game.dynamics.state_dim();
+    let (linear, t) = (game.dynamics.is_linear(), game.t);
     let lb = |k: usize| (i * (t + 1) + k) * n;
     pt.lam[lb(t)..lb(t) + n].copy_from_slice(&stage_grad[lb(t)..lb(t) + n]);
     for k in (1..t).rev() {
@@ -262,7 +263,7 @@ fn first_order_conditions<D: Dynamics>(
     let linear = game.dynamics.is_linear();
     let lb = |k: usize| (i * (t + 1) + k) * n;
     let cost = &problem.costs[i];
-    let m = cost.r.len();
+    let m = game.dynamics.control_dim();
     let params = problem.params;
     for k in 0..t {
         let b = &pt.b[if linear { 0 } else { i * t + k }];
