@@ -314,6 +314,9 @@ fn tilted_moving(p: [f64; 3], dir: [f64; 2], speed: f64, tilt: f64) -> [f64; 12]
     x
 }
 
+/// A closed-loop case: the robots' start states and the targets they rush at.
+type Case = (Vec<[f64; 12]>, Vec<[f64; 3]>);
+
 #[test]
 fn tilted_quadrotors_flying_at_each_other_keep_the_clearance() -> Result<(), planner::PlannerError>
 {
@@ -322,7 +325,7 @@ fn tilted_quadrotors_flying_at_each_other_keep_the_clearance() -> Result<(), pla
     // their centre; each robot keeps asking to rush at its target. The starts are inside the
     // filter's invariant (it is never infeasible), the closest pair with a few centimetres
     // to spare: 1.6 m apart at 1 m/s, the brakes' paths nearly meet.
-    let mut cases: Vec<(Vec<[f64; 12]>, Vec<[f64; 3]>)> = Vec::new();
+    let mut cases: Vec<Case> = Vec::new();
     for &(gap, speed, tilt) in &[(1.6, 1.0, 0.2), (1.6, 0.8, 0.3), (2.0, 0.8, 0.3)] {
         let a = [0.0, 0.0, 1.0];
         let b = [gap, 0.05, 1.0];

@@ -11,6 +11,9 @@ use scenario::PlanMethod;
 
 use super::{LocalPlanner, TickInput, TickOutput, copy_cost, judge_solve, nanos, other_inert};
 
+/// A solve's result and the verdict on it ([`judge_solve`]: `Err` with the reason to reject).
+type Judged = (Result<SolveReport, PlannerError>, Result<(), String>);
+
 impl LocalPlanner {
     /// The planning step without the safety filter: the game (or the `none` baseline) and
     /// the fallbacks when its solve is rejected.
@@ -194,12 +197,7 @@ impl LocalPlanner {
 
     /// Solves the built game of `np` players in place in `controls` and judges the result
     /// ([`judge_solve`]); at a fault-injection tick the output is replaced by NaN first.
-    #[allow(clippy::type_complexity)]
-    fn solve_game(
-        &mut self,
-        tick: u64,
-        np: usize,
-    ) -> Result<(Result<SolveReport, PlannerError>, Result<(), String>), PlannerError> {
+    fn solve_game(&mut self, tick: u64, np: usize) -> Result<Judged, PlannerError> {
         let problem = Problem {
             x0: &self.x0,
             costs: &self.game_costs,
