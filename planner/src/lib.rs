@@ -31,7 +31,8 @@ pub mod selection;
 pub mod solver;
 
 pub use dynamics::{
-    DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, RobotModel, Unicycle,
+    DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, RobotModel, StepHessian,
+    Unicycle,
 };
 pub use error::PlannerError;
 pub use filter::{FilterOutcome, FilterParams, FilterReport, SafetyFilter};

@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
-use planner::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams};
+use planner::{DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, StepHessian};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -607,10 +607,25 @@ fn quadrotor_lagrangian_hessian_matches_duals_and_finite_differences() {
         let u = uniform(&mut r, 4, -0.8, 0.8);
         let lambda = uniform(&mut r, 12, -3.0, 3.0);
         let z = |n: usize, m: usize| DMatrix::from_element(n, m, f64::NAN);
-        let (mut hxx, mut hxu, mut huu) = (z(12, 12), z(12, 4), z(4, 4));
-        q.lagrangian_hessian(&x, &u, &lambda, &mut hxx, &mut hxu, &mut huu);
-        let (mut rxx, mut rxu, mut ruu) = (z(12, 12), z(12, 4), z(4, 4));
-        q.lagrangian_hessian_duals(&x, &u, &lambda, &mut rxx, &mut rxu, &mut ruu);
+        let nan = || StepHessian {
+            xx: z(12, 12),
+            xu: z(12, 4),
+            uu: z(4, 4),
+        };
+        let mut closed = nan();
+        q.lagrangian_hessian(&x, &u, &lambda, &mut closed);
+        let mut duals = nan();
+        q.lagrangian_hessian_duals(&x, &u, &lambda, &mut duals);
+        let StepHessian {
+            xx: hxx,
+            xu: hxu,
+            uu: huu,
+        } = closed;
+        let StepHessian {
+            xx: rxx,
+            xu: rxu,
+            uu: ruu,
+        } = duals;
         for (a, b) in [(&hxx, &rxx), (&hxu, &rxu), (&huu, &ruu)] {
             for (va, vb) in a.iter().zip(b.iter()) {
                 assert!(close(*va, *vb, 1e-11), "closed form {va} vs duals {vb}");

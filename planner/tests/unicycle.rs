@@ -6,7 +6,9 @@
 mod common;
 use common::Lcg;
 use nalgebra::DMatrix;
-use planner::{Dynamics, FilterOutcome, FilterParams, Model, RobotModel, SafetyFilter, Unicycle};
+use planner::{
+    Dynamics, FilterOutcome, FilterParams, Model, RobotModel, SafetyFilter, StepHessian, Unicycle,
+};
 
 const DT: f64 = 0.1;
 const SUBSTEPS: u32 = 2;
@@ -140,12 +142,17 @@ fn lagrangian_hessian_matches_finite_differences_of_the_jacobians() {
         let x = random_state(&mut rng);
         let u = [A_MAX * rng.next(), W_MAX * rng.next()];
         let lambda: Vec<f64> = (0..4).map(|_| 2.0 * rng.next()).collect();
-        let (mut hxx, mut hxu, mut huu) = (
-            DMatrix::from_element(4, 4, f64::NAN),
-            DMatrix::from_element(4, 2, f64::NAN),
-            DMatrix::from_element(2, 2, f64::NAN),
-        );
-        d.lagrangian_hessian(&x, &u, &lambda, &mut hxx, &mut hxu, &mut huu);
+        let mut hess = StepHessian {
+            xx: DMatrix::from_element(4, 4, f64::NAN),
+            xu: DMatrix::from_element(4, 2, f64::NAN),
+            uu: DMatrix::from_element(2, 2, f64::NAN),
+        };
+        d.lagrangian_hessian(&x, &u, &lambda, &mut hess);
+        let StepHessian {
+            xx: hxx,
+            xu: hxu,
+            uu: huu,
+        } = hess;
         // Column c of the Hessian: d/dz_c of J(z)' lambda, by central differences.
         let h = 1e-5;
         let lam = DMatrix::from_column_slice(4, 1, &lambda);

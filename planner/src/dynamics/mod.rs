@@ -37,23 +37,13 @@ pub trait Dynamics {
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]);
     /// Exact Jacobians `a = df/dx` (`n x n`) and `b = df/du` (`n x m`) at `(x, u)`.
     fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>);
-    /// Second derivatives of `lambda' f(x, u)` for a fixed vector `lambda` (length `n`):
-    /// `hxx` (`n x n`), `hxu` (`n x m`) and `huu` (`m x m`). They turn the solver's Gauss-Newton
-    /// step into an exact Newton step. The default writes zeros, which is exact for models
-    /// whose step is affine in `(x, u)` (the double integrator).
-    fn lagrangian_hessian(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        hxx: &mut DMatrix<f64>,
-        hxu: &mut DMatrix<f64>,
-        huu: &mut DMatrix<f64>,
-    ) {
+    /// Second derivatives of `lambda' f(x, u)` for a fixed vector `lambda` (length `n`), the
+    /// blocks of `h` ([`StepHessian`]). They turn the solver's Gauss-Newton step into an exact
+    /// Newton step. The default writes zeros, which is exact for models whose step is affine
+    /// in `(x, u)` (the double integrator).
+    fn lagrangian_hessian(&self, x: &[f64], u: &[f64], lambda: &[f64], h: &mut StepHessian) {
         let _ = (x, u, lambda);
-        hxx.fill(0.0);
-        hxu.fill(0.0);
-        huu.fill(0.0);
+        h.clear();
     }
     /// World-frame linear velocity (length `pos_dim`), written into `out`.
     fn velocity(&self, x: &[f64], out: &mut [f64]);
@@ -69,6 +59,36 @@ pub trait Dynamics {
     /// the double integrator, the cascaded brake of `Quadrotor::brake_control` for the
     /// quadrotor (hover thrust alone keeps a tilted quadrotor accelerating).
     fn fallback_control(&self, x: &[f64], out: &mut [f64]);
+}
+
+/// The second derivatives of `lambda' f(x, u)` of one step: `xx` (`n x n`), `xu` (`n x m`)
+/// and `uu` (`m x m`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepHessian {
+    /// `d^2 (lambda' f) / dx^2`.
+    pub xx: DMatrix<f64>,
+    /// `d^2 (lambda' f) / dx du`.
+    pub xu: DMatrix<f64>,
+    /// `d^2 (lambda' f) / du^2`.
+    pub uu: DMatrix<f64>,
+}
+
+impl StepHessian {
+    /// Zero blocks for `n` states and `m` controls.
+    pub fn zeros(n: usize, m: usize) -> Self {
+        Self {
+            xx: DMatrix::zeros(n, n),
+            xu: DMatrix::zeros(n, m),
+            uu: DMatrix::zeros(m, m),
+        }
+    }
+
+    /// Sets every block to zero.
+    pub fn clear(&mut self) {
+        self.xx.fill(0.0);
+        self.xu.fill(0.0);
+        self.uu.fill(0.0);
+    }
 }
 
 /// What the runtime needs to know of a robot platform beyond its step: the names and pose
@@ -150,16 +170,8 @@ impl Dynamics for Model {
     fn jacobians(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
         delegate!(self, jacobians(x, u, a, b))
     }
-    fn lagrangian_hessian(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        hxx: &mut DMatrix<f64>,
-        hxu: &mut DMatrix<f64>,
-        huu: &mut DMatrix<f64>,
-    ) {
-        delegate!(self, lagrangian_hessian(x, u, lambda, hxx, hxu, huu))
+    fn lagrangian_hessian(&self, x: &[f64], u: &[f64], lambda: &[f64], h: &mut StepHessian) {
+        delegate!(self, lagrangian_hessian(x, u, lambda, h))
     }
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         delegate!(self, velocity(x, out))

@@ -34,7 +34,7 @@
 //! which the coordinator scales into the actuator box (so with `|a| <= a_max` it takes
 //! `|v| / a_max` seconds, along the current heading).
 
-use super::{Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel};
+use super::{Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel, StepHessian};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec64, DualNum, DualSVec64};
 
@@ -172,15 +172,7 @@ impl Dynamics for Unicycle {
     }
     /// Exact Hessian of `lambda' f(x, u)` by second-order duals along `theta, v, a, omega`
     /// (zero in every other direction: the step is affine in the position).
-    fn lagrangian_hessian(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        hxx: &mut DMatrix<f64>,
-        hxu: &mut DMatrix<f64>,
-        huu: &mut DMatrix<f64>,
-    ) {
+    fn lagrangian_hessian(&self, x: &[f64], u: &[f64], lambda: &[f64], out: &mut StepHessian) {
         type J2 = Dual2SVec64<NDIR>;
         let (xd, ud) = seeded(x, u, |v, d| J2::from_re(v).derivative(d));
         let next = rk4(self.offset, self.dt, &xd, &ud);
@@ -188,17 +180,15 @@ impl Dynamics for Unicycle {
         for (r, v) in next.iter().enumerate() {
             l += *v * lambda[r];
         }
-        hxx.fill(0.0);
-        hxu.fill(0.0);
-        huu.fill(0.0);
+        out.clear();
         let Some(h) = l.v2.0 else { return };
         for i in 0..NDIR {
             for j in 0..NDIR {
                 let v = h[(i, j)];
                 match (direction_slot(i), direction_slot(j)) {
-                    (Ok(si), Ok(sj)) => hxx[(si, sj)] = v,
-                    (Ok(si), Err(cj)) => hxu[(si, cj)] = v,
-                    (Err(ci), Err(cj)) => huu[(ci, cj)] = v,
+                    (Ok(si), Ok(sj)) => out.xx[(si, sj)] = v,
+                    (Ok(si), Err(cj)) => out.xu[(si, cj)] = v,
+                    (Err(ci), Err(cj)) => out.uu[(ci, cj)] = v,
                     (Err(_), Ok(_)) => {}
                 }
             }

@@ -176,10 +176,10 @@ impl<D: Dynamics> Solver<D> {
             }
         }
         if self.second_order {
-            c.quu += &self.luu[ik];
+            c.quu += &self.curv[ik].uu;
             for r in 0..m {
                 for s in 0..n {
-                    c.qux[(r, s)] += self.lxu[ik][(s, r)];
+                    c.qux[(r, s)] += self.curv[ik].xu[(s, r)];
                 }
             }
         }
@@ -203,7 +203,7 @@ impl<D: Dynamics> Solver<D> {
         let c = &mut self.cert;
         c.p.copy_from(&self.hess[k].view((i * n, i * n), (n, n)));
         if self.second_order {
-            c.p += &self.lxx[ik];
+            c.p += &self.curv[ik].xx;
         }
         let (pa, qux, kk) = (c.pa.as_slice(), c.qux.as_slice(), c.k[k].as_slice());
         let p = c.p.as_mut_slice();

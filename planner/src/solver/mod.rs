@@ -67,7 +67,7 @@ mod settings;
 
 pub use settings::{Curvature, Merit, Settings, SolveReport, SolveStatus};
 
-use crate::dynamics::Dynamics;
+use crate::dynamics::{Dynamics, StepHessian};
 use crate::error::{PlannerError, check_finite, check_len};
 use crate::game::{GameParams, PlayerCost};
 use al::Multipliers;
@@ -178,9 +178,7 @@ pub struct Solver<D: Dynamics> {
     /// Whether Gauss-Newton was seen converging slowly in this solve.
     slow: bool,
     /// Hessian blocks of `lambda_{i,k+1}' f(x_k^i, u_k^i)` per (player, step).
-    lxx: Vec<DMatrix<f64>>,
-    lxu: Vec<DMatrix<f64>>,
-    luu: Vec<DMatrix<f64>>,
+    curv: Vec<StepHessian>,
     /// Workspace of the per-player second-order check.
     cert: CertWorkspace,
 }
@@ -235,9 +233,7 @@ impl<D: Dynamics> Solver<D> {
             second_order: false,
             full_step: false,
             slow: false,
-            lxx: vec![DMatrix::zeros(n, n); n_curv],
-            lxu: vec![DMatrix::zeros(n, m); n_curv],
-            luu: vec![DMatrix::zeros(m, m); n_curv],
+            curv: vec![StepHessian::zeros(n, m); n_curv],
             cert: CertWorkspace::zeros(n, m, n_players, t),
             dynamics,
         };

@@ -161,14 +161,8 @@ impl<D: Dynamics> Solver<D> {
                 let x = &self.cur.x[(i * (t + 1) + k) * n..][..n];
                 let u = &self.cur.u[ik * m..][..m];
                 let lam = &self.cur.lam[(i * (t + 1) + k + 1) * n..][..n];
-                self.dynamics.lagrangian_hessian(
-                    x,
-                    u,
-                    lam,
-                    &mut self.lxx[ik],
-                    &mut self.lxu[ik],
-                    &mut self.luu[ik],
-                );
+                self.dynamics
+                    .lagrangian_hessian(x, u, lam, &mut self.curv[ik]);
             }
         }
     }
@@ -368,9 +362,9 @@ impl<D: Dynamics> Solver<D> {
             }
             if second {
                 let mut blk = self.quu.view_mut((i * m, i * m), (m, m));
-                blk += &self.luu[ik];
+                blk += &self.curv[ik].uu;
                 let mut blk = self.quxt.view_mut((i * n, i * m), (n, m));
-                blk += &self.lxu[ik];
+                blk += &self.curv[ik].xu;
             }
         }
         // A fixed player's controls do not move: its rows of the step are zero.
@@ -429,7 +423,7 @@ impl<D: Dynamics> Solver<D> {
             }
             if second {
                 let mut blk = pk.view_mut((i * n, i * n), (n, n));
-                blk += &self.lxx[i * t + k];
+                blk += &self.curv[i * t + k].xx;
             }
         }
         // Keep P exactly symmetric, as the Hessian of a value function is.

@@ -61,7 +61,7 @@ mod robot;
 
 pub use robot::quaternion_zyx;
 
-use super::Dynamics;
+use super::{Dynamics, StepHessian};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec64, DualNum};
 use std::ops::{Add, Div, Mul, Sub};
@@ -317,9 +317,7 @@ impl Quadrotor {
         x: &[f64],
         u: &[f64],
         lambda: &[f64],
-        hxx: &mut DMatrix<f64>,
-        hxu: &mut DMatrix<f64>,
-        huu: &mut DMatrix<f64>,
+        out: &mut StepHessian,
     ) {
         type Jet2 = Dual2SVec64<NDIR>;
         let xd: [Jet2; N] = std::array::from_fn(|s| match state_direction(s) {
@@ -341,21 +339,19 @@ impl Quadrotor {
                 }
             }
         }
-        write_hessian(&total, hxx, hxu, huu);
+        write_hessian(&total, out);
     }
 }
 
 /// Scatters a Hessian over the 10 nonlinear directions into the `(x, u)` blocks (zeros for
 /// position and velocity, in which the step is affine).
-fn write_hessian(
-    h: &[[f64; NDIR]; NDIR],
-    hxx: &mut DMatrix<f64>,
-    hxu: &mut DMatrix<f64>,
-    huu: &mut DMatrix<f64>,
-) {
-    hxx.fill(0.0);
-    hxu.fill(0.0);
-    huu.fill(0.0);
+fn write_hessian(h: &[[f64; NDIR]; NDIR], out: &mut StepHessian) {
+    out.clear();
+    let StepHessian {
+        xx: hxx,
+        xu: hxu,
+        uu: huu,
+    } = out;
     for r in 0..N {
         let Some(dr) = state_direction(r) else {
             continue;
@@ -625,15 +621,7 @@ impl Dynamics for Quadrotor {
     /// stage's output (one reverse sweep of vector-Jacobian products). The Hessian of
     /// `mu' f_c` is written in closed form ([`weighted_derivatives`]). About 20x cheaper than
     /// second-order duals over the whole step.
-    fn lagrangian_hessian(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        hxx: &mut DMatrix<f64>,
-        hxu: &mut DMatrix<f64>,
-        huu: &mut DMatrix<f64>,
-    ) {
+    fn lagrangian_hessian(&self, x: &[f64], u: &[f64], lambda: &[f64], out: &mut StepHessian) {
         let p = &self.params;
         let h = self.dt;
         let xd: [Jet; N] = std::array::from_fn(|s| match state_direction(s) {
@@ -698,7 +686,7 @@ impl Dynamics for Quadrotor {
                 }
             }
         }
-        write_hessian(&total, hxx, hxu, huu);
+        write_hessian(&total, out);
     }
     fn velocity(&self, x: &[f64], out: &mut [f64]) {
         out[..3].copy_from_slice(&x[6..9]);
