@@ -12,6 +12,13 @@ fn scenario() -> String {
     format!("{}/../scenarios/grid3x3.toml", env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The agent of robot `robot` in run `run_id`, reading the scenario file `scenario`.
+fn agent_of(run_id: &str, robot: &str, scenario: &str) -> Command {
+    let mut command = agent();
+    command.args(["--run-id", run_id, "--robot", robot, "--scenario", scenario]);
+    command
+}
+
 #[test]
 fn missing_arguments_are_a_usage_error() -> std::io::Result<()> {
     let out = agent().output()?;
@@ -23,17 +30,8 @@ fn missing_arguments_are_a_usage_error() -> std::io::Result<()> {
 
 #[test]
 fn protocol_mismatch_is_refused() -> std::io::Result<()> {
-    let out = agent()
-        .args([
-            "--run-id",
-            "cli-test",
-            "--robot",
-            "0",
-            "--scenario",
-            &scenario(),
-            "--protocol",
-            "999",
-        ])
+    let out = agent_of("cli-test", "0", &scenario())
+        .args(["--protocol", "999"])
         .output()?;
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -44,46 +42,25 @@ fn protocol_mismatch_is_refused() -> std::io::Result<()> {
 #[test]
 fn bad_run_id_robot_and_scenario_are_named() -> std::io::Result<()> {
     let proto = messages::PROTOCOL_VERSION.to_string();
-    let cases: [(&[&str], &str); 3] = [
+    let grid = scenario();
+    // (run id, robot, scenario file, part of the error)
+    let cases = [
+        ("Bad/Id", "0", grid.as_str(), "invalid run id"),
+        ("cli-test", "9", grid.as_str(), "out of range"),
         (
-            &[
-                "--run-id",
-                "Bad/Id",
-                "--robot",
-                "0",
-                "--scenario",
-                &scenario(),
-            ],
-            "invalid run id",
-        ),
-        (
-            &[
-                "--run-id",
-                "cli-test",
-                "--robot",
-                "9",
-                "--scenario",
-                &scenario(),
-            ],
-            "out of range",
-        ),
-        (
-            &[
-                "--run-id",
-                "cli-test",
-                "--robot",
-                "0",
-                "--scenario",
-                "/nonexistent.toml",
-            ],
+            "cli-test",
+            "0",
+            "/nonexistent.toml",
             "cannot read scenario /nonexistent.toml",
         ),
     ];
-    for (args, want) in cases {
-        let out = agent().args(args).args(["--protocol", &proto]).output()?;
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
+    for case @ (run_id, robot, file, want) in cases {
+        let out = agent_of(run_id, robot, file)
+            .args(["--protocol", &proto])
+            .output()?;
+        assert_eq!(out.status.code(), Some(1), "{case:?}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(err.contains(want), "{case:?}: {err}");
     }
     Ok(())
 }
@@ -91,8 +68,7 @@ fn bad_run_id_robot_and_scenario_are_named() -> std::io::Result<()> {
 #[test]
 fn without_a_coordinator_the_services_cannot_be_opened() -> std::io::Result<()> {
     let run = format!("no-such-run-{}", std::process::id());
-    let out = agent()
-        .args(["--run-id", &run, "--robot", "0", "--scenario", &scenario()])
+    let out = agent_of(&run, "0", &scenario())
         .args(["--protocol", &messages::PROTOCOL_VERSION.to_string()])
         .env("IOX2_LOG_LEVEL", "Fatal")
         .output()?;
@@ -117,17 +93,8 @@ fn without_a_coordinator_the_services_cannot_be_opened() -> std::io::Result<()> 
 #[test]
 fn a_failing_stderr_is_no_panic() -> std::io::Result<()> {
     let full = std::fs::OpenOptions::new().write(true).open("/dev/full")?;
-    let status = agent()
-        .args([
-            "--run-id",
-            "cli-test",
-            "--robot",
-            "0",
-            "--scenario",
-            &scenario(),
-            "--protocol",
-            "999",
-        ])
+    let status = agent_of("cli-test", "0", &scenario())
+        .args(["--protocol", "999"])
         .stderr(full)
         .status()?;
     assert_eq!(status.code(), Some(1), "{status}");

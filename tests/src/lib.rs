@@ -214,6 +214,31 @@ impl Drop for ProcessGuard {
     }
 }
 
+/// Runs `coordinator <args>` with its stdout and stderr going to `<dir>/<tag>.stdout` and
+/// `<dir>/<tag>.stderr`, waiting up to `timeout`; returns (exit code, stdout, stderr).
+pub fn run_coordinator(
+    dir: &Path,
+    tag: &str,
+    args: &[&str],
+    timeout: Duration,
+) -> Result<(Option<i32>, String, String)> {
+    let out = dir.join(format!("{tag}.stdout"));
+    let err = dir.join(format!("{tag}.stderr"));
+    let child = Command::new(binary("coordinator")?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out)?)
+        .stderr(std::fs::File::create(&err)?)
+        .spawn()
+        .context("spawning the coordinator")?;
+    let status = ProcessGuard::new(child).wait_timeout(timeout)?;
+    Ok((
+        status.code(),
+        std::fs::read_to_string(out)?,
+        std::fs::read_to_string(err)?,
+    ))
+}
+
 /// A started `coordinator run`, with its stdout/stderr going to files in `out`.
 #[derive(Debug)]
 pub struct CoordinatorRun {

@@ -152,18 +152,29 @@ fn missing_paths(root: &Path, text: &str) -> Vec<(usize, String)> {
         .collect()
 }
 
-/// The workspace's library crates: name as used in Rust paths -> its `src/` directory.
-fn workspace_crates(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
+/// The workspace's members: each one's directory (as `[workspace] members` names it) and its
+/// parsed `Cargo.toml`.
+fn workspace_members(root: &Path) -> Result<Vec<(String, toml::Table)>> {
     let manifest: toml::Table = std::fs::read_to_string(root.join("Cargo.toml"))?.parse()?;
     let members = manifest
         .get("workspace")
         .and_then(|w| w.get("members"))
         .and_then(|m| m.as_array())
         .context("no [workspace] members")?;
-    let mut crates = BTreeMap::new();
+    let mut out = Vec::new();
     for m in members {
-        let dir = root.join(m.as_str().context("member")?);
-        let own: toml::Table = std::fs::read_to_string(dir.join("Cargo.toml"))?.parse()?;
+        let m = m.as_str().context("member")?;
+        let own: toml::Table = std::fs::read_to_string(root.join(m).join("Cargo.toml"))?.parse()?;
+        out.push((m.to_string(), own));
+    }
+    Ok(out)
+}
+
+/// The workspace's library crates: name as used in Rust paths -> its `src/` directory.
+fn workspace_crates(root: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    let mut crates = BTreeMap::new();
+    for (m, own) in workspace_members(root)? {
+        let dir = root.join(m);
         let name = own
             .get("package")
             .and_then(|p| p.get("name"))
@@ -394,22 +405,14 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
 
 /// Each workspace member's `[dependencies]` and `[dev-dependencies]`, by member directory.
 fn manifest_dependencies(root: &Path) -> Result<BTreeMap<String, Vec<String>>> {
-    let manifest: toml::Table = std::fs::read_to_string(root.join("Cargo.toml"))?.parse()?;
-    let members = manifest
-        .get("workspace")
-        .and_then(|w| w.get("members"))
-        .and_then(|m| m.as_array())
-        .context("no [workspace] members")?;
     let mut out = BTreeMap::new();
-    for m in members {
-        let m = m.as_str().context("member")?;
-        let own: toml::Table = std::fs::read_to_string(root.join(m).join("Cargo.toml"))?.parse()?;
+    for (m, own) in workspace_members(root)? {
         let deps = ["dependencies", "dev-dependencies"]
             .iter()
             .filter_map(|k| own.get(*k).and_then(|d| d.as_table()))
             .flat_map(|t| t.keys().cloned())
             .collect();
-        out.insert(m.to_string(), deps);
+        out.insert(m, deps);
     }
     Ok(out)
 }

@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, ensure};
 use lab::export::{POSE_SCHEMA, STATUS_SCHEMA, columns, control_names, state_names};
 use localgames_tests::{
-    ProcessGuard, binary, exclusive, scenario_variant, short_grid3x3, skip_unless_ci, start_run,
+    exclusive, run_coordinator, scenario_variant, short_grid3x3, skip_unless_ci, start_run,
     temp_dir, workspace_root,
 };
 use scenario::ModelKind;
@@ -20,21 +20,7 @@ const TIMEOUT: Duration = Duration::from_secs(120);
 
 /// Runs `coordinator <args>`; returns (exit code, stdout, stderr).
 fn coordinator(dir: &Path, tag: &str, args: &[&str]) -> Result<(Option<i32>, String, String)> {
-    let out = dir.join(format!("{tag}.stdout"));
-    let err = dir.join(format!("{tag}.stderr"));
-    let child = Command::new(binary("coordinator")?)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out)?)
-        .stderr(std::fs::File::create(&err)?)
-        .spawn()
-        .context("spawning the coordinator")?;
-    let status = ProcessGuard::new(child).wait_timeout(TIMEOUT)?;
-    Ok((
-        status.code(),
-        std::fs::read_to_string(out)?,
-        std::fs::read_to_string(err)?,
-    ))
+    run_coordinator(dir, tag, args, TIMEOUT)
 }
 
 fn export(dir: &Path, run: &Path, format: &str) -> Result<()> {

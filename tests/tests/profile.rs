@@ -21,6 +21,24 @@ fn non_empty(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Runs `<command[0]> <command[1..]> --out <out>` (stdout and stderr piped) and fails, naming
+/// `what`, unless it exits 0 within [`TIMEOUT`].
+fn run_bench(what: &str, command: &[&str], out: &Path) -> Result<()> {
+    let (bin, args) = command.split_first().context("empty command")?;
+    let child = Command::new(binary(bin)?)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let mut guard = ProcessGuard::new(child);
+    let status = guard.wait_timeout(TIMEOUT)?;
+    ensure!(status.success(), "{what}: {status}");
+    Ok(())
+}
+
 #[test]
 fn profile_writes_latency_csv_and_figures() -> Result<()> {
     let _lock = exclusive();
@@ -159,8 +177,10 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("bench-transport")?;
     let out = dir.join("bench");
-    let child = Command::new(binary("coordinator")?)
-        .args([
+    run_bench(
+        "bench-transport",
+        &[
+            "coordinator",
             "bench-transport",
             "--robots",
             "4,6",
@@ -169,16 +189,9 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
             "--transports",
             "shm,zenoh",
             "--quiet",
-            "--out",
-        ])
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()?;
-    let mut guard = ProcessGuard::new(child);
-    let status = guard.wait_timeout(TIMEOUT)?;
-    ensure!(status.success(), "bench-transport: {status}");
+        ],
+        &out,
+    )?;
     let csv = std::fs::read_to_string(out.join("transport.csv"))?;
     let rows: Vec<Vec<&str>> = csv
         .lines()
@@ -205,8 +218,10 @@ fn bench_wake_measures_every_variant() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("bench-wake")?;
     let out = dir.join("results.jsonl");
-    let child = Command::new(binary("bench-wake")?)
-        .args([
+    run_bench(
+        "bench-wake",
+        &[
+            "bench-wake",
             "run",
             "--robots",
             "4",
@@ -218,16 +233,9 @@ fn bench_wake_measures_every_variant() -> Result<()> {
             "listener,waitset,tree",
             "--plans",
             "blackboard,services",
-            "--out",
-        ])
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()?;
-    let mut guard = ProcessGuard::new(child);
-    let status = guard.wait_timeout(TIMEOUT)?;
-    ensure!(status.success(), "bench-wake: {status}");
+        ],
+        &out,
+    )?;
     let text = std::fs::read_to_string(&out)?;
     let runs: Vec<RunResult> = text
         .lines()

@@ -21,23 +21,7 @@ fn sigint_stops_the_run_cleanly() -> Result<()> {
     let agents = run.agent_pids();
     ensure!(agents.len() == 9, "agents: {agents:?}");
     send_signal(run.guard.pid(), libc::SIGINT);
-    let done = run.finish_with(TIMEOUT, Some(i32::from(coordinator::EXIT_INTERRUPTED)))?;
-    wait_dead(&agents, Duration::from_secs(5))?;
-    let summary = done.summary()?;
-    ensure!(
-        summary.end_reason == EndReason::Interrupted,
-        "{:?}",
-        summary.end_reason
-    );
-    let log = RunLog::read(&done.out)?;
-    ensure!(!log.truncated && log.end.is_some(), "log not closed");
-    ensure!(
-        log.ticks.len() as u64 == summary.ticks,
-        "ticks {} vs {}",
-        log.ticks.len(),
-        summary.ticks
-    );
-    done.assert_no_leftovers()?;
+    check_interrupted(run, &agents)?;
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
@@ -108,11 +92,11 @@ fn catches(pid: u32, signal: i32) -> bool {
 }
 
 /// The checks of an interrupted run: exit 130, end reason `interrupted`, the log closed with
-/// as many ticks as the summary says, agents gone, nothing left behind.
-fn check_interrupted(run: localgames_tests::CoordinatorRun) -> Result<u64> {
-    let pid = run.guard.pid();
+/// as many ticks as the summary says, `agents` (its children before the signal) gone, nothing
+/// left behind.
+fn check_interrupted(run: localgames_tests::CoordinatorRun, agents: &[u32]) -> Result<u64> {
     let done = run.finish_with(TIMEOUT, Some(i32::from(coordinator::EXIT_INTERRUPTED)))?;
-    wait_dead(&localgames_tests::children_of(pid), Duration::from_secs(5))?;
+    wait_dead(agents, Duration::from_secs(5))?;
     let summary = done.summary()?;
     ensure!(
         summary.end_reason == EndReason::Interrupted,
@@ -121,7 +105,12 @@ fn check_interrupted(run: localgames_tests::CoordinatorRun) -> Result<u64> {
     );
     let log = RunLog::read(&done.out)?;
     ensure!(!log.truncated && log.end.is_some(), "log not closed");
-    ensure!(log.ticks.len() as u64 == summary.ticks);
+    ensure!(
+        log.ticks.len() as u64 == summary.ticks,
+        "ticks {} vs {}",
+        log.ticks.len(),
+        summary.ticks
+    );
     done.assert_no_leftovers()?;
     Ok(summary.ticks)
 }
@@ -133,8 +122,9 @@ fn sighup_stops_the_run_cleanly() -> Result<()> {
     let dir = temp_dir("sighup")?;
     let run = start_run(&endless(&dir)?, &dir.join("run"), &[])?;
     run.wait_for_ticks(3, TIMEOUT)?;
+    let agents = run.agent_pids();
     send_signal(run.guard.pid(), libc::SIGHUP);
-    let ticks = check_interrupted(run)?;
+    let ticks = check_interrupted(run, &agents)?;
     println!("SIGHUP after {ticks} ticks: exit 130, log closed");
     std::fs::remove_dir_all(&dir)?;
     Ok(())
@@ -161,11 +151,12 @@ fn sigint_during_startup_exits_130() -> Result<()> {
             );
             std::thread::sleep(Duration::from_millis(1));
         }
-        let agents = localgames_tests::children_of(pid).len();
+        let agents = run.agent_pids();
         send_signal(pid, libc::SIGINT);
-        let ticks = check_interrupted(run)?;
+        let ticks = check_interrupted(run, &agents)?;
         println!(
-            "SIGINT during startup ({case}, {agents} agents spawned): exit 130 after {ticks} ticks"
+            "SIGINT during startup ({case}, {} agents spawned): exit 130 after {ticks} ticks",
+            agents.len()
         );
     }
     std::fs::remove_dir_all(&dir)?;

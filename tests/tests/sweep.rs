@@ -7,27 +7,13 @@ use std::time::{Duration, SystemTime};
 
 use anyhow::{Context, Result, ensure};
 use lab::tables::{RESULTS_COLUMNS, SUMMARY_COLUMNS};
-use localgames_tests::{ProcessGuard, binary, exclusive, short_grid3x3, temp_dir};
+use localgames_tests::{ProcessGuard, binary, exclusive, run_coordinator, short_grid3x3, temp_dir};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 
 /// Runs `coordinator <args>`; returns (exit code, stdout, stderr).
 fn coordinator(dir: &Path, tag: &str, args: &[&str]) -> Result<(Option<i32>, String, String)> {
-    let out = dir.join(format!("{tag}.stdout"));
-    let err = dir.join(format!("{tag}.stderr"));
-    let child = Command::new(binary("coordinator")?)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out)?)
-        .stderr(std::fs::File::create(&err)?)
-        .spawn()
-        .context("spawning the coordinator")?;
-    let status = ProcessGuard::new(child).wait_timeout(TIMEOUT)?;
-    Ok((
-        status.code(),
-        std::fs::read_to_string(out)?,
-        std::fs::read_to_string(err)?,
-    ))
+    run_coordinator(dir, tag, args, TIMEOUT)
 }
 
 /// The rows of a CSV file (no quoted commas in the columns checked here).

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, ensure};
 use localgames_tests::{
-    ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir, wait_dead,
+    CoordinatorRun, ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir, wait_dead,
 };
 use runlog::faults::FaultKind;
 use runlog::{AgentStatus, EndReason, RunLog};
@@ -29,6 +29,15 @@ fn free_port() -> Result<u16> {
 
 fn listen() -> Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", free_port()?))
+}
+
+/// Starts a `--remote-agents` run of `scenario` over Zenoh, listening on a free loopback
+/// port, with `extra` options after those.
+fn start_remote_run(scenario: &Path, out: &Path, extra: &[&str]) -> Result<CoordinatorRun> {
+    let ep = listen()?;
+    let mut args = vec!["--transport", "zenoh", "--listen", &ep, "--remote-agents"];
+    args.extend_from_slice(extra);
+    start_run(scenario, out, &args)
 }
 
 #[test]
@@ -126,12 +135,7 @@ fn agents_of_a_vanished_host_are_handled_like_dead_agents() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("zenoh-host")?;
     let scenario = short_grid3x3(&dir, Some(40))?;
-    let ep = listen()?;
-    let run = start_run(
-        &scenario,
-        &dir.join("run"),
-        &["--transport", "zenoh", "--listen", &ep, "--remote-agents"],
-    )?;
+    let run = start_remote_run(&scenario, &dir.join("run"), &[])?;
     let lines = agent_commands(&run.out)?;
     ensure!(lines.len() == 9, "{lines:?}");
     // The secret file is owner-only.
@@ -184,20 +188,7 @@ fn startup_deadline_names_the_missing_robots_and_the_started_agents_exit() -> Re
     let _lock = exclusive();
     let dir = temp_dir("zenoh-missing")?;
     let scenario = short_grid3x3(&dir, Some(20))?;
-    let ep = listen()?;
-    let run = start_run(
-        &scenario,
-        &dir.join("run"),
-        &[
-            "--transport",
-            "zenoh",
-            "--listen",
-            &ep,
-            "--remote-agents",
-            "--startup-timeout",
-            "3",
-        ],
-    )?;
+    let run = start_remote_run(&scenario, &dir.join("run"), &["--startup-timeout", "3"])?;
     let lines = agent_commands(&run.out)?;
     // Robots 4 and 8 never start.
     let mut agents = start_host(&lines, 0..4, &dir)?;
@@ -222,12 +213,7 @@ fn agents_exit_when_their_coordinator_vanishes() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("zenoh-coordinator-gone")?;
     let scenario = localgames_tests::endless(&dir)?;
-    let ep = listen()?;
-    let mut run = start_run(
-        &scenario,
-        &dir.join("run"),
-        &["--transport", "zenoh", "--listen", &ep, "--remote-agents"],
-    )?;
+    let mut run = start_remote_run(&scenario, &dir.join("run"), &[])?;
     let lines = agent_commands(&run.out)?;
     let mut agents = start_host(&lines, 0..9, &dir)?;
     run.wait_for_ticks(3, TIMEOUT)?;
@@ -498,12 +484,7 @@ fn launch_starts_the_agents_of_a_remote_run_on_the_hosts_of_a_hosts_file() -> Re
     let _lock = exclusive();
     let dir = temp_dir("zenoh-launch")?;
     let scenario = short_grid3x3(&dir, None)?;
-    let ep = listen()?;
-    let run = start_run(
-        &scenario,
-        &dir.join("run"),
-        &["--transport", "zenoh", "--listen", &ep, "--remote-agents"],
-    )?;
+    let run = start_remote_run(&scenario, &dir.join("run"), &[])?;
     // Two "hosts": this machine without a shell, and one reached through an exec prefix
     // (`sh -c`, as `ssh host` would be), which gets its own copy of the scenario.
     let remote = dir.join("host b");

@@ -26,70 +26,75 @@ fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<()
     assert_eq!(back.safety, s.safety);
 
     let bad = |from: &str, to: &str| with.replace(from, to);
-    assert_invalid(
-        &bad("control_min = [-2.0, -2.0]", "control_min = [-2.0, nan]"),
-        "limits.control_min[1]",
-        "finite",
-    );
-    assert_invalid(
-        &bad("control_max = [2.0, 1.5]", "control_max = [2.0, -0.5]"),
-        "limits.control_max[1]",
-        ">= 0",
-    );
-    assert_invalid(
-        &bad("control_min = [-2.0, -2.0]", "control_min = [-2.0]"),
-        "limits.control_min",
-        "needs 2 entries",
-    );
+    // (text replaced, its replacement, field named, part of the reason)
+    for (from, to, field, reason) in [
+        (
+            "control_min = [-2.0, -2.0]",
+            "control_min = [-2.0, nan]",
+            "limits.control_min[1]",
+            "finite",
+        ),
+        (
+            "control_max = [2.0, 1.5]",
+            "control_max = [2.0, -0.5]",
+            "limits.control_max[1]",
+            ">= 0",
+        ),
+        (
+            "control_min = [-2.0, -2.0]",
+            "control_min = [-2.0]",
+            "limits.control_min",
+            "needs 2 entries",
+        ),
+        (
+            "control_max = [2.0, 1.5]\n",
+            "",
+            "limits.control_max",
+            "together",
+        ),
+        (
+            "speed_max = 1.2",
+            "speed_max = -1.0",
+            "limits.speed_max",
+            "(0,",
+        ),
+        (
+            "speed_max = 1.2",
+            "speed_max = nan",
+            "limits.speed_max",
+            "finite",
+        ),
+        (
+            "min_separation = 0.3",
+            "min_separation = 0.7",
+            "limits.min_separation",
+            "repulsion radius",
+        ),
+        ("speed_max = 1.2\n", "", "safety.filter", "speed_max"),
+    ] {
+        assert_invalid(&bad(from, to), field, reason);
+    }
     assert_invalid(
         &bad("control_max = [2.0, 1.5]", "control_max = [2.0, 0.0]\n")
             .replace("control_min = [-2.0, -2.0]", "control_min = [-2.0, 0.0]"),
         "limits.control_min[1]",
         "below limits.control_max[1]",
     );
-    assert_invalid(
-        &bad("control_max = [2.0, 1.5]\n", ""),
-        "limits.control_max",
-        "together",
-    );
-    assert_invalid(
-        &bad("speed_max = 1.2", "speed_max = -1.0"),
-        "limits.speed_max",
-        "(0,",
-    );
-    assert_invalid(
-        &bad("speed_max = 1.2", "speed_max = nan"),
-        "limits.speed_max",
-        "finite",
-    );
-    assert_invalid(
-        &bad("min_separation = 0.3", "min_separation = 0.7"),
-        "limits.min_separation",
-        "repulsion radius",
-    );
-    assert_invalid(
-        &format!("{with}radius = 0.1\n"),
-        "safety.radius",
-        "collision_radius",
-    );
-    assert_invalid(&format!("{with}kappa = inf\n"), "safety.kappa", "finite");
-    // What the filter's guarantee needs (planner::filter docs).
-    assert_invalid(
-        &format!("{with}radius = 0.21\n"),
-        "safety.radius",
-        "between ticks",
-    );
-    assert_invalid(
-        &format!("{with}sensing_radius = 1.0\n"),
-        "safety.sensing_radius",
-        "at least 1.598 m",
-    );
-    assert_invalid(
-        &format!("{with}kappa = 11.0\n"),
-        "safety.kappa",
-        "at most 1",
-    );
-    assert_invalid(&bad("speed_max = 1.2\n", ""), "safety.filter", "speed_max");
+    // (lines appended, field named, part of the reason)
+    for (extra, field, reason) in [
+        ("radius = 0.1\n", "safety.radius", "collision_radius"),
+        ("kappa = inf\n", "safety.kappa", "finite"),
+        // What the filter's guarantee needs (planner::filter docs).
+        ("radius = 0.21\n", "safety.radius", "between ticks"),
+        (
+            "sensing_radius = 1.0\n",
+            "safety.sensing_radius",
+            "at least 1.598 m",
+        ),
+        ("kappa = 11.0\n", "safety.kappa", "at most 1"),
+    ] {
+        assert_invalid(&format!("{with}{extra}"), field, reason);
+    }
     Ok(())
 }
 
@@ -142,42 +147,40 @@ fn comms_defaults_round_trip_and_bad_values_name_the_field() -> Result<(), Scena
     ))?;
 
     let bc = format!("{MINIMAL}[comms]\nmode = \"broadcast\"\n");
-    assert_invalid(
-        &format!("{bc}drop = 1.5\n"),
-        "comms.drop",
-        "between 0 and 1",
-    );
-    assert_invalid(
-        &format!("{bc}drop = -0.1\n"),
-        "comms.drop",
-        "between 0 and 1",
-    );
-    assert_invalid(
-        &format!("{bc}drop = nan\n"),
-        "comms.drop",
-        "between 0 and 1",
-    );
-    assert_invalid(
-        &format!("{bc}delay_ticks = 1001\n"),
-        "comms.delay_ticks",
-        "at most 1000",
-    );
-    // Global mode with channel parameters would silently ignore them.
-    assert_invalid(
-        &format!("{MINIMAL}[comms]\ndrop = 0.1\n"),
-        "comms.drop",
-        "no effect with mode = \"global\"",
-    );
-    assert_invalid(
-        &format!("{MINIMAL}[comms]\nmode = \"global\"\ndelay_ticks = 2\n"),
-        "comms.delay_ticks",
-        "no effect",
-    );
-    assert_invalid(
-        &format!("{MINIMAL}[comms]\npredict = true\n"),
-        "comms.predict",
-        "no effect",
-    );
+    let global = format!("{MINIMAL}[comms]\n");
+    // (text, field named, part of the reason)
+    for (text, field, reason) in [
+        (format!("{bc}drop = 1.5\n"), "comms.drop", "between 0 and 1"),
+        (
+            format!("{bc}drop = -0.1\n"),
+            "comms.drop",
+            "between 0 and 1",
+        ),
+        (format!("{bc}drop = nan\n"), "comms.drop", "between 0 and 1"),
+        (
+            format!("{bc}delay_ticks = 1001\n"),
+            "comms.delay_ticks",
+            "at most 1000",
+        ),
+        // Global mode with channel parameters would silently ignore them.
+        (
+            format!("{global}drop = 0.1\n"),
+            "comms.drop",
+            "no effect with mode = \"global\"",
+        ),
+        (
+            format!("{global}mode = \"global\"\ndelay_ticks = 2\n"),
+            "comms.delay_ticks",
+            "no effect",
+        ),
+        (
+            format!("{global}predict = true\n"),
+            "comms.predict",
+            "no effect",
+        ),
+    ] {
+        assert_invalid(&text, field, reason);
+    }
     // Unknown fields and modes are parse errors naming them.
     assert!(error_of(&format!("{bc}radius = 3.0\n")).contains("radius"));
     assert!(error_of(&format!("{MINIMAL}[comms]\nmode = \"gossip\"\n")).contains("gossip"));
