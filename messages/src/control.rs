@@ -5,101 +5,86 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{MAX_CONTROL, MAX_HORIZON, PROTOCOL_VERSION};
 
-/// What a [`ControlMsg`] is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum ControlKind {
-    /// The agent has created all its ports and waits for tick 0.
-    Ready = 0,
-    /// A control for [`ControlMsg::tick`].
-    Control = 1,
-}
-
-impl ControlKind {
-    /// Decodes a wire value.
-    pub fn from_code(code: u32) -> Option<Self> {
-        match code {
-            0 => Some(Self::Ready),
-            1 => Some(Self::Control),
-            _ => None,
+/// A `#[repr(u32)]` enum of wire codes (each variant with its explicit code) and its
+/// `from_code` decoder, generated from the one list of variants.
+macro_rules! wire_codes {
+    ($(#[$meta:meta])* pub enum $name:ident {
+        $($(#[$vmeta:meta])* $variant:ident = $code:literal,)+
+    }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u32)]
+        pub enum $name {
+            $($(#[$vmeta])* $variant = $code,)+
         }
+
+        impl $name {
+            /// Decodes a wire value.
+            pub fn from_code(code: u32) -> Option<Self> {
+                match code {
+                    $($code => Some(Self::$variant),)+
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+wire_codes! {
+    /// What a [`ControlMsg`] is.
+    pub enum ControlKind {
+        /// The agent has created all its ports and waits for tick 0.
+        Ready = 0,
+        /// A control for [`ControlMsg::tick`].
+        Control = 1,
     }
 }
 
-/// How the control of a [`ControlMsg`] was obtained: the wire codes of the statuses an agent
-/// reports. The typed status the rest of the system uses is `runlog::AgentStatus`, which maps
-/// to and from these codes; a new status needs a new code here (the next free number) and
-/// its arm in [`ControlStatus::from_code`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u32)]
-pub enum ControlStatus {
-    /// The local game converged.
-    Converged = 0,
-    /// Iteration cap reached; the finite best point was applied
-    /// (its residual is no worse than the warm start's).
-    MaxIterations = 1,
-    /// Time budget exhausted; the finite best point was applied
-    /// (its residual is no worse than the warm start's).
-    OutOfTime = 2,
-    /// The line search stalled; the finite best point was applied
-    /// (its residual is no worse than the warm start's).
-    LineSearchStalled = 3,
-    /// The solve was rejected (see [`ControlStatus::ShiftedPlan`]) and the agent had no
-    /// previous plan: the model's safe fallback control (brake / hover) was applied.
-    Fallback = 4,
-    /// No game was solved: the `none` method's PD controller toward the goal.
-    NoGame = 5,
-    /// The solve was rejected (error, non-finite values, or not converged with a residual
-    /// worse than the warm start's): the agent's previous plan shifted by one step was
-    /// applied (the brake/hover fallback, [`ControlStatus::Fallback`], when it had none).
-    ShiftedPlan = 6,
-    /// The first-order conditions hold but the second-order Nash certificate failed (a
-    /// saddle: some player could lower its cost by deviating alone); judged like a
-    /// non-converged solve, and here applied (its residual is no worse than the warm start's).
-    Saddle = 7,
-}
-
-/// What the agent's safety filter did ([`ControlMsg::filter`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u32)]
-pub enum FilterCode {
-    /// No filter in this scenario.
-    Off = 0,
-    /// The game's control satisfied every constraint.
-    Unchanged = 1,
-    /// The control is the filter QP's solution.
-    Modified = 2,
-    /// The QP was infeasible: the braking fallback was published.
-    Infeasible = 3,
-}
-
-impl FilterCode {
-    /// Decodes a wire value.
-    pub fn from_code(code: u32) -> Option<Self> {
-        Some(match code {
-            0 => Self::Off,
-            1 => Self::Unchanged,
-            2 => Self::Modified,
-            3 => Self::Infeasible,
-            _ => return None,
-        })
+wire_codes! {
+    /// How the control of a [`ControlMsg`] was obtained: the wire codes of the statuses an
+    /// agent reports. The typed status the rest of the system uses is `runlog::AgentStatus`,
+    /// which maps to and from these codes; a new status needs a new code here (the next free
+    /// number), which [`ControlStatus::from_code`] then decodes.
+    pub enum ControlStatus {
+        /// The local game converged.
+        Converged = 0,
+        /// Iteration cap reached; the finite best point was applied
+        /// (its residual is no worse than the warm start's).
+        MaxIterations = 1,
+        /// Time budget exhausted; the finite best point was applied
+        /// (its residual is no worse than the warm start's).
+        OutOfTime = 2,
+        /// The line search stalled; the finite best point was applied
+        /// (its residual is no worse than the warm start's).
+        LineSearchStalled = 3,
+        /// The solve was rejected (see [`ControlStatus::ShiftedPlan`]) and the agent had no
+        /// previous plan: the model's safe fallback control (brake / hover) was applied.
+        Fallback = 4,
+        /// No game was solved: the `none` method's PD controller toward the goal.
+        NoGame = 5,
+        /// The solve was rejected (error, non-finite values, or not converged with a residual
+        /// worse than the warm start's): the agent's previous plan shifted by one step was
+        /// applied (the brake/hover fallback, [`ControlStatus::Fallback`], when it had none).
+        ShiftedPlan = 6,
+        /// The first-order conditions hold but the second-order Nash certificate failed (a
+        /// saddle: some player could lower its cost by deviating alone); judged like a
+        /// non-converged solve, and here applied (its residual is no worse than the warm
+        /// start's).
+        Saddle = 7,
     }
 }
 
-impl ControlStatus {
-    /// Decodes a wire value.
-    pub fn from_code(code: u32) -> Option<Self> {
-        Some(match code {
-            0 => Self::Converged,
-            1 => Self::MaxIterations,
-            2 => Self::OutOfTime,
-            3 => Self::LineSearchStalled,
-            4 => Self::Fallback,
-            5 => Self::NoGame,
-            6 => Self::ShiftedPlan,
-            7 => Self::Saddle,
-            _ => return None,
-        })
+wire_codes! {
+    /// What the agent's safety filter did ([`ControlMsg::filter`]).
+    pub enum FilterCode {
+        /// No filter in this scenario.
+        Off = 0,
+        /// The game's control satisfied every constraint.
+        Unchanged = 1,
+        /// The control is the filter QP's solution.
+        Modified = 2,
+        /// The QP was infeasible: the braking fallback was published.
+        Infeasible = 3,
     }
 }
 

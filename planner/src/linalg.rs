@@ -134,61 +134,73 @@ pub fn mul_block_rows_t(
     accumulate: bool,
 ) {
     debug_assert_eq!(out.ncols(), x.ncols());
+    let job = RowsT {
+        out,
+        or,
+        b,
+        x,
+        xr,
+        accumulate,
+    };
     match (b.nrows(), b.ncols()) {
-        (4, 2) => rows_t_fixed::<4, 2>(out, or, b, x, xr, accumulate),
-        (4, 4) => rows_t_fixed::<4, 4>(out, or, b, x, xr, accumulate),
-        (12, 4) => rows_t_fixed::<12, 4>(out, or, b, x, xr, accumulate),
-        (12, 12) => rows_t_fixed::<12, 12>(out, or, b, x, xr, accumulate),
-        _ => rows_t_any(out, or, b, x, xr, accumulate),
+        (4, 2) => job.fixed::<4, 2>(),
+        (4, 4) => job.fixed::<4, 4>(),
+        (12, 4) => job.fixed::<12, 4>(),
+        (12, 12) => job.fixed::<12, 12>(),
+        _ => job.any(),
     }
 }
 
-fn rows_t_fixed<const BR: usize, const BC: usize>(
-    out: &mut DMatrix<f64>,
+/// The arguments of one [`mul_block_rows_t`], for its kernels.
+struct RowsT<'a> {
+    out: &'a mut DMatrix<f64>,
     or: usize,
-    b: &DMatrix<f64>,
-    x: &DMatrix<f64>,
+    b: &'a DMatrix<f64>,
+    x: &'a DMatrix<f64>,
     xr: usize,
     accumulate: bool,
-) {
-    let (orows, xrows) = (out.nrows(), x.nrows());
-    let mut bt = [[0.0; BR]; BC];
-    for (r, col) in b.as_slice().chunks_exact(BR).enumerate() {
-        bt[r].copy_from_slice(col);
+}
+
+impl RowsT<'_> {
+    /// The pairs (column of `out`, column of `x`).
+    fn columns(&mut self) -> impl Iterator<Item = (&mut [f64], &[f64])> {
+        let (orows, xrows) = (self.out.nrows(), self.x.nrows());
+        self.out
+            .as_mut_slice()
+            .chunks_exact_mut(orows)
+            .zip(self.x.as_slice().chunks_exact(xrows))
     }
-    for (o, xcol) in out
-        .as_mut_slice()
-        .chunks_exact_mut(orows)
-        .zip(x.as_slice().chunks_exact(xrows))
-    {
-        let xv: &[f64; BR] = xcol[xr..xr + BR].try_into().expect("block inside x");
-        let o: &mut [f64; BC] = (&mut o[or..or + BC]).try_into().expect("block inside out");
-        for (o, brow) in o.iter_mut().zip(&bt) {
-            let mut acc = 0.0;
-            for l in 0..BR {
-                acc += brow[l] * xv[l];
+
+    /// The kernel of a `BR x BC` block.
+    fn fixed<const BR: usize, const BC: usize>(mut self) {
+        let (or, xr, accumulate) = (self.or, self.xr, self.accumulate);
+        let mut bt = [[0.0; BR]; BC];
+        for (r, col) in self.b.as_slice().chunks_exact(BR).enumerate() {
+            bt[r].copy_from_slice(col);
+        }
+        for (o, xcol) in self.columns() {
+            let xv: &[f64; BR] = xcol[xr..xr + BR].try_into().expect("block inside x");
+            let o: &mut [f64; BC] = (&mut o[or..or + BC]).try_into().expect("block inside out");
+            for (o, brow) in o.iter_mut().zip(&bt) {
+                let mut acc = 0.0;
+                for l in 0..BR {
+                    acc += brow[l] * xv[l];
+                }
+                *o = if accumulate { *o + acc } else { acc };
             }
-            *o = if accumulate { *o + acc } else { acc };
         }
     }
-}
 
-fn rows_t_any(
-    out: &mut DMatrix<f64>,
-    or: usize,
-    b: &DMatrix<f64>,
-    x: &DMatrix<f64>,
-    xr: usize,
-    accumulate: bool,
-) {
-    let (orows, xrows) = (out.nrows(), x.nrows());
-    let (xs, bs, br) = (x.as_slice(), b.as_slice(), b.nrows());
-    let os = out.as_mut_slice();
-    for (o, xcol) in os.chunks_exact_mut(orows).zip(xs.chunks_exact(xrows)) {
-        let xcol = &xcol[xr..xr + br];
-        for (r, bcol) in bs.chunks_exact(br).enumerate() {
-            let acc: f64 = bcol.iter().zip(xcol).map(|(v, xv)| v * xv).sum();
-            o[or + r] = if accumulate { o[or + r] + acc } else { acc };
+    /// The kernel of a block of any size.
+    fn any(mut self) {
+        let (or, xr, accumulate) = (self.or, self.xr, self.accumulate);
+        let (bs, br) = (self.b.as_slice(), self.b.nrows());
+        for (o, xcol) in self.columns() {
+            let xcol = &xcol[xr..xr + br];
+            for (r, bcol) in bs.chunks_exact(br).enumerate() {
+                let acc: f64 = bcol.iter().zip(xcol).map(|(v, xv)| v * xv).sum();
+                o[or + r] = if accumulate { o[or + r] + acc } else { acc };
+            }
         }
     }
 }

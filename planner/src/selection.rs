@@ -537,12 +537,9 @@ impl<'a, D: Dynamics> Ctx<'a, D> {
     fn jacobian(&self, other: &Observation<'_>) -> f64 {
         let (pd, m) = (self.dims.pd, self.dims.m);
         let mu = self.params.mu;
-        let next_j = self.propagate(other.state, other.control);
-        let r = distance(pd, &self.next, &next_j);
-        if r < MIN_DIST {
+        let Some((r, sens)) = self.apart(other) else {
             return f64::MAX;
-        }
-        let sens = self.sensitivities(other.state, other.control, &next_j);
+        };
         let mut u = [0.0; MAX_CONTROL_DIM];
         u[..m].copy_from_slice(other.control);
         let mut sum = 0.0;
@@ -559,12 +556,9 @@ impl<'a, D: Dynamics> Ctx<'a, D> {
     fn hessian(&self, other: &Observation<'_>) -> f64 {
         let (pd, m) = (self.dims.pd, self.dims.m);
         let mu = self.params.mu;
-        let next_j = self.propagate(other.state, other.control);
-        let r = distance(pd, &self.next, &next_j);
-        if r < MIN_DIST {
+        let Some((r, sens_j)) = self.apart(other) else {
             return f64::MAX;
-        }
-        let sens_j = self.sensitivities(other.state, other.control, &next_j);
+        };
         let mut pi = [[[0.0; MAX_POS_DIM]; 2]; MAX_CONTROL_DIM];
         let mut pj = [[[0.0; MAX_POS_DIM]; 2]; MAX_CONTROL_DIM];
         let mut den_i = [0.0; MAX_CONTROL_DIM];
@@ -594,6 +588,18 @@ impl<'a, D: Dynamics> Ctx<'a, D> {
             }
         }
         sum.sqrt()
+    }
+
+    /// The distance `r` between the ego's and `other`'s next positions, and the sensitivities
+    /// of `other`'s next position to its controls; `None` when `r < MIN_DIST` (the caller's
+    /// score is then `f64::MAX`).
+    fn apart(&self, other: &Observation<'_>) -> Option<(f64, [f64; MAX_CONTROL_DIM])> {
+        let next_j = self.propagate(other.state, other.control);
+        let r = distance(self.dims.pd, &self.next, &next_j);
+        if r < MIN_DIST {
+            return None;
+        }
+        Some((r, self.sensitivities(other.state, other.control, &next_j)))
     }
 
     /// Positions after one step from `x` with `u[c]` raised and lowered by the adapted step,
