@@ -3,17 +3,21 @@
 
 use super::*;
 
+/// [`MINIMAL`] with a `[limits]` table of every field and the CBF filter on.
+fn with_limits() -> String {
+    format!(
+        "{MINIMAL}[limits]\ncontrol_min = [-2.0, -2.0]\ncontrol_max = [2.0, 1.5]\nspeed_max = 1.2\nmin_separation = 0.3\n[safety]\nfilter = \"cbf\"\n"
+    )
+}
+
 #[test]
-fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<(), ScenarioError> {
+fn limits_and_safety_reach_the_game_and_round_trip() -> Result<(), ScenarioError> {
     // Absent: the paper's unconstrained game.
     let plain = parse(MINIMAL)?;
     assert_eq!(plain.game_params().control_bounds, None);
     assert_eq!(plain.game_params().speed_limit, None);
     assert!(!plain.filter_on());
-    let with = format!(
-        "{MINIMAL}[limits]\ncontrol_min = [-2.0, -2.0]\ncontrol_max = [2.0, 1.5]\nspeed_max = 1.2\nmin_separation = 0.3\n[safety]\nfilter = \"cbf\"\n"
-    );
-    let s = parse(&with)?;
+    let s = parse(&with_limits())?;
     let g = s.game_params();
     assert_eq!(g.control_bounds, Some((vec![-2.0, -2.0], vec![2.0, 1.5])));
     assert_eq!(g.speed_limit, Some(1.2));
@@ -24,7 +28,12 @@ fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<()
     let back = Scenario::parse(&s.clone().resolve().to_toml()?, Path::new("r.toml"))?;
     assert_eq!(back.limits, s.limits);
     assert_eq!(back.safety, s.safety);
+    Ok(())
+}
 
+#[test]
+fn bad_limits_and_safety_values_name_the_field() {
+    let with = with_limits();
     let bad = |from: &str, to: &str| with.replace(from, to);
     // (text replaced, its replacement, field named, part of the reason)
     for (from, to, field, reason) in [
@@ -95,7 +104,6 @@ fn limits_and_safety_reach_the_game_and_bad_values_name_the_field() -> Result<()
     ] {
         assert_invalid(&format!("{with}{extra}"), field, reason);
     }
-    Ok(())
 }
 
 #[test]
