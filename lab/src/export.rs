@@ -134,6 +134,15 @@ pub fn export(args: &ExportArgs) -> Result<(PathBuf, u64)> {
             dir.display()
         )
     };
+    // `-` is stdout by convention; an export is written under a temporary name and renamed
+    // into place (MCAP also needs to seek), so it always goes to a file.
+    if args.out.as_deref() == Some(Path::new("-")) {
+        bail!(
+            "--out -: export writes a file, not stdout (it is renamed into place when complete); \
+             give a path, e.g. --out trajectories.{}",
+            args.format.extension()
+        );
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         dir.join(format!(
             "{}.{}",

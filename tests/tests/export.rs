@@ -104,6 +104,14 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
     for f in ["csv", "jsonl", "mcap"] {
         export(&dir, &run, f)?;
     }
+    // `--out -` is refused with the reason, not written to a file named `-`.
+    let run_s = run.to_str().context("path")?;
+    let (code, _, stderr) = coordinator(&dir, "export-dash", &["export", run_s, "--out", "-"])?;
+    ensure!(
+        code == Some(1) && stderr.contains("--out -"),
+        "{code:?}: {stderr}"
+    );
+    ensure!(!Path::new("-").exists() && !dir.join("-").exists());
 
     // CSV: a header of named columns, one row per (tick, robot), values as logged.
     let text = std::fs::read_to_string(run.join("trajectories.csv"))?;
