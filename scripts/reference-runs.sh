@@ -41,6 +41,7 @@ run g3x3x3-q "$root/scenarios/grid3x3x3.toml" --max-ticks 15
 run g5-safe "$root/scenarios/grid5x5_safe.toml" --max-ticks 40
 run q-safe "$root/scenarios/grid3x3x3_safe.toml" --max-ticks 25
 run q-safe-kill "$root/scenarios/grid3x3x3_safe.toml" --kill-agent 13 --at-tick 4 --max-ticks 20
+run u5 "$root/scenarios/unicycle5x5.toml" --max-ticks 40
 run g3-kill "$root/scenarios/grid3x3.toml" --kill-agent 4 --at-tick 5 --max-ticks 30
 run q-kill "$root/scenarios/grid3x3x3.toml" --kill-agent 2 --at-tick 3 --max-ticks 10
 run g3-slow "$root/scenarios/grid3x3.toml" --slow-agent 2 --slow-ms 400 --deadline-ms 150 --at-tick 3 --fault-ticks 2 --max-ticks 25
