@@ -5,7 +5,7 @@
 //! controls (aggressive, random, tilted starts, dead neighbours).
 
 mod common;
-use common::Lcg;
+use common::{Lcg, assert_acted_and_safe};
 use planner::{Dynamics, FilterOutcome, FilterParams, Model, Quadrotor, SafetyFilter};
 
 const DT: f64 = 0.1;
@@ -242,14 +242,7 @@ fn tilted_fast_starts_and_random_desires_keep_the_clearance() -> Result<(), plan
             },
             |i, tick| seed == 4 && i == 2 && tick >= 5,
         )?;
-        assert!(
-            modified > 20,
-            "seed {seed}: the filter should act ({modified})"
-        );
-        assert!(
-            min >= clearance,
-            "seed {seed}: min {min} < clearance {clearance}"
-        );
+        assert_acted_and_safe(seed, modified, min, clearance);
     }
     Ok(())
 }

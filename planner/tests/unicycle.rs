@@ -4,7 +4,7 @@
 //! and its backup-set safety filter keeping every pair apart at finely sampled instants.
 
 mod common;
-use common::Lcg;
+use common::{Lcg, assert_acted_and_safe};
 use nalgebra::DMatrix;
 use planner::{
     Dynamics, FilterOutcome, FilterParams, Model, RobotModel, SafetyFilter, StepHessian, Unicycle,
@@ -28,6 +28,12 @@ fn random_state(rng: &mut Lcg) -> [f64; 4] {
         4.0 * rng.next(),
         1.5 * rng.next(),
     ]
+}
+
+/// A random state and a random control in the box.
+fn random_input(rng: &mut Lcg) -> ([f64; 4], [f64; 2]) {
+    let x = random_state(rng);
+    (x, [A_MAX * rng.next(), W_MAX * rng.next()])
 }
 
 #[test]
@@ -125,8 +131,7 @@ fn jacobians_match_finite_differences() {
     let d = Unicycle::new(DT);
     let mut rng = Lcg(11);
     for case in 0..50 {
-        let x = random_state(&mut rng);
-        let u = [A_MAX * rng.next(), W_MAX * rng.next()];
+        let (x, u) = random_input(&mut rng);
         let got = jacobian(&d, &x, &u);
         let want = fd_jacobian(&d, &x, &u, 1e-6);
         let err = (&got - &want).abs().max();
@@ -139,8 +144,7 @@ fn lagrangian_hessian_matches_finite_differences_of_the_jacobians() {
     let d = Unicycle::new(DT);
     let mut rng = Lcg(12);
     for case in 0..50 {
-        let x = random_state(&mut rng);
-        let u = [A_MAX * rng.next(), W_MAX * rng.next()];
+        let (x, u) = random_input(&mut rng);
         let lambda: Vec<f64> = (0..4).map(|_| 2.0 * rng.next()).collect();
         let mut hess = StepHessian {
             xx: DMatrix::from_element(4, 4, f64::NAN),
@@ -186,8 +190,7 @@ fn acceleration_is_the_time_derivative_of_the_velocity() {
     let h = 1e-5;
     let (fwd, back) = (Unicycle::new(h), Unicycle::new(-h));
     for case in 0..20 {
-        let x = random_state(&mut rng);
-        let u = [A_MAX * rng.next(), W_MAX * rng.next()];
+        let (x, u) = random_input(&mut rng);
         let (xp, xm) = (step(&fwd, &x, &u), step(&back, &x, &u));
         let (mut vp, mut vm, mut acc) = ([0.0; 2], [0.0; 2], [0.0; 2]);
         fwd.velocity(&xp, &mut vp);
@@ -415,14 +418,7 @@ fn random_headings_and_desires_keep_the_clearance() -> Result<(), planner::Plann
             },
             |i| seed == 4 && i == 2,
         )?;
-        assert!(
-            modified > 20,
-            "seed {seed}: the filter should act ({modified})"
-        );
-        assert!(
-            min >= clearance,
-            "seed {seed}: min {min} < clearance {clearance}"
-        );
+        assert_acted_and_safe(seed, modified, min, clearance);
     }
     Ok(())
 }
