@@ -27,7 +27,7 @@ use serde::Deserialize;
 /// `coordinator launch`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LaunchArgs {
-    /// The hosts file (see `scenarios/hosts.example.toml`): which robots run where, and how
+    /// The hosts file (see `scenarios/hosts/example.toml`): which robots run where, and how
     /// commands reach each host.
     #[arg(long)]
     pub hosts: PathBuf,
