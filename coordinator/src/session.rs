@@ -49,13 +49,21 @@ pub fn record_fault(
     detail: String,
     detection_ms: Option<f64>,
 ) {
-    tracing::warn!(
-        kind = kind.name(),
-        robot,
-        tick,
-        ?detection_ms,
-        "fault: {detail}"
-    );
+    // A rejected solve is the agent's own routine decision (it publishes its fallback and
+    // says why): counted in the summary's faults, one line each only at LOCALGAMES_LOG=info
+    // (a 1,024-robot run printed 249 of them under --quiet). A missed deadline or a dead
+    // agent is the operator's business: a warning.
+    if kind == FaultKind::SolverFallback {
+        tracing::info!(kind = kind.name(), robot, tick, "fault: {detail}");
+    } else {
+        tracing::warn!(
+            kind = kind.name(),
+            robot,
+            tick,
+            ?detection_ms,
+            "fault: {detail}"
+        );
+    }
     log.push(kind, robot, tick, detail, detection_ms);
 }
 

@@ -13,10 +13,16 @@ const TIMEOUT: Duration = Duration::from_secs(120);
 
 /// `coordinator run <scenario> --quiet --out <out>` with `env`; returns its stderr.
 fn run(scenario: &Path, out: &Path, env: &[(&str, &str)]) -> Result<String> {
+    run_with(scenario, out, env, &[])
+}
+
+/// [`run`] with extra arguments.
+fn run_with(scenario: &Path, out: &Path, env: &[(&str, &str)], extra: &[&str]) -> Result<String> {
     let err = out.with_extension("stderr");
     let mut cmd = Command::new(binary("coordinator")?);
     cmd.arg("run")
         .arg(scenario)
+        .args(extra)
         .arg("--quiet")
         .arg("--out")
         .arg(out)
@@ -101,6 +107,50 @@ fn profile_prints_no_iceoryx2_warning_and_kills_no_agent() -> Result<()> {
     ensure!(status.success(), "{status}: {stderr}");
     ensure!(!stderr.contains("config file"), "{stderr}");
     ensure!(!stderr.contains("killed"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Issue 23: a rejected solve is the agent's routine decision, counted in the summary; under
+/// `--quiet` it prints no line per fallback (249 of them on a 1,024-robot run), and
+/// `LOCALGAMES_LOG=info` shows each.
+#[test]
+fn solver_fallbacks_are_counted_not_printed_under_quiet() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("logging-fallbacks")?;
+    let scenario = short_grid3x3(&dir, Some(8))?;
+    let nan = ["--nan-agent", "1", "--at-tick", "2", "--fault-ticks", "3"];
+    let quiet = run_with(&scenario, &dir.join("quiet"), &[], &nan)?;
+    let s = localgames_tests::FinishedRun {
+        out: dir.join("quiet"),
+        stdout: String::new(),
+        stderr: quiet.clone(),
+    }
+    .summary()?;
+    let count = s
+        .fault_counts
+        .get(&runlog::FaultKind::SolverFallback)
+        .copied()
+        .unwrap_or(0);
+    ensure!(count >= 3, "fault counts {:?}", s.fault_counts);
+    ensure!(
+        !quiet.contains("fault:"),
+        "per-fallback lines under --quiet:\n{quiet}"
+    );
+    let info = run_with(
+        &scenario,
+        &dir.join("info"),
+        &[("LOCALGAMES_LOG", "info")],
+        &nan,
+    )?;
+    let lines = info
+        .lines()
+        .filter(|l| l.contains("solve rejected"))
+        .count();
+    ensure!(
+        lines as u64 == count,
+        "{lines} lines for {count} fallbacks:\n{info}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
