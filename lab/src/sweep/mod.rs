@@ -1,7 +1,8 @@
 //! `coordinator sweep`: the paper's experiments, every (method, p, seed) as a full run.
 //!
 //! `coordinator sweep scenarios/grid5x5.toml --methods nn,ce,bf,cbf --players 1..4 --runs 20`
-//! plans one run per method, `p` and seed (seeds `1..=runs`; `--full-game` adds method `full`
+//! plans one run per method, `p` and seed (seeds `first_seed..first_seed + runs`, by default
+//! `1..=runs`; `--full-game` adds method `full`
 //! with `p = N - 1` once per seed) and executes each as a child process
 //! `coordinator run <sweep>/scenario.toml --method M --players P --seed S --quiet
 //! --out <sweep>/runs/M-pP-sS` (the argv of [`coordinator::cli::RunArgs::to_argv`]), so that every run is a complete multi-process run, isolated
@@ -55,9 +56,12 @@ pub struct SweepArgs {
     /// Values of p: a range `1..4` (inclusive), a list `1,2,4`, or one number.
     #[arg(long, default_value = "1..4")]
     pub players: PlayerList,
-    /// Runs per (method, p): seeds 1..=RUNS.
+    /// Runs per (method, p): seeds FIRST_SEED..FIRST_SEED + RUNS - 1.
     #[arg(long, default_value_t = 20)]
     pub runs: u64,
+    /// The first seed (e.g. 101 for a study on seeds the scenes were never tuned on).
+    #[arg(long, default_value_t = 1)]
+    pub first_seed: u64,
     /// Also run the everyone-game reference (method full, p = N - 1) once per seed.
     #[arg(long)]
     pub full_game: bool,
@@ -89,8 +93,11 @@ pub struct SweepRecord {
     pub methods: Vec<PlanMethod>,
     /// Values of p.
     pub players: Vec<usize>,
-    /// Seeds 1..=runs.
+    /// Seeds `first_seed..first_seed + runs`.
     pub runs: u64,
+    /// The first seed (1 in sweeps written before it existed).
+    #[serde(default = "one")]
+    pub first_seed: u64,
     /// Whether the full game was added.
     pub full_game: bool,
     /// Tick limit override.
@@ -156,12 +163,12 @@ pub fn parse_methods(s: &str) -> Result<(Vec<PlanMethod>, bool)> {
 pub fn plan(
     methods: &[PlanMethod],
     players: &[usize],
-    runs: u64,
+    seeds: std::ops::RangeInclusive<u64>,
     full_game: bool,
     n_robots: usize,
 ) -> Vec<RunSpec> {
     let mut out = Vec::new();
-    for seed in 1..=runs {
+    for seed in seeds {
         for &method in methods {
             if method == PlanMethod::None {
                 out.push(RunSpec {
@@ -190,6 +197,11 @@ pub fn plan(
     out
 }
 
+/// The serde default of [`SweepRecord::first_seed`].
+fn one() -> u64 {
+    1
+}
+
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let json = serde_json::to_string_pretty(value)?;
     std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))
@@ -202,6 +214,10 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let full_game = args.full_game || full_named;
     let players = args.players.0.clone();
     ensure!(args.runs >= 1, "--runs must be at least 1");
+    let last_seed = args
+        .first_seed
+        .checked_add(args.runs - 1)
+        .context("--first-seed + --runs overflows the seeds (u64)")?;
     let (text, sc) = read_scenario(&args.scenario)?;
     let n = sc.n_robots();
     if let Some(&pmax) = players.iter().max() {
@@ -219,7 +235,13 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let dir = std::path::absolute(&dir).context("absolute sweep directory")?;
     let copy = pin_scenario(&dir, &text, args)?;
 
-    let specs = plan(&methods, &players, args.runs, full_game, n);
+    let specs = plan(
+        &methods,
+        &players,
+        args.first_seed..=last_seed,
+        full_game,
+        n,
+    );
     let runs_dir = dir.join(RUNS_DIR);
     let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = specs
         .iter()
@@ -237,6 +259,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         methods,
         players,
         runs: args.runs,
+        first_seed: args.first_seed,
         full_game,
         max_ticks: args.run.max_ticks,
         deadline_ms: args.run.deadline_ms,
@@ -405,7 +428,7 @@ mod tests {
     #[test]
     fn plan_is_seed_major_with_the_full_game() {
         let nn = PlanMethod::Game(planner::Method::NearestNeighbor);
-        let p = plan(&[nn, PlanMethod::None], &[1, 2], 3, true, 9);
+        let p = plan(&[nn, PlanMethod::None], &[1, 2], 1..=3, true, 9);
         assert_eq!(p.len(), 3 * (2 + 1 + 1));
         assert!(p.iter().any(|s| s.method == FULL && s.players == 8));
         assert!(
@@ -415,6 +438,14 @@ mod tests {
         );
         assert_eq!(p[0].seed, 1);
         assert_eq!(p[p.len() - 1].seed, 3);
+    }
+
+    #[test]
+    fn a_sweep_on_unseen_seeds_plans_exactly_them() {
+        let cbf = PlanMethod::Game(planner::Method::ControlBarrierFunction);
+        let p = plan(&[cbf], &[2], 101..=120, false, 9);
+        let seeds: Vec<u64> = p.iter().map(|s| s.seed).collect();
+        assert_eq!(seeds, (101..=120).collect::<Vec<_>>());
     }
 
     #[test]
