@@ -13,6 +13,8 @@ use planner::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod common;
+
 const T: usize = 20;
 
 /// The weights of `scenarios/grid5x5.toml`.
@@ -188,12 +190,7 @@ fn solve_head_on<D: Dynamics + Clone>(
     let params = GameParams::new(1000.0, 0.6);
     let mut solver = Solver::new(d.clone(), np, T, settings).unwrap();
     let mut u = vec![0.0; np * T * d.control_dim()];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     (x0, costs, u, report.status)
 }
@@ -204,12 +201,7 @@ fn assert_certified_equilibrium<D: Dynamics + Clone>(d: D, np: usize, settings: 
     assert_eq!(status, SolveStatus::Converged);
     // Certified again, independently of the solve's own check.
     let mut solver = Solver::new(d.clone(), np, T, Settings::default()).unwrap();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let mut dir = vec![0.0; u.len()];
     let check = solver
         .second_order_conditions(&problem, &u, &mut dir)
@@ -336,12 +328,7 @@ fn certificate_matches_dense_hessians<D: Dynamics + Clone>(d: D, np: usize, seed
     let (mut certified, mut indefinite) = (0, 0);
     for trial in 0..8 {
         let x0 = if trial % 2 == 0 { &at_goal } else { &near };
-        let problem = Problem {
-            x0,
-            costs: &costs,
-            params: &params,
-            fixed: None,
-        };
+        let problem = common::problem(x0, &costs, &params);
         // Quadrotor attitude is very sensitive to differential thrust (0.02 on one motor tilts
         // it by radians within the horizon), so its perturbations are much smaller.
         let amp = if n == 4 { 0.02 } else { 1e-4 };
@@ -446,12 +433,7 @@ fn certificate_at_pivot(delta: f64, tolerance: f64) -> (SecondOrder, f64) {
         ..Settings::default()
     };
     let mut solver = Solver::new(DoubleIntegrator::new(dt), 2, 1, settings).unwrap();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let u = [0.0; 4];
     let mut dir = [0.0; 4];
     let check = solver

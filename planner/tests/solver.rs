@@ -12,6 +12,8 @@ use planner::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod common;
+
 fn di_cost(goal: [f64; 2]) -> PlayerCost {
     PlayerCost {
         goal: vec![goal[0], goal[1], 0.0, 0.0],
@@ -79,12 +81,7 @@ fn decoupled_game_equals_single_player_lq_optimum() {
     };
     let mut solver = Solver::new(dynamics, 3, t, settings).unwrap();
     let mut u = vec![0.0; 3 * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     // A linear FOC system: one Newton step solves it exactly.
@@ -99,6 +96,12 @@ fn decoupled_game_equals_single_player_lq_optimum() {
             .fold(0.0, f64::max);
         assert!(err < 1e-8, "player {i}: max deviation {err}");
     }
+}
+
+/// `len` controls drawn uniformly from `(-amp, amp)` by a ChaCha8 generator seeded with `seed`.
+fn random_controls(seed: u64, len: usize, amp: f64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..len).map(|_| rng.random_range(-amp..amp)).collect()
 }
 
 /// Three robots whose straight paths cross near the origin, so the collision term is active.
@@ -139,12 +142,7 @@ fn coupled_game_is_a_nash_equilibrium() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     assert!(report.residual <= 1e-6);
@@ -225,6 +223,39 @@ fn coupled_game_is_a_nash_equilibrium() {
     }
 }
 
+/// Each player's first-order conditions `g` at `u` against central finite differences of its
+/// own cost (`game::player_cost`, evaluated separately) in its own controls, to relative
+/// tolerance `rtol`.
+fn assert_foc_match_player_cost_fd<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    t: usize,
+    u: &[f64],
+    g: &[f64],
+    rtol: f64,
+) {
+    let (np, m) = (problem.costs.len(), dynamics.control_dim());
+    let mut states = vec![0.0; np * (t + 1) * dynamics.state_dim()];
+    for i in 0..np {
+        for idx in i * t * m..(i + 1) * t * m {
+            let h = 1e-6;
+            let mut up = u.to_vec();
+            up[idx] += h;
+            rollout(dynamics, np, t, problem.x0, &up, &mut states);
+            let jp = player_cost(dynamics, problem.params, problem.costs, i, t, &states, &up);
+            up[idx] -= 2.0 * h;
+            rollout(dynamics, np, t, problem.x0, &up, &mut states);
+            let jm = player_cost(dynamics, problem.params, problem.costs, i, t, &states, &up);
+            let fd = (jp - jm) / (2.0 * h);
+            assert!(
+                (fd - g[idx]).abs() <= rtol * fd.abs().max(1.0),
+                "G[{idx}] = {} vs fd {fd}",
+                g[idx]
+            );
+        }
+    }
+}
+
 #[test]
 fn first_order_conditions_match_finite_differences_of_player_costs() {
     let t = 12;
@@ -232,38 +263,13 @@ fn first_order_conditions_match_finite_differences_of_player_costs() {
     let (x0, costs, params) = crossing_game();
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let u: Vec<f64> = (0..np * t * 2)
-        .map(|_| rng.random_range(-0.3..0.3))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(3, np * t * 2, 0.3);
+    let problem = common::problem(&x0, &costs, &params);
     let mut g = vec![0.0; u.len()];
     solver.first_order_conditions(&problem, &u, &mut g).unwrap();
     let mut states = vec![0.0; np * (t + 1) * 4];
     let mut active = false;
-    for i in 0..np {
-        for idx in i * t * 2..(i + 1) * t * 2 {
-            let h = 1e-6;
-            let mut up = u.clone();
-            up[idx] += h;
-            rollout(&dynamics, np, t, &x0, &up, &mut states);
-            let jp = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            up[idx] -= 2.0 * h;
-            rollout(&dynamics, np, t, &x0, &up, &mut states);
-            let jm = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            let fd = (jp - jm) / (2.0 * h);
-            assert!(
-                (fd - g[idx]).abs() <= 1e-6 * fd.abs().max(1.0),
-                "G[{idx}] = {} vs fd {fd}",
-                g[idx]
-            );
-        }
-    }
+    assert_foc_match_player_cost_fd(&dynamics, &problem, t, &u, &g, 1e-6);
     rollout(&dynamics, np, t, &x0, &u, &mut states);
     for k in 0..=t {
         let d = ((states[k * 4] - states[(t + 1 + k) * 4]).powi(2)
@@ -287,12 +293,7 @@ fn symmetric_head_on_swap_gives_symmetric_clear_solution() {
     let params = GameParams::new(200.0, 0.8);
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     for k in 0..t {
@@ -324,12 +325,7 @@ fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let cold = solver.solve(&problem, &mut u).unwrap();
     // Advance every robot one step along its plan, shift, and re-solve.
     let mut x1 = vec![0.0; x0.len()];
@@ -367,12 +363,7 @@ fn control_bounds_are_respected() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     let worst = u.iter().fold(0.0_f64, |w, v| w.max(v.abs() - 1.0));
@@ -406,12 +397,7 @@ fn hard_minimum_separation_is_respected() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     let d = min_pair_distance(solver.states(), np, t);
@@ -456,12 +442,7 @@ fn speed_limit_is_respected_double_integrator() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut free = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &soft,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &soft);
     solver.solve(&problem, &mut free).unwrap();
     let unlimited = max_speed(solver.states(), np, t, 4, 2, 2);
     // The start speed is 1 m/s, so a limit of 0.8 binds from the first step on.
@@ -504,12 +485,7 @@ fn speed_limit_is_respected_quadrotor() {
     let (x0, costs, soft) = quad_crossing();
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &soft,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &soft);
     let mut free = vec![0.0; np * t * 4];
     solver.solve(&problem, &mut free).unwrap();
     let unlimited = max_speed(solver.states(), np, t, 12, 6, 3);
@@ -550,12 +526,7 @@ fn invalid_input_is_an_error() {
     let params = GameParams::new(1.0, 0.5);
     let x0 = vec![0.0; 8];
     let mut u = vec![0.0; 40];
-    let ok = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let ok = common::problem(&x0, &costs, &params);
     assert!(solver.solve(&ok, &mut u).is_ok());
     let mut short = vec![0.0; 39];
     assert!(matches!(
@@ -615,12 +586,7 @@ fn out_of_time_and_iteration_cap_are_statuses() {
     };
     let mut solver = Solver::new(dynamics, np, t, settings).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let r = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(r.status, SolveStatus::MaxIterations);
     solver.settings_mut().max_newton_iterations = 30;
@@ -685,16 +651,8 @@ fn banded_newton_direction_solves_the_dense_linearized_system() {
     let (x0, costs, params) = crossing_game();
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let u: Vec<f64> = (0..np * t * 2)
-        .map(|_| rng.random_range(-0.3..0.3))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(11, np * t * 2, 0.3);
+    let problem = common::problem(&x0, &costs, &params);
     let dim = u.len();
     let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
     // The players must be coupled (off-diagonal blocks), or this checks only decoupled LQ.
@@ -742,37 +700,11 @@ fn quadrotor_first_order_conditions_match_finite_differences() {
     let dynamics = planner::Quadrotor::new(0.1);
     let (x0, costs, params) = quad_crossing();
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let u: Vec<f64> = (0..2 * t * 4)
-        .map(|_| rng.random_range(-0.05..0.05))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(5, 2 * t * 4, 0.05);
+    let problem = common::problem(&x0, &costs, &params);
     let mut g = vec![0.0; u.len()];
     solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    let mut states = vec![0.0; 2 * (t + 1) * 12];
-    for i in 0..2 {
-        for idx in i * t * 4..(i + 1) * t * 4 {
-            let h = 1e-6;
-            let mut up = u.clone();
-            up[idx] += h;
-            rollout(&dynamics, 2, t, &x0, &up, &mut states);
-            let jp = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            up[idx] -= 2.0 * h;
-            rollout(&dynamics, 2, t, &x0, &up, &mut states);
-            let jm = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            let fd = (jp - jm) / (2.0 * h);
-            assert!(
-                (fd - g[idx]).abs() <= 1e-5 * fd.abs().max(1.0),
-                "G[{idx}] = {} vs fd {fd}",
-                g[idx]
-            );
-        }
-    }
+    assert_foc_match_player_cost_fd(&dynamics, &problem, t, &u, &g, 1e-5);
 }
 
 #[test]
@@ -782,12 +714,7 @@ fn quadrotor_game_converges_to_a_nash_equilibrium() {
     let (x0, costs, params) = quad_crossing();
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 4];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let report = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     let states = solver.states().to_vec();
@@ -842,16 +769,8 @@ fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
         ..Settings::default()
     };
     let mut solver = Solver::new(dynamics, 2, t, settings).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(21);
-    let u: Vec<f64> = (0..2 * t * 4)
-        .map(|_| rng.random_range(-0.2..0.2))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(21, 2 * t * 4, 0.2);
+    let problem = common::problem(&x0, &costs, &params);
     let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
     let (err, scale) = newton_residual(&mut solver, &problem, &u, &g, &jac);
     assert!(

@@ -1,7 +1,12 @@
-//! Helpers shared by the filter tests.
+//! Helpers shared by the planner's test binaries.
+
+use planner::solver::Problem;
+use planner::{GameParams, PlayerCost};
 
 /// A small deterministic generator in [-1, 1].
+#[allow(dead_code)] // each test binary compiles this module; only the filter tests use it
 pub struct Lcg(pub u64);
+#[allow(dead_code)] // as for the struct: only the filter tests use it
 impl Lcg {
     pub fn next(&mut self) -> f64 {
         self.0 = self
@@ -24,4 +29,15 @@ pub fn assert_acted_and_safe(seed: u64, modified: usize, min: f64, clearance: f6
         min >= clearance,
         "seed {seed}: min {min} < clearance {clearance}"
     );
+}
+
+/// The game in which every player optimizes (no player's controls held fixed).
+#[allow(dead_code)] // each test binary compiles this module; the filter tests do not use it
+pub fn problem<'a>(x0: &'a [f64], costs: &'a [PlayerCost], params: &'a GameParams) -> Problem<'a> {
+    Problem {
+        x0,
+        costs,
+        params,
+        fixed: None,
+    }
 }
