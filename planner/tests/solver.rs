@@ -7,7 +7,8 @@ use nalgebra::{DMatrix, DVector};
 use planner::game::{player_cost, rollout};
 use planner::solver::{Problem, shift_controls};
 use planner::{
-    DoubleIntegrator, Dynamics, GameParams, PlannerError, PlayerCost, Settings, SolveStatus, Solver,
+    DoubleIntegrator, Dynamics, GameParams, PlannerError, PlayerCost, Settings, SolveReport,
+    SolveStatus, Solver,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -64,6 +65,17 @@ fn lq_optimum(dynamics: &DoubleIntegrator, t: usize, x0: &[f64], cost: &PlayerCo
     h.lu().solve(&rhs).unwrap().iter().copied().collect()
 }
 
+/// Solves `problem` from and into `u`, which must converge; the report.
+fn solve_converged<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    u: &mut [f64],
+) -> SolveReport {
+    let report = solver.solve(problem, u).unwrap();
+    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    report
+}
+
 #[test]
 fn decoupled_game_equals_single_player_lq_optimum() {
     let t = 20;
@@ -82,8 +94,7 @@ fn decoupled_game_equals_single_player_lq_optimum() {
     let mut solver = Solver::new(dynamics, 3, t, settings).unwrap();
     let mut u = vec![0.0; 3 * t * 2];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let report = solve_converged(&mut solver, &problem, &mut u);
     // A linear FOC system: one Newton step solves it exactly.
     assert!(report.iterations <= 2, "{report:?}");
     for i in 0..3 {
@@ -143,8 +154,7 @@ fn coupled_game_is_a_nash_equilibrium() {
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let report = solve_converged(&mut solver, &problem, &mut u);
     assert!(report.residual <= 1e-6);
     // The residual at the returned point, evaluated independently of the solve.
     let mut g = vec![0.0; u.len()];
@@ -294,8 +304,7 @@ fn symmetric_head_on_swap_gives_symmetric_clear_solution() {
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 2];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    solve_converged(&mut solver, &problem, &mut u);
     for k in 0..t {
         for c in 0..2 {
             let a = u[k * 2 + c];
@@ -354,6 +363,16 @@ fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     );
 }
 
+/// Solves `problem` with `params` in place of its own, from and into `u`.
+fn solve_with_params<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    params: &GameParams,
+    u: &mut [f64],
+) -> SolveReport {
+    solver.solve(&Problem { params, ..*problem }, u).unwrap()
+}
+
 #[test]
 fn control_bounds_are_respected() {
     let t = 20;
@@ -364,8 +383,7 @@ fn control_bounds_are_respected() {
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    solve_converged(&mut solver, &problem, &mut u);
     let worst = u.iter().fold(0.0_f64, |w, v| w.max(v.abs() - 1.0));
     assert!(worst <= 1e-4, "bound violated by {worst}");
     // The bound must actually bind, or the test checks nothing.
@@ -374,15 +392,7 @@ fn control_bounds_are_respected() {
         control_bounds: None,
         ..params.clone()
     };
-    solver
-        .solve(
-            &Problem {
-                params: &unconstrained,
-                ..problem
-            },
-            &mut free,
-        )
-        .unwrap();
+    solve_with_params(&mut solver, &problem, &unconstrained, &mut free);
     assert!(free.iter().any(|v| v.abs() > 1.1), "bound would not bind");
 }
 
@@ -398,8 +408,7 @@ fn hard_minimum_separation_is_respected() {
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    solve_converged(&mut solver, &problem, &mut u);
     let d = min_pair_distance(solver.states(), np, t);
     assert!(d >= 0.5 - 1e-4, "min distance {d}");
     let soft = GameParams {
@@ -407,15 +416,7 @@ fn hard_minimum_separation_is_respected() {
         ..params.clone()
     };
     let mut free = vec![0.0; u.len()];
-    solver
-        .solve(
-            &Problem {
-                params: &soft,
-                ..problem
-            },
-            &mut free,
-        )
-        .unwrap();
+    solve_with_params(&mut solver, &problem, &soft, &mut free);
     assert!(
         min_pair_distance(solver.states(), np, t) < 0.45,
         "constraint would not bind"
@@ -452,15 +453,7 @@ fn speed_limit_is_respected_double_integrator() {
         ..soft.clone()
     };
     let mut u = vec![0.0; np * t * 2];
-    let report = solver
-        .solve(
-            &Problem {
-                params: &params,
-                ..problem
-            },
-            &mut u,
-        )
-        .unwrap();
+    let report = solve_with_params(&mut solver, &problem, &params, &mut u);
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     // Step 0 is the given start state (1 m/s); every planned state obeys the limit.
     let mut later = 0.0_f64;
@@ -501,15 +494,7 @@ fn speed_limit_is_respected_quadrotor() {
         ..soft.clone()
     };
     let mut u = vec![0.0; np * t * 4];
-    let report = solver
-        .solve(
-            &Problem {
-                params: &params,
-                ..problem
-            },
-            &mut u,
-        )
-        .unwrap();
+    let report = solve_with_params(&mut solver, &problem, &params, &mut u);
     assert!(report.status.is_converged(), "{report:?}");
     let speed = max_speed(solver.states(), np, t, 12, 6, 3);
     assert!(
@@ -715,8 +700,7 @@ fn quadrotor_game_converges_to_a_nash_equilibrium() {
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 4];
     let problem = common::problem(&x0, &costs, &params);
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    solve_converged(&mut solver, &problem, &mut u);
     let states = solver.states().to_vec();
     let mut dmin = f64::INFINITY;
     for k in 0..=t {
