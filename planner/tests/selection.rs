@@ -668,6 +668,20 @@ fn is_invalid(e: &PlannerError, name: &str) -> bool {
     matches!(e, PlannerError::InvalidParameter { what, .. } if *what == name)
 }
 
+/// `select` (method `m`, `p = 1`) rejects `ego` and `others` with an error that `kind` finds is
+/// about `name`.
+fn assert_rejects(
+    kind: fn(&PlannerError, &str) -> bool,
+    m: Method,
+    pr: &SelectionParams,
+    ego: &Observation<'_>,
+    others: &[Observation<'_>],
+    name: &str,
+) {
+    let e = select_err(m, pr, ego, others, 1);
+    assert!(kind(&e, name), "{name}: {e}");
+}
+
 #[test]
 fn invalid_input_is_rejected() {
     let pr = params(1.0, 1.0, 5.0);
@@ -683,10 +697,7 @@ fn invalid_input_is_rejected() {
         state: &short,
         ..ego.obs()
     };
-    assert!(is_dim(
-        &select_err(m, &pr, &bad_state, &good, 1),
-        "ego.state"
-    ));
+    assert_rejects(is_dim, m, &pr, &bad_state, &good, "ego.state");
     let bad_other = [
         a.obs(),
         Observation {
@@ -694,34 +705,22 @@ fn invalid_input_is_rejected() {
             ..b.obs()
         },
     ];
-    assert!(is_dim(
-        &select_err(m, &pr, &ego.obs(), &bad_other, 1),
-        "others.state"
-    ));
+    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.state");
     let bad_other = [Observation {
         control: &short,
         ..a.obs()
     }];
-    assert!(is_dim(
-        &select_err(m, &pr, &ego.obs(), &bad_other, 1),
-        "others.control"
-    ));
+    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.control");
     let bad_ego = Observation {
         control: &[0.0],
         ..ego.obs()
     };
-    assert!(is_dim(
-        &select_err(m, &pr, &bad_ego, &good, 1),
-        "ego.control"
-    ));
+    assert_rejects(is_dim, m, &pr, &bad_ego, &good, "ego.control");
     let bad_other = [Observation {
         prev_state: Some(&short),
         ..a.obs()
     }];
-    assert!(is_dim(
-        &select_err(m, &pr, &ego.obs(), &bad_other, 1),
-        "others.prev_state"
-    ));
+    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.prev_state");
 
     // non-finite
     let nan_state = [0.0, f64::NAN, 0.0, 0.0];
@@ -730,10 +729,7 @@ fn invalid_input_is_rejected() {
         state: &nan_state,
         ..ego.obs()
     };
-    assert!(is_nonfinite(
-        &select_err(m, &pr, &bad_ego, &good, 1),
-        "ego.state"
-    ));
+    assert_rejects(is_nonfinite, m, &pr, &bad_ego, &good, "ego.state");
     let bad_other = [
         a.obs(),
         Observation {
@@ -741,18 +737,19 @@ fn invalid_input_is_rejected() {
             ..b.obs()
         },
     ];
-    assert!(is_nonfinite(
-        &select_err(m, &pr, &ego.obs(), &bad_other, 1),
-        "others.control"
-    ));
+    assert_rejects(
+        is_nonfinite,
+        m,
+        &pr,
+        &ego.obs(),
+        &bad_other,
+        "others.control",
+    );
     let bad_ego = Observation {
         prev_state: Some(&nan_state),
         ..ego.obs()
     };
-    assert!(is_nonfinite(
-        &select_err(m, &pr, &bad_ego, &good, 1),
-        "ego.prev_state"
-    ));
+    assert_rejects(is_nonfinite, m, &pr, &bad_ego, &good, "ego.prev_state");
     // Controls are validated even for a method that does not read them.
     let bad_other = [Observation {
         control: &inf_u,
