@@ -79,6 +79,14 @@ fn assert_matrix_close(name: &str, got: &DMatrix<f64>, want: &DMatrix<f64>, tol:
 }
 
 /// A random non-trivial quadrotor state: angles up to 0.5 rad, nonzero rates and velocities.
+/// The Jacobians A and B at `(x, u)` against central differences with step `h`, to 1e-6.
+fn assert_jacobians_match_fd<D: Dynamics>(d: &D, x: &[f64], u: &[f64], h: f64) {
+    let (a, b) = jacobians(d, x, u);
+    let (fa, fb) = fd_jacobians(d, x, u, h);
+    assert_matrix_close("A", &a, &fa, 1e-6);
+    assert_matrix_close("B", &b, &fb, 1e-6);
+}
+
 fn random_quad_state(rng: &mut ChaCha8Rng) -> Vec<f64> {
     let mut x = uniform(rng, 3, -5.0, 5.0);
     x.extend(uniform(rng, 3, -0.5, 0.5));
@@ -100,6 +108,32 @@ fn quad_derivative(q: &Quadrotor, x: &[f64], u: &[f64]) -> Vec<f64> {
 
 // ---------------------------------------------------------------- double integrator
 
+/// A double integrator with a step drawn from `[0.01, dt_max)`, a state in `[-10, 10)` and a
+/// control in `[-3, 3)`, drawn in that order.
+fn random_double_integrator(
+    r: &mut ChaCha8Rng,
+    dt_max: f64,
+) -> (f64, DoubleIntegrator, Vec<f64>, Vec<f64>) {
+    let dt = r.random_range(0.01..dt_max);
+    let x = uniform(r, 4, -10.0, 10.0);
+    let u = uniform(r, 2, -3.0, 3.0);
+    (dt, DoubleIntegrator::new(dt), x, u)
+}
+
+/// `x` is the closed form of constant acceleration `u` for time `t` from `x0`, to `tol`.
+fn assert_constant_acceleration(x0: &[f64], u: &[f64], t: f64, x: &[f64], tol: f64, at: &str) {
+    for c in 0..2 {
+        let p = x0[c] + x0[2 + c] * t + u[c] * t * t / 2.0;
+        let v = x0[2 + c] + u[c] * t;
+        assert!(close(x[c], p, tol), "{at} position {c}: {} vs {p}", x[c]);
+        assert!(
+            close(x[2 + c], v, tol),
+            "{at} velocity {c}: {} vs {v}",
+            x[2 + c]
+        );
+    }
+}
+
 #[test]
 fn double_integrator_dimensions_and_linearity() {
     let d = DoubleIntegrator::new(0.1);
@@ -112,21 +146,9 @@ fn double_integrator_dimensions_and_linearity() {
 fn double_integrator_step_matches_closed_form() {
     let mut r = rng(1);
     for _ in 0..200 {
-        let dt = r.random_range(0.01..0.5);
-        let d = DoubleIntegrator::new(dt);
-        let x = uniform(&mut r, 4, -10.0, 10.0);
-        let u = uniform(&mut r, 2, -3.0, 3.0);
+        let (dt, d, x, u) = random_double_integrator(&mut r, 0.5);
         let next = step_vec(&d, &x, &u);
-        for k in 0..2 {
-            let p = x[k] + x[2 + k] * dt + u[k] * dt * dt / 2.0;
-            let v = x[2 + k] + u[k] * dt;
-            assert!(close(next[k], p, 1e-12), "position {k}: {} vs {p}", next[k]);
-            assert!(
-                close(next[2 + k], v, 1e-12),
-                "velocity {k}: {} vs {v}",
-                next[2 + k]
-            );
-        }
+        assert_constant_acceleration(&x, &u, dt, &next, 1e-12, "one step");
     }
 }
 
@@ -134,24 +156,12 @@ fn double_integrator_step_matches_closed_form() {
 fn double_integrator_rollout_matches_closed_form_over_k_steps() {
     let mut r = rng(2);
     for _ in 0..50 {
-        let dt = r.random_range(0.01..0.3);
-        let d = DoubleIntegrator::new(dt);
-        let x0 = uniform(&mut r, 4, -10.0, 10.0);
-        let u = uniform(&mut r, 2, -3.0, 3.0);
+        let (dt, d, x0, u) = random_double_integrator(&mut r, 0.3);
         let mut x = x0.clone();
         for k in 1..=60 {
             x = step_vec(&d, &x, &u);
             let t = k as f64 * dt;
-            for c in 0..2 {
-                let p = x0[c] + x0[2 + c] * t + u[c] * t * t / 2.0;
-                let v = x0[2 + c] + u[c] * t;
-                assert!(close(x[c], p, 1e-10), "k={k} position {c}: {} vs {p}", x[c]);
-                assert!(
-                    close(x[2 + c], v, 1e-10),
-                    "k={k} velocity {c}: {} vs {v}",
-                    x[2 + c]
-                );
-            }
+            assert_constant_acceleration(&x0, &u, t, &x, 1e-10, &format!("k={k}"));
         }
     }
 }
@@ -160,13 +170,8 @@ fn double_integrator_rollout_matches_closed_form_over_k_steps() {
 fn double_integrator_jacobians_match_finite_differences() {
     let mut r = rng(3);
     for _ in 0..20 {
-        let d = DoubleIntegrator::new(r.random_range(0.01..0.5));
-        let x = uniform(&mut r, 4, -10.0, 10.0);
-        let u = uniform(&mut r, 2, -3.0, 3.0);
-        let (a, b) = jacobians(&d, &x, &u);
-        let (fa, fb) = fd_jacobians(&d, &x, &u, 1e-5);
-        assert_matrix_close("A", &a, &fa, 1e-6);
-        assert_matrix_close("B", &b, &fb, 1e-6);
+        let (_, d, x, u) = random_double_integrator(&mut r, 0.5);
+        assert_jacobians_match_fd(&d, &x, &u, 1e-5);
     }
 }
 
@@ -264,10 +269,7 @@ fn quadrotor_jacobians_match_finite_differences() {
         for _ in 0..8 {
             let x = random_quad_state(&mut r);
             let u = uniform(&mut r, 4, -0.6, 0.6);
-            let (a, b) = jacobians(&q, &x, &u);
-            let (fa, fb) = fd_jacobians(&q, &x, &u, 1e-6);
-            assert_matrix_close("A", &a, &fa, 1e-6);
-            assert_matrix_close("B", &b, &fb, 1e-6);
+            assert_jacobians_match_fd(&q, &x, &u, 1e-6);
         }
     }
     // Non-default parameters (k_f != 1, asymmetric inertia) as well.
@@ -283,10 +285,7 @@ fn quadrotor_jacobians_match_finite_differences() {
     for _ in 0..8 {
         let x = random_quad_state(&mut r);
         let u = uniform(&mut r, 4, -0.6, 0.6);
-        let (a, b) = jacobians(&q, &x, &u);
-        let (fa, fb) = fd_jacobians(&q, &x, &u, 1e-6);
-        assert_matrix_close("A", &a, &fa, 1e-6);
-        assert_matrix_close("B", &b, &fb, 1e-6);
+        assert_jacobians_match_fd(&q, &x, &u, 1e-6);
     }
 }
 
