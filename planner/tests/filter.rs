@@ -222,12 +222,7 @@ fn swap(
                 u[a] = (2.0 * (goals[i][a] - x[a]) - 2.5 * x[2 + a]).clamp(-3.0, 3.0);
             }
             if filtered {
-                let r = filter.filter(i, &states, dead, &u, &mut controls[i])?;
-                assert_ne!(
-                    r.outcome,
-                    FilterOutcome::Infeasible,
-                    "tick {tick} robot {i}"
-                );
+                common::feasible(&mut filter, i, tick, &states, dead, &u, &mut controls[i])?;
             } else {
                 controls[i] = u;
             }

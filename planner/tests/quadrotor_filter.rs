@@ -5,8 +5,8 @@
 //! controls (aggressive, random, tilted starts, dead neighbours).
 
 mod common;
-use common::{Lcg, assert_acted_and_safe};
-use planner::{Dynamics, FilterOutcome, FilterParams, Model, Quadrotor, SafetyFilter};
+use common::{Lcg, assert_acted_and_safe, feasible};
+use planner::{Dynamics, FilterParams, Model, Quadrotor, SafetyFilter};
 
 const DT: f64 = 0.1;
 const SUBSTEPS: u32 = 2;
@@ -122,13 +122,8 @@ fn closed_loop(
                 continue;
             }
             let want = desired(i, tick, x);
-            let r = filter.filter(i, states, &inert, &want, &mut controls[i])?;
-            modified += usize::from(r.outcome != FilterOutcome::Unchanged);
-            assert_ne!(
-                r.outcome,
-                FilterOutcome::Infeasible,
-                "tick {tick} robot {i}"
-            );
+            let out = &mut controls[i];
+            modified += feasible(&mut filter, i, tick, states, &inert, &want, out)?;
         }
         for _ in 0..SUBSTEPS * 8 {
             for i in 0..n {

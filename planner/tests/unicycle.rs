@@ -4,11 +4,9 @@
 //! and its backup-set safety filter keeping every pair apart at finely sampled instants.
 
 mod common;
-use common::{Lcg, assert_acted_and_safe};
+use common::{Lcg, assert_acted_and_safe, feasible};
 use nalgebra::DMatrix;
-use planner::{
-    Dynamics, FilterOutcome, FilterParams, Model, RobotModel, SafetyFilter, StepHessian, Unicycle,
-};
+use planner::{Dynamics, FilterParams, Model, RobotModel, SafetyFilter, StepHessian, Unicycle};
 
 const DT: f64 = 0.1;
 const SUBSTEPS: u32 = 2;
@@ -329,13 +327,8 @@ fn closed_loop(
                 continue;
             }
             let want = desired(i, x);
-            let r = filter.filter(i, states, &inert, &want, &mut controls[i])?;
-            modified += usize::from(r.outcome != FilterOutcome::Unchanged);
-            assert_ne!(
-                r.outcome,
-                FilterOutcome::Infeasible,
-                "tick {tick} robot {i}"
-            );
+            let out = &mut controls[i];
+            modified += feasible(&mut filter, i, tick, states, &inert, &want, out)?;
             let before = controls[i];
             model.limit_speed(x, &mut controls[i], 1.0);
             assert!(

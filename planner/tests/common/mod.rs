@@ -1,7 +1,7 @@
 //! Helpers shared by the planner's test binaries.
 
 use planner::solver::Problem;
-use planner::{GameParams, PlayerCost};
+use planner::{FilterOutcome, GameParams, PlannerError, PlayerCost, SafetyFilter};
 
 /// A small deterministic generator in [-1, 1].
 #[allow(dead_code)] // each test binary compiles this module; only the filter tests use it
@@ -40,4 +40,25 @@ pub fn problem<'a>(x0: &'a [f64], costs: &'a [PlayerCost], params: &'a GameParam
         params,
         fixed: None,
     }
+}
+
+/// Filters robot `i`'s desired control `want` into `out` at tick `tick`, which the filter must
+/// find feasible; 1 if it changed the control, else 0 (a count of changed controls).
+#[allow(dead_code)] // each test binary compiles this module; only the filter tests use it
+pub fn feasible(
+    filter: &mut SafetyFilter,
+    i: usize,
+    tick: usize,
+    states: &[f64],
+    inert: &[bool],
+    want: &[f64],
+    out: &mut [f64],
+) -> Result<usize, PlannerError> {
+    let r = filter.filter(i, states, inert, want, out)?;
+    assert_ne!(
+        r.outcome,
+        FilterOutcome::Infeasible,
+        "tick {tick} robot {i}"
+    );
+    Ok(usize::from(r.outcome != FilterOutcome::Unchanged))
 }
