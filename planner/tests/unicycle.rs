@@ -83,9 +83,16 @@ fn constant_turn_follows_the_circle_to_rk4_accuracy() {
     assert!((next[2] - (theta + w * DT)).abs() < 1e-15);
 }
 
-/// Central differences of the step with respect to `(x, u)`: columns of `[A B]`.
-fn fd_jacobian(d: &Unicycle, x: &[f64; 4], u: &[f64; 2], h: f64) -> DMatrix<f64> {
-    let mut j = DMatrix::zeros(4, 6);
+/// Central differences with step `h` of the `rows` values of `f` with respect to
+/// `z = (x, u)`: column `c` is `d f / d z_c`.
+fn central_differences(
+    x: &[f64; 4],
+    u: &[f64; 2],
+    h: f64,
+    rows: usize,
+    f: impl Fn(&[f64; 4], &[f64; 2]) -> Vec<f64>,
+) -> DMatrix<f64> {
+    let mut j = DMatrix::zeros(rows, 6);
     for c in 0..6 {
         let (mut xp, mut xm, mut up, mut um) = (*x, *x, *u, *u);
         if c < 4 {
@@ -95,12 +102,17 @@ fn fd_jacobian(d: &Unicycle, x: &[f64; 4], u: &[f64; 2], h: f64) -> DMatrix<f64>
             up[c - 4] += h;
             um[c - 4] -= h;
         }
-        let (fp, fm) = (step(d, &xp, &up), step(d, &xm, &um));
-        for r in 0..4 {
+        let (fp, fm) = (f(&xp, &up), f(&xm, &um));
+        for r in 0..rows {
             j[(r, c)] = (fp[r] - fm[r]) / (2.0 * h);
         }
     }
     j
+}
+
+/// Central differences of the step with respect to `(x, u)`: columns of `[A B]`.
+fn fd_jacobian(d: &Unicycle, x: &[f64; 4], u: &[f64; 2], h: f64) -> DMatrix<f64> {
+    central_differences(x, u, h, 4, |x, u| step(d, x, u).to_vec())
 }
 
 fn jacobian(d: &Unicycle, x: &[f64], u: &[f64]) -> DMatrix<f64> {
@@ -158,20 +170,9 @@ fn lagrangian_hessian_matches_finite_differences_of_the_jacobians() {
         // Column c of the Hessian: d/dz_c of J(z)' lambda, by central differences.
         let h = 1e-5;
         let lam = DMatrix::from_column_slice(4, 1, &lambda);
-        let mut want = DMatrix::zeros(6, 6);
-        for c in 0..6 {
-            let (mut xp, mut xm, mut up, mut um) = (x, x, u, u);
-            if c < 4 {
-                xp[c] += h;
-                xm[c] -= h;
-            } else {
-                up[c - 4] += h;
-                um[c - 4] -= h;
-            }
-            let gp = jacobian(&d, &xp, &up).transpose() * &lam;
-            let gm = jacobian(&d, &xm, &um).transpose() * &lam;
-            want.set_column(c, &((gp - gm) / (2.0 * h)).column(0));
-        }
+        let want = central_differences(&x, &u, h, 6, |x, u| {
+            (jacobian(&d, x, u).transpose() * &lam).as_slice().to_vec()
+        });
         let mut got = DMatrix::zeros(6, 6);
         got.view_mut((0, 0), (4, 4)).copy_from(&hxx);
         got.view_mut((0, 4), (4, 2)).copy_from(&hxu);
