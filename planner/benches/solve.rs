@@ -25,11 +25,15 @@
 //! machine. Prints median, p99 and max per case, the median iteration count and the share of
 //! solves that ended `Converged` (a certified local Nash equilibrium).
 
-use planner::solver::{Problem, shift_controls};
+use planner::solver::shift_controls;
 use planner::{
     DoubleIntegrator, Dynamics, GameParams, PlayerCost, Quadrotor, Settings, SolveStatus, Solver,
 };
 use std::time::Duration;
+
+// The test helpers: the scenario weights and the free-game problem, as the tests build them.
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 const T: usize = 20;
 const DT: f64 = 0.1;
@@ -58,12 +62,7 @@ fn costs_for(n: usize, pd: usize, goals: &[[f64; 3]], w: Weights) -> Vec<PlayerC
             let (q, qf, r) = match (w, n) {
                 (Weights::Scenario, 4) => (vec![1.0, 1.0, 0.1, 0.1], vec![5.0, 5.0, 1.0, 1.0], 0.5),
                 (Weights::Scenario, _) => {
-                    let mut q = vec![0.1; 12];
-                    q[..3].fill(1.0);
-                    q[9..].fill(0.01);
-                    let mut qf = vec![1.0; 12];
-                    qf[..3].fill(5.0);
-                    qf[9..].fill(0.1);
+                    let (q, qf) = common::grid3x3x3_weights();
                     (q, qf, 8.0)
                 }
                 (Weights::Bench, _) => {
@@ -166,12 +165,7 @@ fn case<'a, D: Dynamics>(
 }
 
 fn solve<D: Dynamics>(s: &mut Solver<D>, c: &Case<'_>, x0: &[f64], u: &mut [f64]) -> Sample {
-    let p = Problem {
-        x0,
-        costs: &c.costs,
-        params: c.params,
-        fixed: None,
-    };
+    let p = common::problem(x0, &c.costs, c.params);
     let r = s.solve(&p, u).expect("valid problem");
     if std::env::var_os("LG_BENCH_VERBOSE").is_some() {
         println!(

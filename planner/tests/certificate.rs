@@ -31,12 +31,7 @@ fn di_cost(goal: [f64; 2]) -> PlayerCost {
 fn quad_cost(goal: [f64; 3]) -> PlayerCost {
     let mut g = vec![0.0; 12];
     g[..3].copy_from_slice(&goal);
-    let mut q = vec![0.1; 12];
-    q[..3].fill(1.0);
-    q[9..].fill(0.01);
-    let mut qf = vec![1.0; 12];
-    qf[..3].fill(5.0);
-    qf[9..].fill(0.1);
+    let (q, qf) = common::grid3x3x3_weights();
     PlayerCost {
         goal: g,
         q,

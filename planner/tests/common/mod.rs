@@ -1,4 +1,4 @@
-//! Helpers shared by the planner's test binaries.
+//! Helpers shared by the planner's test binaries (and the solve benchmark).
 
 use planner::solver::Problem;
 use planner::{FilterOutcome, GameParams, PlannerError, PlayerCost, SafetyFilter};
@@ -61,4 +61,17 @@ pub fn feasible(
         "tick {tick} robot {i}"
     );
     Ok(usize::from(r.outcome != FilterOutcome::Unchanged))
+}
+
+/// The quadrotor state weights `(q, qf)` of `scenarios/grid3x3x3.toml`: q = 1 on positions,
+/// .1 on angles and velocities, .01 on rates; qf = 5 / 1 / .1.
+#[allow(dead_code)] // each test binary compiles this module; only certificate and the bench use it
+pub fn grid3x3x3_weights() -> (Vec<f64>, Vec<f64>) {
+    let mut q = vec![0.1; 12];
+    q[..3].fill(1.0);
+    q[9..].fill(0.01);
+    let mut qf = vec![1.0; 12];
+    qf[..3].fill(5.0);
+    qf[9..].fill(0.1);
+    (q, qf)
 }
