@@ -131,6 +131,26 @@ fn crossing_game() -> (Vec<f64>, Vec<PlayerCost>, GameParams) {
     (x0, costs, GameParams::new(20.0, 0.8))
 }
 
+/// The crossing game of [`crossing_game`] for the double integrator (dt = 0.1): the
+/// dynamics, `x0`, the costs, the parameters, the number of players and a solver of default
+/// settings for horizon `t`.
+type Crossing = (
+    DoubleIntegrator,
+    Vec<f64>,
+    Vec<PlayerCost>,
+    GameParams,
+    usize,
+    Solver<DoubleIntegrator>,
+);
+
+fn crossing(t: usize) -> Crossing {
+    let dynamics = DoubleIntegrator::new(0.1);
+    let (x0, costs, params) = crossing_game();
+    let np = costs.len();
+    let solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    (dynamics, x0, costs, params, np, solver)
+}
+
 fn min_pair_distance(states: &[f64], np: usize, t: usize) -> f64 {
     let mut best = f64::INFINITY;
     for k in 0..=t {
@@ -148,10 +168,7 @@ fn min_pair_distance(states: &[f64], np: usize, t: usize) -> f64 {
 #[test]
 fn coupled_game_is_a_nash_equilibrium() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
     let report = solve_converged(&mut solver, &problem, &mut u);
@@ -269,10 +286,7 @@ fn assert_foc_match_player_cost_fd<D: Dynamics>(
 #[test]
 fn first_order_conditions_match_finite_differences_of_player_costs() {
     let t = 12;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
     let u = random_controls(3, np * t * 2, 0.3);
     let problem = common::problem(&x0, &costs, &params);
     let mut g = vec![0.0; u.len()];
@@ -329,10 +343,7 @@ fn symmetric_head_on_swap_gives_symmetric_clear_solution() {
 #[test]
 fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
     let cold = solver.solve(&problem, &mut u).unwrap();
@@ -376,11 +387,8 @@ fn solve_with_params<D: Dynamics>(
 #[test]
 fn control_bounds_are_respected() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, mut params) = crossing_game();
+    let (_, x0, costs, mut params, np, mut solver) = crossing(t);
     params.control_bounds = Some((vec![-1.0, -1.0], vec![1.0, 1.0]));
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &params);
     solve_converged(&mut solver, &problem, &mut u);
@@ -438,10 +446,7 @@ fn max_speed(states: &[f64], np: usize, t: usize, n: usize, vo: usize, pd: usize
 #[test]
 fn speed_limit_is_respected_double_integrator() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, soft) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (_, x0, costs, soft, np, mut solver) = crossing(t);
     let mut free = vec![0.0; np * t * 2];
     let problem = common::problem(&x0, &costs, &soft);
     solver.solve(&problem, &mut free).unwrap();
@@ -632,10 +637,7 @@ fn newton_residual<D: Dynamics>(
 #[test]
 fn banded_newton_direction_solves_the_dense_linearized_system() {
     let t = 15;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (_, x0, costs, params, np, mut solver) = crossing(t);
     let u = random_controls(11, np * t * 2, 0.3);
     let problem = common::problem(&x0, &costs, &params);
     let dim = u.len();
