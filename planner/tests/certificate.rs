@@ -19,12 +19,7 @@ const T: usize = 20;
 
 /// The weights of `scenarios/grid5x5.toml`.
 fn di_cost(goal: [f64; 2]) -> PlayerCost {
-    PlayerCost {
-        goal: vec![goal[0], goal[1], 0.0, 0.0],
-        q: vec![1.0, 1.0, 0.1, 0.1],
-        qf: vec![5.0, 5.0, 1.0, 1.0],
-        r: vec![0.5, 0.5],
-    }
+    common::di_cost(goal, 5.0, 0.5)
 }
 
 /// The weights of `scenarios/grid3x3x3.toml`.

@@ -16,12 +16,7 @@ use rand_chacha::ChaCha8Rng;
 mod common;
 
 fn di_cost(goal: [f64; 2]) -> PlayerCost {
-    PlayerCost {
-        goal: vec![goal[0], goal[1], 0.0, 0.0],
-        q: vec![1.0, 1.0, 0.1, 0.1],
-        qf: vec![10.0, 10.0, 1.0, 1.0],
-        r: vec![0.1, 0.1],
-    }
+    common::di_cost(goal, 10.0, 0.1)
 }
 
 /// Dense single-player LQ optimum: x = Phi x0 + Gamma U, minimize the quadratic directly.

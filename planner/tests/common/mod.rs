@@ -65,7 +65,7 @@ pub fn feasible(
 
 /// The quadrotor state weights `(q, qf)` of `scenarios/grid3x3x3.toml`: q = 1 on positions,
 /// .1 on angles and velocities, .01 on rates; qf = 5 / 1 / .1.
-#[allow(dead_code)] // each test binary compiles this module; only certificate and the bench use it
+#[allow(dead_code)] // each binary compiles this module; only certificate and the bench use it
 pub fn grid3x3x3_weights() -> (Vec<f64>, Vec<f64>) {
     let mut q = vec![0.1; 12];
     q[..3].fill(1.0);
@@ -74,4 +74,16 @@ pub fn grid3x3x3_weights() -> (Vec<f64>, Vec<f64>) {
     qf[..3].fill(5.0);
     qf[9..].fill(0.1);
     (q, qf)
+}
+
+/// A double-integrator cost toward `goal` (at rest): q = 1 on positions and .1 on
+/// velocities, terminal qf = `qf` on positions and 1 on velocities, r = `r` per axis.
+#[allow(dead_code)] // each test binary compiles this module; only solver and certificate use it
+pub fn di_cost(goal: [f64; 2], qf: f64, r: f64) -> PlayerCost {
+    PlayerCost {
+        goal: vec![goal[0], goal[1], 0.0, 0.0],
+        q: vec![1.0, 1.0, 0.1, 0.1],
+        qf: vec![qf, qf, 1.0, 1.0],
+        r: vec![r, r],
+    }
 }
