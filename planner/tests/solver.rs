@@ -7,18 +7,16 @@ use nalgebra::{DMatrix, DVector};
 use planner::game::{player_cost, rollout};
 use planner::solver::{Problem, shift_controls};
 use planner::{
-    DoubleIntegrator, Dynamics, GameParams, PlannerError, PlayerCost, Settings, SolveStatus, Solver,
+    DoubleIntegrator, Dynamics, GameParams, PlannerError, PlayerCost, Settings, SolveReport,
+    SolveStatus, Solver,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod common;
+
 fn di_cost(goal: [f64; 2]) -> PlayerCost {
-    PlayerCost {
-        goal: vec![goal[0], goal[1], 0.0, 0.0],
-        q: vec![1.0, 1.0, 0.1, 0.1],
-        qf: vec![10.0, 10.0, 1.0, 1.0],
-        r: vec![0.1, 0.1],
-    }
+    common::di_cost(goal, 10.0, 0.1)
 }
 
 /// Dense single-player LQ optimum: x = Phi x0 + Gamma U, minimize the quadratic directly.
@@ -62,6 +60,17 @@ fn lq_optimum(dynamics: &DoubleIntegrator, t: usize, x0: &[f64], cost: &PlayerCo
     h.lu().solve(&rhs).unwrap().iter().copied().collect()
 }
 
+/// Solves `problem` from and into `u`, which must converge; the report.
+fn solve_converged<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    u: &mut [f64],
+) -> SolveReport {
+    let report = solver.solve(problem, u).unwrap();
+    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    report
+}
+
 #[test]
 fn decoupled_game_equals_single_player_lq_optimum() {
     let t = 20;
@@ -79,14 +88,8 @@ fn decoupled_game_equals_single_player_lq_optimum() {
     };
     let mut solver = Solver::new(dynamics, 3, t, settings).unwrap();
     let mut u = vec![0.0; 3 * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    let report = solve_converged(&mut solver, &problem, &mut u);
     // A linear FOC system: one Newton step solves it exactly.
     assert!(report.iterations <= 2, "{report:?}");
     for i in 0..3 {
@@ -99,6 +102,12 @@ fn decoupled_game_equals_single_player_lq_optimum() {
             .fold(0.0, f64::max);
         assert!(err < 1e-8, "player {i}: max deviation {err}");
     }
+}
+
+/// `len` controls drawn uniformly from `(-amp, amp)` by a ChaCha8 generator seeded with `seed`.
+fn random_controls(seed: u64, len: usize, amp: f64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..len).map(|_| rng.random_range(-amp..amp)).collect()
 }
 
 /// Three robots whose straight paths cross near the origin, so the collision term is active.
@@ -115,6 +124,26 @@ fn crossing_game() -> (Vec<f64>, Vec<PlayerCost>, GameParams) {
         di_cost([0.0, 1.5]),
     ];
     (x0, costs, GameParams::new(20.0, 0.8))
+}
+
+/// The crossing game of [`crossing_game`] for the double integrator (dt = 0.1): the
+/// dynamics, `x0`, the costs, the parameters, the number of players and a solver of default
+/// settings for horizon `t`.
+type Crossing = (
+    DoubleIntegrator,
+    Vec<f64>,
+    Vec<PlayerCost>,
+    GameParams,
+    usize,
+    Solver<DoubleIntegrator>,
+);
+
+fn crossing(t: usize) -> Crossing {
+    let dynamics = DoubleIntegrator::new(0.1);
+    let (x0, costs, params) = crossing_game();
+    let np = costs.len();
+    let solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    (dynamics, x0, costs, params, np, solver)
 }
 
 fn min_pair_distance(states: &[f64], np: usize, t: usize) -> f64 {
@@ -134,19 +163,10 @@ fn min_pair_distance(states: &[f64], np: usize, t: usize) -> f64 {
 #[test]
 fn coupled_game_is_a_nash_equilibrium() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    let report = solve_converged(&mut solver, &problem, &mut u);
     assert!(report.residual <= 1e-6);
     // The residual at the returned point, evaluated independently of the solve.
     let mut g = vec![0.0; u.len()];
@@ -225,45 +245,50 @@ fn coupled_game_is_a_nash_equilibrium() {
     }
 }
 
-#[test]
-fn first_order_conditions_match_finite_differences_of_player_costs() {
-    let t = 12;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let u: Vec<f64> = (0..np * t * 2)
-        .map(|_| rng.random_range(-0.3..0.3))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let mut g = vec![0.0; u.len()];
-    solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    let mut states = vec![0.0; np * (t + 1) * 4];
-    let mut active = false;
+/// Each player's first-order conditions `g` at `u` against central finite differences of its
+/// own cost (`game::player_cost`, evaluated separately) in its own controls, to relative
+/// tolerance `rtol`.
+fn assert_foc_match_player_cost_fd<D: Dynamics>(
+    dynamics: &D,
+    problem: &Problem<'_>,
+    t: usize,
+    u: &[f64],
+    g: &[f64],
+    rtol: f64,
+) {
+    let (np, m) = (problem.costs.len(), dynamics.control_dim());
+    let mut states = vec![0.0; np * (t + 1) * dynamics.state_dim()];
     for i in 0..np {
-        for idx in i * t * 2..(i + 1) * t * 2 {
+        for idx in i * t * m..(i + 1) * t * m {
             let h = 1e-6;
-            let mut up = u.clone();
+            let mut up = u.to_vec();
             up[idx] += h;
-            rollout(&dynamics, np, t, &x0, &up, &mut states);
-            let jp = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
+            rollout(dynamics, np, t, problem.x0, &up, &mut states);
+            let jp = player_cost(dynamics, problem.params, problem.costs, i, t, &states, &up);
             up[idx] -= 2.0 * h;
-            rollout(&dynamics, np, t, &x0, &up, &mut states);
-            let jm = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
+            rollout(dynamics, np, t, problem.x0, &up, &mut states);
+            let jm = player_cost(dynamics, problem.params, problem.costs, i, t, &states, &up);
             let fd = (jp - jm) / (2.0 * h);
             assert!(
-                (fd - g[idx]).abs() <= 1e-6 * fd.abs().max(1.0),
+                (fd - g[idx]).abs() <= rtol * fd.abs().max(1.0),
                 "G[{idx}] = {} vs fd {fd}",
                 g[idx]
             );
         }
     }
+}
+
+#[test]
+fn first_order_conditions_match_finite_differences_of_player_costs() {
+    let t = 12;
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
+    let u = random_controls(3, np * t * 2, 0.3);
+    let problem = common::problem(&x0, &costs, &params);
+    let mut g = vec![0.0; u.len()];
+    solver.first_order_conditions(&problem, &u, &mut g).unwrap();
+    let mut states = vec![0.0; np * (t + 1) * 4];
+    let mut active = false;
+    assert_foc_match_player_cost_fd(&dynamics, &problem, t, &u, &g, 1e-6);
     rollout(&dynamics, np, t, &x0, &u, &mut states);
     for k in 0..=t {
         let d = ((states[k * 4] - states[(t + 1 + k) * 4]).powi(2)
@@ -287,14 +312,8 @@ fn symmetric_head_on_swap_gives_symmetric_clear_solution() {
     let params = GameParams::new(200.0, 0.8);
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    solve_converged(&mut solver, &problem, &mut u);
     for k in 0..t {
         for c in 0..2 {
             let a = u[k * 2 + c];
@@ -319,17 +338,9 @@ fn symmetric_head_on_swap_gives_symmetric_clear_solution() {
 #[test]
 fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (dynamics, x0, costs, params, np, mut solver) = crossing(t);
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let cold = solver.solve(&problem, &mut u).unwrap();
     // Advance every robot one step along its plan, shift, and re-solve.
     let mut x1 = vec![0.0; x0.len()];
@@ -358,23 +369,24 @@ fn warm_start_from_shifted_solution_needs_fewer_iterations() {
     );
 }
 
+/// Solves `problem` with `params` in place of its own, from and into `u`.
+fn solve_with_params<D: Dynamics>(
+    solver: &mut Solver<D>,
+    problem: &Problem<'_>,
+    params: &GameParams,
+    u: &mut [f64],
+) -> SolveReport {
+    solver.solve(&Problem { params, ..*problem }, u).unwrap()
+}
+
 #[test]
 fn control_bounds_are_respected() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, mut params) = crossing_game();
+    let (_, x0, costs, mut params, np, mut solver) = crossing(t);
     params.control_bounds = Some((vec![-1.0, -1.0], vec![1.0, 1.0]));
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    solve_converged(&mut solver, &problem, &mut u);
     let worst = u.iter().fold(0.0_f64, |w, v| w.max(v.abs() - 1.0));
     assert!(worst <= 1e-4, "bound violated by {worst}");
     // The bound must actually bind, or the test checks nothing.
@@ -383,15 +395,7 @@ fn control_bounds_are_respected() {
         control_bounds: None,
         ..params.clone()
     };
-    solver
-        .solve(
-            &Problem {
-                params: &unconstrained,
-                ..problem
-            },
-            &mut free,
-        )
-        .unwrap();
+    solve_with_params(&mut solver, &problem, &unconstrained, &mut free);
     assert!(free.iter().any(|v| v.abs() > 1.1), "bound would not bind");
 }
 
@@ -406,14 +410,8 @@ fn hard_minimum_separation_is_respected() {
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    solve_converged(&mut solver, &problem, &mut u);
     let d = min_pair_distance(solver.states(), np, t);
     assert!(d >= 0.5 - 1e-4, "min distance {d}");
     let soft = GameParams {
@@ -421,15 +419,7 @@ fn hard_minimum_separation_is_respected() {
         ..params.clone()
     };
     let mut free = vec![0.0; u.len()];
-    solver
-        .solve(
-            &Problem {
-                params: &soft,
-                ..problem
-            },
-            &mut free,
-        )
-        .unwrap();
+    solve_with_params(&mut solver, &problem, &soft, &mut free);
     assert!(
         min_pair_distance(solver.states(), np, t) < 0.45,
         "constraint would not bind"
@@ -451,17 +441,9 @@ fn max_speed(states: &[f64], np: usize, t: usize, n: usize, vo: usize, pd: usize
 #[test]
 fn speed_limit_is_respected_double_integrator() {
     let t = 20;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, soft) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
+    let (_, x0, costs, soft, np, mut solver) = crossing(t);
     let mut free = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &soft,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &soft);
     solver.solve(&problem, &mut free).unwrap();
     let unlimited = max_speed(solver.states(), np, t, 4, 2, 2);
     // The start speed is 1 m/s, so a limit of 0.8 binds from the first step on.
@@ -471,15 +453,7 @@ fn speed_limit_is_respected_double_integrator() {
         ..soft.clone()
     };
     let mut u = vec![0.0; np * t * 2];
-    let report = solver
-        .solve(
-            &Problem {
-                params: &params,
-                ..problem
-            },
-            &mut u,
-        )
-        .unwrap();
+    let report = solve_with_params(&mut solver, &problem, &params, &mut u);
     assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
     // Step 0 is the given start state (1 m/s); every planned state obeys the limit.
     let mut later = 0.0_f64;
@@ -504,12 +478,7 @@ fn speed_limit_is_respected_quadrotor() {
     let (x0, costs, soft) = quad_crossing();
     let np = costs.len();
     let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &soft,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &soft);
     let mut free = vec![0.0; np * t * 4];
     solver.solve(&problem, &mut free).unwrap();
     let unlimited = max_speed(solver.states(), np, t, 12, 6, 3);
@@ -525,15 +494,7 @@ fn speed_limit_is_respected_quadrotor() {
         ..soft.clone()
     };
     let mut u = vec![0.0; np * t * 4];
-    let report = solver
-        .solve(
-            &Problem {
-                params: &params,
-                ..problem
-            },
-            &mut u,
-        )
-        .unwrap();
+    let report = solve_with_params(&mut solver, &problem, &params, &mut u);
     assert!(report.status.is_converged(), "{report:?}");
     let speed = max_speed(solver.states(), np, t, 12, 6, 3);
     assert!(
@@ -550,12 +511,7 @@ fn invalid_input_is_an_error() {
     let params = GameParams::new(1.0, 0.5);
     let x0 = vec![0.0; 8];
     let mut u = vec![0.0; 40];
-    let ok = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let ok = common::problem(&x0, &costs, &params);
     assert!(solver.solve(&ok, &mut u).is_ok());
     let mut short = vec![0.0; 39];
     assert!(matches!(
@@ -615,12 +571,7 @@ fn out_of_time_and_iteration_cap_are_statuses() {
     };
     let mut solver = Solver::new(dynamics, np, t, settings).unwrap();
     let mut u = vec![0.0; np * t * 2];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let problem = common::problem(&x0, &costs, &params);
     let r = solver.solve(&problem, &mut u).unwrap();
     assert_eq!(r.status, SolveStatus::MaxIterations);
     solver.settings_mut().max_newton_iterations = 30;
@@ -681,20 +632,9 @@ fn newton_residual<D: Dynamics>(
 #[test]
 fn banded_newton_direction_solves_the_dense_linearized_system() {
     let t = 15;
-    let dynamics = DoubleIntegrator::new(0.1);
-    let (x0, costs, params) = crossing_game();
-    let np = costs.len();
-    let mut solver = Solver::new(dynamics, np, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let u: Vec<f64> = (0..np * t * 2)
-        .map(|_| rng.random_range(-0.3..0.3))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let (_, x0, costs, params, np, mut solver) = crossing(t);
+    let u = random_controls(11, np * t * 2, 0.3);
+    let problem = common::problem(&x0, &costs, &params);
     let dim = u.len();
     let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
     // The players must be coupled (off-diagonal blocks), or this checks only decoupled LQ.
@@ -742,37 +682,11 @@ fn quadrotor_first_order_conditions_match_finite_differences() {
     let dynamics = planner::Quadrotor::new(0.1);
     let (x0, costs, params) = quad_crossing();
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let u: Vec<f64> = (0..2 * t * 4)
-        .map(|_| rng.random_range(-0.05..0.05))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(5, 2 * t * 4, 0.05);
+    let problem = common::problem(&x0, &costs, &params);
     let mut g = vec![0.0; u.len()];
     solver.first_order_conditions(&problem, &u, &mut g).unwrap();
-    let mut states = vec![0.0; 2 * (t + 1) * 12];
-    for i in 0..2 {
-        for idx in i * t * 4..(i + 1) * t * 4 {
-            let h = 1e-6;
-            let mut up = u.clone();
-            up[idx] += h;
-            rollout(&dynamics, 2, t, &x0, &up, &mut states);
-            let jp = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            up[idx] -= 2.0 * h;
-            rollout(&dynamics, 2, t, &x0, &up, &mut states);
-            let jm = player_cost(&dynamics, &params, &costs, i, t, &states, &up);
-            let fd = (jp - jm) / (2.0 * h);
-            assert!(
-                (fd - g[idx]).abs() <= 1e-5 * fd.abs().max(1.0),
-                "G[{idx}] = {} vs fd {fd}",
-                g[idx]
-            );
-        }
-    }
+    assert_foc_match_player_cost_fd(&dynamics, &problem, t, &u, &g, 1e-5);
 }
 
 #[test]
@@ -782,14 +696,8 @@ fn quadrotor_game_converges_to_a_nash_equilibrium() {
     let (x0, costs, params) = quad_crossing();
     let mut solver = Solver::new(dynamics, 2, t, Settings::default()).unwrap();
     let mut u = vec![0.0; 2 * t * 4];
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
-    let report = solver.solve(&problem, &mut u).unwrap();
-    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    let problem = common::problem(&x0, &costs, &params);
+    solve_converged(&mut solver, &problem, &mut u);
     let states = solver.states().to_vec();
     let mut dmin = f64::INFINITY;
     for k in 0..=t {
@@ -842,16 +750,8 @@ fn quadrotor_exact_newton_direction_solves_the_dense_linearized_system() {
         ..Settings::default()
     };
     let mut solver = Solver::new(dynamics, 2, t, settings).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(21);
-    let u: Vec<f64> = (0..2 * t * 4)
-        .map(|_| rng.random_range(-0.2..0.2))
-        .collect();
-    let problem = Problem {
-        x0: &x0,
-        costs: &costs,
-        params: &params,
-        fixed: None,
-    };
+    let u = random_controls(21, 2 * t * 4, 0.2);
+    let problem = common::problem(&x0, &costs, &params);
     let (g, jac) = foc_and_fd_jacobian(&mut solver, &problem, &u);
     let (err, scale) = newton_residual(&mut solver, &problem, &u, &g, &jac);
     assert!(
