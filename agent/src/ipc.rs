@@ -15,9 +15,9 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    ControlHeader, ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId,
-    RunSecret, SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key,
-    plan_keys, service_name,
+    ControlHeader, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId, RunSecret,
+    SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key, plan_keys,
+    service_name,
 };
 
 use crate::transport::AgentTransport;
@@ -194,11 +194,7 @@ impl AgentPorts {
 
     /// Announces that every port exists.
     pub fn send_ready(&self) -> Result<()> {
-        let mut msg = ControlMsg::zeroed();
-        msg.kind = ControlKind::Ready as u32;
-        msg.robot = self.robot;
-        msg.tick = u64::MAX;
-        self.send_control(&msg)
+        self.send_control(&ControlMsg::ready(self.robot))
     }
 
     /// Publishes a control message and wakes the coordinator.

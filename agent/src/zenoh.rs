@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow, bail};
 use messages::wire::Wire;
 use messages::{
-    ControlKind, ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState,
-    Topic, plan_key, plan_keys, zenoh_alive_key, zenoh_key,
+    ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState, Topic,
+    plan_key, plan_keys, zenoh_alive_key, zenoh_key,
 };
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -274,11 +274,7 @@ impl ZenohAgent {
 
 impl AgentTransport for ZenohAgent {
     fn send_ready(&self) -> Result<()> {
-        let mut msg = ControlMsg::zeroed();
-        msg.kind = ControlKind::Ready as u32;
-        msg.robot = self.robot;
-        msg.tick = u64::MAX;
-        self.send_control(&msg)
+        self.send_control(&ControlMsg::ready(self.robot))
     }
 
     fn wait_tick(&self, after: Option<u64>, buf: &mut TickState) -> Result<Wake> {

@@ -39,15 +39,23 @@ pub trait CoordinatorLink {
     /// slice passed silently.
     fn wait_controls(&mut self, slice: Duration) -> Result<usize>;
 
-    /// Whether the transport itself captured SIGINT/SIGTERM (iceoryx2's node does).
-    fn signal_seen(&self) -> bool;
+    /// Whether the transport itself captured SIGINT/SIGTERM (iceoryx2's node does; by
+    /// default none did).
+    fn signal_seen(&self) -> bool {
+        false
+    }
 
-    /// Removes the resources of dead agents; returns how many were cleaned up.
-    fn cleanup_dead(&self) -> u64;
+    /// Removes the resources of dead agents; returns how many were cleaned up (by default
+    /// none: the transport keeps no such resources).
+    fn cleanup_dead(&self) -> u64 {
+        0
+    }
 
     /// `(agents subscribed to ticks, agents publishing controls, plan readers)`, when the
-    /// transport counts ports.
-    fn port_counts(&self) -> Option<(usize, usize, usize)>;
+    /// transport counts ports (by default it does not).
+    fn port_counts(&self) -> Option<(usize, usize, usize)> {
+        None
+    }
 
     /// Makes `entry` (robot `entry.robot`'s accepted plan of tick `entry.tick`, stamped with
     /// the secret) readable by the agents before the next tick is published: iceoryx2's

@@ -258,18 +258,6 @@ impl CoordinatorLink for ZenohLink {
         }
     }
 
-    fn signal_seen(&self) -> bool {
-        false
-    }
-
-    fn cleanup_dead(&self) -> u64 {
-        0
-    }
-
-    fn port_counts(&self) -> Option<(usize, usize, usize)> {
-        None
-    }
-
     fn write_plan(&mut self, entry: &PlanEntry) -> Result<()> {
         let Some(publisher) = self.plan_pubs.get(entry.robot as usize) else {
             bail!(

@@ -236,6 +236,15 @@ impl ControlMsg {
         }
     }
 
+    /// The `Ready` message robot `robot` sends once every port exists (tick `u64::MAX`).
+    pub fn ready(robot: u32) -> Self {
+        let mut msg = Self::zeroed();
+        msg.kind = ControlKind::Ready as u32;
+        msg.robot = robot;
+        msg.tick = u64::MAX;
+        msg
+    }
+
     /// Resets this message to [`ControlMsg::zeroed`], keeping the selection's buffer.
     pub fn reset(&mut self) {
         self.head = ControlHeader::zeroed();

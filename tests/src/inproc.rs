@@ -244,18 +244,6 @@ impl CoordinatorLink for InProcLink {
         Ok(st.controls.len())
     }
 
-    fn signal_seen(&self) -> bool {
-        false
-    }
-
-    fn cleanup_dead(&self) -> u64 {
-        0
-    }
-
-    fn port_counts(&self) -> Option<(usize, usize, usize)> {
-        None
-    }
-
     fn write_plan(&mut self, entry: &PlanEntry) -> Result<()> {
         let mut st = self.bus.lock();
         if let Some(e) = st.plans.get_mut(plan_key(entry.robot, entry.tick) as usize) {
@@ -343,11 +331,7 @@ impl Drop for InProcAgent {
 
 impl AgentTransport for InProcAgent {
     fn send_ready(&self) -> Result<()> {
-        let mut msg = ControlMsg::zeroed();
-        msg.kind = ControlKind::Ready as u32;
-        msg.robot = self.robot;
-        msg.tick = u64::MAX;
-        self.send_control(&msg)
+        self.send_control(&ControlMsg::ready(self.robot))
     }
 
     fn wait_tick(&self, after: Option<u64>, buf: &mut TickState) -> Result<Wake> {
