@@ -540,15 +540,7 @@ mod fault_tests {
         let n = s.n_robots();
         let states: Vec<f64> = (0..n).flat_map(|i| s.start_state(i)).collect();
         let controls = vec![0.0; n * 2];
-        let input = |tick| TickInput {
-            tick,
-            states: &states,
-            last_controls: &controls,
-            prev_states: None,
-            plans: &no_plans,
-            heard: None,
-            inert: &[],
-        };
+        let input = |tick| tests::plain_input(tick, &states, &controls);
 
         // No plan yet at tick 0: the braking fallback (at rest: zero).
         let mut lp = LocalPlanner::new(&s, 0)?;

@@ -18,21 +18,30 @@ fn start_states(s: &Scenario) -> Vec<f64> {
     (0..s.n_robots()).flat_map(|i| s.start_state(i)).collect()
 }
 
+/// The input of tick `tick` without the previous states, plans or inert robots.
+pub(super) fn plain_input<'a>(
+    tick: u64,
+    states: &'a [f64],
+    last_controls: &'a [f64],
+) -> TickInput<'a> {
+    TickInput {
+        tick,
+        states,
+        last_controls,
+        prev_states: None,
+        plans: &no_plans,
+        heard: None,
+        inert: &[],
+    }
+}
+
 #[test]
 fn pd_moves_toward_the_goal() -> Result<(), Box<dyn std::error::Error>> {
     let s = scenario("none")?;
     let mut lp = LocalPlanner::new(&s, 0)?;
     let states = start_states(&s);
     let controls = vec![0.0; s.n_robots() * 2];
-    let out = lp.plan(&TickInput {
-        tick: 0,
-        states: &states,
-        last_controls: &controls,
-        prev_states: None,
-        plans: &no_plans,
-        heard: None,
-        inert: &[],
-    })?;
+    let out = lp.plan(&plain_input(0, &states, &controls))?;
     assert_eq!(out.status, AgentStatus::NoGame);
     let goal = s.goal_state(0);
     let dir = [goal[0] - states[0], goal[1] - states[1]];
@@ -48,15 +57,7 @@ fn plan_once(
 ) -> Result<TickOutput, Box<dyn std::error::Error>> {
     let mut lp = LocalPlanner::new(s, me)?;
     let controls = vec![0.0; s.n_robots() * 2];
-    Ok(lp.plan(&TickInput {
-        tick: 0,
-        states,
-        last_controls: &controls,
-        prev_states: None,
-        plans: &no_plans,
-        heard: None,
-        inert: &[],
-    })?)
+    Ok(lp.plan(&plain_input(0, states, &controls))?)
 }
 
 #[test]
