@@ -361,23 +361,14 @@ fn saturate(
     own: bool,
 ) -> bool {
     let before: [f64; 4] = std::array::from_fn(|c| u.get(c).copied().unwrap_or(0.0));
-    if let Some((lo, hi)) = bounds {
-        if own {
-            for c in 0..u.len() {
-                u[c] = u[c].clamp(lo[c], hi[c]);
-            }
-        } else {
+    let bounds = bounds.map(|(lo, hi)| (lo.as_slice(), hi.as_slice()));
+    if own {
+        planner::filter::actuate(model, x, u, bounds, speed_max);
+    } else {
+        if let Some((lo, hi)) = bounds {
             planner::filter::scale_into_box(u, lo, hi);
         }
-    }
-    if let Some(vmax) = speed_max
-        && model.limit_speed(x, u, vmax)
-        && let Some((lo, hi)) = bounds
-    {
-        // The model's clamp of the next tick's speed changed `u`: the box again.
-        for c in 0..u.len() {
-            u[c] = u[c].clamp(lo[c], hi[c]);
-        }
+        planner::filter::limit_speed_in_box(model, x, u, bounds, speed_max);
     }
     u.iter().zip(before).any(|(a, b)| *a != b)
 }

@@ -110,11 +110,7 @@ impl RobotModel for DoubleIntegrator {
     }
     /// The control is the acceleration: the box's largest norm.
     fn max_acceleration(&self, lo: &[f64], hi: &[f64], _v_max: f64) -> f64 {
-        lo.iter()
-            .zip(hi)
-            .map(|(l, h)| l.abs().max(h.abs()).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        super::box_norm(lo, hi)
     }
     /// A PD law on position and velocity, its acceleration clipped to [`PD_MAX_ACCEL`].
     fn baseline_control(&self, x: &[f64], goal: &[f64], out: &mut [f64]) {

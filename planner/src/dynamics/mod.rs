@@ -187,6 +187,15 @@ impl Dynamics for Model {
     }
 }
 
+/// The largest norm of a vector in the box `[lo, hi]`: `||(max(|lo_c|, |hi_c|))_c||`.
+pub(crate) fn box_norm(lo: &[f64], hi: &[f64]) -> f64 {
+    lo.iter()
+        .zip(hi)
+        .map(|(l, h)| l.abs().max(h.abs()).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 /// Position gain of the planar baseline controllers (1/s^2).
 pub const PD_KP: f64 = 1.0;
 /// Velocity gain of the PD law (1/s): critically damped with [`PD_KP`].

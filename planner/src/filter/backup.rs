@@ -97,6 +97,11 @@ pub(super) struct BackupFilter {
     candidate: Committed,
 }
 
+/// Euclidean distance of two points.
+fn distance(a: &P3, b: &P3) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
 fn dot(a: &P3, b: &P3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
@@ -162,10 +167,7 @@ impl BackupFilter {
                 x.copy_from_slice(&next[..n]);
                 let p = self.point(x);
                 let last = set.points[set.points.len() - 1];
-                set.length += ((p[0] - last[0]).powi(2)
-                    + (p[1] - last[1]).powi(2)
-                    + (p[2] - last[2]).powi(2))
-                .sqrt();
+                set.length += distance(&p, &last);
                 set.points.push(p);
             }
             if !x.iter().all(|v| v.is_finite()) {
@@ -204,16 +206,16 @@ impl BackupFilter {
         let (lo, hi) = &self.bounds;
         let mut clipped_buf = [0.0; MAX_M];
         let clipped = &mut clipped_buf[..m];
-        for c in 0..m {
-            clipped[c] = u_des[c].clamp(lo[c], hi[c]);
-        }
-        // The coordinator's speed clamp, so that the set checked is the motion applied (the
-        // brake only slows down, so every blend toward it keeps the limit too).
-        if self.plan.limit_speed(x, clipped, params.speed_limit) {
-            for c in 0..m {
-                clipped[c] = clipped[c].clamp(lo[c], hi[c]);
-            }
-        }
+        clipped.copy_from_slice(&u_des[..m]);
+        // What the coordinator will apply, so that the set checked is the motion applied (the
+        // brake only slows down, so every blend toward it keeps the speed limit too).
+        super::actuate(
+            &self.plan,
+            x,
+            clipped,
+            Some((lo, hi)),
+            Some(params.speed_limit),
+        );
         let mut cand_buf = [0.0; MAX_M];
         let cand = &mut cand_buf[..m];
         if self.passes(x, clipped) {
@@ -252,8 +254,7 @@ impl BackupFilter {
         for j in (0..states.len() / n).filter(|&j| j != me) {
             let xj = &states[j * n..(j + 1) * n];
             let pj = self.point(xj);
-            let d = ((pi[0] - pj[0]).powi(2) + (pi[1] - pj[1]).powi(2) + (pi[2] - pj[2]).powi(2))
-                .sqrt();
+            let d = distance(&pi, &pj);
             if !xj.iter().all(|v| v.is_finite()) || d > params.sensing_radius {
                 continue;
             }

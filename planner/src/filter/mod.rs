@@ -125,11 +125,7 @@ impl FilterParams {
     /// The largest control norm in the box `u_max`, m/s^2.
     pub fn max_control_norm(&self) -> f64 {
         let (lo, hi) = &self.control_bounds;
-        lo.iter()
-            .zip(hi)
-            .map(|(l, h)| l.abs().max(h.abs()).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        crate::dynamics::box_norm(lo, hi)
     }
 
     /// How far below `D_s` a pair can dip between two ticks: `dt^2 (alpha/4 + u_max)` for
@@ -428,6 +424,47 @@ fn report(u_des: &[f64], out: &[f64], outcome: FilterOutcome, neighbours: u32) -
         outcome,
         change,
         neighbours,
+    }
+}
+
+/// How the true dynamics apply a robot's own control `u` at state `x`: each input clipped to
+/// the box `bounds`, then the model's speed clamp for the next tick
+/// (`RobotModel::limit_speed`), then the box again. The coordinator applies exactly this to
+/// every accepted control, and the backup-set filter checks the motion of exactly this
+/// control, so the two cannot drift apart.
+pub fn actuate(
+    model: &Model,
+    x: &[f64],
+    u: &mut [f64],
+    bounds: Option<(&[f64], &[f64])>,
+    speed_max: Option<f64>,
+) {
+    if let Some((lo, hi)) = bounds {
+        clip(u, lo, hi);
+    }
+    limit_speed_in_box(model, x, u, bounds, speed_max);
+}
+
+/// The model's speed clamp for the next tick, then the box again where it changed `u`.
+pub fn limit_speed_in_box(
+    model: &Model,
+    x: &[f64],
+    u: &mut [f64],
+    bounds: Option<(&[f64], &[f64])>,
+    speed_max: Option<f64>,
+) {
+    if let Some(vmax) = speed_max
+        && model.limit_speed(x, u, vmax)
+        && let Some((lo, hi)) = bounds
+    {
+        clip(u, lo, hi);
+    }
+}
+
+/// Clips every input of `u` into `[lo, hi]`.
+fn clip(u: &mut [f64], lo: &[f64], hi: &[f64]) {
+    for c in 0..u.len() {
+        u[c] = u[c].clamp(lo[c], hi[c]);
     }
 }
 
