@@ -80,6 +80,7 @@ fn path_tokens(text: &str) -> Vec<(usize, String)> {
 
 /// Whether `token` claims to be a file of the repository (see the module doc).
 fn is_repository_path(root: &Path, token: &str) -> bool {
+    let token = token.trim_start_matches("./");
     let first = token.split('/').next().unwrap_or_default();
     if RUNTIME_DIRS.contains(&first) {
         return false;
@@ -148,8 +149,48 @@ fn missing_paths(root: &Path, text: &str) -> Vec<(usize, String)> {
     path_tokens(text)
         .into_iter()
         .filter(|(_, t)| is_repository_path(root, t))
-        .filter(|(_, t)| expand_braces(t).iter().any(|p| matches(root, p) == 0))
+        .filter(|(_, t)| {
+            let t = t.trim_start_matches("./");
+            expand_braces(t).iter().any(|p| matches(root, p) == 0)
+        })
         .collect()
+}
+
+/// `target/release/NAME` (or `debug`) tokens of `text` whose NAME is not a binary that the
+/// workspace builds: a build product does not exist in a fresh clone, so it is checked
+/// against the manifests, not the disk.
+fn missing_binaries(text: &str, binaries: &[String]) -> Vec<(usize, String)> {
+    path_tokens(text)
+        .into_iter()
+        .filter(|(_, t)| {
+            let t = t.trim_start_matches("./");
+            let name = t
+                .strip_prefix("target/release/")
+                .or_else(|| t.strip_prefix("target/debug/"));
+            name.is_some_and(|n| !n.contains('/') && !binaries.iter().any(|b| b == n))
+        })
+        .collect()
+}
+
+/// The binaries the workspace builds: each `[[bin]]` name, and the package name of a member
+/// with a `src/main.rs` and no `[[bin]]`.
+fn workspace_binaries(root: &Path) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    for (m, own) in workspace_members(root)? {
+        let bins: Vec<String> = own
+            .get("bin")
+            .and_then(|b| b.as_array())
+            .into_iter()
+            .flatten()
+            .filter_map(|b| b.get("name").and_then(|n| n.as_str()).map(str::to_string))
+            .collect();
+        if bins.is_empty() && root.join(&m).join("src/main.rs").is_file() {
+            let name = own.get("package").and_then(|p| p.get("name"));
+            out.extend(name.and_then(|n| n.as_str()).map(str::to_string));
+        }
+        out.extend(bins);
+    }
+    Ok(out)
 }
 
 /// The workspace's members: each one's directory (as `[workspace] members` names it) and its
@@ -332,6 +373,13 @@ fn every_path_and_item_the_docs_name_exists() -> Result<()> {
     let root = workspace_root();
     let crates = workspace_crates(&root)?;
     ensure!(crates.contains_key("planner"), "crates: {crates:?}");
+    let binaries = workspace_binaries(&root)?;
+    ensure!(
+        ["agent", "coordinator", "bench-wake"]
+            .iter()
+            .all(|b| binaries.iter().any(|x| x == b)),
+        "binaries: {binaries:?}"
+    );
     let mut sources = BTreeMap::new();
     let mut stale = Vec::new();
     let (mut paths, mut items) = (0, 0);
@@ -345,6 +393,9 @@ fn every_path_and_item_the_docs_name_exists() -> Result<()> {
         items += item_tokens(&text, &crates).len();
         for (line, what) in missing_paths(&root, &text) {
             stale.push(format!("{}:{line}: no such path: {what}", doc.display()));
+        }
+        for (line, what) in missing_binaries(&text, &binaries) {
+            stale.push(format!("{}:{line}: no such binary: {what}", doc.display()));
         }
         for (line, what) in missing_items(&text, &crates, &mut sources)? {
             stale.push(format!("{}:{line}: no such item: {what}", doc.display()));
@@ -374,7 +425,9 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
                 Output goes to runs/grid3x3/log.bin over tcp/HOST:7447 at 21/25 m/s.\n\
                 Items: `planner::filter::SafetyFilter`, planner::filter::NoSuchFilter,\n\
                 runlog::files, runlog::nothing::RUN_FILES and scenario::ModelKind::Quadrotor.\n\
-                https://example.org/planner/src/x.rs is not ours.\n";
+                https://example.org/planner/src/x.rs is not ours.\n\
+                Run ./target/release/coordinator, ./target/release/bench-wake, ./planner/src/gone.rs\n\
+                and target/debug/no-such-binary.\n";
     let paths: Vec<String> = missing_paths(&root, text)
         .into_iter()
         .map(|(l, p)| format!("{l}:{p}"))
@@ -384,9 +437,18 @@ fn the_docs_check_catches_planted_stale_names() -> Result<()> {
             == [
                 "1:planner/src/filter/gone.rs",
                 "2:scripts/x.sh",
-                "3:planner/src/{dynamics,nothing}/mod.rs"
+                "3:planner/src/{dynamics,nothing}/mod.rs",
+                "8:./planner/src/gone.rs"
             ],
         "{paths:?}"
+    );
+    let binaries: Vec<String> = missing_binaries(text, &workspace_binaries(&root)?)
+        .into_iter()
+        .map(|(l, p)| format!("{l}:{p}"))
+        .collect();
+    ensure!(
+        binaries == ["9:target/debug/no-such-binary"],
+        "{binaries:?}"
     );
     let items: Vec<String> = missing_items(text, &crates, &mut sources)?
         .into_iter()
