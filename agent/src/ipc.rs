@@ -15,13 +15,12 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    ControlHeader, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId, RunSecret,
-    SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key, plan_keys,
-    service_name,
+    ControlHeader, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunSecret, SelectedPlayer,
+    TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key, plan_keys, service_name,
 };
 
-use crate::transport::AgentTransport;
 pub use crate::transport::Wake;
+use crate::transport::{AgentTransport, Seat};
 
 /// Longest single event wait; between waits the agent checks for signals and for its parent.
 const WAIT_SLICE: Duration = Duration::from_millis(200);
@@ -64,14 +63,8 @@ impl std::fmt::Debug for AgentPorts {
 impl AgentPorts {
     /// Opens the run's services (created by the coordinator for `n_robots` robots) and
     /// creates all ports.
-    pub fn open(
-        run: &RunId,
-        robot: u32,
-        n_robots: usize,
-        parent_pid: Option<u32>,
-        secret: RunSecret,
-        coordinator_id: Option<u128>,
-    ) -> Result<Self> {
+    pub fn open(seat: Seat, coordinator_id: Option<u128>) -> Result<Self> {
+        let (run, robot, n_robots) = (&seat.run, seat.robot, seat.n_robots);
         let mut cfg = iceoryx_config(run)?;
         // No dead-node scans in the agents: each one lists every node of the run (a file
         // open and a lock probe per node), on node creation, on every service open and on
@@ -170,8 +163,8 @@ impl AgentPorts {
             node,
             robot,
             n_robots,
-            parent_pid,
-            secret,
+            parent_pid: seat.parent_pid,
+            secret: seat.secret,
             coordinator_id,
             coordinator: Cell::new(None),
             rejected: Cell::new(0),

@@ -43,7 +43,7 @@ use scenario::Scenario;
 use crate::ipc::AgentPorts;
 use crate::planning::LocalPlanner;
 use crate::tick::TickLoop;
-use crate::transport::AgentTransport;
+use crate::transport::{AgentTransport, Seat};
 use crate::zenoh::{Connect, ZenohAgent};
 
 /// The transport between this agent and its coordinator.
@@ -250,15 +250,15 @@ fn open_transport(args: &Args, run_id: &RunId, n_robots: usize) -> Result<Box<dy
         );
         (RunSecret::default(), None)
     };
+    let seat = Seat {
+        run: run_id.clone(),
+        robot: args.robot,
+        n_robots,
+        parent_pid: args.parent_pid,
+        secret,
+    };
     Ok(match args.transport {
-        Transport::Shm => Box::new(AgentPorts::open(
-            run_id,
-            args.robot,
-            n_robots,
-            args.parent_pid,
-            secret,
-            coordinator,
-        )?),
+        Transport::Shm => Box::new(AgentPorts::open(seat, coordinator)?),
         Transport::Zenoh => {
             signals::install().context("installing the signal handlers")?;
             ensure!(
@@ -270,14 +270,7 @@ fn open_transport(args: &Args, run_id: &RunId, n_robots: usize) -> Result<Box<dy
                 endpoint: args.connect.clone().unwrap_or_default(),
                 timeout: Duration::from_secs_f64(args.connect_timeout),
             };
-            Box::new(ZenohAgent::open(
-                run_id,
-                args.robot,
-                n_robots,
-                args.parent_pid,
-                secret,
-                &connect,
-            )?)
+            Box::new(ZenohAgent::open(seat, &connect)?)
         }
     })
 }

@@ -10,7 +10,22 @@
 //! implementation before a message reaches the planner.
 
 use anyhow::Result;
-use messages::{ControlMsg, TickState};
+use messages::{ControlMsg, RunId, RunSecret, TickState};
+
+/// Who this agent is, in which run: what every transport needs to open its ports.
+#[derive(Debug)]
+pub struct Seat {
+    /// The run (its id names every service and key).
+    pub run: RunId,
+    /// This robot's index.
+    pub robot: u32,
+    /// Robots in the run.
+    pub n_robots: usize,
+    /// The coordinator's pid, when it is this process's parent (`--parent-pid`).
+    pub parent_pid: Option<u32>,
+    /// The run secret that every message of the run carries.
+    pub secret: RunSecret,
+}
 
 /// Why [`AgentTransport::wait_tick`] returned without a tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow, bail};
 use messages::wire::Wire;
 use messages::{
-    ControlMsg, PROTOCOL_VERSION, PlanEntry, RunId, RunSecret, TickCommand, TickState, Topic,
-    plan_key, plan_keys, zenoh_alive_key, zenoh_key,
+    ControlMsg, PROTOCOL_VERSION, PlanEntry, RunSecret, TickCommand, TickState, Topic, plan_key,
+    plan_keys, zenoh_alive_key, zenoh_key,
 };
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -28,7 +28,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::transport::{AgentTransport, Wake};
+use crate::transport::{AgentTransport, Seat, Wake};
 
 /// Longest single wait; between waits the agent checks for signals, its parent and the
 /// coordinator's liveliness.
@@ -97,14 +97,8 @@ fn client_config(endpoint: &str) -> Result<zenoh::Config> {
 impl ZenohAgent {
     /// Connects to the coordinator (retrying until `connect.timeout`), declares every port
     /// and waits until the run's coordinator is seen (its liveliness token).
-    pub fn open(
-        run: &RunId,
-        robot: u32,
-        n_robots: usize,
-        parent_pid: Option<u32>,
-        secret: RunSecret,
-        connect: &Connect,
-    ) -> Result<Self> {
+    pub fn open(seat: Seat, connect: &Connect) -> Result<Self> {
+        let (run, robot, n_robots) = (&seat.run, seat.robot, seat.n_robots);
         let cfg = client_config(&connect.endpoint)?;
         let deadline = Instant::now() + connect.timeout;
         let session = loop {
@@ -184,8 +178,8 @@ impl ZenohAgent {
             _token: token,
             _session: session,
             robot,
-            parent_pid,
-            secret,
+            parent_pid: seat.parent_pid,
+            secret: seat.secret,
             rejected: Cell::new(0),
             coordinator_gone: Cell::new(false),
             bytes: RefCell::new(Vec::with_capacity(2048)),

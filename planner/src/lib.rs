@@ -31,7 +31,7 @@ pub mod selection;
 pub mod solver;
 
 pub use dynamics::{
-    DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, RobotModel, StepHessian,
+    Dims, DoubleIntegrator, Dynamics, Model, Quadrotor, QuadrotorParams, RobotModel, StepHessian,
     Unicycle,
 };
 pub use error::PlannerError;

@@ -8,7 +8,7 @@ use nalgebra::DMatrix;
 use planner::selection::{
     MAX_CONTROL_DIM, Method, Observation, ParseMethodError, Ranked, SelectionParams, score, select,
 };
-use planner::{DoubleIntegrator, Dynamics, PlannerError};
+use planner::{Dims, DoubleIntegrator, Dynamics, PlannerError};
 
 /// A robot with a double-integrator state `[px, py, vx, vy]`, its previous state and control.
 #[derive(Debug, Clone)]
@@ -27,6 +27,14 @@ impl Robot {
             prev: None,
             u: vec![0.0, 0.0],
         }
+    }
+    /// The ego robot of most cases: id 0, at rest at the origin.
+    fn ego() -> Self {
+        Self::new(0, [0.0, 0.0], [0.0, 0.0])
+    }
+    /// Robot `id` at rest at `p`.
+    fn rest(id: u32, p: [f64; 2]) -> Self {
+        Self::new(id, p, [0.0, 0.0])
     }
     fn prev(mut self, p: [f64; 2]) -> Self {
         self.prev = Some(vec![p[0], p[1], self.x[2], self.x[3]]);
@@ -96,60 +104,36 @@ fn params(mu: f64, radius: f64, kappa: f64) -> SelectionParams {
 
 #[test]
 fn nearest_neighbor_keeps_the_p_closest_in_ascending_distance() {
-    let ego = Robot::new(0, [1.0, 1.0], [0.0, 0.0]);
+    let ego = Robot::rest(0, [1.0, 1.0]);
     let others = [
-        Robot::new(1, [4.0, 5.0], [0.0, 0.0]),  // 5
-        Robot::new(2, [2.0, 1.0], [9.0, 9.0]),  // 1
-        Robot::new(3, [1.0, -1.0], [0.0, 0.0]), // 2
-        Robot::new(4, [-2.0, 1.0], [0.0, 0.0]), // 3
+        Robot::rest(1, [4.0, 5.0]),            // 5
+        Robot::new(2, [2.0, 1.0], [9.0, 9.0]), // 1
+        Robot::rest(3, [1.0, -1.0]),           // 2
+        Robot::rest(4, [-2.0, 1.0]),           // 3
     ];
-    let out = run(
-        Method::NearestNeighbor,
-        &di(),
-        &params(1.0, 1.0, 5.0),
-        &ego,
-        &others,
-        2,
-    );
+    let pr = params(1.0, 1.0, 5.0);
+    let out = run(Method::NearestNeighbor, &di(), &pr, &ego, &others, 2);
     assert_scores(&out, &[(2, 1.0), (3, 2.0)]);
-    let out = run(
-        Method::NearestNeighbor,
-        &di(),
-        &params(1.0, 1.0, 5.0),
-        &ego,
-        &others,
-        10,
-    );
+    let pr = params(1.0, 1.0, 5.0);
+    let out = run(Method::NearestNeighbor, &di(), &pr, &ego, &others, 10);
     assert_scores(&out, &[(2, 1.0), (3, 2.0), (4, 3.0), (1, 5.0)]);
 }
 
 #[test]
 fn full_game_returns_everyone_by_distance_whatever_p() {
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let ego = Robot::ego();
     let others = [
-        Robot::new(1, [4.0, 3.0], [0.0, 0.0]),
-        Robot::new(2, [0.0, 1.0], [0.0, 0.0]),
-        Robot::new(3, [-2.0, 0.0], [0.0, 0.0]),
+        Robot::rest(1, [4.0, 3.0]),
+        Robot::rest(2, [0.0, 1.0]),
+        Robot::rest(3, [-2.0, 0.0]),
     ];
     for p in [0, 1, 2, 3, 100] {
-        let out = run(
-            Method::FullGame,
-            &di(),
-            &SelectionParams::default(),
-            &ego,
-            &others,
-            p,
-        );
+        let pr = SelectionParams::default();
+        let out = run(Method::FullGame, &di(), &pr, &ego, &others, p);
         assert_scores(&out, &[(2, 1.0), (3, 2.0), (1, 5.0)]);
     }
-    let out = run(
-        Method::FullGame,
-        &di(),
-        &SelectionParams::default(),
-        &ego,
-        &[],
-        3,
-    );
+    let pr = SelectionParams::default();
+    let out = run(Method::FullGame, &di(), &pr, &ego, &[], 3);
     assert!(out.is_empty());
 }
 
@@ -158,14 +142,14 @@ fn full_game_returns_everyone_by_distance_whatever_p() {
 #[test]
 fn cost_evolution_approaching_outranks_receding_nearer() {
     let mu = 2.0;
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]).prev([0.0, 0.0]);
+    let ego = Robot::ego().prev([0.0, 0.0]);
     let others = [
         // approaching: distance 2 -> 1: 2/1 - 2/4 = 1.5
-        Robot::new(1, [1.0, 0.0], [0.0, 0.0]).prev([2.0, 0.0]),
+        Robot::rest(1, [1.0, 0.0]).prev([2.0, 0.0]),
         // nearer but receding: 0.25 -> 0.5: 2/0.25 - 2/0.0625 = 8 - 32 = -24
-        Robot::new(2, [0.5, 0.0], [0.0, 0.0]).prev([0.25, 0.0]),
+        Robot::rest(2, [0.5, 0.0]).prev([0.25, 0.0]),
         // constant distance 2: 0
-        Robot::new(3, [0.0, 2.0], [0.0, 0.0]).prev([0.0, 2.0]),
+        Robot::rest(3, [0.0, 2.0]).prev([0.0, 2.0]),
     ];
     let pr = params(mu, 1.0, 5.0);
     let out = run(Method::CostEvolution, &di(), &pr, &ego, &others, 3);
@@ -181,21 +165,15 @@ fn cost_evolution_approaching_outranks_receding_nearer() {
 fn cost_evolution_uses_both_previous_states() {
     // Ego and robot 1 translate together by (-1, 0): the relative position is unchanged, so
     // f_CE = 0 exactly (it would not be if only one previous state were used).
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]).prev([1.0, 0.0]);
+    let ego = Robot::ego().prev([1.0, 0.0]);
     let others = [
-        Robot::new(1, [0.0, 2.0], [0.0, 0.0]).prev([1.0, 2.0]),
+        Robot::rest(1, [0.0, 2.0]).prev([1.0, 2.0]),
         // d_k = (0, 0) - (2, 0) = (-2, 0), d_{k-1} = (1, 0) - (2, 0) = (-1, 0):
         // 1/4 - 1/1 = -0.75
-        Robot::new(2, [2.0, 0.0], [0.0, 0.0]).prev([2.0, 0.0]),
+        Robot::rest(2, [2.0, 0.0]).prev([2.0, 0.0]),
     ];
-    let out = run(
-        Method::CostEvolution,
-        &di(),
-        &params(1.0, 1.0, 5.0),
-        &ego,
-        &others,
-        2,
-    );
+    let pr = params(1.0, 1.0, 5.0);
+    let out = run(Method::CostEvolution, &di(), &pr, &ego, &others, 2);
     assert_scores(&out, &[(1, 0.0), (2, -0.75)]);
 }
 
@@ -204,13 +182,13 @@ fn cost_evolution_first_step_is_mu_over_distance_squared() {
     let mu = 2.0;
     let pr = params(mu, 1.0, 5.0);
     let others = [
-        Robot::new(1, [1.0, 0.0], [0.0, 0.0]).prev([2.0, 0.0]),
-        Robot::new(2, [0.5, 0.0], [0.0, 0.0]).prev([0.25, 0.0]),
-        Robot::new(3, [0.0, 2.0], [0.0, 0.0]),
+        Robot::rest(1, [1.0, 0.0]).prev([2.0, 0.0]),
+        Robot::rest(2, [0.5, 0.0]).prev([0.25, 0.0]),
+        Robot::rest(3, [0.0, 2.0]),
     ];
     let expected = [(2, 8.0), (1, 2.0), (3, 0.5)];
     // Ego without history: every pair is on its first step.
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let ego = Robot::ego();
     let out = run(Method::CostEvolution, &di(), &pr, &ego, &others, 3);
     assert_scores(&out, &expected);
     // Ranks like nearest neighbour.
@@ -229,11 +207,11 @@ fn cost_evolution_first_step_is_mu_over_distance_squared() {
 /// The paper's motivating case: robot 1 enters the radius fast, head-on toward the ego;
 /// robot 2 is nearer (inside the radius) but moving away; robot 3 is far and at rest.
 fn motivating() -> (Robot, [Robot; 3]) {
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]).control([1.0, 0.0]);
+    let ego = Robot::ego().control([1.0, 0.0]);
     let others = [
         Robot::new(1, [1.2, 0.0], [-4.0, 0.0]).control([-2.0, 0.5]),
         Robot::new(2, [0.0, 0.8], [0.0, 1.0]).control([0.0, 2.0]),
-        Robot::new(3, [5.0, 0.0], [0.0, 0.0]),
+        Robot::rest(3, [5.0, 0.0]),
     ];
     (ego, others)
 }
@@ -281,7 +259,7 @@ fn control_barrier_function_hand_computed() {
         [1]
     );
     // With zero controls: 1: 32 - 96 + 11 = -53; 2: 2 + 16 - 9 = 9.
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let ego = Robot::ego();
     let others = [
         Robot::new(1, [1.2, 0.0], [-4.0, 0.0]),
         Robot::new(2, [0.0, 0.8], [0.0, 1.0]),
@@ -289,14 +267,8 @@ fn control_barrier_function_hand_computed() {
     let out = run(Method::ControlBarrierFunction, &di(), &pr, &ego, &others, 2);
     assert_scores(&out, &[(1, -53.0), (2, 9.0)]);
     // kappa enters: kappa = 1: 1: 32 - 19.2 + 0.44 = 13.24; 2: 2 + 3.2 - 0.36 = 4.84.
-    let out = run(
-        Method::ControlBarrierFunction,
-        &di(),
-        &params(1.0, 1.0, 1.0),
-        &ego,
-        &others,
-        2,
-    );
+    let pr = params(1.0, 1.0, 1.0);
+    let out = run(Method::ControlBarrierFunction, &di(), &pr, &ego, &others, 2);
     assert_scores(&out, &[(2, 4.84), (1, 13.24)]);
 }
 
@@ -345,8 +317,8 @@ fn next_pos(dynamics: &impl Dynamics, r: &Robot) -> Vec<f64> {
 fn jacobian_and_hessian_hand_computed() {
     // dt = 0.1, b = 0.005, both at rest, no control: r = 2 after the step.
     // f_J = 2 mu b / r^3 = 0.00125; f_H = b^2 mu sqrt(6^2 + 2^2) / r^4.
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
-    let others = [Robot::new(1, [2.0, 0.0], [0.0, 0.0])];
+    let ego = Robot::ego();
+    let others = [Robot::rest(1, [2.0, 0.0])];
     let pr = params(1.0, 1.0, 5.0);
     let j = run(Method::Jacobian, &di(), &pr, &ego, &others, 1);
     assert_eq!(ids(&j), [1]);
@@ -368,10 +340,10 @@ fn jacobian_ranks_by_the_propagated_distance() {
     // robot 2 at rest at 1.3. Jacobian/Hessian rank robot 2 first, nearest neighbour robot 1.
     let dt = 0.1;
     let b: f64 = 0.5 * dt * dt;
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let ego = Robot::ego();
     let others = [
         Robot::new(1, [1.0, 0.0], [5.0, 0.0]),
-        Robot::new(2, [0.0, 1.3], [0.0, 0.0]),
+        Robot::rest(2, [0.0, 1.3]),
     ];
     let pr = params(1.0, 1.0, 5.0);
     let dynamics = DoubleIntegrator::new(dt);
@@ -439,20 +411,8 @@ struct Tanh3 {
 }
 
 impl Dynamics for Tanh3 {
-    fn state_dim(&self) -> usize {
-        6
-    }
-    fn control_dim(&self) -> usize {
-        3
-    }
-    fn pos_dim(&self) -> usize {
-        3
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-    fn is_linear(&self) -> bool {
-        false
+    fn dims(&self) -> Dims {
+        Dims::new(6, 3, 3, self.dt)
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
         let dt = self.dt;
@@ -563,7 +523,7 @@ fn coincident_robots_are_maximally_critical_and_finite() {
     let ego = Robot::new(0, [1.0, 1.0], [0.5, 0.0]).prev([0.95, 1.0]);
     let others = [
         Robot::new(1, [1.0, 1.0], [0.5, 0.0]).prev([0.95, 1.0]),
-        Robot::new(2, [1.5, 1.0], [0.0, 0.0]).prev([1.6, 1.0]),
+        Robot::rest(2, [1.5, 1.0]).prev([1.6, 1.0]),
     ];
     for method in Method::ALL {
         let out = run(method, &di(), &pr, &ego, &others, 2);
@@ -586,13 +546,12 @@ fn ties_are_broken_by_distance_then_id_independently_of_order() {
     // id 2 at (3, 0) moving (-5, 0):    h = 8, hdot = 2 (-3)(0 + 5) = -30,  f = 18, dist 3
     // id 1 at (0, 2) at rest:           f = 18, dist 2 (ties with 5 on both: smaller id first)
     // id 9 at (0, 4) at rest:           h = 15, f = 90
-    let pr = params(1.0, 1.0, 6.0);
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let (pr, ego) = (params(1.0, 1.0, 6.0), Robot::ego());
     let base = [
-        Robot::new(5, [2.0, 0.0], [0.0, 0.0]),
+        Robot::rest(5, [2.0, 0.0]),
         Robot::new(2, [3.0, 0.0], [-5.0, 0.0]),
-        Robot::new(1, [0.0, 2.0], [0.0, 0.0]),
-        Robot::new(9, [0.0, 4.0], [0.0, 0.0]),
+        Robot::rest(1, [0.0, 2.0]),
+        Robot::rest(9, [0.0, 4.0]),
     ];
     let want = [(1, 18.0), (5, 18.0), (2, 18.0), (9, 90.0)];
     // Every permutation of the four, and every p.
@@ -627,12 +586,11 @@ fn permutations(v: &mut [usize; 4], k: usize, f: &mut impl FnMut(&[usize; 4])) {
 #[test]
 fn higher_first_methods_break_ties_by_distance_too() {
     // Cost evolution first step with mu = 0: every score is 0, so the order is distance, id.
-    let pr = params(0.0, 1.0, 5.0);
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
+    let (pr, ego) = (params(0.0, 1.0, 5.0), Robot::ego());
     let others = [
-        Robot::new(4, [3.0, 0.0], [0.0, 0.0]),
-        Robot::new(8, [0.0, 1.0], [0.0, 0.0]),
-        Robot::new(6, [-1.0, 0.0], [0.0, 0.0]),
+        Robot::rest(4, [3.0, 0.0]),
+        Robot::rest(8, [0.0, 1.0]),
+        Robot::rest(6, [-1.0, 0.0]),
     ];
     for method in [Method::CostEvolution, Method::Jacobian, Method::Hessian] {
         let out = run(method, &di(), &pr, &ego, &others, 3);
@@ -682,79 +640,89 @@ fn assert_rejects(
     assert!(kind(&e, name), "{name}: {e}");
 }
 
+fn with_state<'a>(o: Observation<'a>, state: &'a [f64]) -> Observation<'a> {
+    Observation { state, ..o }
+}
+
+fn with_control<'a>(o: Observation<'a>, control: &'a [f64]) -> Observation<'a> {
+    Observation { control, ..o }
+}
+
+fn with_prev<'a>(o: Observation<'a>, prev: &'a [f64]) -> Observation<'a> {
+    Observation {
+        prev_state: Some(prev),
+        ..o
+    }
+}
+
 #[test]
 fn invalid_input_is_rejected() {
-    let pr = params(1.0, 1.0, 5.0);
-    let ego = Robot::new(0, [0.0, 0.0], [0.0, 0.0]);
-    let a = Robot::new(1, [1.0, 0.0], [0.0, 0.0]);
-    let b = Robot::new(2, [2.0, 0.0], [0.0, 0.0]);
+    let (pr, ego) = (params(1.0, 1.0, 5.0), Robot::ego());
+    let a = Robot::rest(1, [1.0, 0.0]);
+    let b = Robot::rest(2, [2.0, 0.0]);
     let good = [a.obs(), b.obs()];
     let m = Method::CostEvolution;
 
-    // lengths
+    // Each case differs from the valid input in one item.
     let short = [0.0; 3];
-    let bad_state = Observation {
-        state: &short,
-        ..ego.obs()
-    };
-    assert_rejects(is_dim, m, &pr, &bad_state, &good, "ego.state");
-    let bad_other = [
-        a.obs(),
-        Observation {
-            state: &short,
-            ..b.obs()
-        },
-    ];
-    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.state");
-    let bad_other = [Observation {
-        control: &short,
-        ..a.obs()
-    }];
-    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.control");
-    let bad_ego = Observation {
-        control: &[0.0],
-        ..ego.obs()
-    };
-    assert_rejects(is_dim, m, &pr, &bad_ego, &good, "ego.control");
-    let bad_other = [Observation {
-        prev_state: Some(&short),
-        ..a.obs()
-    }];
-    assert_rejects(is_dim, m, &pr, &ego.obs(), &bad_other, "others.prev_state");
-
-    // non-finite
     let nan_state = [0.0, f64::NAN, 0.0, 0.0];
     let inf_u = [f64::INFINITY, 0.0];
-    let bad_ego = Observation {
-        state: &nan_state,
-        ..ego.obs()
-    };
-    assert_rejects(is_nonfinite, m, &pr, &bad_ego, &good, "ego.state");
-    let bad_other = [
-        a.obs(),
-        Observation {
-            control: &inf_u,
-            ..b.obs()
-        },
+    type Check = fn(&PlannerError, &str) -> bool;
+    let cases: [(Check, Observation<'_>, Vec<Observation<'_>>, &str); 8] = [
+        (
+            is_dim,
+            with_state(ego.obs(), &short),
+            good.to_vec(),
+            "ego.state",
+        ),
+        (
+            is_dim,
+            ego.obs(),
+            vec![a.obs(), with_state(b.obs(), &short)],
+            "others.state",
+        ),
+        (
+            is_dim,
+            ego.obs(),
+            vec![with_control(a.obs(), &short)],
+            "others.control",
+        ),
+        (
+            is_dim,
+            with_control(ego.obs(), &[0.0]),
+            good.to_vec(),
+            "ego.control",
+        ),
+        (
+            is_dim,
+            ego.obs(),
+            vec![with_prev(a.obs(), &short)],
+            "others.prev_state",
+        ),
+        (
+            is_nonfinite,
+            with_state(ego.obs(), &nan_state),
+            good.to_vec(),
+            "ego.state",
+        ),
+        (
+            is_nonfinite,
+            ego.obs(),
+            vec![a.obs(), with_control(b.obs(), &inf_u)],
+            "others.control",
+        ),
+        (
+            is_nonfinite,
+            with_prev(ego.obs(), &nan_state),
+            good.to_vec(),
+            "ego.prev_state",
+        ),
     ];
-    assert_rejects(
-        is_nonfinite,
-        m,
-        &pr,
-        &ego.obs(),
-        &bad_other,
-        "others.control",
-    );
-    let bad_ego = Observation {
-        prev_state: Some(&nan_state),
-        ..ego.obs()
-    };
-    assert_rejects(is_nonfinite, m, &pr, &bad_ego, &good, "ego.prev_state");
+    for (kind, ego, others, name) in &cases {
+        assert_rejects(*kind, m, &pr, ego, others, name);
+    }
     // Controls are validated even for a method that does not read them.
-    let bad_other = [Observation {
-        control: &inf_u,
-        ..a.obs()
-    }];
+    let bad_other = [with_control(a.obs(), &inf_u)];
     let e = select_err(Method::NearestNeighbor, &pr, &ego.obs(), &bad_other, 1);
     assert!(is_nonfinite(&e, "others.control"));
 
@@ -795,20 +763,8 @@ fn invalid_input_is_rejected() {
 struct Huge;
 
 impl Dynamics for Huge {
-    fn state_dim(&self) -> usize {
-        4
-    }
-    fn control_dim(&self) -> usize {
-        MAX_CONTROL_DIM + 1
-    }
-    fn pos_dim(&self) -> usize {
-        2
-    }
-    fn dt(&self) -> f64 {
-        0.1
-    }
-    fn is_linear(&self) -> bool {
-        true
+    fn dims(&self) -> Dims {
+        Dims::new(4, MAX_CONTROL_DIM + 1, 2, 0.1).affine()
     }
     fn step(&self, _: &[f64], _: &[f64], _: &mut [f64]) {}
     fn jacobians(&self, _: &[f64], _: &[f64], _: &mut DMatrix<f64>, _: &mut DMatrix<f64>) {}

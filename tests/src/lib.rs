@@ -12,7 +12,7 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
-use runlog::Summary;
+use runlog::{AgentStatus, RunLog, Summary};
 
 pub mod foreign;
 pub mod inproc;
@@ -337,6 +337,19 @@ pub struct FinishedRun {
     pub stdout: String,
     /// What it printed on stderr.
     pub stderr: String,
+}
+
+/// Robot `robot` is logged `dead` at every tick from `from` on (a dead robot never revives).
+pub fn ensure_dead_from(log: &RunLog, robot: usize, from: u64) -> Result<()> {
+    for t in log.ticks.iter().filter(|t| t.tick >= from) {
+        let status = t.agents[robot].status;
+        ensure!(
+            status == AgentStatus::Dead,
+            "tick {}: robot {robot} is {status:?}, not dead",
+            t.tick
+        );
+    }
+    Ok(())
 }
 
 /// What holds of every run's summary, checked wherever a test reads one: the continuous-time

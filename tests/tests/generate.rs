@@ -75,14 +75,16 @@ fn a_box_too_crowded_is_refused_and_nothing_is_written() -> Result<()> {
     let err = String::from_utf8_lossy(&out.stderr);
     ensure!(out.status.code() == Some(1), "exit {:?}: {err}", out.status);
     ensure!(
-        err.contains("cannot place robot") && err.contains("--min-separation"),
+        err.contains("cannot place robot")
+            && err.contains("--min-separation")
+            && err.contains("--density"),
         "{err}"
     );
     ensure!(!file.exists(), "a file was written");
     let out = generate(&["grid", "--size", "10x10", "--model", "quadrotor"], &file)?;
     let err = String::from_utf8_lossy(&out.stderr);
     ensure!(
-        out.status.code() == Some(1) && err.contains("--size"),
+        out.status.code() == Some(1) && err.contains("--size") && err.contains("needs 3"),
         "{err}"
     );
     std::fs::remove_dir_all(&dir)?;

@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, ensure};
 use localgames_tests::foreign::{ForeignClient, Garbage, run_id_of};
 use localgames_tests::{
-    FinishedRun, ProcessGuard, binary, exclusive, scenario_variant, start_run, temp_dir,
+    FinishedRun, ProcessGuard, binary, ensure_dead_from, exclusive, scenario_variant, start_run,
+    temp_dir,
 };
 use runlog::{AgentStatus, RejectKind, RunLog};
 
@@ -282,14 +283,7 @@ fn hand_started_agents_for_a_live_and_a_dead_robot_are_ignored() -> Result<()> {
         same_ticks(&log.ticks, &RunLog::read(&clean.out)?.ticks),
         "the attacked run's {ticks} ticks differ from the clean run's"
     );
-    for t in log.ticks.iter().filter(|t| t.tick >= 3) {
-        ensure!(
-            t.agents[4].status == AgentStatus::Dead,
-            "robot 4 revived at tick {}: {:?}",
-            t.tick,
-            t.agents[4].status
-        );
-    }
+    ensure_dead_from(&log, 4, 3)?;
     ensure!(
         log.ticks
             .iter()

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow, ensure};
 use localgames_tests::inproc::{self, FOREIGN_ORIGIN, Forged, InProcRun, Script, When};
-use localgames_tests::{exclusive, scenario_variant, start_run, temp_dir};
+use localgames_tests::{ensure_dead_from, exclusive, scenario_variant, start_run, temp_dir};
 use messages::{ControlKind, ControlMsg};
 use runlog::{AgentStatus, FaultKind, RejectKind, RunLog, Summary};
 
@@ -310,14 +310,12 @@ fn a_control_of_a_dead_robot_is_rejected() -> Result<()> {
         s.faults
     );
     let log = RunLog::read(&done.outcome.out_dir)?;
-    for t in &log.ticks[2..] {
-        ensure!(
-            t.agents[3].status == AgentStatus::Dead,
-            "tick {}: robot 3 {:?}",
-            t.tick,
-            t.agents[3].status
-        );
-    }
+    ensure!(
+        log.ticks[2].tick == 2,
+        "the log starts at tick {}",
+        log.ticks[0].tick
+    );
+    ensure_dead_from(&log, 3, 2)?;
     ensure!(
         done.exits[3] == Ok(agent::Exit::Terminated),
         "{:?}",

@@ -121,18 +121,26 @@ pub struct CommonArgs {
     pub out: PathBuf,
 }
 
+/// The spacing of the families that place robots on a lattice (`grid`, `streams`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LatticeArgs {
+    /// Distance between neighbouring robots (grid points, or robots of a stream), m.
+    #[arg(long, default_value_t = 1.0)]
+    pub spacing: f64,
+    /// Seeded start offset of up to this many metres per coordinate (as the shipped grids).
+    #[arg(long, default_value_t = 0.02)]
+    pub jitter: f64,
+}
+
 /// `generate grid`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct GridArgs {
     /// Robots per axis: `10x10` (planar) or `3x3x3` (quadrotor).
     #[arg(long, value_parser = parse_size)]
     pub size: GridSize,
-    /// Distance between neighbouring grid points, m.
-    #[arg(long, default_value_t = 1.0)]
-    pub spacing: f64,
-    /// Seeded start offset of up to this many metres per coordinate (as the shipped grids).
-    #[arg(long, default_value_t = 0.02)]
-    pub jitter: f64,
+    /// Spacing and jitter.
+    #[command(flatten)]
+    pub lattice: LatticeArgs,
     /// Model, seed, name, output.
     #[command(flatten)]
     pub common: CommonArgs,
@@ -178,12 +186,9 @@ pub struct StreamsArgs {
     /// Robots per stream (the scene has 2n).
     #[arg(long = "n")]
     pub n: usize,
-    /// Distance between robots of a stream, m.
-    #[arg(long, default_value_t = 1.0)]
-    pub spacing: f64,
-    /// Seeded start offset of up to this many metres per coordinate.
-    #[arg(long, default_value_t = 0.02)]
-    pub jitter: f64,
+    /// Spacing and jitter.
+    #[command(flatten)]
+    pub lattice: LatticeArgs,
     /// Model, seed, name, output.
     #[command(flatten)]
     pub common: CommonArgs,
@@ -283,9 +288,9 @@ impl Family {
                 format!(
                     "Two streams crossing at right angles: 2 x {} robots in single file, {} m \
                      apart, jitter {} m, seed {seed}.",
-                    a.n, a.spacing, a.jitter
+                    a.n, a.lattice.spacing, a.lattice.jitter
                 ),
-                geometry::streams(a.n, a.spacing, a.jitter, seed)?,
+                geometry::streams(a.n, a.lattice.spacing, a.lattice.jitter, seed)?,
             ),
         };
         let placement = match model {
@@ -319,11 +324,11 @@ fn grid_scene(a: &GridArgs) -> Result<Scene, GeometryError> {
             ),
         });
     }
-    geometry::check_positive("spacing", a.spacing)?;
-    geometry::check_jitter(a.jitter, a.spacing)?;
+    geometry::check_positive("spacing", a.lattice.spacing)?;
+    geometry::check_jitter(a.lattice.jitter, a.lattice.spacing)?;
     let robots = scenario::grid_count(size);
     geometry::check_count("size", robots)?;
-    let longest_move = a.spacing
+    let longest_move = a.lattice.spacing
         * size
             .iter()
             .map(|&s| ((s - 1) as f64).powi(2))
@@ -335,13 +340,13 @@ fn grid_scene(a: &GridArgs) -> Result<Scene, GeometryError> {
             "{} grid swap: {robots} robots {} m apart go to a random permutation of the grid \
              positions (drawn from the seed), start jitter {} m.",
             text.join("x"),
-            a.spacing,
-            a.jitter
+            a.lattice.spacing,
+            a.lattice.jitter
         ),
         layout: Layout::Grid {
             size: size.clone(),
-            spacing: a.spacing,
-            jitter: a.jitter,
+            spacing: a.lattice.spacing,
+            jitter: a.lattice.jitter,
             // Lifted off the ground as scenarios/grid3x3x3.toml (cosmetic for the model).
             origin: (model == ModelArg::Quadrotor).then(|| vec![0.0, 0.0, ALTITUDE]),
         },

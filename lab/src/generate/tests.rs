@@ -194,31 +194,8 @@ fn bad_options_are_clear_errors() -> Result<()> {
             render(&f, "cmd").err().context("no error")?
         ))
     };
-    let m = message(&[
-        "grid",
-        "--size",
-        "10x10",
-        "--model",
-        "quadrotor",
-        "--out",
-        "g.toml",
-    ])?;
-    assert!(m.contains("--size") && m.contains("needs 3"), "{m}");
-    let m = message(&[
-        "box",
-        "--n",
-        "50",
-        "--density",
-        "5",
-        "--min-separation",
-        "1",
-        "--out",
-        "b.toml",
-    ])?;
-    assert!(
-        m.contains("cannot place robot") && m.contains("--density"),
-        "{m}"
-    );
+    // A grid of the wrong dimension and a crowded box: tests/tests/generate.rs, through the
+    // binary (the message, the exit code and that nothing is written).
     let m = message(&["circle", "--n", "8", "--name", "a b", "--out", "c.toml"])?;
     assert!(m.contains("--name"), "{m}");
     let m = message(&["streams", "--n", "1", "--out", "s.toml"])?;

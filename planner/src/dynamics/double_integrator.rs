@@ -2,7 +2,7 @@
 //! discretized exactly under a zero-order hold:
 //! `p+ = p + dt v + dt^2/2 u`, `v+ = v + dt u`.
 
-use super::{Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel};
+use super::{Dims, Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel};
 use nalgebra::DMatrix;
 
 /// Exactly discretized (zero-order hold) planar double integrator.
@@ -20,20 +20,8 @@ impl DoubleIntegrator {
 }
 
 impl Dynamics for DoubleIntegrator {
-    fn state_dim(&self) -> usize {
-        4
-    }
-    fn control_dim(&self) -> usize {
-        2
-    }
-    fn pos_dim(&self) -> usize {
-        2
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-    fn is_linear(&self) -> bool {
-        true
+    fn dims(&self) -> Dims {
+        Dims::new(4, 2, 2, self.dt).affine()
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
         let dt = self.dt;

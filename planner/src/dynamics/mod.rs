@@ -20,16 +20,29 @@ use nalgebra::DMatrix;
 /// control is "no acceleration" for the double integrator and "hover" for the quadrotor,
 /// and the control cost `u'Ru` of eq. `costex` penalises effort away from equilibrium.
 pub trait Dynamics {
+    /// The model's sizes, step and linearity, in one place ([`Dims`]); the five accessors
+    /// below read it.
+    fn dims(&self) -> Dims;
     /// State dimension `n`.
-    fn state_dim(&self) -> usize;
+    fn state_dim(&self) -> usize {
+        self.dims().state
+    }
     /// Control dimension `m`.
-    fn control_dim(&self) -> usize;
+    fn control_dim(&self) -> usize {
+        self.dims().control
+    }
     /// Number of position coordinates (2 or 3); the position is `x[0..pos_dim]`.
-    fn pos_dim(&self) -> usize;
+    fn pos_dim(&self) -> usize {
+        self.dims().pos
+    }
     /// Time step `dt` of one discrete step, seconds.
-    fn dt(&self) -> f64;
+    fn dt(&self) -> f64 {
+        self.dims().dt
+    }
     /// Whether the Jacobians are constant (the solver then computes them once).
-    fn is_linear(&self) -> bool;
+    fn is_linear(&self) -> bool {
+        self.dims().linear
+    }
     /// One discrete step: writes `f(x, u)` into `x_next`.
     ///
     /// Slices must have lengths `n`, `m`, `n`; implementations may panic otherwise
@@ -59,6 +72,44 @@ pub trait Dynamics {
     /// the double integrator, the cascaded brake of `Quadrotor::brake_control` for the
     /// quadrotor (hover thrust alone keeps a tilted quadrotor accelerating).
     fn fallback_control(&self, x: &[f64], out: &mut [f64]);
+}
+
+/// What a model is made of: state dimension `n`, control dimension `m`, the number of
+/// position coordinates, the step `dt` (seconds) and whether the step is affine in `(x, u)`
+/// (constant Jacobians).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dims {
+    /// State dimension `n`.
+    pub state: usize,
+    /// Control dimension `m`.
+    pub control: usize,
+    /// Position coordinates, `x[0..pos]`.
+    pub pos: usize,
+    /// Step, seconds.
+    pub dt: f64,
+    /// Constant Jacobians.
+    pub linear: bool,
+}
+
+impl Dims {
+    /// A nonlinear model with `state` states, `control` controls, `pos` position coordinates
+    /// and step `dt`.
+    pub const fn new(state: usize, control: usize, pos: usize, dt: f64) -> Self {
+        Self {
+            state,
+            control,
+            pos,
+            dt,
+            linear: false,
+        }
+    }
+    /// The same, with a step affine in `(x, u)`.
+    pub const fn affine(self) -> Self {
+        Self {
+            linear: true,
+            ..self
+        }
+    }
 }
 
 /// The second derivatives of `lambda' f(x, u)` of one step: `xx` (`n x n`), `xu` (`n x m`)
@@ -149,20 +200,8 @@ macro_rules! delegate {
 }
 
 impl Dynamics for Model {
-    fn state_dim(&self) -> usize {
-        delegate!(self, state_dim())
-    }
-    fn control_dim(&self) -> usize {
-        delegate!(self, control_dim())
-    }
-    fn pos_dim(&self) -> usize {
-        delegate!(self, pos_dim())
-    }
-    fn dt(&self) -> f64 {
-        delegate!(self, dt())
-    }
-    fn is_linear(&self) -> bool {
-        delegate!(self, is_linear())
+    fn dims(&self) -> Dims {
+        delegate!(self, dims())
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
         delegate!(self, step(x, u, x_next))

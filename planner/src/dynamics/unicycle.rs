@@ -34,7 +34,7 @@
 //! which the coordinator scales into the actuator box (so with `|a| <= a_max` it takes
 //! `|v| / a_max` seconds, along the current heading).
 
-use super::{Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel, StepHessian};
+use super::{Dims, Dynamics, PD_KD, PD_KP, PD_MAX_ACCEL, RobotModel, StepHessian};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec64, DualNum, DualSVec64};
 
@@ -123,20 +123,8 @@ fn direction_slot(d: usize) -> Result<usize, usize> {
 }
 
 impl Dynamics for Unicycle {
-    fn state_dim(&self) -> usize {
-        N
-    }
-    fn control_dim(&self) -> usize {
-        M
-    }
-    fn pos_dim(&self) -> usize {
-        2
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-    fn is_linear(&self) -> bool {
-        false
+    fn dims(&self) -> Dims {
+        Dims::new(N, M, 2, self.dt)
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
         let next = rk4(

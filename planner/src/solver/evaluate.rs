@@ -33,11 +33,15 @@ pub(super) fn evaluate<D: Dynamics>(
         t,
     };
     // Stage-cost gradients with respect to each player's own state, and the potential.
-    let mut potential = 0.0;
+    let mut sums = StageSums {
+        grad: stage_grad,
+        potential: 0.0,
+    };
     for k in 1..=t {
-        own_stage_terms(&game, k, &pt.x, stage_grad, &mut potential);
-        pair_stage_terms(&game, k, &pt.x, stage_grad, &mut potential);
+        game.own_stage_terms(k, &pt.x, &mut sums);
+        game.pair_stage_terms(k, &pt.x, &mut sums);
     }
+    let (stage_grad, mut potential) = (sums.grad, sums.potential);
     // Costates and first-order conditions.
     let mut norms = Norms {
         norm2: 0.0,
@@ -77,6 +81,107 @@ struct Game<'a, 'p, D> {
     t: usize,
 }
 
+/// What the stage terms accumulate over the steps: the gradients of the stage costs with
+/// respect to each player's own state, and the potential.
+struct StageSums<'g> {
+    grad: &'g mut [f64],
+    potential: f64,
+}
+
+impl<D: Dynamics> Game<'_, '_, D> {
+    /// Step `k`'s terms of each player's own: tracking, and the speed limit's `psi`. Writes the
+    /// gradients with respect to the own state into `stage_grad`.
+    #[inline]
+    fn own_stage_terms(&self, k: usize, x: &[f64], out: &mut StageSums<'_>) {
+        let (dynamics, problem, al, t) = (self.dynamics, self.problem, self.al, self.t);
+        let (stage_grad, potential) = (&mut *out.grad, &mut out.potential);
+        let n = dynamics.state_dim();
+        let (vo, vl) = dynamics.speed_coords();
+        let np = problem.costs.len();
+        let params = problem.params;
+        for i in 0..np {
+            let c = &problem.costs[i];
+            let w = if k == t { &c.qf } else { &c.q };
+            let base = (i * (t + 1) + k) * n;
+            for s in 0..n {
+                let e = x[base + s] - c.goal[s];
+                stage_grad[base + s] = 2.0 * w[s] * e;
+                *potential += w[s] * e * e;
+            }
+            if let Some(vmax) = params.speed_limit {
+                // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
+                let vb = base + vo;
+                let v2 = speed2(x, i, k, t, n, vo, vl);
+                let nu = al.speed[(k - 1) * np + i];
+                let lin = nu + al.rho * (v2 - vmax * vmax);
+                *potential += al_penalty(nu, lin, al.rho);
+                if lin > 0.0 {
+                    for a in 0..vl {
+                        stage_grad[vb + a] += 2.0 * lin * x[vb + a];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Step `k`'s pairwise terms: the collision penalty of eq. `costex` and the minimum
+    /// separation's `psi`, added to both players' gradients (opposite signs: `d = p_i - p_j`).
+    #[inline]
+    fn pair_stage_terms(&self, k: usize, x: &[f64], out: &mut StageSums<'_>) {
+        let (dynamics, problem, al, t) = (self.dynamics, self.problem, self.al, self.t);
+        let (stage_grad, potential) = (&mut *out.grad, &mut out.potential);
+        let n = dynamics.state_dim();
+        let pd = dynamics.pos_dim();
+        let np = problem.costs.len();
+        let params = problem.params;
+        let pairs = np * (np.max(1) - 1) / 2;
+        let mut dvec = [0.0; 3];
+        let mut grad = [0.0; 3];
+        let mut h = [0.0; 9];
+        let mut pair = 0;
+        for i in 0..np {
+            for j in i + 1..np {
+                let bi = (i * (t + 1) + k) * n;
+                let bj = (j * (t + 1) + k) * n;
+                for a in 0..pd {
+                    dvec[a] = x[bi + a] - x[bj + a];
+                }
+                *potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
+                if collision_derivatives(
+                    params.mu,
+                    params.radius,
+                    &dvec[..pd],
+                    &mut grad,
+                    &mut h,
+                    false,
+                ) {
+                    for a in 0..pd {
+                        stage_grad[bi + a] += grad[a];
+                        stage_grad[bj + a] -= grad[a];
+                    }
+                }
+                if let Some(rmin) = params.min_separation {
+                    let d2: f64 = dvec[..pd]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>()
+                        .max(MIN_DIST * MIN_DIST);
+                    let nu = al.sep[(k - 1) * pairs + pair];
+                    let lin = nu + al.rho * (rmin * rmin - d2);
+                    *potential += al_penalty(nu, lin, al.rho);
+                    if lin > 0.0 {
+                        for a in 0..pd {
+                            stage_grad[bi + a] += -2.0 * lin * dvec[a];
+                            stage_grad[bj + a] -= -2.0 * lin * dvec[a];
+                        }
+                    }
+                }
+                pair += 1;
+            }
+        }
+    }
+}
+
 /// Running sums of the first-order conditions: `||G||_2^2`, `||G||_inf` and the scale of the
 /// relative stop ([`Point::scale`]).
 struct Norms {
@@ -96,108 +201,6 @@ fn linearize<D: Dynamics>(dynamics: &D, np: usize, t: usize, pt: &mut Point) {
             let u = &pt.u[(i * t + k) * m..][..m];
             let ik = i * t + k;
             dynamics.jacobians(x, u, &mut pt.a[ik], &mut pt.b[ik]);
-        }
-    }
-}
-
-/// Step `k`'s terms of each player's own: tracking, and the speed limit's `psi`. Writes the
-/// gradients with respect to the own state into `stage_grad`.
-#[inline]
-fn own_stage_terms<D: Dynamics>(
-    game: &Game<'_, '_, D>,
-    k: usize,
-    x: &[f64],
-    stage_grad: &mut [f64],
-    potential: &mut f64,
-) {
-    let (dynamics, problem, al, t) = (game.dynamics, game.problem, game.al, game.t);
-    let n = dynamics.state_dim();
-    let (vo, vl) = dynamics.speed_coords();
-    let np = problem.costs.len();
-    let params = problem.params;
-    for i in 0..np {
-        let c = &problem.costs[i];
-        let w = if k == t { &c.qf } else { &c.q };
-        let base = (i * (t + 1) + k) * n;
-        for s in 0..n {
-            let e = x[base + s] - c.goal[s];
-            stage_grad[base + s] = 2.0 * w[s] * e;
-            *potential += w[s] * e * e;
-        }
-        if let Some(vmax) = params.speed_limit {
-            // psi(c), c = ||v||^2 - v_max^2: gradient psi'(c) 2 v on the velocity.
-            let vb = base + vo;
-            let v2 = speed2(x, i, k, t, n, vo, vl);
-            let nu = al.speed[(k - 1) * np + i];
-            let lin = nu + al.rho * (v2 - vmax * vmax);
-            *potential += al_penalty(nu, lin, al.rho);
-            if lin > 0.0 {
-                for a in 0..vl {
-                    stage_grad[vb + a] += 2.0 * lin * x[vb + a];
-                }
-            }
-        }
-    }
-}
-
-/// Step `k`'s pairwise terms: the collision penalty of eq. `costex` and the minimum
-/// separation's `psi`, added to both players' gradients (opposite signs: `d = p_i - p_j`).
-#[inline]
-fn pair_stage_terms<D: Dynamics>(
-    game: &Game<'_, '_, D>,
-    k: usize,
-    x: &[f64],
-    stage_grad: &mut [f64],
-    potential: &mut f64,
-) {
-    let (dynamics, problem, al, t) = (game.dynamics, game.problem, game.al, game.t);
-    let n = dynamics.state_dim();
-    let pd = dynamics.pos_dim();
-    let np = problem.costs.len();
-    let params = problem.params;
-    let pairs = np * (np.max(1) - 1) / 2;
-    let mut dvec = [0.0; 3];
-    let mut grad = [0.0; 3];
-    let mut h = [0.0; 9];
-    let mut pair = 0;
-    for i in 0..np {
-        for j in i + 1..np {
-            let bi = (i * (t + 1) + k) * n;
-            let bj = (j * (t + 1) + k) * n;
-            for a in 0..pd {
-                dvec[a] = x[bi + a] - x[bj + a];
-            }
-            *potential += collision_penalty(params.mu, params.radius, &dvec[..pd]);
-            if collision_derivatives(
-                params.mu,
-                params.radius,
-                &dvec[..pd],
-                &mut grad,
-                &mut h,
-                false,
-            ) {
-                for a in 0..pd {
-                    stage_grad[bi + a] += grad[a];
-                    stage_grad[bj + a] -= grad[a];
-                }
-            }
-            if let Some(rmin) = params.min_separation {
-                let d2: f64 = dvec[..pd]
-                    .iter()
-                    .map(|v| v * v)
-                    .sum::<f64>()
-                    .max(MIN_DIST * MIN_DIST);
-                let nu = al.sep[(k - 1) * pairs + pair];
-                let lin = nu + al.rho * (rmin * rmin - d2);
-                *potential += al_penalty(nu, lin, al.rho);
-                if lin > 0.0 {
-                    for a in 0..pd {
-                        stage_grad[bi + a] += -2.0 * lin * dvec[a];
-                        stage_grad[bj + a] -= -2.0 * lin * dvec[a];
-                    }
-                }
-            }
-            pair += 1;
         }
     }
 }

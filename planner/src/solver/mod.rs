@@ -94,6 +94,16 @@ pub struct Problem<'a> {
     pub fixed: Option<&'a [bool]>,
 }
 
+impl<'a> Problem<'a> {
+    /// The same game with the shared parameters `params`.
+    fn with_params<'s>(&self, params: &'s GameParams) -> Problem<'s>
+    where
+        'a: 's,
+    {
+        Problem { params, ..*self }
+    }
+}
+
 /// Primal point with everything derived from it.
 #[derive(Debug, Clone)]
 struct Point {
@@ -425,15 +435,12 @@ impl<D: Dynamics> Solver<D> {
         controls: &[f64],
         out: &mut [f64],
     ) -> Result<f64, PlannerError> {
-        let unconstrained = self.prepare_check(problem, controls, "out", out.len())?;
-        let p = Problem {
-            params: &unconstrained,
-            ..*problem
-        };
-        self.trial.u.copy_from_slice(controls);
-        self.evaluate_trial(&p, true);
-        out.copy_from_slice(&self.trial.g);
-        Ok(self.trial.norm_inf)
+        self.at_check_point(problem, controls, "out", out.len(), |s, p| {
+            s.trial.u.copy_from_slice(controls);
+            s.evaluate_trial(p, true);
+            out.copy_from_slice(&s.trial.g);
+            s.trial.norm_inf
+        })
     }
 
     /// The second-order check of the certificate ([`SecondOrder`], module `certificate`) at
@@ -447,20 +454,17 @@ impl<D: Dynamics> Solver<D> {
         controls: &[f64],
         direction: &mut [f64],
     ) -> Result<SecondOrder, PlannerError> {
-        let unconstrained = self.prepare_check(problem, controls, "direction", direction.len())?;
-        let p = Problem {
-            params: &unconstrained,
-            ..*problem
-        };
-        self.cur.u.copy_from_slice(controls);
-        self.evaluate_cur(&p);
-        let result = self.certify(&p);
-        if result.is_certified() {
-            direction.fill(0.0);
-        } else {
-            direction.copy_from_slice(&self.du);
-        }
-        Ok(result)
+        self.at_check_point(problem, controls, "direction", direction.len(), |s, p| {
+            s.cur.u.copy_from_slice(controls);
+            s.evaluate_cur(p);
+            let result = s.certify(p);
+            if result.is_certified() {
+                direction.fill(0.0);
+            } else {
+                direction.copy_from_slice(&s.du);
+            }
+            result
+        })
     }
 
     /// The (unregularized, unconstrained) Newton direction at `controls`, written into `out`:
@@ -478,10 +482,7 @@ impl<D: Dynamics> Solver<D> {
         let mut g = vec![0.0; controls.len()];
         self.first_order_conditions(problem, controls, &mut g)?;
         let unconstrained = without_hard_constraints(problem.params);
-        let p = Problem {
-            params: &unconstrained,
-            ..*problem
-        };
+        let p = problem.with_params(&unconstrained);
         self.al.rho = 0.0;
         std::mem::swap(&mut self.cur, &mut self.trial);
         // The exact phase (when enabled in the settings), as near a solution.
@@ -493,16 +494,17 @@ impl<D: Dynamics> Solver<D> {
         Ok(ok)
     }
 
-    /// The setting of the point checks: validates `controls` (and an output of `out_len`),
-    /// sets the fixed players, drops the multipliers and returns the game without its hard
-    /// constraints.
-    fn prepare_check(
+    /// Runs the point check `check` on the game without its hard constraints, after the
+    /// common setting: validates `controls` (and an output of `out_len`), sets the fixed
+    /// players and drops the multipliers.
+    fn at_check_point<R>(
         &mut self,
         problem: &Problem<'_>,
         controls: &[f64],
         what: &'static str,
         out_len: usize,
-    ) -> Result<GameParams, PlannerError> {
+        check: impl FnOnce(&mut Self, &Problem<'_>) -> R,
+    ) -> Result<R, PlannerError> {
         self.validate(problem, controls)?;
         check_len(what, controls.len(), out_len)?;
         match problem.fixed {
@@ -510,7 +512,8 @@ impl<D: Dynamics> Solver<D> {
             None => self.fixed.fill(false),
         }
         self.al.rho = 0.0;
-        Ok(without_hard_constraints(problem.params))
+        let unconstrained = without_hard_constraints(problem.params);
+        Ok(check(self, &problem.with_params(&unconstrained)))
     }
 
     /// Evaluates `self.cur` in full (rollout, Jacobians, costates, `G`, potential).

@@ -61,7 +61,7 @@ mod robot;
 
 pub use robot::quaternion_zyx;
 
-use super::{Dynamics, StepHessian};
+use super::{Dims, Dynamics, StepHessian};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec64, DualNum};
 use std::ops::{Add, Div, Mul, Sub};
@@ -550,21 +550,30 @@ fn rk4_stages<D: Scalar>(
     ([*x, z2, z3, z4], [k1, k2, k3])
 }
 
+/// `out += coef rows` (or `coef' rows` with `transpose`) for `NDIR x NDIR` blocks, skipping
+/// the zero entries of `coef` (most of the stage Hessians and Jacobians are zero).
+fn add_product(
+    out: &mut [[f64; NDIR]; NDIR],
+    coef: &[[f64; NDIR]; NDIR],
+    rows: &[[f64; NDIR]; NDIR],
+    transpose: bool,
+) {
+    for a in 0..NDIR {
+        for b in 0..NDIR {
+            let v = coef[a][b];
+            if v != 0.0 {
+                let (row, src) = if transpose { (b, a) } else { (a, b) };
+                for d in 0..NDIR {
+                    out[row][d] += v * rows[src][d];
+                }
+            }
+        }
+    }
+}
+
 impl Dynamics for Quadrotor {
-    fn state_dim(&self) -> usize {
-        N
-    }
-    fn control_dim(&self) -> usize {
-        M
-    }
-    fn pos_dim(&self) -> usize {
-        3
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-    fn is_linear(&self) -> bool {
-        false
+    fn dims(&self) -> Dims {
+        Dims::new(N, M, 3, self.dt)
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
         let next = rk4(&self.params, self.dt, &to_array::<N>(x), &to_array::<M>(u));
@@ -662,29 +671,10 @@ impl Dynamics for Quadrotor {
                     sm[a][a] = 1.0;
                 }
             }
-            let hs = &hess[s];
-            // hs * S
+            // total += S' (hs S)
             let mut hsm = [[0.0; NDIR]; NDIR];
-            for a in 0..NDIR {
-                for b in 0..NDIR {
-                    let v = hs[a][b];
-                    if v != 0.0 {
-                        for d in 0..NDIR {
-                            hsm[a][d] += v * sm[b][d];
-                        }
-                    }
-                }
-            }
-            for a in 0..NDIR {
-                for c in 0..NDIR {
-                    let v = sm[a][c];
-                    if v != 0.0 {
-                        for d in 0..NDIR {
-                            total[c][d] += v * hsm[a][d];
-                        }
-                    }
-                }
-            }
+            add_product(&mut hsm, &hess[s], &sm, false);
+            add_product(&mut total, &sm, &hsm, true);
         }
         write_hessian(&total, out);
     }
