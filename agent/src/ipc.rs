@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use std::cell::Cell;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail, ensure};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -15,8 +15,9 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use messages::{
-    ControlHeader, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunSecret, SelectedPlayer,
-    TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key, plan_keys, service_name,
+    ControlHeader, ControlMsg, PROTOCOL_VERSION, PlanEntry, RobotTick, RunId, RunSecret,
+    SelectedPlayer, TickCommand, TickHeader, TickState, Topic, iceoryx_config, plan_key, plan_keys,
+    service_name,
 };
 
 pub use crate::transport::Wake;
@@ -60,6 +61,26 @@ impl std::fmt::Debug for AgentPorts {
     }
 }
 
+/// Refuses a run this machine does not hold (an agent started by hand with a wrong or
+/// finished run id) before a node exists: iceoryx2 creates a world-writable management
+/// segment with the first node of a prefix, which would stay behind.
+fn ensure_run_exists(run: &RunId, cfg: &iceoryx2::config::Config) -> Result<()> {
+    let tick_service = service_name(run, Topic::Tick)?;
+    let exists = <ipc::Service as iceoryx2::service::Service>::does_exist(
+        &tick_service,
+        cfg,
+        iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
+    )
+    .map_err(|e| anyhow!("looking for run {run}'s services: {e}"))?;
+    ensure!(
+        exists,
+        "no run {run} on this machine: its coordinator is not running, or the run id is \
+         wrong (agents are started by `coordinator run`, or by the lines of a run's \
+         agent-commands.txt)"
+    );
+    Ok(())
+}
+
 impl AgentPorts {
     /// Opens the run's services (created by the coordinator for `n_robots` robots) and
     /// creates all ports.
@@ -76,6 +97,7 @@ impl AgentPorts {
         cfg.global.node.cleanup_dead_nodes_on_creation = false;
         cfg.global.node.cleanup_dead_nodes_on_destruction = false;
         cfg.global.service.cleanup_dead_nodes_on_open = false;
+        ensure_run_exists(run, &cfg)?;
         let node_name = NodeName::new(&format!("agent-{robot}")).context("node name")?;
         let node = NodeBuilder::new()
             .name(&node_name)

@@ -66,25 +66,28 @@ fn bad_run_id_robot_and_scenario_are_named() -> std::io::Result<()> {
 }
 
 #[test]
-fn without_a_coordinator_the_services_cannot_be_opened() -> std::io::Result<()> {
+fn without_a_coordinator_the_agent_refuses_and_leaves_nothing() -> std::io::Result<()> {
     let run = format!("no-such-run-{}", std::process::id());
     let out = agent_of(&run, "0", &scenario())
         .args(["--protocol", &messages::PROTOCOL_VERSION.to_string()])
-        .env("IOX2_LOG_LEVEL", "Fatal")
         .output()?;
-    // The agent's node leaves its prefix's global management segment; remove it.
-    let prefix = format!("lg_{run}_");
-    for entry in std::fs::read_dir("/dev/shm")?.flatten() {
-        if entry.file_name().to_string_lossy().starts_with(&prefix) {
-            std::fs::remove_file(entry.path())?;
-        }
-    }
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains(&format!("is the coordinator of run {run} running?")),
+        err.contains(&format!("no run {run} on this machine")),
         "{err}"
     );
+    // Display text only: no Rust Debug output of an error.
+    assert!(!err.contains("Error(") && !err.contains(" { "), "{err}");
+    // Refused before a node exists: not even the world-writable management segment of the
+    // run's prefix is created.
+    let prefix = format!("lg_{run}_");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     Ok(())
 }
 

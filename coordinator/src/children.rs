@@ -2,7 +2,6 @@
 //! child on every exit path (including errors and panics).
 
 use std::ffi::OsString;
-use std::fs::File;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -49,7 +48,8 @@ impl Agents {
         stderr: &Path,
         stdin_data: Option<&[u8]>,
     ) -> Result<()> {
-        let err = File::create(stderr).with_context(|| format!("creating {}", stderr.display()))?;
+        let err = runlog::output::create_regular(stderr)
+            .with_context(|| format!("creating {}", stderr.display()))?;
         let stdin = match stdin_data {
             Some(data) => {
                 let (reader, mut writer) = std::io::pipe().context("creating the secret pipe")?;

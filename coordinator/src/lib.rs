@@ -1,6 +1,7 @@
 //! # coordinator — the runtime of a localgames run
 //!
-//! [`run`] reads and validates the scenario (command-line options override it), creates the
+//! [`run`] reads and validates the scenario (command-line options override it), checks that
+//! the machine can hold the run ([`capacity`]: processes, memory, shared memory), creates the
 //! run's transport ([`transport`]: iceoryx2 shared memory by default, or a Zenoh router with
 //! `--transport zenoh`, [`zenoh`]), spawns one `agent` process per robot (or, with
 //! `--remote-agents`, lets them be started on other hosts), waits until all are ready,
@@ -17,12 +18,15 @@
 //! - `agents/agent-NNN.log`: each agent's stderr.
 //!
 //! The directory is claimed for the run by [`outdir`] (fresh by default; an explicit `--out`
-//! must be empty unless `--force`, which replaces only a run's own files; locked while in use).
+//! must be empty unless `--force`, which replaces only a run's own files; locked while in use);
+//! every file in it is written through `runlog::output`, which follows no link and replaces
+//! nothing but a regular file.
 //!
 //! This crate is the runtime only: the analysis (sweeps, tables, figures, profiles) is the
 //! `lab` crate, which also holds the `coordinator` binary's command line. The wire protocol,
 //! the tick sequence and the determinism rule are documented in the `messages` crate.
 
+pub mod capacity;
 pub mod children;
 pub mod cleanup;
 pub mod cli;

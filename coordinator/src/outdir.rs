@@ -13,7 +13,7 @@
 //!   run into a directory in use is refused, `--force` or not. The lock goes with the
 //!   process (also when it is killed); the empty `.lock` file stays and counts as the run's.
 
-use std::fs::{File, OpenOptions, TryLockError};
+use std::fs::{File, TryLockError};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -41,11 +41,7 @@ pub fn claim(explicit: Option<&Path>, default: &Path, force: bool) -> Result<Out
 
 fn lock(dir: &Path) -> Result<File> {
     let path = dir.join(LOCK_FILE);
-    let file = OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
+    let file = runlog::output::create_regular(&path)
         .with_context(|| format!("cannot create {}", path.display()))?;
     match file.try_lock() {
         Ok(()) => Ok(file),

@@ -18,6 +18,7 @@ use runlog::{
 };
 use scenario::{Overrides, Scenario};
 
+use crate::capacity;
 use crate::children::Agents;
 use crate::cleanup;
 use crate::faults::FaultInjection;
@@ -125,7 +126,7 @@ fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<OutDir> {
     let out = outdir::claim(opts.out.as_deref(), &default_out_dir(scenario), opts.force)?;
     let out_dir = &out.path;
     let agent_logs = out_dir.join(AGENT_LOG_DIR);
-    std::fs::create_dir_all(&agent_logs)
+    runlog::output::ensure_dir(&agent_logs)
         .with_context(|| format!("creating {}", agent_logs.display()))?;
     let scenario_file = out_dir.join(SCENARIO_FILE);
     let resolved = format!(
@@ -133,7 +134,7 @@ fn prepare_out_dir(opts: &RunOptions, scenario: &Scenario) -> Result<OutDir> {
         opts.scenario.display(),
         scenario.to_toml()?
     );
-    std::fs::write(&scenario_file, resolved)
+    runlog::output::write_regular(&scenario_file, resolved)
         .with_context(|| format!("writing {}", scenario_file.display()))?;
     Ok(out)
 }
@@ -201,6 +202,18 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
     crate::signals::install().context("installing the signal handlers")?;
     let mut scenario = Scenario::load(&opts.scenario)?;
     scenario.apply(&opts.overrides)?;
+    if in_process.is_none() {
+        // Before the scenario is resolved (a huge grid takes long to place) and before
+        // anything is claimed or spawned. Agents on other hosts need no processes here;
+        // every agent of a shared-memory run maps its segments.
+        let local = if opts.transport.remote_agents {
+            0
+        } else {
+            scenario.n_robots()
+        };
+        let shm = opts.transport.kind == TransportKind::Shm;
+        capacity::check(local, shm, Path::new(cleanup::SHM_DIR))?;
+    }
     let scenario = scenario.resolve();
     let n = scenario.n_robots();
     // Agents started by the caller need no executable.
@@ -349,7 +362,7 @@ fn finish_run(
     summary.rejected_messages = rejected;
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     let summary_path = out_dir.join(SUMMARY_FILE);
-    std::fs::write(&summary_path, json + "\n")
+    runlog::output::write_regular(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
     Ok(RunOutcome {
         summary,

@@ -301,6 +301,7 @@ fn write_remote_launch(
         .write(true)
         .create_new(true)
         .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
         .open(&secret_path)
         .map_err(|e| anyhow!("creating {}: {e}", secret_path.display()))?;
     writeln!(f, "{}", secret.to_hex())
@@ -316,7 +317,8 @@ fn write_remote_launch(
         })
         .collect();
     let commands = run_dir.join(COMMANDS_FILE);
-    std::fs::write(&commands, lines).map_err(|e| anyhow!("writing {}: {e}", commands.display()))?;
+    runlog::output::write_regular(&commands, lines)
+        .map_err(|e| anyhow!("writing {}: {e}", commands.display()))?;
     let launch = RemoteLaunch {
         run: run_id.as_str().to_owned(),
         robots: u32::try_from(n).map_err(|_| anyhow!("{n} robots"))?,
@@ -333,8 +335,9 @@ fn write_remote_launch(
     // Written to a temporary name and renamed: a launcher polling for the file never reads
     // half of it.
     let tmp = run_dir.join(format!("{LAUNCH_FILE}.tmp"));
-    std::fs::write(&tmp, json + "\n").map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &launch_path).map_err(|e| {
+    runlog::output::write_regular(&tmp, json + "\n")
+        .map_err(|e| anyhow!("writing {}: {e}", tmp.display()))?;
+    runlog::output::replace_regular(&tmp, &launch_path).map_err(|e| {
         anyhow!(
             "renaming {} to {}: {e}",
             tmp.display(),

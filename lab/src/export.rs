@@ -20,7 +20,6 @@
 //! name first and renamed into place.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -150,21 +149,24 @@ pub fn export(args: &ExportArgs) -> Result<(PathBuf, u64)> {
             args.format.extension()
         ))
     });
+    // Checked now for a clear error before the work; the rename checks again.
+    runlog::output::check_regular_or_missing(&out)
+        .with_context(|| format!("--out {}", out.display()))?;
     let tmp = tmp_path(&out);
     let result = write_all(&sources, args.format, &tmp)
-        .with_context(|| format!("cannot write {}", out.display()));
-    match result {
-        Ok(rows) => {
-            std::fs::rename(&tmp, &out).with_context(|| {
+        .with_context(|| format!("cannot write {}", out.display()))
+        .and_then(|rows| {
+            runlog::output::replace_regular(&tmp, &out).with_context(|| {
                 format!("cannot write {}: renaming {}", out.display(), tmp.display())
             })?;
-            Ok((out, rows))
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
+            Ok(rows)
+        });
+    if result.is_err() {
+        // Nothing temporary is left behind (the temporary is never a foreign file: it was
+        // created by create_regular, which refuses to open anything else).
+        let _ = std::fs::remove_file(&tmp);
     }
+    result.map(|rows| (out, rows))
 }
 
 fn tmp_path(out: &Path) -> PathBuf {
@@ -251,8 +253,8 @@ fn load(src: &Source) -> Result<Loaded> {
 }
 
 fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
-    let file =
-        File::create(tmp).with_context(|| format!("creating the temporary {}", tmp.display()))?;
+    let file = runlog::output::create_regular(tmp)
+        .with_context(|| format!("creating the temporary {}", tmp.display()))?;
     let w = BufWriter::new(file);
     let ctx = || format!("writing the temporary {}", tmp.display());
     let sweep = sources.iter().any(|s| s.run.is_some());

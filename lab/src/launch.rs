@@ -111,7 +111,7 @@ struct HostPlan {
 impl HostsFile {
     /// Reads and parses a hosts file (errors name the file).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
+        let text = scenario::read_text_file(path, "hosts file")
             .with_context(|| format!("reading the hosts file {}", path.display()))?;
         toml::from_str(&text).with_context(|| format!("{}: invalid hosts file", path.display()))
     }

@@ -1,6 +1,12 @@
-//! The codec of `log.bin` and `timings.bin`: an 8-byte magic followed by frames; a frame is a
-//! little-endian `u32` length and that many bytes of bincode 2 (serde, standard
+//! The codec of `log.bin` and `timings.bin`: an 8-byte magic followed by frames. A frame is
+//! a 12-byte head, three little-endian `u32`s (the body's length, the CRC-32 of those four
+//! length bytes, the CRC-32 of the body), then the body: bincode 2 (serde, standard
 //! configuration). bincode stays behind this module: writers and readers see records only.
+//!
+//! Reading trusts nothing in the file: a length whose own checksum fails, a body whose
+//! checksum fails or a body that does not decode is "corrupt at offset N" (the frame's byte
+//! offset), never a panic or an allocation beyond [`MAX_FRAME`]; only a file that ends inside
+//! a frame whose length is intact counts as truncated (a run killed while writing).
 
 use std::fs::File;
 use std::io::{BufWriter, Read, Write};
@@ -13,12 +19,17 @@ use thiserror::Error;
 use crate::records::{EndRecord, LogHeader, LogRecord, TickRecord, TimingHeader, TimingRecord};
 use crate::{FORMAT_VERSION, LOG_FILE, TIMINGS_FILE};
 
-/// Magic bytes of `log.bin`.
-pub const LOG_MAGIC: [u8; 8] = *b"LGAMELOG";
-/// Magic bytes of `timings.bin`.
-pub const TIMINGS_MAGIC: [u8; 8] = *b"LGAMETIM";
-/// Largest frame accepted by the reader (guards against reading garbage as a length).
-const MAX_FRAME: u32 = 256 << 20;
+/// Magic bytes of `log.bin` (format 7 on: frames with checksums).
+pub const LOG_MAGIC: [u8; 8] = *b"LGAMELG2";
+/// Magic bytes of `timings.bin` (format 7 on).
+pub const TIMINGS_MAGIC: [u8; 8] = *b"LGAMETM2";
+/// The magics of formats 6 and older (frames without checksums), recognized to say so.
+const LEGACY_MAGICS: [[u8; 8]; 2] = [*b"LGAMELOG", *b"LGAMETIM"];
+/// Largest frame body, and the most a decoded frame may claim (bincode's limit), in bytes:
+/// a corrupt length inside a body cannot make the reader allocate more.
+pub const MAX_FRAME: u32 = 256 << 20;
+/// Bytes of a frame head.
+const HEAD: usize = 12;
 
 /// Errors of reading or writing a run log.
 #[derive(Debug, Error)]
@@ -48,6 +59,16 @@ fn config() -> bincode::config::Configuration {
     bincode::config::standard()
 }
 
+/// The frame head of `body`.
+fn head(body: &[u8], len: u32) -> [u8; HEAD] {
+    let len = len.to_le_bytes();
+    let mut h = [0u8; HEAD];
+    h[..4].copy_from_slice(&len);
+    h[4..8].copy_from_slice(&crc32fast::hash(&len).to_le_bytes());
+    h[8..].copy_from_slice(&crc32fast::hash(body).to_le_bytes());
+    h
+}
+
 struct FrameWriter {
     path: PathBuf,
     w: BufWriter<File>,
@@ -59,7 +80,7 @@ impl FrameWriter {
             path: path.clone(),
             cause,
         };
-        let file = File::create(&path).map_err(io)?;
+        let file = crate::output::create_regular(&path).map_err(io)?;
         let mut w = BufWriter::new(file);
         w.write_all(magic).map_err(io)?;
         Ok(Self { path, w })
@@ -78,7 +99,7 @@ impl FrameWriter {
             path: self.path.clone(),
             cause,
         };
-        self.w.write_all(&len.to_le_bytes()).map_err(io)?;
+        self.w.write_all(&head(&bytes, len)).map_err(io)?;
         self.w.write_all(&bytes).map_err(io)?;
         self.w.flush().map_err(io)
     }
@@ -120,9 +141,22 @@ impl LogWriter {
     }
 }
 
-/// Reads frames after checking the magic; returns them and whether the file ended inside a
-/// frame.
-fn read_frames(path: &Path, magic: &[u8; 8]) -> Result<(Vec<Vec<u8>>, bool), LogError> {
+/// One frame's body and its byte offset in the file.
+struct Frame {
+    offset: usize,
+    body: Vec<u8>,
+}
+
+fn corrupt(path: &Path, offset: usize, why: &str) -> LogError {
+    LogError::Format {
+        path: path.to_path_buf(),
+        reason: format!("corrupt at offset {offset}: {why}"),
+    }
+}
+
+/// Reads the file after checking the magic; returns its frames and whether it ended inside
+/// a frame (see the module documentation).
+fn read_frames(path: &Path, magic: &[u8; 8]) -> Result<(Vec<Frame>, bool), LogError> {
     let mut bytes = Vec::new();
     File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
@@ -130,42 +164,55 @@ fn read_frames(path: &Path, magic: &[u8; 8]) -> Result<(Vec<Vec<u8>>, bool), Log
             path: path.to_path_buf(),
             cause,
         })?;
+    let format = |reason: &str| LogError::Format {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    };
+    if bytes.len() >= 8 && LEGACY_MAGICS.iter().any(|m| bytes[..8] == *m) {
+        return Err(format(
+            "a log of format 6 or older (frames without checksums): read it with the build that wrote it",
+        ));
+    }
     if bytes.len() < 8 || &bytes[..8] != magic {
-        return Err(LogError::Format {
-            path: path.to_path_buf(),
-            reason: "not a localgames log (bad magic)".into(),
-        });
+        return Err(format("not a localgames log (bad magic)"));
     }
     let mut frames = Vec::new();
-    let mut rest = &bytes[8..];
-    while !rest.is_empty() {
-        if rest.len() < 4 {
+    let mut at = 8;
+    while at < bytes.len() {
+        let rest = &bytes[at..];
+        if rest.len() < HEAD {
             return Ok((frames, true));
         }
-        let len = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]);
+        let word = |k: usize| u32::from_le_bytes([rest[k], rest[k + 1], rest[k + 2], rest[k + 3]]);
+        if crc32fast::hash(&rest[..4]) != word(4) {
+            return Err(corrupt(path, at, "the frame length fails its checksum"));
+        }
+        let len = word(0);
         if len > MAX_FRAME {
-            return Err(LogError::Format {
-                path: path.to_path_buf(),
-                reason: format!("frame length {len} too large"),
-            });
+            return Err(corrupt(path, at, &format!("frame length {len} too large")));
         }
         let len = len as usize;
-        if rest.len() < 4 + len {
+        if rest.len() < HEAD + len {
             return Ok((frames, true));
         }
-        frames.push(rest[4..4 + len].to_vec());
-        rest = &rest[4 + len..];
+        let body = &rest[HEAD..HEAD + len];
+        if crc32fast::hash(body) != word(8) {
+            return Err(corrupt(path, at, "the frame fails its checksum"));
+        }
+        frames.push(Frame {
+            offset: at,
+            body: body.to_vec(),
+        });
+        at += HEAD + len;
     }
     Ok((frames, false))
 }
 
-fn decode<T: DeserializeOwned>(path: &Path, bytes: &[u8], what: &str) -> Result<T, LogError> {
-    bincode::serde::decode_from_slice(bytes, config())
+fn decode<T: DeserializeOwned>(path: &Path, frame: &Frame, what: &str) -> Result<T, LogError> {
+    let limited = config().with_limit::<{ MAX_FRAME as usize }>();
+    bincode::serde::decode_from_slice(&frame.body, limited)
         .map(|(v, _)| v)
-        .map_err(|e| LogError::Format {
-            path: path.to_path_buf(),
-            reason: format!("bad {what}: {e}"),
-        })
+        .map_err(|e| corrupt(path, frame.offset, &format!("bad {what}: {e}")))
 }
 
 /// A run log read back from a run directory.
@@ -338,6 +385,88 @@ mod tests {
 
         std::fs::write(&path, b"garbage!")?;
         assert!(RunLog::read(&dir).is_err());
+        std::fs::write(&path, b"LGAMELOG\x10\0\0\0")?;
+        let e = RunLog::read(&dir).err().ok_or("a legacy log was read")?;
+        assert!(e.to_string().contains("format 6 or older"), "{e}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    /// A short log in `dir`: header, two ticks, the end record.
+    fn small_log(dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
+        std::fs::create_dir_all(dir)?;
+        let th = TimingHeader {
+            format_version: FORMAT_VERSION,
+            n_robots: 9,
+            run_id: "x".into(),
+        };
+        let mut w = LogWriter::create(dir, &header()?, &th)?;
+        for k in 0..2 {
+            let (t, tt) = tick(k);
+            w.tick(&t, &tt)?;
+        }
+        w.end(&EndRecord {
+            ticks: 2,
+            final_states: vec![1.0; 36],
+            reached: vec![true; 9],
+            first_reached: vec![Some(1); 9],
+            reason: EndReason::AllReached,
+        })?;
+        Ok(())
+    }
+
+    #[test]
+    fn every_single_bit_flip_is_an_error() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = std::env::temp_dir().join(format!("lg-logflip-{}", std::process::id()));
+        small_log(&dir)?;
+        let path = dir.join(LOG_FILE);
+        let good = std::fs::read(&path)?;
+        RunLog::read(&dir)?;
+        // Every bit of the frame heads and the magic, and every 7th bit of the bodies.
+        let mut flipped = 0;
+        for bit in (0..good.len() * 8).filter(|b| b % 7 == 0 || b / 8 < 8 + HEAD) {
+            let mut bytes = good.clone();
+            bytes[bit / 8] ^= 1 << (bit % 8);
+            std::fs::write(&path, &bytes)?;
+            match RunLog::read(&dir) {
+                Err(LogError::Format { .. }) => flipped += 1,
+                other => panic!("bit {bit}: {other:?}"),
+            }
+        }
+        assert!(flipped > 1000, "{flipped}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    /// A header whose scenario text claims 2^63 - 1 bytes, with valid checksums (a forger's
+    /// file, not a bit flip): an error naming the offset, and no allocation of that size.
+    #[test]
+    fn a_forged_huge_length_inside_a_frame_is_corrupt_not_an_abort()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let dir = std::env::temp_dir().join(format!("lg-loghuge-{}", std::process::id()));
+        small_log(&dir)?;
+        let path = dir.join(LOG_FILE);
+        let h = header()?;
+        let body = bincode::serde::encode_to_vec(&h, config())?;
+        // The scenario text follows the two versions; bincode's varint writes 253 and a u64
+        // for a length of 2^32 or more.
+        let versions = (h.format_version, h.protocol_version);
+        let at = bincode::serde::encode_to_vec(versions, config())?.len();
+        let mut forged = body[..at].to_vec();
+        forged.push(253);
+        forged.extend_from_slice(&(u64::MAX >> 1).to_le_bytes());
+        forged.extend_from_slice(&body[at..]);
+        let mut bytes = LOG_MAGIC.to_vec();
+        bytes.extend_from_slice(&head(&forged, u32::try_from(forged.len())?));
+        bytes.extend_from_slice(&forged);
+        std::fs::write(&path, &bytes)?;
+        let e = RunLog::read(&dir)
+            .err()
+            .ok_or("the forged header was read")?;
+        assert!(
+            e.to_string().contains("corrupt at offset 8: bad header"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

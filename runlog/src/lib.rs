@@ -13,7 +13,8 @@
 //!   latency and phase timings).
 //! - `summary.json`: the [`Summary`] (safety metrics, statuses, latencies, [faults]).
 //! - Every file name of a run directory, and which files `run --force` replaces, is in
-//!   [`files`].
+//!   [`files`]; every writer creates them through [`output`], which follows no link and
+//!   replaces nothing but a regular file.
 //!
 //! Both binary files are framed bincode ([`codec`]); every frame is flushed when written, so
 //! after a crash they are readable up to the last complete tick ([`RunLog::truncated`]).
@@ -25,6 +26,7 @@
 pub mod codec;
 pub mod faults;
 pub mod files;
+pub mod output;
 pub mod records;
 pub mod stats;
 pub mod status;
@@ -46,4 +48,4 @@ pub use summary::{
 pub use files::{LOG_FILE, SUMMARY_FILE, TIMINGS_FILE};
 /// Version of the log format (bump on any change of the records; the order of
 /// [`AgentStatus`]'s variants is part of it).
-pub const FORMAT_VERSION: u32 = 6;
+pub const FORMAT_VERSION: u32 = 7;

@@ -466,7 +466,7 @@ impl Scenario {
     /// opened file, and read with a bound (a file that grows while it is read is cut off and
     /// refused, never read to its end).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = read_bounded(path)?;
+        let text = read_text_file(path, "scenario")?;
         Self::parse(&text, path)
     }
 
@@ -674,8 +674,10 @@ pub fn grid_count(size: &[usize]) -> usize {
         .unwrap_or(usize::MAX)
 }
 
-/// Reads a scenario file: a regular file of at most [`MAX_SCENARIO_BYTES`], read with a bound.
-fn read_bounded(path: &Path) -> Result<String, ScenarioError> {
+/// Reads a configuration file (a scenario, `coordinator launch`'s hosts file; `what` names
+/// it in errors): a regular file of at most [`MAX_SCENARIO_BYTES`], read with that bound, so
+/// a FIFO, a device or a huge file is refused instead of hanging or exhausting memory.
+pub fn read_text_file(path: &Path, what: &str) -> Result<String, ScenarioError> {
     use std::io::Read as _;
     use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
     let io = |cause| ScenarioError::Io {
@@ -695,7 +697,7 @@ fn read_bounded(path: &Path) -> Result<String, ScenarioError> {
     let meta = file.metadata().map_err(io)?;
     let ft = meta.file_type();
     if !ft.is_file() {
-        let what = if ft.is_dir() {
+        let kind = if ft.is_dir() {
             "a directory"
         } else if ft.is_fifo() {
             "a FIFO (named pipe)"
@@ -708,12 +710,12 @@ fn read_bounded(path: &Path) -> Result<String, ScenarioError> {
         } else {
             "not a regular file"
         };
-        return Err(refuse(format!("{what}; a scenario must be a regular file")));
+        return Err(refuse(format!("{kind}; a {what} must be a regular file")));
     }
     let limit = MAX_SCENARIO_BYTES;
     if meta.len() > limit {
         return Err(refuse(format!(
-            "{} bytes; a scenario may have at most {limit} bytes (1 MiB)",
+            "{} bytes; a {what} may have at most {limit} bytes (1 MiB)",
             meta.len()
         )));
     }

@@ -1,6 +1,7 @@
 //! Latency profiling and realtime mode, with the real binaries: `coordinator run --profile`
 //! writes latency.csv and the figures, `--realtime` records its outcome in summary.json, and
-//! `coordinator bench-transport` measures the tick round trip with the trivial planner.
+//! `coordinator bench-transport` measures the tick round trip with the trivial planner
+//! (`bench-wake` is tested in its own package, `bench/tests/wake.rs`).
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -207,59 +208,6 @@ fn bench_transport_measures_the_round_trip() -> Result<()> {
         // The share of a 100 ms tick is the transport median over 100 ms.
         let (transport, share): (f64, f64) = (r[5].parse()?, r[7].parse()?);
         ensure!((share - transport / 1000.0).abs() < 0.01, "{r:?}");
-    }
-    std::fs::remove_dir_all(&dir)?;
-    Ok(())
-}
-
-#[test]
-fn bench_wake_measures_every_variant() -> Result<()> {
-    use bench::{Plans, RunResult, Wake};
-    let _lock = exclusive();
-    let dir = temp_dir("bench-wake")?;
-    let out = dir.join("results.jsonl");
-    run_bench(
-        "bench-wake",
-        &[
-            "bench-wake",
-            "run",
-            "--robots",
-            "4",
-            "--ticks",
-            "30",
-            "--repeats",
-            "1",
-            "--wake",
-            "listener,waitset,tree",
-            "--plans",
-            "blackboard,services",
-        ],
-        &out,
-    )?;
-    let text = std::fs::read_to_string(&out)?;
-    let runs: Vec<RunResult> = text
-        .lines()
-        .map(serde_json::from_str)
-        .collect::<Result<_, _>>()?;
-    ensure!(runs.len() == 6, "{text}");
-    for r in &runs {
-        // 30 ticks less the 10 of the warm-up, every agent read one plan per tick.
-        ensure!(r.robots == 4 && r.ticks == 20, "{r:?}");
-        ensure!(r.round_trip.count == 20 && r.last_wake.count == 20, "{r:?}");
-        ensure!(
-            r.last_wake.median_us > 0.0 && r.round_trip.median_us >= r.last_wake.median_us,
-            "{r:?}"
-        );
-        ensure!(r.reads == 80 && r.wake_cpu.count == 80, "{r:?}");
-        match r.plans {
-            // Every entry exists from the start: a read never misses.
-            Plans::Blackboard => ensure!(r.missed_reads == 0 && r.open.count == 0, "{r:?}"),
-            // Every agent opened at least the service of its first neighbour.
-            Plans::Services => ensure!(r.open.count >= 4 && r.open.median_us > 0.0, "{r:?}"),
-        }
-    }
-    for w in [Wake::Listener, Wake::Waitset, Wake::Tree] {
-        ensure!(runs.iter().filter(|r| r.wake == w).count() == 2, "{w:?}");
     }
     std::fs::remove_dir_all(&dir)?;
     Ok(())

@@ -482,7 +482,7 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     if let Some(e) = args.ego {
         ensure!(e < d.n(), "--ego {e}: the run has {} robots", d.n());
     }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    runlog::output::ensure_dir(out).with_context(|| format!("creating {}", out.display()))?;
     let ks = snapshot_indices(&d, args.times.as_deref())?;
     ensure!(!ks.is_empty(), "--times: no time");
     let stem = match args.ego {
@@ -491,6 +491,7 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     };
     let svg = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.svg"));
     let png = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.png"));
+    super::check_outputs(&[&svg, &png])?;
     // Two panels per row; one row is half as high.
     let size = (900, if ks.len() > 2 { 940 } else { 500 });
     draw_snapshots(

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 
 use super::{Hists, PHASES, Profile, Quantiles, Samples};
@@ -107,6 +107,11 @@ pub fn svg_and_png(
 ) -> Result<Vec<PathBuf>> {
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
+    // plotters opens the files itself: refuse links, devices and FIFOs first.
+    for f in [&svg, &png] {
+        runlog::output::check_regular_or_missing(f)
+            .with_context(|| format!("writing {}", f.display()))?;
+    }
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
         draw(&root)?;

@@ -481,8 +481,8 @@ pub fn fmt_us(us: f64) -> String {
 
 /// Writes `latency.csv` of a run log.
 pub fn write_latency_csv(log: &RunLog, path: &Path) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let file = runlog::output::create_regular(path)
+        .with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(file);
     writeln!(w, "{}", CSV_COLUMNS.join(","))?;
     for (k, rec) in log.timings.iter().enumerate() {
@@ -556,7 +556,7 @@ pub fn write_run_profile(dir: &Path) -> Result<(Profile, ProfileFiles)> {
     let csv = dir.join(LATENCY_CSV);
     write_latency_csv(&log, &csv)?;
     let json = dir.join(PROFILE_JSON);
-    std::fs::write(&json, serde_json::to_string_pretty(&profile)? + "\n")
+    runlog::output::write_regular(&json, serde_json::to_string_pretty(&profile)? + "\n")
         .with_context(|| format!("writing {}", json.display()))?;
     let mut files = Vec::new();
     let hist = dir.join(HIST_FIGURE);

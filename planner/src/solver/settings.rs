@@ -228,11 +228,13 @@ mod budget_ms {
         let ms: Option<f64> = Option::deserialize(d)?;
         match ms {
             None => Ok(None),
-            Some(v) if v.is_finite() && v > 0.0 && v <= 3.6e6 => {
+            // At least 1 us: a smaller budget rounds to a zero Duration, which would be
+            // written back into the resolved scenario as 0 and refused by every agent.
+            Some(v) if v.is_finite() && (1e-3..=3.6e6).contains(&v) => {
                 Ok(Some(Duration::from_secs_f64(v / 1e3)))
             }
             Some(v) => Err(serde::de::Error::custom(format!(
-                "time_budget_ms must be in (0, 3600000] milliseconds, got {v}"
+                "time_budget_ms must be in [0.001, 3600000] milliseconds (1 us to 1 h), got {v}"
             ))),
         }
     }

@@ -357,11 +357,18 @@ fn out_of_range_values_and_wrapping_counts_are_rejected() {
     );
     // The solver's budget is bounded by the planner's own deserializer (a parse error that
     // names the file and the line).
-    let msg = error_of(&format!("{MINIMAL}\n[solver]\ntime_budget_ms = 1e300\n"));
-    assert!(
-        msg.contains("test.toml") && msg.contains("time_budget_ms") && msg.contains("3600000"),
-        "{msg}"
-    );
+    for budget in ["1e300", "1e-300", "0.0009"] {
+        let msg = error_of(&format!("{MINIMAL}\n[solver]\ntime_budget_ms = {budget}\n"));
+        assert!(
+            msg.contains("test.toml") && msg.contains("time_budget_ms") && msg.contains("3600000"),
+            "{budget}: {msg}"
+        );
+    }
+    // The smallest budget survives the round trip through the resolved scenario the agents
+    // read (a budget that rounded to zero was refused by every agent after the spawn).
+    let tiny = parse(&format!("{MINIMAL}\n[solver]\ntime_budget_ms = 0.001\n")).expect("1 us");
+    let text = tiny.to_toml().expect("to_toml");
+    assert_eq!(parse(&text).expect("the resolved text"), tiny);
     // The largest values inside the ranges are accepted.
     let edge = MINIMAL
         .replace("dt = 0.1", "dt = 10.0")

@@ -34,8 +34,8 @@ pub fn animate(d: &RunData, path: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>
     let mut palette = Palette::new(&images);
     let flat = palette.flat();
 
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let file = runlog::output::create_regular(path)
+        .with_context(|| format!("creating {}", path.display()))?;
     let mut enc =
         gif::Encoder::new(std::io::BufWriter::new(file), W as u16, H as u16, &flat).map_err(de)?;
     enc.set_repeat(gif::Repeat::Infinite).map_err(de)?;
@@ -189,8 +189,8 @@ fn write_apng(
     palette: &[u8],
     frames: &[(Vec<u8>, u32)],
 ) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let file = runlog::output::create_regular(path)
+        .with_context(|| format!("creating {}", path.display()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Indexed);
     enc.set_depth(png::BitDepth::Eight);
