@@ -203,3 +203,59 @@ fn a_grid_this_machine_cannot_hold_is_refused_before_anything_starts() -> Result
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+/// Runs `coordinator run SCENARIO --out OUT` in a private mount namespace whose `/dev/shm`
+/// is a tmpfs of `size` (`unshare -m`, root); `None` when this machine cannot do that.
+fn run_with_shm(size: &str, scenario: &Path, out: &Path) -> Result<Option<(i32, String)>> {
+    let probe = Command::new("unshare")
+        .args([
+            "-m",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=64k tmpfs /dev/shm",
+        ])
+        .output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        return Ok(None);
+    }
+    let script = format!(
+        "mount -t tmpfs -o size={size} tmpfs /dev/shm && exec \"$0\" run \"$1\" --quiet --out \"$2\""
+    );
+    let o = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .arg(localgames_tests::binary("coordinator")?)
+        .arg(scenario)
+        .arg(out)
+        .output()?;
+    let code = o.status.code().context("killed by a signal")?;
+    Ok(Some((
+        code,
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )))
+}
+
+#[test]
+fn a_dev_shm_too_small_is_refused_naming_shared_memory_and_the_size_needed() -> Result<()> {
+    const TEST: &str = "a_dev_shm_too_small_is_refused_naming_shared_memory_and_the_size_needed";
+    let _lock = exclusive();
+    let dir = temp_dir("files-small-shm")?;
+    let scenario = short_grid3x3(&dir, Some(10))?;
+    // 512 KiB: 9 robots need about 688 KiB by the estimate; before the check an agent died
+    // of SIGBUS here with an empty log.
+    let Some((code, stderr)) = run_with_shm("512k", &scenario, &dir.join("small"))? else {
+        std::fs::remove_dir_all(&dir)?;
+        return localgames_tests::skip_unless_ci(TEST, "no root or no unshare/mount here");
+    };
+    ensure!(code == 1, "exit {code}: {stderr}");
+    ensure!(
+        stderr.contains("shared memory (/dev/shm)") && stderr.contains("needs about 0.7 MiB"),
+        "{stderr}"
+    );
+    ensure!(!dir.join("small").exists(), "the run directory was created");
+    // The estimate is not too strict: 8 MiB holds the same run.
+    let (code, stderr) =
+        run_with_shm("8m", &scenario, &dir.join("enough"))?.context("unshare went away")?;
+    ensure!(code == 0, "exit {code}: {stderr}");
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
