@@ -31,6 +31,9 @@ pub struct RunFlags {
     /// No progress line.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Leave the agents' plans out of log.bin (overrides sim.log_plans; smaller logs).
+    #[arg(long)]
+    pub no_plans: bool,
 }
 
 /// Values of `p`: a range `1..4` (inclusive), `1..=4`, a list `1,2,4`, or one number; sorted,
@@ -190,6 +193,7 @@ impl RunArgs {
                 seed: self.seed,
                 max_ticks: self.flags.max_ticks,
                 deadline_ms: self.flags.deadline_ms,
+                log_plans: self.flags.no_plans.then_some(false),
             },
             out: self.out.clone(),
             quiet: self.flags.quiet,
@@ -248,6 +252,7 @@ impl RunArgs {
         }
         for (name, on) in [
             ("quiet", self.flags.quiet),
+            ("no-plans", self.flags.no_plans),
             ("profile", self.profile),
             ("realtime", self.realtime),
             ("fail-on-collision", self.fail_on_collision),
@@ -313,6 +318,7 @@ mod tests {
             max_ticks: Some(12),
             deadline_ms: Some(300),
             quiet: true,
+            no_plans: true,
         };
         args.slow_agent = Some(2);
         args.slow_ms = Some(40);

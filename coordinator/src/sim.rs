@@ -83,6 +83,8 @@ pub struct TickStep {
 /// The true state of all robots and the rules that move it.
 #[derive(Debug, Clone)]
 pub struct Simulator {
+    /// `sim.log_plans`: the accepted plans go into the records.
+    log_plans: bool,
     plan_model: Model,
     true_model: Model,
     substeps: u32,
@@ -156,6 +158,7 @@ impl Simulator {
             goals: (0..n).map(|i| sc.goal_state(i)).collect(),
             scratch: vec![0.0; nx],
             plan_model,
+            log_plans: sc.sim.log_plans,
         }
     }
 
@@ -229,6 +232,11 @@ impl Simulator {
                         warm_started: msg.n_warm_started,
                         filter: FilterRecord::from_wire(msg.filter, msg.filter_change),
                         clipped: false,
+                        plan: if self.log_plans {
+                            plan_of(msg, m)
+                        } else {
+                            Vec::new()
+                        },
                     }
                 }
                 other => {
@@ -250,6 +258,7 @@ impl Simulator {
                         warm_started: 0,
                         filter: FilterRecord::Off,
                         clipped: false,
+                        plan: Vec::new(),
                     }
                 }
             };
@@ -292,6 +301,19 @@ impl Simulator {
             faults,
         }
     }
+}
+
+/// The plan a control carries (`plan_len` steps of `m` values, step-major), or nothing when
+/// the message's control dimension is not the model's.
+fn plan_of(msg: &ControlMsg, m: usize) -> Vec<f64> {
+    let steps = (msg.plan_len as usize).min(messages::MAX_HORIZON);
+    if msg.control_dim as usize != m {
+        return Vec::new();
+    }
+    msg.plan[..steps]
+        .iter()
+        .flat_map(|u| u[..m].iter().copied())
+        .collect()
 }
 
 impl Simulator {

@@ -6,8 +6,14 @@
 //! ([`state_names`]), the control applied over the tick ([`control_names`]), the solver
 //! status name ([`runlog::AgentStatus::name`]), Newton iterations, residual, the selected
 //! players (most significant first; `;`-separated in CSV, an array in JSON), the safety
-//! filter's outcome and change, and whether the control was clipped to `[limits]`. A sweep export
-//! prefixes each record with the run's `method`, `p` and `seed`.
+//! filter's outcome and change, whether the control was clipped to `[limits]`, and the robot's
+//! goal position (`goal_x`, `goal_y`, and `goal_z` in 3-D). After the last tick one more
+//! record per robot holds the final state (`EndRecord::final_states`, tick = the number of
+//! ticks run, status `end`, no control: empty fields in CSV, `null` in JSON; 0 iterations,
+//! residual NaN, filter `off`), so that a
+//! trajectory ends where the robot stopped. JSON lines also carry `plan`, the agent's planned
+//! control trajectory of the tick (`[]` when none was logged). A sweep export prefixes each
+//! record with the run's `method`, `p` and `seed`.
 //!
 //! MCAP: per robot a channel `/robot<i>/pose` with the JSON schema `foxglove.PoseInFrame`
 //! (position; `z = 0` for planar models; orientation from the quadrotor's ZYX Euler angles,
@@ -25,8 +31,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::{Parser, ValueEnum};
-use planner::RobotModel;
-use runlog::{RunLog, TickRecord};
+use planner::{Dynamics, RobotModel};
+use runlog::{AgentRecord, RunLog};
 use scenario::ModelKind;
 use serde_json::{Map, Value, json};
 
@@ -96,7 +102,19 @@ pub fn columns(model: ModelKind, sweep: bool) -> Vec<&'static str> {
     c.extend(control_names(model));
     c.extend(["status", "iterations", "residual", "selected"]);
     c.extend(["filter", "filter_change", "clipped"]);
+    c.extend(goal_names(model));
     c
+}
+
+/// `goal_` and each position coordinate's name (`goal_x`, `goal_y`[, `goal_z`]).
+pub fn goal_names(model: ModelKind) -> &'static [&'static str] {
+    const PLANAR: [&str; 2] = ["goal_x", "goal_y"];
+    const SPATIAL: [&str; 3] = ["goal_x", "goal_y", "goal_z"];
+    if model.model(NAMES_DT).pos_dim() == 3 {
+        &SPATIAL
+    } else {
+        &PLANAR
+    }
 }
 
 /// `coordinator export`'s `main`.
@@ -215,10 +233,13 @@ fn sweep_sources(dir: &Path) -> Result<Vec<Source>> {
         .collect())
 }
 
-/// A run log with the model it was recorded with.
+/// A run log with the model it was recorded with and each robot's goal position.
 struct Loaded {
     log: RunLog,
     model: ModelKind,
+    goals: Vec<Vec<f64>>,
+    /// The agent fields of a final-state record: nothing was solved, filtered or clipped.
+    after_end: AgentRecord,
 }
 
 fn load(src: &Source) -> Result<Loaded> {
@@ -229,6 +250,10 @@ fn load(src: &Source) -> Result<Loaded> {
         .scenario()
         .with_context(|| format!("cannot read {}: the scenario in its header", path.display()))?;
     let model = scenario.dynamics.model;
+    let pd = goal_names(model).len();
+    let goals = (0..log.header.n_robots)
+        .map(|i| scenario.goal_state(i).into_iter().take(pd).collect())
+        .collect();
     let (n, m) = (state_names(model).len(), control_names(model).len());
     ensure!(
         log.header.state_dim == n && log.header.control_dim == m,
@@ -249,7 +274,31 @@ fn load(src: &Source) -> Result<Loaded> {
             t.tick
         );
     }
-    Ok(Loaded { log, model })
+    if let Some(end) = &log.end {
+        ensure!(
+            end.final_states.len() == robots * n,
+            "cannot read {}: the end record does not hold {robots} robots",
+            path.display()
+        );
+    }
+    let after_end = AgentRecord {
+        status: runlog::AgentStatus::NoGame,
+        iterations: 0,
+        residual: f64::NAN,
+        selected: Vec::new(),
+        scores: Vec::new(),
+        candidates: 0,
+        warm_started: 0,
+        filter: runlog::FilterRecord::Off,
+        clipped: false,
+        plan: Vec::new(),
+    };
+    Ok(Loaded {
+        log,
+        model,
+        goals,
+        after_end,
+    })
 }
 
 fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
@@ -296,26 +345,55 @@ fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
     Ok(count)
 }
 
-/// One exported record.
+/// One exported record: robot `robot` at the start of tick `tick`, or, without `agent`, its
+/// final state after the last tick.
 struct Record<'a> {
     model: ModelKind,
     run: Option<&'a (String, usize, u64)>,
-    tick: &'a TickRecord,
+    tick: u64,
+    /// Every robot's state, `N * n`.
+    states: &'a [f64],
+    /// Every robot's control, `N * m` (`None` for the final state).
+    controls: Option<&'a [f64]>,
+    /// The robot's agent record (`Loaded::after_end` for the final state).
+    agent: &'a AgentRecord,
+    goal: &'a [f64],
     dt: f64,
     robot: usize,
 }
 
 fn records<'a>(l: &'a Loaded, src: &'a Source) -> impl Iterator<Item = Record<'a>> + 'a {
     let robots = l.log.header.n_robots;
-    l.log.ticks.iter().flat_map(move |tick| {
-        (0..robots).map(move |robot| Record {
-            model: l.model,
-            run: src.run.as_ref(),
-            tick,
-            dt: l.log.header.dt,
-            robot,
+    let record = move |tick: u64,
+                       states: &'a [f64],
+                       controls: Option<&'a [f64]>,
+                       agents: Option<&'a [AgentRecord]>,
+                       robot: usize| Record {
+        model: l.model,
+        run: src.run.as_ref(),
+        tick,
+        states,
+        controls,
+        agent: agents.map_or(&l.after_end, |a| &a[robot]),
+        goal: l.goals[robot].as_slice(),
+        dt: l.log.header.dt,
+        robot,
+    };
+    let ticks = l.log.ticks.iter().flat_map(move |t| {
+        (0..robots).map(move |r| {
+            record(
+                t.tick,
+                &t.states,
+                Some(t.controls.as_slice()),
+                Some(t.agents.as_slice()),
+                r,
+            )
         })
-    })
+    });
+    let end = l.log.end.iter().flat_map(move |e| {
+        (0..robots).map(move |r| record(e.ticks, &e.final_states, None, None, r))
+    });
+    ticks.chain(end)
 }
 
 /// Shortest round-trip text of a number (scientific notation for very small and very large
@@ -335,34 +413,47 @@ fn json_float(v: f64) -> Value {
 
 impl Record<'_> {
     fn time(&self) -> f64 {
-        self.tick.tick as f64 * self.dt
+        self.tick as f64 * self.dt
     }
 
     fn state(&self) -> &[f64] {
         let n = state_names(self.model).len();
-        &self.tick.states[self.robot * n..(self.robot + 1) * n]
+        &self.states[self.robot * n..(self.robot + 1) * n]
     }
 
-    fn control(&self) -> &[f64] {
+    fn control(&self) -> Option<&[f64]> {
         let m = control_names(self.model).len();
-        &self.tick.controls[self.robot * m..(self.robot + 1) * m]
+        self.controls
+            .map(|c| &c[self.robot * m..(self.robot + 1) * m])
+    }
+
+    /// The solver status name, `end` for the final state.
+    fn status(&self) -> &'static str {
+        if self.controls.is_some() {
+            self.agent.status.name()
+        } else {
+            "end"
+        }
     }
 
     fn csv(&self) -> String {
-        let a = &self.tick.agents[self.robot];
         let mut f: Vec<String> = Vec::new();
         if let Some((method, p, seed)) = self.run {
             f.extend([method.clone(), p.to_string(), seed.to_string()]);
         }
         f.extend([
-            self.tick.tick.to_string(),
+            self.tick.to_string(),
             float(self.time()),
             self.robot.to_string(),
         ]);
         f.extend(self.state().iter().map(|&v| float(v)));
-        f.extend(self.control().iter().map(|&v| float(v)));
+        match self.control() {
+            Some(u) => f.extend(u.iter().map(|&v| float(v))),
+            None => f.extend(control_names(self.model).iter().map(|_| String::new())),
+        }
+        let a = self.agent;
         f.extend([
-            a.status.name().to_string(),
+            self.status().to_string(),
             a.iterations.to_string(),
             float(a.residual),
             a.selected
@@ -374,33 +465,40 @@ impl Record<'_> {
             float(a.filter.change()),
             a.clipped.to_string(),
         ]);
+        f.extend(self.goal.iter().map(|&v| float(v)));
         f.join(",")
     }
 
     fn json(&self) -> Map<String, Value> {
-        let a = &self.tick.agents[self.robot];
         let mut o = Map::new();
         if let Some((method, p, seed)) = self.run {
             o.insert("method".into(), json!(method));
             o.insert("p".into(), json!(p));
             o.insert("seed".into(), json!(seed));
         }
-        o.insert("tick".into(), json!(self.tick.tick));
+        o.insert("tick".into(), json!(self.tick));
         o.insert("time".into(), json_float(self.time()));
         o.insert("robot".into(), json!(self.robot));
         for (name, &v) in state_names(self.model).iter().zip(self.state()) {
             o.insert((*name).into(), json_float(v));
         }
-        for (name, &v) in control_names(self.model).iter().zip(self.control()) {
-            o.insert((*name).into(), json_float(v));
+        for (k, name) in control_names(self.model).iter().enumerate() {
+            let v = self.control().map_or(Value::Null, |u| json_float(u[k]));
+            o.insert((*name).into(), v);
         }
-        o.insert("status".into(), json!(a.status.name()));
+        let a = self.agent;
+        o.insert("status".into(), json!(self.status()));
         o.insert("iterations".into(), json!(a.iterations));
         o.insert("residual".into(), json_float(a.residual));
         o.insert("selected".into(), json!(a.selected));
         o.insert("filter".into(), json!(a.filter.name()));
         o.insert("filter_change".into(), json_float(a.filter.change()));
         o.insert("clipped".into(), json!(a.clipped));
+        for (name, &v) in goal_names(self.model).iter().zip(self.goal) {
+            o.insert((*name).into(), json_float(v));
+        }
+        let plan: Vec<Value> = a.plan.iter().map(|&v| json_float(v)).collect();
+        o.insert("plan".into(), Value::Array(plan));
         o
     }
 
@@ -514,6 +612,13 @@ fn status_schema(model: ModelKind, sweep: bool) -> Value {
         "clipped".into(),
         json!({ "type": "boolean", "description": "control clipped to the [limits]" }),
     );
+    for n in goal_names(model) {
+        props.insert((*n).into(), json!({ "type": "number" }));
+    }
+    props.insert(
+        "plan".into(),
+        json!({ "type": "array", "items": { "type": ["number", "null"] }, "description": "the agent's planned controls u_k..u_{k+T-1}, step-major" }),
+    );
     json!({
         "title": STATUS_SCHEMA,
         "description": format!("one robot's tick of a localgames run ({} model)", model.name()),
@@ -559,7 +664,7 @@ fn write_mcap<W: Write + std::io::Seek>(sources: &[Source], w: W) -> Result<u64>
         }
         for rec in records(&l, src) {
             let t = time_ns(rec.time());
-            let seq = u32::try_from(rec.tick.tick).unwrap_or(u32::MAX);
+            let seq = u32::try_from(rec.tick).unwrap_or(u32::MAX);
             let (pose, status) = channels[rec.robot];
             for (channel_id, msg) in [(pose, rec.pose()), (status, Value::Object(rec.json()))] {
                 writer.write_to_known_channel(

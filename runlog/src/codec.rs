@@ -322,6 +322,7 @@ mod tests {
             warm_started: 2,
             filter: FilterRecord::Modified { change: 0.25 },
             clipped: k.is_multiple_of(2),
+            plan: vec![0.5, -0.5, 0.25, 0.0],
         };
         (
             TickRecord {

@@ -60,6 +60,11 @@ pub struct AgentRecord {
     /// Whether the coordinator clipped the control to the actuator limits (`[limits]`) or
     /// reduced it to respect the speed limit before applying it.
     pub clipped: bool,
+    /// The agent's planned control trajectory of this tick, `u_k..u_{k+T-1}` step-major
+    /// (`T * m` values, its own part of the equilibrium it solved; `u_k` is the control it
+    /// published before the filter): empty when no control was accepted, or with
+    /// `sim.log_plans = false` (format 7).
+    pub plan: Vec<f64>,
 }
 
 /// What the agent's safety filter did (per agent-tick, in [`AgentRecord`]).

@@ -413,6 +413,11 @@ pub struct SimConfig {
     /// is discarded. Default `10000`.
     #[serde(default = "default_deadline_ms")]
     pub deadline_ms: u64,
+    /// Whether `log.bin` holds every accepted agent's planned control trajectory of each tick
+    /// (its equilibrium plan `u_k..u_{k+T-1}`, `T * m` values; about 330 KB a tick at
+    /// N = 1024, T = 20, m = 2). Default `true`; `coordinator run --no-plans` leaves them out.
+    #[serde(default = "default_log_plans")]
+    pub log_plans: bool,
 }
 
 fn default_max_ticks() -> u64 {
@@ -430,6 +435,9 @@ fn default_collision_radius() -> f64 {
 fn default_deadline_ms() -> u64 {
     10_000
 }
+fn default_log_plans() -> bool {
+    true
+}
 
 impl Default for SimConfig {
     fn default() -> Self {
@@ -439,6 +447,7 @@ impl Default for SimConfig {
             speed_tolerance: default_speed_tolerance(),
             collision_radius: default_collision_radius(),
             deadline_ms: default_deadline_ms(),
+            log_plans: default_log_plans(),
         }
     }
 }
@@ -456,6 +465,8 @@ pub struct Overrides {
     pub max_ticks: Option<u64>,
     /// `--deadline-ms`.
     pub deadline_ms: Option<u64>,
+    /// `--no-plans` (`Some(false)`).
+    pub log_plans: Option<bool>,
 }
 
 impl Scenario {
@@ -527,6 +538,9 @@ impl Scenario {
         }
         if let Some(v) = o.deadline_ms {
             self.sim.deadline_ms = v;
+        }
+        if let Some(v) = o.log_plans {
+            self.sim.log_plans = v;
         }
         self.validate(Path::new("<command line overrides>"))
     }

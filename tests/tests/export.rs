@@ -101,6 +101,11 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
     let ticks = log.ticks.len();
     let robots = log.header.n_robots;
     ensure!(ticks > 0 && robots == 9);
+    let end = log.end.as_ref().context("no end record")?;
+    // The goals the export must carry: the resolved scenario's.
+    let goals = log.header.scenario()?.robots.context("unresolved")?.goal;
+    // One record per (tick, robot) and the final state of each robot.
+    let records = (ticks + 1) * robots;
     for f in ["csv", "jsonl", "mcap"] {
         export(&dir, &run, f)?;
     }
@@ -122,7 +127,7 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
         "{header:?}"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    ensure!(rows.len() == ticks * robots, "{} rows", rows.len());
+    ensure!(rows.len() == records, "{} rows", rows.len());
     let col = |name: &str| {
         header
             .iter()
@@ -137,10 +142,23 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
         col("status")?,
         col("selected")?,
     );
+    let (gx_c, gy_c) = (col("goal_x")?, col("goal_y")?);
     for row in &rows {
         ensure!(row.len() == header.len(), "{row:?}");
         let k: usize = row[tick_c].parse()?;
         let r: usize = row[robot_c].parse()?;
+        ensure!(row[gx_c].parse::<f64>()? == goals[r][0], "{row:?}");
+        ensure!(row[gy_c].parse::<f64>()? == goals[r][1], "{row:?}");
+        if k == ticks {
+            // The final state: after the last tick, no control, status `end`.
+            ensure!(k as u64 == end.ticks, "{row:?}");
+            ensure!(
+                row[x_c].parse::<f64>()? == end.final_states[r * 4],
+                "{row:?}"
+            );
+            ensure!(row[status_c] == "end" && row[uy_c].is_empty(), "{row:?}");
+            continue;
+        }
         let rec = &log.ticks[k];
         ensure!(row[x_c].parse::<f64>()? == rec.states[r * 4], "{row:?}");
         ensure!(
@@ -165,7 +183,7 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
         .lines()
         .map(serde_json::from_str)
         .collect::<Result<_, _>>()?;
-    ensure!(objs.len() == ticks * robots);
+    ensure!(objs.len() == records);
     for o in &objs {
         for c in columns(ModelKind::DoubleIntegrator, false) {
             ensure!(o.get(c).is_some(), "{c} missing in {o}");
@@ -174,16 +192,32 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
         let r = o["robot"].as_u64().context("robot")? as usize;
         // serde_json parses without `float_roundtrip`: equal to the last bits or so.
         let vy = o["vy"].as_f64().context("vy")?;
-        let want = log.ticks[k].states[r * 4 + 3];
+        let (want, plan) = match log.ticks.get(k) {
+            Some(t) => (t.states[r * 4 + 3], t.agents[r].plan.as_slice()),
+            None => (end.final_states[r * 4 + 3], &[][..]),
+        };
         ensure!((vy - want).abs() <= 1e-12 * want.abs().max(1.0), "{o}");
+        let got: Vec<f64> = o["plan"]
+            .as_array()
+            .context("plan")?
+            .iter()
+            .filter_map(serde_json::Value::as_f64)
+            .collect();
+        ensure!(got.len() == plan.len(), "{o}");
+        ensure!(
+            got.iter()
+                .zip(plan)
+                .all(|(a, b)| (a - b).abs() <= 1e-12 * b.abs().max(1.0)),
+            "{o}"
+        );
     }
 
     // MCAP: a pose and a status channel per robot, one message per tick on each.
     let (kinds, topics) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
-    ensure!(kinds.get("pose") == Some(&(ticks * robots)), "{kinds:?}");
-    ensure!(kinds.get("status") == Some(&(ticks * robots)), "{kinds:?}");
+    ensure!(kinds.get("pose") == Some(&records), "{kinds:?}");
+    ensure!(kinds.get("status") == Some(&records), "{kinds:?}");
     ensure!(topics.len() == 2 * robots, "{topics:?}");
-    ensure!(topics.values().all(|&c| c == ticks), "{topics:?}");
+    ensure!(topics.values().all(|&c| c == ticks + 1), "{topics:?}");
     ensure!(topics.contains_key("/robot8/pose"), "{topics:?}");
 
     // --out, and errors that name the file and the reason.
@@ -339,12 +373,66 @@ fn a_quadrotor_run_exports_its_twelve_states_and_orientation() -> Result<()> {
         ensure!(header.contains(name), "{name} missing: {header:?}");
     }
     ensure!(header.contains(&"psi") && header.contains(&"u4") && header.contains(&"wz"));
-    ensure!(text.lines().count() == 1 + 2 * log.ticks.len());
-    let (kinds, _) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
     ensure!(
-        kinds.get("pose") == Some(&(2 * log.ticks.len())),
-        "{kinds:?}"
+        header.ends_with(&["goal_x", "goal_y", "goal_z"]),
+        "{header:?}"
     );
+    // Two robots: a record per tick and the final state of each.
+    let records = 2 * (log.ticks.len() + 1);
+    ensure!(text.lines().count() == 1 + records);
+    let (kinds, _) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
+    ensure!(kinds.get("pose") == Some(&records), "{kinds:?}");
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Every game control in `log.bin` comes with the agent's plan (`T * m` values) whose first
+/// step is the control the agent published; with `--no-plans` the plans are left out and
+/// the run is otherwise the same.
+#[test]
+fn plans_are_logged_and_start_with_the_applied_control() -> Result<()> {
+    let _g = exclusive();
+    let dir = temp_dir("export-plans")?;
+    let scenario = short_grid3x3(&dir, Some(12))?;
+    start_run(&scenario, &dir.join("with"), &[])?.finish(TIMEOUT)?;
+    start_run(&scenario, &dir.join("without"), &["--no-plans"])?.finish(TIMEOUT)?;
+    let with = runlog::RunLog::read(&dir.join("with"))?;
+    let without = runlog::RunLog::read(&dir.join("without"))?;
+    let horizon = with.header.scenario()?.planning.horizon;
+    let mut checked = 0;
+    for t in &with.ticks {
+        for (r, a) in t.agents.iter().enumerate() {
+            let game = matches!(a.status.source(), runlog::ControlSource::Game { .. });
+            if !game {
+                ensure!(a.plan.is_empty(), "tick {} robot {r}: {a:?}", t.tick);
+                continue;
+            }
+            ensure!(a.plan.len() == horizon * 2, "tick {} robot {r}", t.tick);
+            // No filter, no clipping on this scene: the published control is applied as is.
+            if a.filter == runlog::FilterRecord::Off && !a.clipped {
+                ensure!(
+                    a.plan[..2] == t.controls[2 * r..2 * r + 2],
+                    "tick {} robot {r}",
+                    t.tick
+                );
+                checked += 1;
+            }
+        }
+    }
+    ensure!(checked > 50, "{checked} plans checked");
+    ensure!(without.ticks.len() == with.ticks.len());
+    for (a, b) in with.ticks.iter().zip(&without.ticks) {
+        ensure!(
+            a.states == b.states && a.controls == b.controls,
+            "tick {}",
+            a.tick
+        );
+        ensure!(
+            b.agents.iter().all(|x| x.plan.is_empty()),
+            "tick {}",
+            b.tick
+        );
+    }
+    std::fs::remove_dir_all(&dir)?;
     Ok(())
 }

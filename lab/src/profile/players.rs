@@ -98,6 +98,7 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
                 seed: opts.seed,
                 max_ticks: opts.run.max_ticks,
                 deadline_ms: opts.run.deadline_ms,
+                log_plans: opts.run.no_plans.then_some(false),
             },
             out: Some(dir.clone()),
             quiet: opts.run.quiet,

@@ -70,7 +70,9 @@ fn overrides_are_validated() -> Result<(), ScenarioError> {
         seed: Some(9),
         max_ticks: Some(5),
         deadline_ms: Some(100),
+        log_plans: Some(false),
     })?;
+    assert!(!s.sim.log_plans && parse(MINIMAL)?.sim.log_plans);
     assert_eq!(s.planning.players, 1);
     assert_eq!(s.seed, 9);
     assert_eq!(s.sim.max_ticks, 5);
