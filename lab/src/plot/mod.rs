@@ -7,7 +7,8 @@
 //! - A **run** directory: `<run>-snapshots.{svg,png}`, four equally spaced snapshots (robots as
 //!   filled circles of diameter `R`, so two circles touch when the repulsion starts to act;
 //!   the last `--trace` ticks as lines; goals as crosses). With `--ego K` robot `K` is blue,
-//!   the players it selected at that tick red and the ignored ones green (the paper's Fig. 3).
+//!   the players it selected at that tick orange and the ignored ones grey (the paper's
+//!   Fig. 3, in the Okabe-Ito colours that colour-blind readers tell apart).
 //!   Quadrotor runs are drawn in a 3-D projected view with labelled x/y/z axes. Robots carry
 //!   their ids; without an ego they are coloured from 27 distinct colours; axes are in metres
 //!   and runs of one scenario share their axes. `<run>-animation.gif` (and the same frames as
@@ -46,8 +47,8 @@ pub struct PlotArgs {
     /// summary.md) [default: figures in DIR/figures, a sweep's tables in DIR].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Snapshots from this robot's point of view: ego blue, its selected players red, the
-    /// ignored robots green.
+    /// Snapshots from this robot's point of view: ego blue, its selected players orange, the
+    /// ignored robots grey.
     #[arg(long)]
     pub ego: Option<usize>,
     /// Ticks of trace behind each robot.
@@ -66,22 +67,28 @@ fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("drawing failed: {e}")
 }
 
-const EGO: RGBColor = RGBColor(20, 80, 220);
-const SELECTED: RGBColor = RGBColor(215, 30, 30);
-const IGNORED: RGBColor = RGBColor(40, 160, 60);
+// The colours of every figure are the Okabe-Ito palette, which readers with any common
+// colour-vision deficiency tell apart (no red against green).
+/// The ego robot of the ego view: blue.
+const EGO: RGBColor = RGBColor(0, 114, 178);
+/// Its selected players: vermillion.
+const SELECTED: RGBColor = RGBColor(213, 94, 0);
+/// The robots it ignored: grey.
+const IGNORED: RGBColor = RGBColor(150, 150, 150);
 
 /// Colour of a method's line (a `match` without a default, so that a new selection scheme
-/// needs its colour here).
+/// needs its colour here); every method has its own colour, and the full game (black) is the
+/// only black line.
 pub fn method_color(m: PlanMethod) -> RGBColor {
     match m {
         PlanMethod::Game(g) => match g {
-            Method::NearestNeighbor => RGBColor(228, 26, 28),
-            Method::CostEvolution => RGBColor(55, 126, 184),
-            Method::Jacobian => RGBColor(152, 78, 163),
-            Method::Hessian => RGBColor(255, 127, 0),
-            Method::BarrierFunction => RGBColor(77, 175, 74),
-            Method::ControlBarrierFunction => RGBColor(20, 20, 20),
-            Method::FullGame => RGBColor(120, 80, 40),
+            Method::NearestNeighbor => RGBColor(213, 94, 0),
+            Method::CostEvolution => RGBColor(86, 180, 233),
+            Method::Jacobian => RGBColor(204, 121, 167),
+            Method::Hessian => RGBColor(230, 159, 0),
+            Method::BarrierFunction => RGBColor(0, 158, 115),
+            Method::ControlBarrierFunction => RGBColor(0, 114, 178),
+            Method::FullGame => RGBColor(0, 0, 0),
         },
         PlanMethod::None => RGBColor(150, 150, 150),
     }
@@ -374,7 +381,7 @@ fn legend_marker(kind: usize, x: i32, y: i32, color: RGBColor) -> Polygon<(i32, 
     )
 }
 
-/// Method number `i`'s line (solid for even `i`, dashed for odd), markers and error bars.
+/// Method number `i`'s line (its [`dash_pattern`]), markers and error bars.
 fn draw_method<'a, DB: DrawingBackend + 'a>(
     chart: &mut SweepChart<'a, DB>,
     i: usize,
@@ -388,7 +395,7 @@ where
     let color = method_color(m);
     let marker = i % 4;
     let style = color.stroke_width(2);
-    if i.is_multiple_of(2) {
+    let Some((dash, gap)) = dash_pattern(i) else {
         chart
             .draw_series(LineSeries::new(pts.iter().map(|&(x, y, _)| (x, y)), style))
             .map_err(de)?
@@ -398,27 +405,56 @@ where
                     + PathElement::new(vec![(x, y), (x + 20, y)], style)
                     + legend_marker(marker, x, y, color)
             });
-    } else {
-        chart
-            .draw_series(DashedLineSeries::new(
-                pts.iter().map(|&(x, y, _)| (x, y)),
-                7,
-                4,
-                style,
-            ))
-            .map_err(de)?
-            .label(label)
-            .legend(move |(x, y)| {
-                EmptyElement::at((0, 0))
-                    + plotters::element::DashedPathElement::new(
-                        vec![(x, y), (x + 20, y)],
-                        4,
-                        3,
-                        style,
-                    )
-                    + legend_marker(marker, x, y, color)
-            });
-    }
+        return draw_markers_and_bars(chart, marker, color, pts);
+    };
+    chart
+        .draw_series(DashedLineSeries::new(
+            pts.iter().map(|&(x, y, _)| (x, y)),
+            dash,
+            gap,
+            style,
+        ))
+        .map_err(de)?
+        .label(label)
+        .legend(move |(x, y)| {
+            EmptyElement::at((0, 0))
+                + plotters::element::DashedPathElement::new(
+                    vec![(x, y), (x + 20, y)],
+                    dash.div_ceil(2),
+                    gap.div_ceil(2),
+                    style,
+                )
+                + legend_marker(marker, x, y, color)
+        });
+    draw_markers_and_bars(chart, marker, color, pts)
+}
+
+/// The line of the `i`-th method: solid (`None`) or dashes of `(length, gap)` pixels; the
+/// first seven differ (with the four marker shapes, every method of a sweep looks different
+/// without its colour).
+fn dash_pattern(i: usize) -> Option<(u32, u32)> {
+    const PATTERNS: [Option<(u32, u32)>; 7] = [
+        None,
+        Some((8, 4)),
+        Some((3, 3)),
+        Some((14, 4)),
+        Some((2, 6)),
+        Some((8, 2)),
+        Some((5, 8)),
+    ];
+    PATTERNS[i % PATTERNS.len()]
+}
+
+/// A method's point markers and error bars.
+fn draw_markers_and_bars<'a, DB: DrawingBackend + 'a>(
+    chart: &mut SweepChart<'a, DB>,
+    marker: usize,
+    color: RGBColor,
+    pts: &[(f64, f64, f64)],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     chart
         .draw_series(pts.iter().map(|&(x, y, _)| {
             EmptyElement::at((x, y)) + Polygon::new(marker_shape(marker), color.filled())
@@ -490,4 +526,26 @@ where
         .draw()
         .map_err(de)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every method has its own colour (CBF and the full game were both black) and the
+    /// first seven lines their own dash pattern.
+    #[test]
+    fn methods_differ_in_colour_and_line() {
+        let mut all: Vec<PlanMethod> = Method::ALL.iter().map(|&m| PlanMethod::Game(m)).collect();
+        all.push(PlanMethod::None);
+        for (i, a) in all.iter().enumerate() {
+            for b in &all[i + 1..] {
+                assert_ne!(method_color(*a), method_color(*b), "{a:?} {b:?}");
+            }
+        }
+        let patterns: Vec<_> = (0..7).map(dash_pattern).collect();
+        for (i, a) in patterns.iter().enumerate() {
+            assert!(!patterns[i + 1..].contains(a), "{i}");
+        }
+    }
 }

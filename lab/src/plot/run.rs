@@ -442,7 +442,7 @@ where
         d.seed
     );
     if let Some(e) = args.ego {
-        title += &format!(" — ego robot {e} (blue), its players (red), ignored (green)");
+        title += &format!(" — ego robot {e} (blue), its players (orange), ignored (grey)");
     }
     let root = root.titled(&title, ("sans-serif", 20)).map_err(de)?;
     let (legend, root) = root.split_vertically(22);

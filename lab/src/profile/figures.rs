@@ -78,7 +78,7 @@ where
         if pts.iter().all(|p| p.1 == 0.0) {
             continue;
         }
-        let color = Palette99::pick(i).to_rgba();
+        let color = SOLVE_COLORS[i % SOLVE_COLORS.len()].to_rgba();
         chart
             .draw_series(LineSeries::new(
                 pts.iter().copied().filter(|p| p.0 >= lo && p.0 <= hi),
@@ -199,6 +199,28 @@ pub struct SolvePoint {
     pub solve_cpu: Quantiles,
 }
 
+/// The solve-time series' colours: the Okabe-Ito palette (blue, vermillion, bluish green,
+/// orange), which colour-blind readers tell apart.
+const SOLVE_COLORS: [RGBColor; 4] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(230, 159, 0),
+];
+
+/// The maximal runs of `data` (sorted by x) whose x values are consecutive integers.
+fn consecutive_runs(data: &[(f64, f64)]) -> Vec<&[(f64, f64)]> {
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=data.len() {
+        if i == data.len() || (data[i].0 - data[i - 1].0 - 1.0).abs() > 1e-9 {
+            runs.push(&data[start..i]);
+            start = i;
+        }
+    }
+    runs
+}
+
 /// `<stem>.{svg,png}`: solve time (median and p99, wall clock and CPU) versus the number of
 /// other players.
 pub fn solve_vs_players(points: &[SolvePoint], title: &str, stem: &Path) -> Result<Vec<PathBuf>> {
@@ -250,8 +272,20 @@ where
         .y_label_area_size(60)
         .build_cartesian_2d(xmin..xmax, (ylo..yhi).log_scale())
         .map_err(pe)?;
+    // Integer labels at the tested p only (not 1.0 ... 8.0, not untested values).
+    let tested: Vec<f64> = pts.iter().map(|p| p.players).collect();
+    let label = |x: &f64| {
+        let near = tested.iter().any(|t| (t - x).abs() < 1e-6);
+        if near {
+            format!("{}", x.round())
+        } else {
+            String::new()
+        }
+    };
     chart
         .configure_mesh()
+        .x_labels(((xmax - xmin).round() as usize).max(1) + 1)
+        .x_label_formatter(&label)
         .x_desc("other players in the game p")
         .y_desc("solve time [ms] (log)")
         .draw()
@@ -264,14 +298,20 @@ where
         ("p99, thread CPU", |p| p.solve_cpu.p99_us),
     ];
     for (i, (name, get)) in series.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
+        let color = SOLVE_COLORS[i % SOLVE_COLORS.len()].to_rgba();
         let data: Vec<(f64, f64)> = pts
             .iter()
             .map(|p| (p.players, get(p) / 1e3))
             .filter(|p| p.1 > 0.0)
             .collect();
+        // Lines join neighbouring tested p only: nothing is drawn through untested values.
+        for run in consecutive_runs(&data) {
+            chart
+                .draw_series(LineSeries::new(run.to_vec(), color.stroke_width(2)))
+                .map_err(pe)?;
+        }
         chart
-            .draw_series(LineSeries::new(data.clone(), color.stroke_width(2)))
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(pe)?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
@@ -299,4 +339,17 @@ where
         .draw()
         .map_err(pe)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_join_neighbouring_tested_p_only() {
+        let d = [(1.0, 5.0), (2.0, 6.0), (3.0, 7.0), (8.0, 9.0)];
+        let runs = consecutive_runs(&d);
+        assert_eq!(runs, vec![&d[..3], &d[3..]]);
+        assert!(consecutive_runs(&[]).iter().all(|r| r.is_empty()));
+    }
 }
