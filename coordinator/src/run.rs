@@ -223,16 +223,17 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
     };
     opts.faults.validate(n)?;
     validate_transport(&opts.transport, &opts.faults)?;
-    let claimed = prepare_out_dir(opts, &scenario)?;
-    let out_dir = claimed.path.clone();
-
     let run_id = RunId::generate()?;
     let secret = RunSecret::generate()?;
     let (link, start) = match in_process {
         Some(a) => (Some(a.link), Some(a.start)),
         None => (None, None),
     };
+    // The transport first: a run that cannot open it (a Zenoh port in use) leaves no run
+    // directory behind to block a retry with the same --out.
     let mut session = open_session(opts, &scenario, &run_id, secret, link)?;
+    let claimed = prepare_out_dir(opts, &scenario)?;
+    let out_dir = claimed.path.clone();
     let mut writer = create_log(&out_dir, &scenario, &run_id)?;
     let scenario_file = out_dir.join(SCENARIO_FILE);
     match (start, agent_bin) {

@@ -552,3 +552,38 @@ fn launch_starts_the_agents_of_a_remote_run_on_the_hosts_of_a_hosts_file() -> Re
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+/// A run whose Zenoh port is taken fails before it claims its run directory, so the same
+/// `--out` works at once on a free port (issue 23: the failed run's directory blocked it).
+#[test]
+fn a_port_in_use_leaves_no_run_directory_behind() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("zenoh-port-in-use")?;
+    let scenario = short_grid3x3(&dir, Some(3))?;
+    let taken = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let ep = format!("tcp/127.0.0.1:{}", taken.local_addr()?.port());
+    let out = dir.join("run");
+    let out_s = out.to_str().context("path")?;
+    let scenario_s = scenario.to_str().context("path")?;
+    let args = ["run", scenario_s, "--quiet", "--transport", "zenoh"];
+    let (code, _, stderr) = localgames_tests::run_coordinator(
+        &dir,
+        "taken",
+        &[&args[..], &["--listen", &ep, "--out", out_s]].concat(),
+        TIMEOUT,
+    )?;
+    ensure!(code == Some(1), "exit {code:?}: {stderr}");
+    ensure!(stderr.contains("in use"), "{stderr}");
+    ensure!(!out.exists(), "the failed run left {}", out.display());
+    drop(taken);
+    let free = listen()?;
+    let (code, _, stderr) = localgames_tests::run_coordinator(
+        &dir,
+        "free",
+        &[&args[..], &["--listen", &free, "--out", out_s]].concat(),
+        TIMEOUT,
+    )?;
+    ensure!(code == Some(0), "exit {code:?}: {stderr}");
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
