@@ -34,7 +34,52 @@ pub struct RunFlags {
     /// Leave the agents' plans out of log.bin (overrides sim.log_plans; smaller logs).
     #[arg(long)]
     pub no_plans: bool,
+    /// The paper's configuration: drop the scenario's [limits] and [safety] (no actuator or
+    /// speed limits, no safety filter), e.g. to compare a shipped safe scene with the paper.
+    #[arg(long)]
+    pub paper: bool,
 }
+
+/// Parses a range `a..b` (inclusive), `a..=b`, a list `a,b,c` or one number into sorted
+/// values without duplicates, each at most `max` (checked before a range is expanded:
+/// `1..18446744073709551615` must not allocate); `too_large` says why a value is refused.
+fn parse_values(s: &str, max: u64, too_large: &dyn Fn(u64) -> String) -> Result<Vec<u64>, String> {
+    let s = s.trim();
+    let number = |t: &str| {
+        let v = t
+            .trim()
+            .parse::<u64>()
+            .map_err(|_| format!("`{}` is not a number", t.trim()))?;
+        if v > max {
+            return Err(too_large(v));
+        }
+        Ok(v)
+    };
+    let mut out = Vec::new();
+    if let Some((a, b)) = s.split_once("..") {
+        let (a, b) = (number(a)?, number(b.strip_prefix('=').unwrap_or(b))?);
+        if a > b {
+            return Err(format!("{s}: empty range"));
+        }
+        if b - a >= MAX_LIST_VALUES {
+            return Err(format!("{s}: more than {MAX_LIST_VALUES} values"));
+        }
+        out.extend(a..=b);
+    } else {
+        for part in s.split(',').filter(|p| !p.trim().is_empty()) {
+            out.push(number(part)?);
+        }
+    }
+    if out.is_empty() {
+        return Err(format!("{s}: no value"));
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+/// The most values a list of seeds or players may expand to.
+pub const MAX_LIST_VALUES: u64 = 100_000;
 
 /// Values of `p`: a range `1..4` (inclusive), `1..=4`, a list `1,2,4`, or one number; sorted,
 /// without duplicates. Every command that takes several values of `p` parses them here.
@@ -44,46 +89,30 @@ pub struct PlayerList(pub Vec<usize>);
 impl FromStr for PlayerList {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let s = s.trim();
-        let number = |t: &str| {
-            t.trim()
-                .parse::<usize>()
-                .map_err(|_| format!("`{}` is not a number", t.trim()))
-        };
-        // p < N <= MAX_ROBOTS: checked before a range is expanded (`1..18446744073709551615`
-        // must not allocate).
+        // p < N <= MAX_ROBOTS.
         let max = scenario::MAX_ROBOTS - 1;
-        let number = |t: &str| {
-            let v = number(t)?;
-            if v > max {
-                return Err(format!(
-                    "p = {v} is too large: a scenario has at most {} robots, so p <= {max}",
-                    scenario::MAX_ROBOTS
-                ));
-            }
-            Ok(v)
+        let too_large = |v| {
+            format!(
+                "p = {v} is too large: a scenario has at most {} robots, so p <= {max}",
+                scenario::MAX_ROBOTS
+            )
         };
-        let mut out = Vec::new();
-        if let Some((a, b)) = s.split_once("..") {
-            let (a, b) = (number(a)?, number(b.strip_prefix('=').unwrap_or(b))?);
-            if a > b {
-                return Err(format!("{s}: empty range"));
-            }
-            out.extend(a..=b);
-        } else {
-            for part in s.split(',').filter(|p| !p.trim().is_empty()) {
-                out.push(number(part)?);
-            }
+        let values = parse_values(s, max as u64, &too_large)?;
+        if values.contains(&0) {
+            return Err(format!("{}: p must be at least 1", s.trim()));
         }
-        if out.is_empty() {
-            return Err(format!("{s}: no value"));
-        }
-        if out.contains(&0) {
-            return Err(format!("{s}: p must be at least 1"));
-        }
-        out.sort_unstable();
-        out.dedup();
-        Ok(Self(out))
+        Ok(Self(values.into_iter().map(|v| v as usize).collect()))
+    }
+}
+
+/// Seeds in the syntax of [`PlayerList`]: `101..120`, `1,5,9` or one number (any u64).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SeedList(pub Vec<u64>);
+
+impl FromStr for SeedList {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        parse_values(s, u64::MAX, &|v| format!("seed {v} is too large")).map(Self)
     }
 }
 
@@ -194,6 +223,7 @@ impl RunArgs {
                 max_ticks: self.flags.max_ticks,
                 deadline_ms: self.flags.deadline_ms,
                 log_plans: self.flags.no_plans.then_some(false),
+                paper: self.flags.paper,
             },
             out: self.out.clone(),
             quiet: self.flags.quiet,
@@ -253,6 +283,7 @@ impl RunArgs {
         for (name, on) in [
             ("quiet", self.flags.quiet),
             ("no-plans", self.flags.no_plans),
+            ("paper", self.flags.paper),
             ("profile", self.profile),
             ("realtime", self.realtime),
             ("fail-on-collision", self.fail_on_collision),
@@ -300,6 +331,14 @@ mod tests {
         assert!(p("3..1").is_err());
         assert!(p("x").is_err());
         assert!(p("").is_err());
+        // Seeds: the same syntax, any u64, at most MAX_LIST_VALUES of them.
+        let s = |t: &str| t.parse::<SeedList>().map(|l| l.0);
+        assert_eq!(s("101..120"), Ok((101..=120).collect::<Vec<u64>>()));
+        assert_eq!(s("7,3,7"), Ok(vec![3, 7]));
+        assert_eq!(s("0"), Ok(vec![0]));
+        assert_eq!(s("18446744073709551615"), Ok(vec![u64::MAX]));
+        assert!(s("1..18446744073709551615").is_err_and(|e| e.contains("more than")));
+        assert!(s("1..").is_err() && s("a,b").is_err() && s("").is_err());
     }
 
     #[test]
@@ -319,6 +358,7 @@ mod tests {
             deadline_ms: Some(300),
             quiet: true,
             no_plans: true,
+            paper: true,
         };
         args.slow_agent = Some(2);
         args.slow_ms = Some(40);

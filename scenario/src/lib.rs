@@ -467,6 +467,9 @@ pub struct Overrides {
     pub deadline_ms: Option<u64>,
     /// `--no-plans` (`Some(false)`).
     pub log_plans: Option<bool>,
+    /// `--paper`: the paper's configuration, without the scenario's `[limits]` and
+    /// `[safety]` (no actuator or speed limits, no safety filter).
+    pub paper: bool,
 }
 
 impl Scenario {
@@ -541,6 +544,10 @@ impl Scenario {
         }
         if let Some(v) = o.log_plans {
             self.sim.log_plans = v;
+        }
+        if o.paper {
+            self.limits = None;
+            self.safety = None;
         }
         self.validate(Path::new("<command line overrides>"))
     }

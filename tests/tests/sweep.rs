@@ -191,7 +191,9 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     let mut runs = std::collections::BTreeSet::new();
     for e in std::fs::read_dir(sweep.join("runs"))? {
         let log = runlog::RunLog::read(&e?.path())?;
-        expected += log.ticks.len() * log.header.n_robots;
+        // A record per (tick, robot), and each robot's final state.
+        let end = usize::from(log.end.is_some());
+        expected += (log.ticks.len() + end) * log.header.n_robots;
     }
     for r in &rows {
         runs.insert((r[0].clone(), r[1].clone(), r[2].clone()));
@@ -362,6 +364,59 @@ fn resuming_with_other_run_options_is_refused_in_plain_words() -> Result<()> {
         err.contains("--max-ticks 5 --deadline-ms (scenario's); this sweep has --max-ticks 6")
             && !err.contains("Some("),
         "{err}"
+    );
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+/// `--seeds` picks exactly the seeds named, `--paper` drops the shipped safe scene's limits
+/// and filter in every run, and both are recorded in sweep.json; resuming without
+/// `--paper` is refused.
+#[test]
+fn a_sweep_over_listed_seeds_in_the_paper_configuration() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("sweep-seeds-paper")?;
+    let sweep = dir.join("sweep");
+    let safe = localgames_tests::workspace_root().join("scenarios/grid5x5_safe.toml");
+    let args = [
+        "sweep",
+        safe.to_str().context("path")?,
+        "--methods",
+        "cbf",
+        "--players",
+        "2",
+        "--seeds",
+        "9,4",
+        "--max-ticks",
+        "3",
+        "--no-plot",
+        "--quiet",
+        "--out",
+        sweep.to_str().context("path")?,
+    ];
+    let (code, _, stderr) = coordinator(&dir, "paper", &[&args[..], &["--paper"]].concat())?;
+    ensure!(code == Some(0), "exit {code:?}: {stderr}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sweep.join("sweep.json"))?)?;
+    ensure!(
+        record["seeds"] == serde_json::json!([4, 9]) && record["paper"] == true,
+        "{record}"
+    );
+    for seed in [4, 9] {
+        let log = runlog::RunLog::read(&sweep.join(format!("runs/cbf-p2-s{seed}")))?;
+        let sc = log.header.scenario()?;
+        ensure!(sc.seed == seed && sc.limits.is_none() && sc.safety.is_none());
+        let filtered = log.ticks.iter().flat_map(|t| &t.agents);
+        ensure!(
+            filtered
+                .clone()
+                .all(|a| a.filter == runlog::FilterRecord::Off)
+        );
+    }
+    let (code, _, stderr) = coordinator(&dir, "resume", &args)?;
+    ensure!(
+        code == Some(1) && stderr.contains("--paper"),
+        "exit {code:?}: {stderr}"
     );
     std::fs::remove_dir_all(&dir)?;
     Ok(())

@@ -99,6 +99,7 @@ pub fn profile_players(opts: &PlayersOptions) -> Result<Vec<PlayersRow>> {
                 max_ticks: opts.run.max_ticks,
                 deadline_ms: opts.run.deadline_ms,
                 log_plans: opts.run.no_plans.then_some(false),
+                paper: opts.run.paper,
             },
             out: Some(dir.clone()),
             quiet: opts.run.quiet,

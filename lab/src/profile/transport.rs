@@ -183,6 +183,7 @@ fn bench_one(opts: &BenchOptions, n: usize, kind: TransportKind, file: &Path) ->
         overrides: Overrides {
             max_ticks: opts.run.max_ticks,
             deadline_ms: opts.run.deadline_ms,
+            paper: opts.run.paper,
             ..Overrides::default()
         },
         out: Some(opts.out.join(format!("n{n}-{}", kind.name()))),

@@ -34,7 +34,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
 use clap::Parser;
-use coordinator::cli::{PlayerList, RunFlags};
+use coordinator::cli::{MAX_LIST_VALUES, PlayerList, RunFlags, SeedList};
 use coordinator::progress::Progress;
 use scenario::{PlanMethod, Scenario};
 use serde::{Deserialize, Serialize};
@@ -62,6 +62,10 @@ pub struct SweepArgs {
     /// The first seed (e.g. 101 for a study on seeds the scenes were never tuned on).
     #[arg(long, default_value_t = 1)]
     pub first_seed: u64,
+    /// The seeds, in the syntax of --players (`101..120`, `1,5,9`, `7`); instead of --runs
+    /// and --first-seed.
+    #[arg(long, conflicts_with_all = ["runs", "first_seed"])]
+    pub seeds: Option<SeedList>,
     /// Also run the everyone-game reference (method full, p = N - 1) once per seed.
     #[arg(long)]
     pub full_game: bool,
@@ -98,12 +102,19 @@ pub struct SweepRecord {
     /// The first seed (1 in sweeps written before it existed).
     #[serde(default = "one")]
     pub first_seed: u64,
+    /// Every seed (`first_seed..first_seed + runs` in sweeps written before `--seeds`).
+    #[serde(default)]
+    pub seeds: Vec<u64>,
     /// Whether the full game was added.
     pub full_game: bool,
     /// Tick limit override.
     pub max_ticks: Option<u64>,
     /// Deadline override.
     pub deadline_ms: Option<u64>,
+    /// `--paper`: the scenario's `[limits]` and `[safety]` were dropped (false in sweeps
+    /// written before it existed).
+    #[serde(default)]
+    pub paper: bool,
     /// Concurrent runs.
     pub jobs: usize,
     /// Runs planned by the last invocation.
@@ -163,12 +174,12 @@ pub fn parse_methods(s: &str) -> Result<(Vec<PlanMethod>, bool)> {
 pub fn plan(
     methods: &[PlanMethod],
     players: &[usize],
-    seeds: std::ops::RangeInclusive<u64>,
+    seeds: &[u64],
     full_game: bool,
     n_robots: usize,
 ) -> Vec<RunSpec> {
     let mut out = Vec::new();
-    for seed in seeds {
+    for &seed in seeds {
         for &method in methods {
             if method == PlanMethod::None {
                 out.push(RunSpec {
@@ -197,6 +208,25 @@ pub fn plan(
     out
 }
 
+/// The seeds of a sweep: `--seeds`, or `--runs` seeds from `--first-seed`.
+fn seeds_of(args: &SweepArgs) -> Result<Vec<u64>> {
+    if let Some(s) = &args.seeds {
+        return Ok(s.0.clone());
+    }
+    ensure!(args.runs >= 1, "--runs must be at least 1");
+    ensure!(
+        args.runs <= MAX_LIST_VALUES,
+        "--runs {}: at most {} seeds",
+        args.runs,
+        MAX_LIST_VALUES
+    );
+    let last = args
+        .first_seed
+        .checked_add(args.runs - 1)
+        .context("--first-seed + --runs overflows the seeds (u64)")?;
+    Ok((args.first_seed..=last).collect())
+}
+
 /// The serde default of [`SweepRecord::first_seed`].
 fn one() -> u64 {
     1
@@ -213,11 +243,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let (methods, full_named) = parse_methods(&args.methods)?;
     let full_game = args.full_game || full_named;
     let players = args.players.0.clone();
-    ensure!(args.runs >= 1, "--runs must be at least 1");
-    let last_seed = args
-        .first_seed
-        .checked_add(args.runs - 1)
-        .context("--first-seed + --runs overflows the seeds (u64)")?;
+    let seeds = seeds_of(args)?;
     let (text, sc) = read_scenario(&args.scenario)?;
     let n = sc.n_robots();
     if let Some(&pmax) = players.iter().max() {
@@ -235,13 +261,7 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
     let dir = std::path::absolute(&dir).context("absolute sweep directory")?;
     let copy = pin_scenario(&dir, &text, args)?;
 
-    let specs = plan(
-        &methods,
-        &players,
-        args.first_seed..=last_seed,
-        full_game,
-        n,
-    );
+    let specs = plan(&methods, &players, &seeds, full_game, n);
     let runs_dir = dir.join(RUNS_DIR);
     let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = specs
         .iter()
@@ -258,11 +278,13 @@ pub fn run_sweep(args: &SweepArgs) -> Result<SweepOutcome> {
         scenario: sc.name.clone(),
         methods,
         players,
-        runs: args.runs,
-        first_seed: args.first_seed,
+        runs: seeds.len() as u64,
+        first_seed: seeds.first().copied().unwrap_or(args.first_seed),
+        seeds,
         full_game,
         max_ticks: args.run.max_ticks,
         deadline_ms: args.run.deadline_ms,
+        paper: args.run.paper,
         jobs,
         planned: specs.len(),
         ran: todo.len(),
@@ -310,6 +332,12 @@ fn pin_scenario(dir: &Path, text: &str, args: &SweepArgs) -> Result<PathBuf> {
             shown(old.deadline_ms),
             shown(args.run.max_ticks),
             shown(args.run.deadline_ms)
+        );
+        ensure!(
+            old.paper == args.run.paper,
+            "{} was swept {} --paper; use the same configuration to resume, or another --out",
+            dir.display(),
+            if old.paper { "with" } else { "without" }
         );
     }
     Ok(copy)
@@ -428,7 +456,7 @@ mod tests {
     #[test]
     fn plan_is_seed_major_with_the_full_game() {
         let nn = PlanMethod::Game(planner::Method::NearestNeighbor);
-        let p = plan(&[nn, PlanMethod::None], &[1, 2], 1..=3, true, 9);
+        let p = plan(&[nn, PlanMethod::None], &[1, 2], &[1, 2, 3], true, 9);
         assert_eq!(p.len(), 3 * (2 + 1 + 1));
         assert!(p.iter().any(|s| s.method == FULL && s.players == 8));
         assert!(
@@ -443,9 +471,23 @@ mod tests {
     #[test]
     fn a_sweep_on_unseen_seeds_plans_exactly_them() {
         let cbf = PlanMethod::Game(planner::Method::ControlBarrierFunction);
-        let p = plan(&[cbf], &[2], 101..=120, false, 9);
-        let seeds: Vec<u64> = p.iter().map(|s| s.seed).collect();
-        assert_eq!(seeds, (101..=120).collect::<Vec<_>>());
+        let seeds: Vec<u64> = (101..=120).collect();
+        let p = plan(&[cbf], &[2], &seeds, false, 9);
+        assert_eq!(p.iter().map(|s| s.seed).collect::<Vec<_>>(), seeds);
+        // --seeds, and --runs from --first-seed, give the same seeds; --seeds with either
+        // of the others is a usage error.
+        let parse = |extra: &[&str]| {
+            let argv = ["sweep", "s.toml"].iter().chain(extra);
+            SweepArgs::try_parse_from(argv)
+        };
+        let by_list = parse(&["--seeds", "101..120"]).map(|a| seeds_of(&a).ok());
+        let by_runs = parse(&["--runs", "20", "--first-seed", "101"]).map(|a| seeds_of(&a).ok());
+        assert_eq!(by_list.ok().flatten(), Some(seeds.clone()));
+        assert_eq!(by_runs.ok().flatten(), Some(seeds));
+        assert!(parse(&["--seeds", "1,5", "--runs", "3"]).is_err());
+        assert!(parse(&["--seeds", "1,5", "--first-seed", "3"]).is_err());
+        let odd = parse(&["--seeds", "9,3,5"]).map(|a| seeds_of(&a).ok());
+        assert_eq!(odd.ok().flatten(), Some(vec![3, 5, 9]));
     }
 
     #[test]

@@ -71,6 +71,7 @@ fn overrides_are_validated() -> Result<(), ScenarioError> {
         max_ticks: Some(5),
         deadline_ms: Some(100),
         log_plans: Some(false),
+        paper: false,
     })?;
     assert!(!s.sim.log_plans && parse(MINIMAL)?.sim.log_plans);
     assert_eq!(s.planning.players, 1);
@@ -136,5 +137,24 @@ fn the_full_game_is_recorded_as_p_equals_n_minus_1() -> Result<(), ScenarioError
     let r = s.resolve();
     assert_eq!(r.planning.players, r.n_robots() - 1);
     assert_eq!(r.clone().resolve(), r);
+    Ok(())
+}
+
+/// `--paper` turns a shipped safe scene into the paper's configuration: no `[limits]`, no
+/// `[safety]`, everything else as in the file.
+#[test]
+fn the_paper_override_drops_limits_and_the_filter() -> Result<(), ScenarioError> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid5x5_safe.toml");
+    let safe = Scenario::load(&path)?;
+    assert!(safe.limits.is_some() && safe.safety.is_some());
+    let mut paper = safe.clone();
+    paper.apply(&Overrides {
+        paper: true,
+        ..Overrides::default()
+    })?;
+    assert!(paper.limits.is_none() && paper.safety.is_none());
+    assert_eq!(paper.cost, safe.cost);
+    assert_eq!(paper.planning, safe.planning);
+    assert_eq!(paper.grid, safe.grid);
     Ok(())
 }
