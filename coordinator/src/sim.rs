@@ -248,18 +248,7 @@ impl Simulator {
                     } else {
                         AgentStatus::Dead
                     };
-                    AgentRecord {
-                        status,
-                        iterations: 0,
-                        residual: f64::NAN,
-                        selected: Vec::new(),
-                        scores: Vec::new(),
-                        candidates: 0,
-                        warm_started: 0,
-                        filter: FilterRecord::Off,
-                        clipped: false,
-                        plan: Vec::new(),
-                    }
+                    AgentRecord::unsolved(status)
                 }
             };
             rec.clipped = saturate(

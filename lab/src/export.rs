@@ -281,18 +281,7 @@ fn load(src: &Source) -> Result<Loaded> {
             path.display()
         );
     }
-    let after_end = AgentRecord {
-        status: runlog::AgentStatus::NoGame,
-        iterations: 0,
-        residual: f64::NAN,
-        selected: Vec::new(),
-        scores: Vec::new(),
-        candidates: 0,
-        warm_started: 0,
-        filter: runlog::FilterRecord::Off,
-        clipped: false,
-        plan: Vec::new(),
-    };
+    let after_end = AgentRecord::unsolved(runlog::AgentStatus::NoGame);
     Ok(Loaded {
         log,
         model,

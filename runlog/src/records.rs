@@ -67,6 +67,25 @@ pub struct AgentRecord {
     pub plan: Vec<f64>,
 }
 
+impl AgentRecord {
+    /// The record of a robot for which nothing was solved, filtered or clipped (a fallback,
+    /// a missed or dead agent): `status`, no iterations, residual NaN, no players, no plan.
+    pub fn unsolved(status: AgentStatus) -> Self {
+        Self {
+            status,
+            iterations: 0,
+            residual: f64::NAN,
+            selected: Vec::new(),
+            scores: Vec::new(),
+            candidates: 0,
+            warm_started: 0,
+            filter: FilterRecord::Off,
+            clipped: false,
+            plan: Vec::new(),
+        }
+    }
+}
+
 /// What the agent's safety filter did (per agent-tick, in [`AgentRecord`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum FilterRecord {
