@@ -30,16 +30,17 @@ pub fn matrix<'a>(
     rows: usize,
     cols: usize,
 ) -> PyResult<Cow<'a, [f64]>> {
+    shaped(a, field, &[rows, cols])
+}
+
+/// The values of `a`, of shape `dims` or flat with as many values.
+pub fn shaped<'a>(a: &'a Floats<'_>, field: &str, dims: &[usize]) -> PyResult<Cow<'a, [f64]>> {
     let shape = a.shape();
-    let ok = match shape {
-        [r, c] => *r == rows && *c == cols,
-        [len] => *len == rows * cols,
-        _ => false,
-    };
-    if !ok {
+    let len: usize = dims.iter().product();
+    if shape != dims && shape != [len] {
         return Err(invalid(
             field,
-            format!("expected shape ({rows}, {cols}), got {shape:?}"),
+            format!("expected shape {dims:?} (or {len} values), got {shape:?}"),
         ));
     }
     finite(field, values(a))

@@ -45,7 +45,11 @@ fn python_field(prefix: &str, what: &str) -> String {
     if let Some(f) = what.strip_prefix("Settings::") {
         return format!("settings.{f}");
     }
-    match what.strip_prefix("GameParams::").unwrap_or(what) {
+    let bare = what.strip_prefix("GameParams::");
+    match bare
+        .or(what.strip_prefix("SelectionParams::"))
+        .unwrap_or(what)
+    {
         "control_bounds" | "control_bounds.lower" => "limits.control_min".into(),
         "control_bounds.upper" => "limits.control_max".into(),
         "speed_limit" => "limits.speed_max".into(),

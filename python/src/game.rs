@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use scenario::{LimitsConfig, ModelKind};
 
-use crate::convert::{Floats, Floats1, matrix, vector};
+use crate::convert::{Floats, Floats1, matrix, shaped, vector};
 use crate::errors::{invalid, planner_field};
 
 /// The dynamics model named `name` with step `dt`.
@@ -348,7 +348,7 @@ impl Game {
                 return Ok(sol.clone());
             }
             let a: Floats<'py> = w.extract().map_err(|e| invalid("warm", e))?;
-            let u = matrix(&a, "warm", np, t * m)?;
+            let u = shaped(&a, "warm", &[np, t, m])?;
             let sol = Solution::zeros(py, np, t, n, m)?;
             sol.borrow()
                 .controls
@@ -462,7 +462,10 @@ impl Solution {
     fn __repr__(&self) -> String {
         format!(
             "Solution(status={:?}, iterations={}, residual={:.3e}, certified={})",
-            self.status, self.iterations, self.residual, self.certified
+            self.status,
+            self.iterations,
+            self.residual,
+            if self.certified { "True" } else { "False" }
         )
     }
 }
