@@ -144,6 +144,8 @@ pub struct Game {
     costs: Vec<PlayerCost>,
     params: GameParams,
     model: &'static str,
+    /// The joint initial state of the current solve.
+    x0: Vec<f64>,
 }
 
 #[pymethods]
@@ -212,12 +214,19 @@ impl Game {
         warm: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, Solution>> {
         let (np, n) = (self.n_players(), self.state_dim());
-        let x0 = matrix(&x0, "x0", np, n)?;
+        // Copied into the game's buffer and released, so that `x0` and `goals` may be views
+        // of the solution that is overwritten (`sol.states[:, 1]`).
+        let x = matrix(&x0, "x0", np, n)?;
+        self.x0.clear();
+        self.x0.extend_from_slice(&x);
+        drop(x);
+        drop(x0);
         self.set_goals(&goals)?;
+        drop(goals);
         let sol = self.warm_solution(py, warm)?;
         {
             let mut s = sol.borrow_mut();
-            let report = self.solve_into(py, &x0, &s.controls.bind(py).clone())?;
+            let report = self.solve_into(py, &s.controls.bind(py).clone())?;
             let mut states = s.states.bind(py).readwrite();
             states
                 .as_slice_mut()
@@ -288,7 +297,7 @@ impl Game {
         if horizon == 0 {
             return Err(invalid("horizon", "must be >= 1"));
         }
-        let m = dynamics.control_dim();
+        let (dynamics_n, m) = (dynamics.state_dim(), dynamics.control_dim());
         params.validate(m).map_err(|e| planner_field("", e))?;
         let model = match &dynamics {
             Model::DoubleIntegrator(_) => ModelKind::DoubleIntegrator.name(),
@@ -298,6 +307,7 @@ impl Game {
         let solver = Solver::new(dynamics, costs.len(), horizon, settings)
             .map_err(|e| planner_field("", e))?;
         Ok(Self {
+            x0: Vec::with_capacity(costs.len() * dynamics_n),
             solver,
             costs,
             params,
@@ -366,14 +376,13 @@ impl Game {
     fn solve_into(
         &mut self,
         py: Python<'_>,
-        x0: &[f64],
         controls: &Bound<'_, PyArray3<f64>>,
     ) -> PyResult<SolveReport> {
         let mut rw = controls.try_readwrite().map_err(|e| invalid("warm", e))?;
         let u = rw.as_slice_mut().map_err(|e| invalid("warm", e))?;
         let (solver, costs, params) = (&mut self.solver, &self.costs, &self.params);
         let problem = Problem {
-            x0,
+            x0: &self.x0,
             costs,
             params,
             fixed: None,

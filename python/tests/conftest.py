@@ -7,11 +7,14 @@ it, so the suite cannot pass without its checks.
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+# The helpers shared with the examples (game_spec.py).
+sys.path.insert(0, str(REPO / "python" / "examples"))
 RELEASE = REPO / "target" / "release"
 GRID3X3 = REPO / "scenarios" / "grid3x3.toml"
 # Every selection scheme of the paper (the full game is tested in test_run.py).

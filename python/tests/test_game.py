@@ -1,54 +1,17 @@
 """Game.solve against the Rust solve (planner's game_stdio example) bit for bit, the
 in-place warm start, and errors naming the field."""
 
-import subprocess
-
 import numpy as np
 import pytest
 
 import localgames as lg
+from game_spec import DI_WEIGHTS, circle, hexes, receding_horizon, run_stdio, spec
 
-# The shipped scenarios' weights (grid5x5.toml) and the solve benchmark's circle swap.
-DI = dict(q=[1.0, 1.0, 0.1, 0.1], qf=[5.0, 5.0, 1.0, 1.0], r=[0.5, 0.5])
-
-
-def circle(n_players: int, n: int, radius: float = 1.5, offset: float = 0.1):
-    """Starts on a circle, goals at the antipodes (every pair coupled), at rest."""
-    x0 = np.zeros((n_players, n))
-    goals = np.zeros((n_players, n))
-    for i in range(n_players):
-        a = 2 * np.pi * i / n_players + offset
-        x0[i, :2] = radius * np.cos(a), radius * np.sin(a)
-        goals[i, :2] = -x0[i, :2]
-    return x0, goals
-
-
-def disturbance(k: int, n_players: int, n: int) -> np.ndarray:
-    """game_stdio's disturbance: 0.01 * (((7k + 3i + s) mod 5) - 2)."""
-    i = np.arange(n_players)[:, None]
-    s = np.arange(n)[None, :]
-    return 0.01 * ((7 * k + 3 * i + s) % 5 - 2.0)
-
-
-def hexes(v) -> str:
-    return " ".join(f"{b:016x}" for b in np.ascontiguousarray(v, dtype=np.float64).ravel().view(np.uint64))
-
-
-def spec(model, dt, np_, t, ticks, weights, mu, radius, x0, goals, bounds=None) -> str:
-    lines = [
-        f"model {model}", f"dt {hexes([dt])}", f"players {np_}", f"horizon {t}",
-        f"ticks {ticks}", f"mu {hexes([mu])}", f"radius {hexes([radius])}",
-        f"q {hexes(weights['q'])}", f"qf {hexes(weights['qf'])}", f"r {hexes(weights['r'])}",
-        f"x0 {hexes(x0)}", f"goals {hexes(goals)}",
-    ]
-    if bounds is not None:
-        lines.append(f"bounds {hexes(bounds[0])} {hexes(bounds[1])}")
-    return "\n".join(lines) + "\n"
+DI = DI_WEIGHTS
 
 
 def rust_ticks(exe, text: str):
-    out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True).stdout
-    lines = out.splitlines()
+    lines = run_stdio(exe, text).splitlines()
     ticks = []
     for i in range(0, len(lines), 3):
         _, k, status, iters, residual = lines[i].split()
@@ -78,16 +41,18 @@ def test_solve_equals_rust_bit_for_bit(game_stdio, model, np_, t, ticks, weights
         x0[:, 2] = goals[:, 2] = 1.0
     expected = rust_ticks(game_stdio, spec(model, dt, np_, t, ticks, weights, mu, radius, x0, goals, bounds))
     assert len(expected) == ticks
-    sol = None
-    x = x0.copy()
-    for k, want in enumerate(expected):
-        sol = game.solve(x, goals, warm=sol)
+    seen = []
+
+    def check(k, sol, _ns):
+        want = expected[k]
         assert (sol.status, sol.iterations) == (want["status"], want["iterations"]), k
         assert hexes([sol.residual]) == want["residual"], k
         assert hexes(sol.controls).split() == want["u"], f"controls differ at tick {k}"
         assert hexes(sol.states).split() == want["x"], f"states differ at tick {k}"
-        x = sol.states[:, 1, :] + disturbance(k, np_, game.state_dim)
-        sol.shift()
+        seen.append(k)
+
+    sol = receding_horizon(game, x0, goals, ticks, check)
+    assert seen == list(range(ticks))
     assert sol.certified == (sol.status == "converged")
 
 
@@ -173,3 +138,13 @@ def test_warm_solution_of_another_game_is_refused():
     x3, g3 = circle(3, 4)
     with pytest.raises(ValueError, match="field `warm`"):
         big.solve(x3, g3, warm=sol)
+
+
+def test_views_of_the_solution_as_input():
+    """x0 and goals may be views of the solution that the solve overwrites."""
+    game = lg.Game("double_integrator", 1, 10, 0.1, DI, 1000.0, 0.6)
+    sol = game.solve([[0.0, 0.0, 0.0, 0.0]], [[1.0, 1.0]])
+    x1 = sol.states[:, 1].copy()
+    again = game.solve(sol.states[:, 1], sol.states[:, -1, :2], warm=sol)
+    assert again is sol
+    np.testing.assert_array_equal(sol.states[:, 0], x1)
