@@ -142,6 +142,8 @@ fn main() -> Result<(), String> {
     let (n, m) = (model.state_dim(), model.control_dim());
     let x_start = floats(&spec, "x0")?;
     let mut solver = Solver::new(model, np, t, Settings::default()).map_err(|e| e.to_string())?;
+    // Timings are printed at the end: no output between the timed solves.
+    let mut times: Vec<u128> = Vec::new();
     for _ in 0..reps.unwrap_or(1) {
         let mut x0 = x_start.clone();
         let mut u = vec![0.0; np * t * m];
@@ -156,7 +158,7 @@ fn main() -> Result<(), String> {
             let report = solver.solve(&problem, &mut u).map_err(|e| e.to_string())?;
             let ns = started.elapsed().as_nanos();
             match reps {
-                Some(_) if k > 0 => println!("{ns}"),
+                Some(_) if k > 0 => times.push(ns),
                 Some(_) => {}
                 None => {
                     println!(
@@ -177,6 +179,9 @@ fn main() -> Result<(), String> {
             }
             shift_controls(&mut u, np, t, m);
         }
+    }
+    for ns in times {
+        println!("{ns}");
     }
     Ok(())
 }
