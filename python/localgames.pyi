@@ -6,6 +6,7 @@ with the field it names (``field `weights.r`: ...``), as the command line's mess
 """
 
 from os import PathLike
+from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -164,7 +165,7 @@ def scores(
 class Scenario:
     """A scenario file, validated as ``coordinator run`` validates it."""
 
-    path: Optional[str]
+    path: Optional[Path]
     name: str
     seed: int
     n_robots: int
@@ -211,7 +212,7 @@ class Run:
     Plans are not logged yet, so there is no ``Run.plans``.
     """
 
-    dir: str
+    dir: Path
     n_robots: int
     n_ticks: int
     dt: float

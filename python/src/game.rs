@@ -167,9 +167,13 @@ impl Game {
     ) -> PyResult<Self> {
         let dynamics = model_named(model, dt)?;
         let settings: Settings = from_dict(settings, "settings")?;
-        Self::build(
-            dynamics, n_players, horizon, weights, mu, radius, limits, settings,
-        )
+        if n_players == 0 {
+            return Err(invalid("n_players", "must be >= 1"));
+        }
+        let (n, m) = (dynamics.state_dim(), dynamics.control_dim());
+        let costs = player_costs(weights, n_players, n, m)?;
+        let params = game_params(mu, radius, limits)?;
+        Self::from_parts(dynamics, horizon, costs, params, settings)
     }
 
     /// The model's name.
@@ -265,27 +269,6 @@ impl Game {
 }
 
 impl Game {
-    /// A game of `dynamics` from Python's weights and limits.
-    #[allow(clippy::too_many_arguments)]
-    fn build(
-        dynamics: Model,
-        n_players: usize,
-        horizon: usize,
-        weights: &Bound<'_, PyAny>,
-        mu: f64,
-        radius: f64,
-        limits: Option<&Bound<'_, PyAny>>,
-        settings: Settings,
-    ) -> PyResult<Self> {
-        if n_players == 0 {
-            return Err(invalid("n_players", "must be >= 1"));
-        }
-        let (n, m) = (dynamics.state_dim(), dynamics.control_dim());
-        let costs = player_costs(weights, n_players, n, m)?;
-        let params = game_params(mu, radius, limits)?;
-        Self::from_parts(dynamics, horizon, costs, params, settings)
-    }
-
     /// A game of `costs.len()` players (also `Scenario.game`, with the agent's parameters).
     pub fn from_parts(
         dynamics: Model,

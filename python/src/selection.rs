@@ -6,7 +6,9 @@ use std::borrow::Cow;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use planner::selection::{Observation, Ranked, score};
 use planner::{Dynamics, Method, Model, SelectionParams};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use crate::convert::{Floats, matrix};
 use crate::errors::{invalid, planner_field};
@@ -23,6 +25,7 @@ struct Setup {
 }
 
 /// Optional overrides of the scenario's (or the default) selection parameters.
+#[derive(Default)]
 struct Knobs {
     model: Option<String>,
     dt: Option<f64>,
@@ -141,9 +144,47 @@ impl<'a> Snapshot<'a> {
     }
 }
 
+/// The setup and the snapshot of a call: `method`, the arrays, and the keyword `options`
+/// (`scenario`, `model`, `dt`, `mu`, `radius`, `kappa`, `comm_radius`).
+fn prepare<'a>(
+    method: &str,
+    states: &'a Floats<'_>,
+    ego: usize,
+    controls: Option<&'a Floats<'_>>,
+    prev_states: Option<&'a Floats<'_>>,
+    options: Option<&Bound<'_, PyDict>>,
+) -> PyResult<(Setup, Snapshot<'a>)> {
+    let mut k = Knobs::default();
+    let mut sc: Option<PyRef<'_, Scenario>> = None;
+    for (key, v) in options.into_iter().flat_map(|o| o.iter()) {
+        let key: String = key.extract()?;
+        let num = |v: &Bound<'_, PyAny>| -> PyResult<Option<f64>> {
+            v.extract().map_err(|e| invalid(&key, e))
+        };
+        match key.as_str() {
+            "scenario" if v.is_none() => sc = None,
+            "scenario" => sc = Some(v.extract().map_err(|e| invalid(&key, e))?),
+            "model" => k.model = v.extract().map_err(|e| invalid(&key, e))?,
+            "dt" => k.dt = num(&v)?,
+            "mu" => k.mu = num(&v)?,
+            "radius" => k.radius = num(&v)?,
+            "kappa" => k.kappa = num(&v)?,
+            "comm_radius" => k.comm_radius = num(&v)?,
+            _ => {
+                return Err(PyTypeError::new_err(format!(
+                    "unexpected keyword argument '{key}'"
+                )));
+            }
+        }
+    }
+    let setup = Setup::new(method, k, sc.as_deref())?;
+    let snap = Snapshot::new(&setup.model, states, ego, controls, prev_states)?;
+    Ok((setup, snap))
+}
+
 /// The `p` most significant robots for `ego`: `(ids, scores, candidates)`.
 #[pyfunction]
-#[pyo3(signature = (method, states, ego, p, *, controls=None, prev_states=None, scenario=None, model=None, dt=None, mu=None, radius=None, kappa=None, comm_radius=None))]
+#[pyo3(signature = (method, states, ego, p, *, controls=None, prev_states=None, **options))]
 #[allow(clippy::too_many_arguments)]
 #[allow(clippy::type_complexity)]
 pub fn select<'py>(
@@ -154,33 +195,19 @@ pub fn select<'py>(
     p: usize,
     controls: Option<Floats<'py>>,
     prev_states: Option<Floats<'py>>,
-    scenario: Option<PyRef<'py, Scenario>>,
-    model: Option<String>,
-    dt: Option<f64>,
-    mu: Option<f64>,
-    radius: Option<f64>,
-    kappa: Option<f64>,
-    comm_radius: Option<f64>,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<f64>>, usize)> {
-    let knobs = Knobs {
-        model,
-        dt,
-        mu,
-        radius,
-        kappa,
-        comm_radius,
-    };
-    let setup = Setup::new(method, knobs, scenario.as_deref())?;
-    if p == 0 && setup.method != Method::FullGame {
-        return Err(invalid("p", "must be >= 1"));
-    }
-    let snap = Snapshot::new(
-        &setup.model,
+    let (setup, snap) = prepare(
+        method,
         &states,
         ego,
         controls.as_ref(),
         prev_states.as_ref(),
+        options,
     )?;
+    if p == 0 && setup.method != Method::FullGame {
+        return Err(invalid("p", "must be >= 1"));
+    }
     let cands = snap.candidates(setup.model.pos_dim(), setup.comm_radius);
     let others: Vec<Observation<'_>> = cands.iter().map(|&j| snap.obs(j)).collect();
     let keep = if setup.method == Method::FullGame {
@@ -213,8 +240,7 @@ pub fn select<'py>(
 
 /// Every robot's score for `ego` (NaN for the ego and robots outside `comm_radius`).
 #[pyfunction]
-#[pyo3(signature = (method, states, ego, *, controls=None, prev_states=None, scenario=None, model=None, dt=None, mu=None, radius=None, kappa=None, comm_radius=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (method, states, ego, *, controls=None, prev_states=None, **options))]
 pub fn scores<'py>(
     py: Python<'py>,
     method: &str,
@@ -222,29 +248,15 @@ pub fn scores<'py>(
     ego: usize,
     controls: Option<Floats<'py>>,
     prev_states: Option<Floats<'py>>,
-    scenario: Option<PyRef<'py, Scenario>>,
-    model: Option<String>,
-    dt: Option<f64>,
-    mu: Option<f64>,
-    radius: Option<f64>,
-    kappa: Option<f64>,
-    comm_radius: Option<f64>,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let knobs = Knobs {
-        model,
-        dt,
-        mu,
-        radius,
-        kappa,
-        comm_radius,
-    };
-    let setup = Setup::new(method, knobs, scenario.as_deref())?;
-    let snap = Snapshot::new(
-        &setup.model,
+    let (setup, snap) = prepare(
+        method,
         &states,
         ego,
         controls.as_ref(),
         prev_states.as_ref(),
+        options,
     )?;
     let out = PyArray1::from_vec(py, vec![f64::NAN; snap.n_robots]);
     {

@@ -78,3 +78,10 @@ def test_bad_selection_names_the_field(kwargs, field):
     args.update(kwargs)
     with pytest.raises(ValueError, match=f"field `{field}`"):
         lg.select(args.pop("method"), args.pop("states"), args.pop("ego"), args.pop("p"), **args)
+
+
+def test_unknown_keyword_is_a_type_error():
+    with pytest.raises(TypeError, match="unexpected keyword argument 'kapa'"):
+        lg.select("cbf", np.zeros((3, 4)), 0, 1, kapa=5.0)
+    with pytest.raises(ValueError, match="field `scenario`"):
+        lg.scores("cbf", np.zeros((3, 4)), 0, scenario="grid3x3.toml")
