@@ -150,8 +150,8 @@ fn prepare<'a>(
     method: &str,
     states: &'a Floats<'_>,
     ego: usize,
-    controls: Option<&'a Floats<'_>>,
-    prev_states: Option<&'a Floats<'_>>,
+    controls: &'a Option<Floats<'_>>,
+    prev_states: &'a Option<Floats<'_>>,
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<(Setup, Snapshot<'a>)> {
     let mut k = Knobs::default();
@@ -178,7 +178,13 @@ fn prepare<'a>(
         }
     }
     let setup = Setup::new(method, k, sc.as_deref())?;
-    let snap = Snapshot::new(&setup.model, states, ego, controls, prev_states)?;
+    let snap = Snapshot::new(
+        &setup.model,
+        states,
+        ego,
+        controls.as_ref(),
+        prev_states.as_ref(),
+    )?;
     Ok((setup, snap))
 }
 
@@ -197,14 +203,7 @@ pub fn select<'py>(
     prev_states: Option<Floats<'py>>,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<f64>>, usize)> {
-    let (setup, snap) = prepare(
-        method,
-        &states,
-        ego,
-        controls.as_ref(),
-        prev_states.as_ref(),
-        options,
-    )?;
+    let (setup, snap) = prepare(method, &states, ego, &controls, &prev_states, options)?;
     if p == 0 && setup.method != Method::FullGame {
         return Err(invalid("p", "must be >= 1"));
     }
@@ -250,14 +249,7 @@ pub fn scores<'py>(
     prev_states: Option<Floats<'py>>,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (setup, snap) = prepare(
-        method,
-        &states,
-        ego,
-        controls.as_ref(),
-        prev_states.as_ref(),
-        options,
-    )?;
+    let (setup, snap) = prepare(method, &states, ego, &controls, &prev_states, options)?;
     let out = PyArray1::from_vec(py, vec![f64::NAN; snap.n_robots]);
     {
         let mut rw = out.readwrite();
