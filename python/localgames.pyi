@@ -7,7 +7,9 @@ with the field it names (``field `weights.r`: ...``), as the command line's mess
 
 from os import PathLike
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence, Union
+from typing import Any, Mapping, Optional, Sequence, TypedDict, Union, final
+
+from typing_extensions import Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -16,14 +18,20 @@ __version__: str
 METHODS: list[str]
 """The selection methods: ``nn``, ``ce``, ``jacobian``, ``hessian``, ``bf``, ``cbf``, ``full``."""
 
-ArrayLike = npt.ArrayLike
-StrPath = Union[str, PathLike[str]]
+__all__ = [
+    "Game", "METHODS", "Run", "RunError", "Scenario", "Solution", "run", "scores", "select",
+    "__version__",
+]
+
+_ArrayLike = npt.ArrayLike
+_StrPath = Union[str, PathLike[str]]
 
 class RunError(RuntimeError):
     """A run failed: the message is the coordinator's own, ``exit_code`` its exit status."""
 
     exit_code: Optional[int]
 
+@final
 class Solution:
     """The result of :meth:`Game.solve`.
 
@@ -54,6 +62,7 @@ class Solution:
         """Shift the controls one step in place (``u_k <- u_{k+1}``, the last repeated):
         the warm start of the next receding-horizon tick."""
 
+@final
 class Game:
     """A local Nash game (eq. ``costex``) of ``n_players`` robots of one model over
     ``horizon`` steps, solved by ``planner::Solver``, whose workspace is allocated here once
@@ -85,23 +94,23 @@ class Game:
     state_dim: int
     control_dim: int
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         model: str,
         n_players: int,
         horizon: int,
         dt: float,
-        weights: Union[Mapping[str, ArrayLike], Sequence[Mapping[str, ArrayLike]]],
+        weights: Union[Mapping[str, _ArrayLike], Sequence[Mapping[str, _ArrayLike]]],
         mu: float,
         radius: float,
         limits: Optional[Mapping[str, Any]] = None,
         settings: Optional[Mapping[str, Any]] = None,
-    ) -> None: ...
+    ) -> Game: ...
     def solve(
         self,
-        x0: ArrayLike,
-        goals: ArrayLike,
-        warm: Union[Solution, ArrayLike, None] = None,
+        x0: _ArrayLike,
+        goals: _ArrayLike,
+        warm: Union[Solution, _ArrayLike, None] = None,
     ) -> Solution:
         """Solve from the joint initial state ``x0`` ``(n_players, n)`` toward ``goals``
         (``(n_players, n)`` goal states, or ``(n_players, pos_dim)`` positions at rest).
@@ -111,57 +120,49 @@ class Game:
         array ``(n_players, T, m)`` is copied into a new solution. Non-convergence is a
         status, not an exception.
         """
-    def step(self, x: ArrayLike, u: ArrayLike) -> npt.NDArray[np.float64]:
+    def step(self, x: _ArrayLike, u: _ArrayLike) -> npt.NDArray[np.float64]:
         """One step ``f(x, u)`` of the model for one robot."""
 
+class _SelectOptions(TypedDict, total=False):
+    """The keyword options of :func:`select` and :func:`scores`."""
+
+    controls: Optional[_ArrayLike]
+    """``(N, m)``: the robots' last applied controls (default zeros)."""
+    prev_states: Optional[_ArrayLike]
+    """``(N, n)``: the states one tick earlier (cost evolution; ``None`` on the first tick)."""
+    scenario: Optional[Scenario]
+    """Where the options below default from (its model, dt, ``[cost]``, kappa, comm_radius)."""
+    model: Optional[str]
+    dt: Optional[float]
+    mu: Optional[float]
+    radius: Optional[float]
+    kappa: Optional[float]
+    comm_radius: Optional[float]
+    """Candidates are the other robots within this distance (default: all)."""
+
 def select(
-    method: str,
-    states: ArrayLike,
-    ego: int,
-    p: int,
-    *,
-    controls: Optional[ArrayLike] = None,
-    prev_states: Optional[ArrayLike] = None,
-    scenario: Optional[Scenario] = None,
-    model: Optional[str] = None,
-    dt: Optional[float] = None,
-    mu: Optional[float] = None,
-    radius: Optional[float] = None,
-    kappa: Optional[float] = None,
-    comm_radius: Optional[float] = None,
+    method: str, states: _ArrayLike, ego: int, p: int, **options: Unpack[_SelectOptions]
 ) -> tuple[npt.NDArray[np.uint32], npt.NDArray[np.float64], int]:
     """The ``p`` most significant other robots for robot ``ego``, as the agent selects them.
 
-    ``states`` ``(N, n)`` are all robots' states, ``controls`` ``(N, m)`` their last applied
-    controls (default zeros), ``prev_states`` ``(N, n)`` the states one tick earlier (cost
-    evolution; ``None`` on the first tick). ``method`` is one of :data:`METHODS`. The
-    candidates are every other robot within ``comm_radius``. Model, ``dt``, ``mu``,
-    ``radius``, ``kappa`` and ``comm_radius`` come from the arguments, else from
-    ``scenario``, else the shipped defaults (double integrator, 0.1 s, 1000, 0.6 m, 5, none).
+    ``states`` ``(N, n)`` are all robots' states; ``method`` is one of :data:`METHODS`; the
+    options are :class:`_SelectOptions`. The candidates are every other robot within
+    ``comm_radius``. Model, ``dt``, ``mu``, ``radius``, ``kappa`` and ``comm_radius`` come
+    from the options, else from ``scenario``, else the shipped defaults (double integrator,
+    0.1 s, 1000, 0.6 m, 5, none). An unknown option is a ``TypeError``.
 
     Returns ``(ids, scores, candidates)``: the selected ids, most significant first, their
     scores, and the number of candidates. ``full`` returns every candidate.
     """
 
 def scores(
-    method: str,
-    states: ArrayLike,
-    ego: int,
-    *,
-    controls: Optional[ArrayLike] = None,
-    prev_states: Optional[ArrayLike] = None,
-    scenario: Optional[Scenario] = None,
-    model: Optional[str] = None,
-    dt: Optional[float] = None,
-    mu: Optional[float] = None,
-    radius: Optional[float] = None,
-    kappa: Optional[float] = None,
-    comm_radius: Optional[float] = None,
+    method: str, states: _ArrayLike, ego: int, **options: Unpack[_SelectOptions]
 ) -> npt.NDArray[np.float64]:
     """Every robot's score for ``ego`` under ``method`` (length ``N``; NaN for the ego and
     for robots outside ``comm_radius``). Larger is more significant for ``ce``,
     ``jacobian``, ``hessian``; smaller for the others."""
 
+@final
 class Scenario:
     """A scenario file, validated as ``coordinator run`` validates it."""
 
@@ -181,7 +182,7 @@ class Scenario:
     """``[cost]``: ``q``, ``qf``, ``r``, ``mu``, ``radius``."""
 
     @staticmethod
-    def load(path: StrPath) -> Scenario:
+    def load(path: _StrPath) -> Scenario:
         """Read and validate a file. ``OSError`` if unreadable, ``ValueError`` naming the
         file and the field if invalid."""
     @staticmethod
@@ -206,6 +207,7 @@ class Scenario:
         """The agent's game of ``players + 1`` robots (default the scenario's ``p``): model,
         horizon, weights, collision cost, ``[limits]`` and ``[solver]``."""
 
+@final
 class Run:
     """A run directory, its ``log.bin`` read at open (``runlog::RunLog``).
 
@@ -228,7 +230,7 @@ class Run:
     """Controls applied over every tick, ``(ticks, N, m)``."""
 
     @staticmethod
-    def open(dir: StrPath) -> Run: ...
+    def open(dir: _StrPath) -> Run: ...
     def agent(self, tick: int, robot: int) -> dict[str, Any]:
         """What robot ``robot``'s agent logged at tick ``tick``: ``status``, ``iterations``,
         ``residual``, ``selected`` (ids, most significant first), ``scores``, ``candidates``,
@@ -240,15 +242,15 @@ class Run:
         lines export), ``filter``, ``filter_change``, ``clipped``."""
 
 def run(
-    scenario: Union[Scenario, StrPath],
+    scenario: Union[Scenario, _StrPath],
     *,
     method: Optional[str] = None,
     players: Optional[int] = None,
     seed: Optional[int] = None,
-    out: Optional[StrPath] = None,
+    out: Optional[_StrPath] = None,
     max_ticks: Optional[int] = None,
     force: bool = False,
-    bin_dir: Optional[StrPath] = None,
+    bin_dir: Optional[_StrPath] = None,
     args: Optional[Sequence[str]] = None,
 ) -> Run:
     """Run a scenario with the real processes: ``coordinator run SCENARIO --quiet`` with the
