@@ -6,7 +6,8 @@ to the antipodes, the shipped weights, mu = 1000, R = 0.6 m, T = 20, dt = 0.1; e
 solved warm from the previous solution shifted, the next state the plan's step 1 plus a
 fixed disturbance. The two sides solve the same problems bit for bit (the test suite checks
 it), so the difference is the cost of the call from Python: converting and copying ``x0`` and
-the goals, the in-place solution, the GIL released around the solve. The warm solves (every
+the goals, the in-place solution, the GIL released around the solve (printed on its own:
+the wall time of each call minus the solver's own clock, ``Solution.elapsed``). The warm solves (every
 tick but the first of each loop) are timed; the rounds alternate Rust and Python.
 
     python3 python/examples/bench_solve.py [--ticks 60] [--reps 10] [--rounds 3]
@@ -36,13 +37,20 @@ def rust_exe(given):
     return REPO / "target" / "release" / "examples" / "game_stdio"
 
 
-def python_times(ticks, reps):
+def python_times(ticks, reps, overhead):
+    """The wall times of the warm solves called from Python; appends to ``overhead`` what
+    each call cost beyond the solve itself (the wall time minus the solver's own clock)."""
     game = lg.Game("double_integrator", 5, 20, 0.1, DI_WEIGHTS, 1000.0, 0.6)
     x0, goals = circle(5, 4)
     out = []
+
+    def record(k, sol, ns):
+        if k > 0:
+            out.append(ns)
+            overhead.append(ns - sol.elapsed * 1e9)
+
     for _ in range(reps):
-        receding_horizon(game, x0, goals, ticks,
-                         lambda k, _sol, ns: out.append(ns) if k > 0 else None)
+        receding_horizon(game, x0, goals, ticks, record)
     return out
 
 
@@ -61,11 +69,11 @@ def main():
     exe = rust_exe(args.rust_bin)
     x0, goals = circle(5, 4)
     text = spec("double_integrator", 0.1, 5, 20, args.ticks, DI_WEIGHTS, 1000.0, 0.6, x0, goals)
-    rust, py = [], []
+    rust, py, overhead = [], [], []
     for _ in range(args.rounds):
         out = run_stdio(exe, text, "--bench", str(args.reps))
         rust.extend(int(v) for v in out.split())
-        py.extend(python_times(args.ticks, args.reps))
+        py.extend(python_times(args.ticks, args.reps, overhead))
     (rm, r99), (pm, p99) = stats(rust), stats(py)
     load = os.getloadavg()
     print(f"warm 5-player double-integrator solve, {len(rust)} solves per side, "
@@ -73,6 +81,8 @@ def main():
     print(f"  Rust    median {rm:8.1f} us   p99 {r99:8.1f} us")
     print(f"  Python  median {pm:8.1f} us   p99 {p99:8.1f} us")
     print(f"  ratio   median {pm / rm:8.3f}      p99 {p99 / r99:8.3f}")
+    om, o99 = stats(overhead)
+    print(f"  the call from Python beyond the solve: median {om:.2f} us, p99 {o99:.2f} us")
 
 
 if __name__ == "__main__":
