@@ -187,8 +187,9 @@ pub struct RunArgs {
     /// or zenoh (TCP; agents may run on other hosts).
     #[arg(long, value_enum, default_value_t = TransportKind::Shm, help_heading = "Transport")]
     pub transport: TransportKind,
-    /// Zenoh endpoint the coordinator listens on [default: tcp/127.0.0.1:7447]; use
-    /// tcp/0.0.0.0:PORT (or this host's address) for agents on other hosts.
+    /// Zenoh endpoint the coordinator listens on [default: a free port of 127.0.0.1, chosen
+    /// per run and written into agent-commands.txt]; use tcp/0.0.0.0:PORT (or this host's
+    /// address) for agents on other hosts.
     #[arg(long, value_name = "ENDPOINT", help_heading = "Transport")]
     pub listen: Option<String>,
     /// Start no agents: write agent-secret and agent-commands.txt into the run directory and

@@ -198,6 +198,11 @@ pub fn run_in_process(opts: &RunOptions, agents: InProcessAgents<'_>) -> Result<
 }
 
 fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Result<RunOutcome> {
+    let mut opts = opts.clone();
+    opts.transport
+        .per_run_port()
+        .context("choosing the run's Zenoh port")?;
+    let opts = &opts;
     let wall = Instant::now();
     crate::signals::install().context("installing the signal handlers")?;
     let mut scenario = Scenario::load(&opts.scenario)?;

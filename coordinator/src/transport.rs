@@ -72,10 +72,12 @@ pub trait CoordinatorLink {
     fn tick_publisher_id(&self) -> u128;
 }
 
-/// The endpoint `coordinator run --transport zenoh` listens on by default (Zenoh's port).
-/// Here, not in [`crate::zenoh`], because the run options need it and `zenoh` implements
-/// this module's [`CoordinatorLink`]: defined there, the two modules would import each other.
-pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+/// The address `coordinator run --transport zenoh` listens on by default, on a port of its
+/// own ([`TransportOptions::per_run_port`]): a fixed default port (Zenoh's 7447) let any
+/// local user block every default run by holding connections to it. Here, not in
+/// [`crate::zenoh`], because the run options need it and `zenoh` implements this module's
+/// [`CoordinatorLink`]: defined there, the two modules would import each other.
+pub const DEFAULT_LISTEN_HOST: &str = "127.0.0.1";
 
 /// Which transport a run uses (`coordinator run --transport`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -102,7 +104,8 @@ impl TransportKind {
 pub struct TransportOptions {
     /// The transport.
     pub kind: TransportKind,
-    /// Zenoh: the endpoint the router listens on ([`DEFAULT_LISTEN`] when `None`).
+    /// Zenoh: the endpoint the router listens on (a free port on [`DEFAULT_LISTEN_HOST`],
+    /// chosen when the run starts, when `None`).
     pub listen: Option<String>,
     /// Zenoh: spawn no agents; they are started elsewhere (see `agent-commands.txt` in the
     /// run directory) and connect to `listen`.
@@ -113,8 +116,22 @@ pub struct TransportOptions {
 }
 
 impl TransportOptions {
-    /// The listen endpoint of a Zenoh run.
+    /// The listen endpoint of a Zenoh run (after [`TransportOptions::per_run_port`]; empty
+    /// before, which no router accepts).
     pub fn listen(&self) -> &str {
-        self.listen.as_deref().unwrap_or(DEFAULT_LISTEN)
+        self.listen.as_deref().unwrap_or_default()
+    }
+
+    /// Without `--listen`, a Zenoh run listens on a port of its own: one the kernel reports
+    /// free on [`DEFAULT_LISTEN_HOST`] now. Another process could take it before the router
+    /// binds it; the run then fails at once with "is the port in use" (nothing is claimed
+    /// yet) and a retry gets another port.
+    pub fn per_run_port(&mut self) -> std::io::Result<()> {
+        if self.kind == TransportKind::Zenoh && self.listen.is_none() {
+            let probe = std::net::TcpListener::bind((DEFAULT_LISTEN_HOST, 0))?;
+            let port = probe.local_addr()?.port();
+            self.listen = Some(format!("tcp/{DEFAULT_LISTEN_HOST}:{port}"));
+        }
+        Ok(())
     }
 }

@@ -587,3 +587,40 @@ fn a_port_in_use_leaves_no_run_directory_behind() -> Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+/// Without `--listen` a Zenoh run listens on a port of its own: held connections to Zenoh's
+/// well-known port 7447 (issue 22: 600 of them aborted every default run) do not concern it.
+#[test]
+fn a_default_zenoh_run_has_its_own_port() -> Result<()> {
+    let _lock = exclusive();
+    let dir = temp_dir("zenoh-own-port")?;
+    let scenario = short_grid3x3(&dir, Some(3))?;
+    // Whoever holds 7447 (this test, if it is free) does not block the run.
+    let _held = std::net::TcpListener::bind("127.0.0.1:7447");
+    let run = start_run(
+        &scenario,
+        &dir.join("run"),
+        &["--transport", "zenoh", "--remote-agents"],
+    )?;
+    let lines = agent_commands(&dir.join("run"))?;
+    let connect = lines[0]
+        .iter()
+        .skip_while(|a| *a != "--connect")
+        .nth(1)
+        .context("no --connect")?
+        .clone();
+    ensure!(
+        connect.starts_with("tcp/127.0.0.1:") && !connect.ends_with(":7447"),
+        "{connect}"
+    );
+    let guards: Vec<ProcessGuard> = lines
+        .iter()
+        .enumerate()
+        .map(|(i, l)| start_agent(l, &dir.join(format!("agent-{i}.log"))))
+        .collect::<Result<_>>()?;
+    let done = run.finish(TIMEOUT)?;
+    ensure!(done.summary()?.ticks == 3);
+    drop(guards);
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
