@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail, ensure};
 use clap::{Parser, ValueEnum};
 use planner::{Dynamics, RobotModel};
-use runlog::{AgentRecord, RunLog};
+use runlog::{RunLog, TrajectoryRow};
 use scenario::ModelKind;
 use serde_json::{Map, Value, json};
 
@@ -238,8 +238,6 @@ struct Loaded {
     log: RunLog,
     model: ModelKind,
     goals: Vec<Vec<f64>>,
-    /// The agent fields of a final-state record: nothing was solved, filtered or clipped.
-    after_end: AgentRecord,
 }
 
 fn load(src: &Source) -> Result<Loaded> {
@@ -263,31 +261,7 @@ fn load(src: &Source) -> Result<Loaded> {
         log.header.control_dim,
         model.name()
     );
-    let robots = log.header.n_robots;
-    for t in &log.ticks {
-        ensure!(
-            t.states.len() == robots * n
-                && t.controls.len() == robots * m
-                && t.agents.len() == robots,
-            "cannot read {}: tick {} does not hold {robots} robots",
-            path.display(),
-            t.tick
-        );
-    }
-    if let Some(end) = &log.end {
-        ensure!(
-            end.final_states.len() == robots * n,
-            "cannot read {}: the end record does not hold {robots} robots",
-            path.display()
-        );
-    }
-    let after_end = AgentRecord::unsolved(runlog::AgentStatus::NoGame);
-    Ok(Loaded {
-        log,
-        model,
-        goals,
-        after_end,
-    })
+    Ok(Loaded { log, model, goals })
 }
 
 fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
@@ -334,55 +308,24 @@ fn write_all(sources: &[Source], format: Format, tmp: &Path) -> Result<u64> {
     Ok(count)
 }
 
-/// One exported record: robot `robot` at the start of tick `tick`, or, without `agent`, its
-/// final state after the last tick.
+/// One exported record: a [`runlog::TrajectoryRow`] of a run (a sweep's `run`), with the
+/// robot's goal.
 struct Record<'a> {
     model: ModelKind,
     run: Option<&'a (String, usize, u64)>,
-    tick: u64,
-    /// Every robot's state, `N * n`.
-    states: &'a [f64],
-    /// Every robot's control, `N * m` (`None` for the final state).
-    controls: Option<&'a [f64]>,
-    /// The robot's agent record (`Loaded::after_end` for the final state).
-    agent: &'a AgentRecord,
+    row: TrajectoryRow<'a>,
     goal: &'a [f64],
     dt: f64,
-    robot: usize,
 }
 
 fn records<'a>(l: &'a Loaded, src: &'a Source) -> impl Iterator<Item = Record<'a>> + 'a {
-    let robots = l.log.header.n_robots;
-    let record = move |tick: u64,
-                       states: &'a [f64],
-                       controls: Option<&'a [f64]>,
-                       agents: Option<&'a [AgentRecord]>,
-                       robot: usize| Record {
+    l.log.trajectory().map(move |row| Record {
         model: l.model,
         run: src.run.as_ref(),
-        tick,
-        states,
-        controls,
-        agent: agents.map_or(&l.after_end, |a| &a[robot]),
-        goal: l.goals[robot].as_slice(),
+        row,
+        goal: l.goals[row.robot].as_slice(),
         dt: l.log.header.dt,
-        robot,
-    };
-    let ticks = l.log.ticks.iter().flat_map(move |t| {
-        (0..robots).map(move |r| {
-            record(
-                t.tick,
-                &t.states,
-                Some(t.controls.as_slice()),
-                Some(t.agents.as_slice()),
-                r,
-            )
-        })
-    });
-    let end = l.log.end.iter().flat_map(move |e| {
-        (0..robots).map(move |r| record(e.ticks, &e.final_states, None, None, r))
-    });
-    ticks.chain(end)
+    })
 }
 
 /// Shortest round-trip text of a number (scientific notation for very small and very large
@@ -402,27 +345,7 @@ fn json_float(v: f64) -> Value {
 
 impl Record<'_> {
     fn time(&self) -> f64 {
-        self.tick as f64 * self.dt
-    }
-
-    fn state(&self) -> &[f64] {
-        let n = state_names(self.model).len();
-        &self.states[self.robot * n..(self.robot + 1) * n]
-    }
-
-    fn control(&self) -> Option<&[f64]> {
-        let m = control_names(self.model).len();
-        self.controls
-            .map(|c| &c[self.robot * m..(self.robot + 1) * m])
-    }
-
-    /// The solver status name, `end` for the final state.
-    fn status(&self) -> &'static str {
-        if self.controls.is_some() {
-            self.agent.status.name()
-        } else {
-            "end"
-        }
+        self.row.tick as f64 * self.dt
     }
 
     fn csv(&self) -> String {
@@ -431,18 +354,18 @@ impl Record<'_> {
             f.extend([method.clone(), p.to_string(), seed.to_string()]);
         }
         f.extend([
-            self.tick.to_string(),
+            self.row.tick.to_string(),
             float(self.time()),
-            self.robot.to_string(),
+            self.row.robot.to_string(),
         ]);
-        f.extend(self.state().iter().map(|&v| float(v)));
-        match self.control() {
+        f.extend(self.row.state.iter().map(|&v| float(v)));
+        match self.row.control {
             Some(u) => f.extend(u.iter().map(|&v| float(v))),
             None => f.extend(control_names(self.model).iter().map(|_| String::new())),
         }
-        let a = self.agent;
+        let a = self.row.agent;
         f.extend([
-            self.status().to_string(),
+            self.row.status_name().to_string(),
             a.iterations.to_string(),
             float(a.residual),
             a.selected
@@ -465,18 +388,18 @@ impl Record<'_> {
             o.insert("p".into(), json!(p));
             o.insert("seed".into(), json!(seed));
         }
-        o.insert("tick".into(), json!(self.tick));
+        o.insert("tick".into(), json!(self.row.tick));
         o.insert("time".into(), json_float(self.time()));
-        o.insert("robot".into(), json!(self.robot));
-        for (name, &v) in state_names(self.model).iter().zip(self.state()) {
+        o.insert("robot".into(), json!(self.row.robot));
+        for (name, &v) in state_names(self.model).iter().zip(self.row.state) {
             o.insert((*name).into(), json_float(v));
         }
         for (k, name) in control_names(self.model).iter().enumerate() {
-            let v = self.control().map_or(Value::Null, |u| json_float(u[k]));
+            let v = self.row.control.map_or(Value::Null, |u| json_float(u[k]));
             o.insert((*name).into(), v);
         }
-        let a = self.agent;
-        o.insert("status".into(), json!(self.status()));
+        let a = self.row.agent;
+        o.insert("status".into(), json!(self.row.status_name()));
         o.insert("iterations".into(), json!(a.iterations));
         o.insert("residual".into(), json_float(a.residual));
         o.insert("selected".into(), json!(a.selected));
@@ -493,7 +416,7 @@ impl Record<'_> {
 
     /// The `foxglove.PoseInFrame` message of this record.
     fn pose(&self) -> Value {
-        let s = self.state();
+        let s = self.row.state;
         let (position, q) = self.model.model(NAMES_DT).pose(s);
         let (sec, nsec) = split_ns(time_ns(self.time()));
         json!({
@@ -653,8 +576,8 @@ fn write_mcap<W: Write + std::io::Seek>(sources: &[Source], w: W) -> Result<u64>
         }
         for rec in records(&l, src) {
             let t = time_ns(rec.time());
-            let seq = u32::try_from(rec.tick).unwrap_or(u32::MAX);
-            let (pose, status) = channels[rec.robot];
+            let seq = u32::try_from(rec.row.tick).unwrap_or(u32::MAX);
+            let (pose, status) = channels[rec.row.robot];
             for (channel_id, msg) in [(pose, rec.pose()), (status, Value::Object(rec.json()))] {
                 writer.write_to_known_channel(
                     &mcap::records::MessageHeader {

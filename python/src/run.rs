@@ -155,20 +155,8 @@ impl Run {
     /// Reads `dir/log.bin`.
     pub fn read(dir: &Path) -> PyResult<Self> {
         let log = RunLog::read(dir).map_err(log_err)?;
+        // RunLog::read checked every record against the header's robots.
         let (n, m) = (log.header.state_dim, log.header.control_dim);
-        let robots = log.header.n_robots;
-        for t in &log.ticks {
-            if t.states.len() != robots * n
-                || t.controls.len() != robots * m
-                || t.agents.len() != robots
-            {
-                return Err(PyValueError::new_err(format!(
-                    "{}: tick {} does not hold {robots} robots",
-                    dir.join(runlog::LOG_FILE).display(),
-                    t.tick
-                )));
-            }
-        }
         Ok(Self {
             dir: dir.to_path_buf(),
             log,

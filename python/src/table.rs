@@ -1,58 +1,22 @@
-//! `Run.to_pandas`: the records of `coordinator export` (one per tick and robot, then one per
-//! robot with its final state, status `end`; the same columns in the same order, goals last)
-//! as a `pandas.DataFrame`, built column by column from NumPy arrays.
+//! `Run.to_pandas`: the records of `coordinator export` (`runlog::RunLog::trajectory`: one
+//! per tick and robot, then one per robot with its final state, status `end`; the same
+//! columns in the same order, goals last) as a `pandas.DataFrame`, built column by column
+//! from NumPy arrays.
 
 use numpy::PyArray1;
 use planner::{Dynamics, RobotModel};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use runlog::{AgentRecord, AgentStatus, RunLog};
+use runlog::{RunLog, TrajectoryRow};
 
 use crate::errors::scenario as scenario_err;
-
-/// One record: the tick, every robot's states and controls (`None` after the end), the
-/// robot's agent record, the robot.
-struct Row<'a> {
-    tick: u64,
-    states: &'a [f64],
-    controls: Option<&'a [f64]>,
-    agent: &'a AgentRecord,
-    robot: usize,
-}
-
-/// The records of `log` in the export's order.
-fn rows<'a>(log: &'a RunLog, after_end: &'a AgentRecord) -> Vec<Row<'a>> {
-    let robots = log.header.n_robots;
-    let mut out = Vec::with_capacity((log.ticks.len() + 1) * robots);
-    for t in &log.ticks {
-        out.extend((0..robots).map(|robot| Row {
-            tick: t.tick,
-            states: &t.states,
-            controls: Some(&t.controls),
-            agent: &t.agents[robot],
-            robot,
-        }));
-    }
-    if let Some(e) = &log.end {
-        out.extend((0..robots).map(|robot| Row {
-            tick: e.ticks,
-            states: &e.final_states,
-            controls: None,
-            agent: after_end,
-            robot,
-        }));
-    }
-    out
-}
 
 /// The export's columns of `log`, as a DataFrame.
 pub fn data_frame<'py>(py: Python<'py>, log: &RunLog) -> PyResult<Bound<'py, PyAny>> {
     let sc = log.header.scenario().map_err(scenario_err)?;
     let model = sc.dynamics.model.model(log.header.dt);
-    let (n, m) = (log.header.state_dim, log.header.control_dim);
-    let after_end = AgentRecord::unsolved(AgentStatus::NoGame);
-    let rows = rows(log, &after_end);
-    let f64s = |f: &dyn Fn(&Row<'_>) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    let rows: Vec<TrajectoryRow<'_>> = log.trajectory().collect();
+    let f64s = |f: &dyn Fn(&TrajectoryRow<'_>) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
     let cols = PyDict::new(py);
     let mut order: Vec<&str> = vec!["tick", "time", "robot"];
     let ticks: Vec<u64> = rows.iter().map(|r| r.tick).collect();
@@ -62,22 +26,15 @@ pub fn data_frame<'py>(py: Python<'py>, log: &RunLog) -> PyResult<Bound<'py, PyA
     let ids: Vec<u64> = rows.iter().map(|r| r.robot as u64).collect();
     cols.set_item("robot", PyArray1::from_vec(py, ids))?;
     for (c, name) in model.state_names().iter().enumerate() {
-        let v = f64s(&|r| r.states[r.robot * n + c]);
-        cols.set_item(*name, PyArray1::from_vec(py, v))?;
+        cols.set_item(*name, PyArray1::from_vec(py, f64s(&|r| r.state[c])))?;
         order.push(name);
     }
     for (c, name) in model.control_names().iter().enumerate() {
-        let v = f64s(&|r| r.controls.map_or(f64::NAN, |u| u[r.robot * m + c]));
+        let v = f64s(&|r| r.control.map_or(f64::NAN, |u| u[c]));
         cols.set_item(*name, PyArray1::from_vec(py, v))?;
         order.push(name);
     }
-    let status: Vec<&str> = rows
-        .iter()
-        .map(|r| match r.controls {
-            Some(_) => r.agent.status.name(),
-            None => "end",
-        })
-        .collect();
+    let status: Vec<&str> = rows.iter().map(TrajectoryRow::status_name).collect();
     let iterations: Vec<u32> = rows.iter().map(|r| r.agent.iterations).collect();
     let selected: Vec<Vec<u32>> = rows.iter().map(|r| r.agent.selected.clone()).collect();
     let filter: Vec<&str> = rows.iter().map(|r| r.agent.filter.name()).collect();

@@ -215,6 +215,36 @@ fn decode<T: DeserializeOwned>(path: &Path, frame: &Frame, what: &str) -> Result
         .map_err(|e| corrupt(path, frame.offset, &format!("bad {what}: {e}")))
 }
 
+/// Whether `record` holds the header's robots: `N * n` states, `N * m` controls and `N`
+/// agent records a tick, `N * n` final states and `N` goal flags at the end; so that every
+/// reader can slice a robot's part (as [`RunLog::trajectory`] does) without checking again.
+fn check_shape(header: &LogHeader, record: &LogRecord) -> Result<(), String> {
+    let (robots, n, m) = (header.n_robots, header.state_dim, header.control_dim);
+    let ok = match record {
+        LogRecord::Tick(t) => {
+            t.states.len() == robots * n
+                && t.controls.len() == robots * m
+                && t.agents.len() == robots
+                && t.inert.len() == robots
+        }
+        LogRecord::End(e) => {
+            e.final_states.len() == robots * n
+                && e.reached.len() == robots
+                && e.first_reached.len() == robots
+        }
+    };
+    match (ok, record) {
+        (true, _) => Ok(()),
+        (false, LogRecord::Tick(t)) => Err(format!(
+            "tick {} does not hold the header's {robots} robots",
+            t.tick
+        )),
+        (false, LogRecord::End(_)) => Err(format!(
+            "the end record does not hold the header's {robots} robots"
+        )),
+    }
+}
+
 /// A run log read back from a run directory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunLog {
@@ -255,7 +285,9 @@ impl RunLog {
         let mut ticks = Vec::new();
         let mut end = None;
         for f in frames {
-            match decode::<LogRecord>(&path, &f, "record")? {
+            let record = decode::<LogRecord>(&path, &f, "record")?;
+            check_shape(&header, &record).map_err(|why| corrupt(&path, f.offset, &why))?;
+            match record {
                 LogRecord::Tick(t) => ticks.push(t),
                 LogRecord::End(e) => end = Some(e),
             }
@@ -435,6 +467,32 @@ mod tests {
             }
         }
         assert!(flipped > 1000, "{flipped}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    /// A record of another size than the header says is corrupt (readers slice per robot).
+    #[test]
+    fn a_record_with_other_robots_than_the_header_is_corrupt()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let dir = std::env::temp_dir().join(format!("lg-logshape-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let th = TimingHeader {
+            format_version: FORMAT_VERSION,
+            n_robots: 9,
+            run_id: "x".into(),
+        };
+        let mut w = LogWriter::create(&dir, &header()?, &th)?;
+        let (mut t, tt) = tick(0);
+        t.agents.pop();
+        w.tick(&t, &tt)?;
+        drop(w);
+        let e = RunLog::read(&dir).err().ok_or("a short tick was read")?;
+        assert!(
+            e.to_string()
+                .contains("tick 0 does not hold the header's 9 robots"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

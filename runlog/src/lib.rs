@@ -35,8 +35,8 @@ pub mod summary;
 pub use codec::{LogError, LogWriter, RunLog};
 pub use faults::{FaultKind, FaultLog, FaultRecord};
 pub use records::{
-    AgentRecord, AgentTiming, EndReason, EndRecord, FilterRecord, LogHeader, LogRecord, TickRecord,
-    TimingHeader, TimingRecord,
+    AFTER_END, AgentRecord, AgentTiming, EndReason, EndRecord, FilterRecord, LogHeader, LogRecord,
+    TickRecord, TimingHeader, TimingRecord, TrajectoryRow,
 };
 pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};

@@ -15,27 +15,12 @@
 
 use std::fs::{File, OpenOptions};
 use std::io;
-use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;
 
-/// What `meta` is, for an error message.
+/// What `meta` is, for an error message (the wording of the readers, [`scenario::file_kind`]).
 fn kind_of(meta: &std::fs::Metadata) -> &'static str {
-    let t = meta.file_type();
-    if t.is_symlink() {
-        "a symbolic link"
-    } else if t.is_dir() {
-        "a directory"
-    } else if t.is_fifo() {
-        "a FIFO"
-    } else if t.is_char_device() || t.is_block_device() {
-        "a device node"
-    } else if t.is_socket() {
-        "a socket"
-    } else if t.is_file() {
-        "a regular file"
-    } else {
-        "of an unknown file type"
-    }
+    scenario::file_kind(&meta.file_type())
 }
 
 fn refuse(path: &Path, what: &str, expected: &str) -> io::Error {
@@ -56,6 +41,12 @@ pub fn check_regular_or_missing(path: &Path) -> io::Result<()> {
         Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
         Err(e) => Err(e),
     }
+}
+
+/// Checks every one of `paths` with [`check_regular_or_missing`]: for outputs another library
+/// opens itself (plotters' figure backends), as close to the drawing as it allows.
+pub fn check_all_regular_or_missing(paths: &[&Path]) -> io::Result<()> {
+    paths.iter().try_for_each(|p| check_regular_or_missing(p))
 }
 
 /// Creates `path`, or truncates it when it is a regular file, and opens it for writing.
@@ -122,6 +113,7 @@ pub fn replace_regular(tmp: &Path, dest: &Path) -> io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::fs::FileTypeExt as _;
 
     fn dir(name: &str) -> std::path::PathBuf {
         let d = std::env::temp_dir().join(format!("lg-output-{name}-{}", std::process::id()));

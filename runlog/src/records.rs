@@ -70,7 +70,7 @@ pub struct AgentRecord {
 impl AgentRecord {
     /// The record of a robot for which nothing was solved, filtered or clipped (a fallback,
     /// a missed or dead agent): `status`, no iterations, residual NaN, no players, no plan.
-    pub fn unsolved(status: AgentStatus) -> Self {
+    pub const fn unsolved(status: AgentStatus) -> Self {
         Self {
             status,
             iterations: 0,
@@ -83,6 +83,68 @@ impl AgentRecord {
             clipped: false,
             plan: Vec::new(),
         }
+    }
+}
+
+/// The agent record of a final-state [`TrajectoryRow`]: nothing was solved after the end.
+pub static AFTER_END: AgentRecord = AgentRecord::unsolved(AgentStatus::NoGame);
+
+/// One record of a run's trajectory, in the order `coordinator export` writes them (and
+/// `Run.to_pandas` in Python reads them): robot `robot` at the start of tick `tick`, one per
+/// (tick, robot), then per robot its final state after the last tick (no control, the agent
+/// record [`AFTER_END`]).
+#[derive(Debug, Clone, Copy)]
+pub struct TrajectoryRow<'a> {
+    /// The tick (the number of ticks run for a final state).
+    pub tick: u64,
+    /// The robot.
+    pub robot: usize,
+    /// Its state (`n` values).
+    pub state: &'a [f64],
+    /// Its control over the tick (`m` values); `None` for the final state.
+    pub control: Option<&'a [f64]>,
+    /// Its agent's record of the tick.
+    pub agent: &'a AgentRecord,
+}
+
+impl TrajectoryRow<'_> {
+    /// The status name of the row: the agent's, `end` for the final state.
+    pub fn status_name(&self) -> &'static str {
+        match self.control {
+            Some(_) => self.agent.status.name(),
+            None => "end",
+        }
+    }
+}
+
+impl crate::RunLog {
+    /// The log's [`TrajectoryRow`]s: every (tick, robot), then every robot's final state
+    /// when the log has its end record.
+    pub fn trajectory(&self) -> impl Iterator<Item = TrajectoryRow<'_>> + '_ {
+        let (robots, n, m) = (
+            self.header.n_robots,
+            self.header.state_dim,
+            self.header.control_dim,
+        );
+        let ticks = self.ticks.iter().flat_map(move |t| {
+            (0..robots).map(move |r| TrajectoryRow {
+                tick: t.tick,
+                robot: r,
+                state: &t.states[r * n..(r + 1) * n],
+                control: Some(&t.controls[r * m..(r + 1) * m]),
+                agent: &t.agents[r],
+            })
+        });
+        let end = self.end.iter().flat_map(move |e| {
+            (0..robots).map(move |r| TrajectoryRow {
+                tick: e.ticks,
+                robot: r,
+                state: &e.final_states[r * n..(r + 1) * n],
+                control: None,
+                agent: &AFTER_END,
+            })
+        });
+        ticks.chain(end)
     }
 }
 

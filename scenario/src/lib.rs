@@ -695,12 +695,35 @@ pub fn grid_count(size: &[usize]) -> usize {
         .unwrap_or(usize::MAX)
 }
 
+/// What a file is, for an error message ("a FIFO (named pipe)", "a character device", ...):
+/// the one wording of the readers here and the writers of `runlog::output`.
+pub fn file_kind(ft: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    if ft.is_symlink() {
+        "a symbolic link"
+    } else if ft.is_dir() {
+        "a directory"
+    } else if ft.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if ft.is_char_device() {
+        "a character device"
+    } else if ft.is_block_device() {
+        "a block device"
+    } else if ft.is_socket() {
+        "a socket"
+    } else if ft.is_file() {
+        "a regular file"
+    } else {
+        "an unknown kind of file"
+    }
+}
+
 /// Reads a configuration file (a scenario, `coordinator launch`'s hosts file; `what` names
 /// it in errors): a regular file of at most [`MAX_SCENARIO_BYTES`], read with that bound, so
 /// a FIFO, a device or a huge file is refused instead of hanging or exhausting memory.
 pub fn read_text_file(path: &Path, what: &str) -> Result<String, ScenarioError> {
     use std::io::Read as _;
-    use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
+    use std::os::unix::fs::OpenOptionsExt as _;
     let io = |cause| ScenarioError::Io {
         file: path.to_path_buf(),
         cause,
@@ -718,19 +741,7 @@ pub fn read_text_file(path: &Path, what: &str) -> Result<String, ScenarioError> 
     let meta = file.metadata().map_err(io)?;
     let ft = meta.file_type();
     if !ft.is_file() {
-        let kind = if ft.is_dir() {
-            "a directory"
-        } else if ft.is_fifo() {
-            "a FIFO (named pipe)"
-        } else if ft.is_char_device() {
-            "a character device"
-        } else if ft.is_block_device() {
-            "a block device"
-        } else if ft.is_socket() {
-            "a socket"
-        } else {
-            "not a regular file"
-        };
+        let kind = file_kind(&ft);
         return Err(refuse(format!("{kind}; a {what} must be a regular file")));
     }
     let limit = MAX_SCENARIO_BYTES;

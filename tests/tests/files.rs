@@ -89,7 +89,7 @@ fn export_never_writes_through_a_device_a_fifo_or_a_link() -> Result<()> {
     std::os::unix::fs::symlink(&victim, &link)?;
     let run_s = run.to_str().context("path")?;
     for (target, what) in [
-        (Path::new("/dev/null"), "a device node"),
+        (Path::new("/dev/null"), "a character device"),
         (fifo.as_path(), "a FIFO"),
         (link.as_path(), "a symbolic link"),
     ] {

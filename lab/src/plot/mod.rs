@@ -161,17 +161,6 @@ pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
     }
 }
 
-/// Refuses figure paths that are links, devices or FIFOs before anything is drawn
-/// (`runlog::output`): plotters opens its files itself, so they are checked here, as close
-/// to the drawing as the backends allow.
-pub(crate) fn check_outputs(files: &[&Path]) -> Result<()> {
-    for f in files {
-        runlog::output::check_regular_or_missing(f)
-            .with_context(|| format!("writing {}", f.display()))?;
-    }
-    Ok(())
-}
-
 /// The sweep figure (mean min distance / R versus p) as SVG and PNG in `out`.
 pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<PathBuf>> {
     runlog::output::ensure_dir(out).with_context(|| format!("creating {}", out.display()))?;
@@ -187,7 +176,7 @@ pub fn plot_sweep(dir: &Path, out: &Path, rows: &[ResultRow]) -> Result<Vec<Path
         .unwrap_or_else(|| "sweep".into());
     let svg = out.join(format!("{name}-min-distance.svg"));
     let png = out.join(format!("{name}-min-distance.png"));
-    check_outputs(&[&svg, &png])?;
+    runlog::output::check_all_regular_or_missing(&[&svg, &png]).context("writing the figure")?;
     let size = (800, 560);
     draw_sweep(
         &SVGBackend::new(&svg, size).into_drawing_area(),

@@ -491,7 +491,7 @@ pub fn plot_run(dir: &Path, out: &Path, args: &PlotArgs) -> Result<Vec<PathBuf>>
     };
     let svg = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.svg"));
     let png = out.join(format!("{stem}{SNAPSHOTS_SUFFIX}.png"));
-    super::check_outputs(&[&svg, &png])?;
+    runlog::output::check_all_regular_or_missing(&[&svg, &png]).context("writing the figures")?;
     // Two panels per row; one row is half as high.
     let size = (900, if ks.len() > 2 { 940 } else { 500 });
     draw_snapshots(

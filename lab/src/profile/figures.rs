@@ -108,10 +108,7 @@ pub fn svg_and_png(
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
     // plotters opens the files itself: refuse links, devices and FIFOs first.
-    for f in [&svg, &png] {
-        runlog::output::check_regular_or_missing(f)
-            .with_context(|| format!("writing {}", f.display()))?;
-    }
+    runlog::output::check_all_regular_or_missing(&[&svg, &png]).context("writing the figures")?;
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
         draw(&root)?;
