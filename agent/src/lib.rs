@@ -37,6 +37,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
 use clap::Parser;
+use messages::auth::{Credentials, MAX_CREDENTIALS_LEN};
 use messages::{PROTOCOL_VERSION, RunId, RunSecret};
 use scenario::Scenario;
 
@@ -89,13 +90,15 @@ pub struct Args {
     /// The coordinator's pid: the agent exits when its parent is no longer this process.
     #[arg(long)]
     pub parent_pid: Option<u32>,
-    /// Read the run's secret (32 hex digits) from stdin, a pipe the coordinator writes. Without
-    /// it the agent has no secret and the coordinator discards all its messages.
+    /// Read this agent's credentials from stdin, a pipe the coordinator writes: the run's
+    /// secret (shared memory) or this robot's key (Zenoh), and over TLS its certificate.
+    /// Without them the coordinator discards all its messages.
     #[arg(long, conflicts_with = "secret_file")]
     pub secret_stdin: bool,
-    /// Read the run's secret (32 hex digits) from this file, which must be readable by its
-    /// owner only (mode 0600 or 0400): for agents on other hosts, which get the file
-    /// `agent-secret` of the coordinator's run directory from their launcher (scp, ssh).
+    /// Read this agent's credentials from this file, which must be readable by its owner only
+    /// (mode 0600 or 0400): for agents on other hosts, which get the file
+    /// `credentials/robot-NNN.txt` of the coordinator's run directory from their launcher
+    /// (scp, ssh).
     #[arg(long, value_name = "FILE")]
     pub secret_file: Option<PathBuf>,
     /// `shm` (iceoryx2, same machine) or `zenoh` (network; needs `--connect`).
@@ -104,6 +107,11 @@ pub struct Args {
     /// The coordinator's Zenoh endpoint (`--transport zenoh`), e.g. `tcp/192.168.1.5:7447`.
     #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
     pub connect: Option<String>,
+    /// Zenoh over plain TCP (`--connect tcp/...`), for a coordinator started with
+    /// `--insecure`; otherwise the agent connects only over mutual TLS (`tls/...`) with the
+    /// certificate of its credentials.
+    #[arg(long)]
+    pub insecure: bool,
     /// How long a Zenoh agent keeps trying to reach its coordinator before it gives up.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     pub connect_timeout: f64,
@@ -237,28 +245,32 @@ fn serve(
     TickLoop::new(args, scenario, me, planner, ports).run()
 }
 
-/// The run secret (`--secret-stdin`, `--secret-file` or none) and the transport it
-/// authenticates.
+/// The credentials (`--secret-stdin`, `--secret-file` or none) and the transport they
+/// authenticate.
 fn open_transport(args: &Args, run_id: &RunId, n_robots: usize) -> Result<Box<dyn AgentTransport>> {
-    let (secret, coordinator) = if args.secret_stdin {
-        read_secret()?
+    let creds = if args.secret_stdin {
+        read_credentials_stdin()?
     } else if let Some(path) = &args.secret_file {
-        (read_secret_file(path)?, None)
+        read_credentials_file(path)?
     } else {
         tracing::warn!(
             "no --secret-stdin or --secret-file: the coordinator will discard this agent's messages"
         );
-        (RunSecret::default(), None)
+        Credentials {
+            key: RunSecret::default(),
+            publisher: None,
+            tls: None,
+        }
     };
     let seat = Seat {
         run: run_id.clone(),
         robot: args.robot,
         n_robots,
         parent_pid: args.parent_pid,
-        secret,
+        secret: creds.key,
     };
     Ok(match args.transport {
-        Transport::Shm => Box::new(AgentPorts::open(seat, coordinator)?),
+        Transport::Shm => Box::new(AgentPorts::open(seat, creds.publisher)?),
         Transport::Zenoh => {
             signals::install().context("installing the signal handlers")?;
             ensure!(
@@ -269,7 +281,10 @@ fn open_transport(args: &Args, run_id: &RunId, n_robots: usize) -> Result<Box<dy
             let connect = Connect {
                 endpoint: args.connect.clone().unwrap_or_default(),
                 timeout: Duration::from_secs_f64(args.connect_timeout),
+                tls: creds.tls,
+                insecure: args.insecure,
             };
+            connect.validate()?;
             Box::new(ZenohAgent::open(seat, &connect)?)
         }
     })
@@ -299,42 +314,36 @@ pub fn main_entry() -> std::process::ExitCode {
     }
 }
 
-/// The run secret from stdin: at most 128 bytes are read (a line of 32 hex digits, the secret,
-/// and, after a space, the id of the coordinator's tick publisher (32 hex digits), whose tick
-/// states alone the agent accepts.
-fn read_secret() -> Result<(RunSecret, Option<u128>)> {
+/// The credentials from stdin (at most [`MAX_CREDENTIALS_LEN`] bytes).
+fn read_credentials_stdin() -> Result<Credentials> {
     use std::io::Read as _;
-    let mut buf = Vec::with_capacity(128);
+    let mut buf = Vec::with_capacity(4096);
     std::io::stdin()
         .lock()
-        .take(128)
+        .take(MAX_CREDENTIALS_LEN as u64)
         .read_to_end(&mut buf)
-        .context("reading the run secret from stdin")?;
+        .context("reading the credentials from stdin")?;
     let text = std::str::from_utf8(&buf)
-        .map_err(|_| anyhow::anyhow!("the run secret on stdin is not text"))?;
-    let mut words = text.split_whitespace();
-    let secret = RunSecret::from_hex(words.next().unwrap_or_default())
-        .context("the run secret on stdin (--secret-stdin)")?;
-    let publisher = words
-        .next()
-        .map(|w| u128::from_str_radix(w, 16))
-        .transpose()
-        .context("the coordinator's publisher id on stdin (--secret-stdin)")?;
-    Ok((secret, publisher))
+        .map_err(|_| anyhow::anyhow!("the credentials on stdin are not text"))?;
+    Credentials::parse(text).context("the credentials on stdin (--secret-stdin)")
 }
 
-/// The run secret from `path` (`--secret-file`): the file must not be readable by group or
-/// others (it authenticates every message of the run), and holds 32 hex digits.
-fn read_secret_file(path: &std::path::Path) -> Result<RunSecret> {
+/// The credentials from `path` (`--secret-file`): the file must not be readable by group or
+/// others (it authenticates this robot's messages), and holds what the coordinator wrote.
+fn read_credentials_file(path: &std::path::Path) -> Result<Credentials> {
     use std::io::Read as _;
     use std::os::unix::fs::PermissionsExt as _;
     let file = std::fs::File::open(path)
         .with_context(|| format!("opening the secret file {}", path.display()))?;
-    let mode = file
+    let meta = file
         .metadata()
-        .with_context(|| format!("reading the mode of {}", path.display()))?
-        .permissions()
-        .mode();
+        .with_context(|| format!("reading the mode of {}", path.display()))?;
+    ensure!(
+        meta.is_file(),
+        "the secret file {} is not a regular file",
+        path.display()
+    );
+    let mode = meta.permissions().mode();
     ensure!(
         mode & 0o077 == 0,
         "the secret file {} is readable by others (mode {:o}); make it owner-only with `chmod 600`",
@@ -342,11 +351,10 @@ fn read_secret_file(path: &std::path::Path) -> Result<RunSecret> {
         mode & 0o777
     );
     let mut text = String::new();
-    file.take(128)
+    file.take(MAX_CREDENTIALS_LEN as u64)
         .read_to_string(&mut text)
         .with_context(|| format!("reading the secret file {}", path.display()))?;
-    RunSecret::from_hex(text.split_whitespace().next().unwrap_or_default())
-        .with_context(|| format!("the secret file {}", path.display()))
+    Credentials::parse(&text).with_context(|| format!("the secret file {}", path.display()))
 }
 
 /// A line on stderr; a failing stderr (a full disk) is ignored instead of panicking.
@@ -367,6 +375,7 @@ fn ignore_sighup() {
 
 fn init_logging() {
     // Zenoh's own info lines (session ids, opened and closed sessions) are not the agent's;
-    // its warnings and errors are.
-    messages::logging::init_stderr_logging("info,zenoh=warn");
+    // its warnings and errors are, except the TLS link's warning that it skips the server's
+    // name, which it does by design (the run's own CA names the server: coordinator::pki).
+    messages::logging::init_stderr_logging("info,zenoh=warn,zenoh_link_tls=error");
 }

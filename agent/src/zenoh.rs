@@ -11,15 +11,23 @@
 //! (the blackboard of shared memory, as a local table). Liveliness tokens (`.../alive/agent/<robot>`,
 //! `.../alive/coordinator`) tell each side that the other is gone: a host that disappears
 //! drops its agents' tokens, and the coordinator handles them like dead agents.
+//!
+//! Security ([`messages::auth`], `coordinator::pki`): the link is mutual TLS with this robot's
+//! certificate of the run, trusting only the run's coordinator CA (plain TCP only with
+//! `--insecure`); every payload is authenticated under this robot's key, never the run
+//! secret, which this agent does not know: a tick state by this robot's tag, a plan by its
+//! digest in the authenticated tick state after it, a control by this robot's tag. Tick
+//! states are taken only in increasing tick order, so a replayed one is refused.
 
 use std::cell::{Cell, RefCell};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
+use messages::auth::{NO_PLAN, RobotAuth, TlsIdentity, TlsRole, plan_digest};
 use messages::wire::Wire;
 use messages::{
-    ControlMsg, PROTOCOL_VERSION, PlanEntry, RunSecret, TickCommand, TickState, Topic, plan_key,
-    plan_keys, zenoh_alive_key, zenoh_key,
+    ControlMsg, PlanEntry, RunSecret, TickCommand, TickState, Topic, plan_key, plan_keys,
+    zenoh_alive_key, zenoh_key,
 };
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -44,10 +52,41 @@ pub(crate) fn zerr(what: &'static str) -> impl Fn(zenoh::Error) -> anyhow::Error
 /// How to reach the coordinator.
 #[derive(Debug, Clone)]
 pub struct Connect {
-    /// The coordinator's Zenoh endpoint, e.g. `tcp/192.168.1.5:7447`.
+    /// The coordinator's Zenoh endpoint, e.g. `tls/192.168.1.5:7447`.
     pub endpoint: String,
     /// How long to keep trying to reach it (and to see the run's coordinator there).
     pub timeout: Duration,
+    /// This robot's TLS identity (from its credentials).
+    pub tls: Option<TlsIdentity>,
+    /// `--insecure`: plain TCP.
+    pub insecure: bool,
+}
+
+impl Connect {
+    /// The endpoint's link protocol must be the one the credentials and `--insecure` say:
+    /// `tls/` with a TLS identity, `tcp/` with `--insecure`.
+    pub fn validate(&self) -> Result<()> {
+        let scheme = self.endpoint.split_once('/').map_or("", |(s, _)| s);
+        match (scheme, self.insecure, self.tls.is_some()) {
+            ("tls", false, true) | ("tcp", true, _) => Ok(()),
+            ("tls", false, false) => bail!(
+                "--connect {}: TLS needs this robot's certificate in its credentials (--secret-stdin or --secret-file, as the coordinator wrote them)",
+                self.endpoint
+            ),
+            ("tcp", false, _) => bail!(
+                "--connect {}: plain TCP only with --insecure (for a coordinator run with --insecure); use the tls/ endpoint of agent-commands.txt",
+                self.endpoint
+            ),
+            (_, true, _) => bail!(
+                "--connect {}: --insecure connects over tcp/HOST:PORT only",
+                self.endpoint
+            ),
+            _ => bail!(
+                "--connect {}: expected tls/HOST:PORT (or tcp/HOST:PORT with --insecure)",
+                self.endpoint
+            ),
+        }
+    }
 }
 
 /// The Zenoh ports of one agent.
@@ -60,8 +99,14 @@ pub struct ZenohAgent {
     // Declared last: dropped after the ports above.
     _session: zenoh::Session,
     robot: u32,
+    n_robots: usize,
     parent_pid: Option<u32>,
+    /// This robot's key (its [`Seat::secret`] over Zenoh), set on plans that verified for
+    /// the provenance check they share with shared memory.
     secret: RunSecret,
+    auth: RobotAuth,
+    /// The plan digests of the tick state in the caller's buffer (robot by robot).
+    digests: RefCell<Vec<u8>>,
     rejected: Cell<u32>,
     coordinator_gone: Cell<bool>,
     /// Scratch buffers (one encode, one decoded tick state).
@@ -82,13 +127,17 @@ impl std::fmt::Debug for ZenohAgent {
 }
 
 /// The client configuration: only the given endpoint, no scouting (no multicast, no
-/// gossip), so an agent talks to exactly the coordinator it was told about.
-fn client_config(endpoint: &str) -> Result<zenoh::Config> {
+/// gossip), so an agent talks to exactly the coordinator it was told about; over TLS with
+/// this robot's certificate.
+fn client_config(endpoint: &str, tls: Option<&TlsIdentity>) -> Result<zenoh::Config> {
+    let tls = tls.map_or(String::new(), |t| {
+        format!(", tls: {}", t.zenoh_tls_json(TlsRole::Connect))
+    });
     let json = format!(
         r#"{{ mode: "client",
              connect: {{ endpoints: [{endpoint:?}], timeout_ms: 0, exit_on_failure: true }},
              scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-             transport: {{ link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }} }} }} }}"#
+             transport: {{ link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }}{tls} }} }} }}"#
     );
     zenoh::Config::from_json5(&json)
         .map_err(|e| anyhow!("--connect {endpoint}: not a usable Zenoh endpoint: {e}"))
@@ -99,7 +148,7 @@ impl ZenohAgent {
     /// and waits until the run's coordinator is seen (its liveliness token).
     pub fn open(seat: Seat, connect: &Connect) -> Result<Self> {
         let (run, robot, n_robots) = (&seat.run, seat.robot, seat.n_robots);
-        let cfg = client_config(&connect.endpoint)?;
+        let cfg = client_config(&connect.endpoint, connect.tls.as_ref())?;
         let deadline = Instant::now() + connect.timeout;
         let session = loop {
             match zenoh::open(cfg.clone()).wait() {
@@ -178,8 +227,11 @@ impl ZenohAgent {
             _token: token,
             _session: session,
             robot,
+            n_robots,
             parent_pid: seat.parent_pid,
             secret: seat.secret,
+            auth: RobotAuth::new(run, robot, &seat.secret),
+            digests: RefCell::new(vec![0; n_robots * messages::auth::DIGEST_LEN]),
             rejected: Cell::new(0),
             coordinator_gone: Cell::new(false),
             bytes: RefCell::new(Vec::with_capacity(2048)),
@@ -192,7 +244,7 @@ impl ZenohAgent {
     fn reject(&self, what: &str, why: &dyn std::fmt::Display) {
         if self.rejected.get() == 0 {
             tracing::warn!(
-                "discarded a {what} ({why}; no run secret, another protocol or not a payload); counted"
+                "discarded a {what} ({why}; not authentic, another protocol or not a payload); counted"
             );
         }
         self.rejected.set(self.rejected.get().saturating_add(1));
@@ -219,20 +271,33 @@ impl ZenohAgent {
     ) -> Option<Wake> {
         let mut ts = self.tick_scratch.borrow_mut();
         let bytes = sample.payload().to_bytes();
-        if let Err(e) = TickState::decode_into(&bytes, &mut ts) {
+        let open = match self.auth.open_tick(&bytes, self.n_robots) {
+            Ok(open) => open,
+            Err(e) => {
+                self.reject("tick state", &e);
+                return None;
+            }
+        };
+        if let Err(e) = TickState::decode_into(open.encoding, &mut ts) {
             self.reject("tick state", &e);
             return None;
         }
-        if ts.protocol != PROTOCOL_VERSION || !self.secret.matches(&ts.secret) {
-            self.reject("tick state", &"wrong secret or protocol");
+        if ts.protocol != messages::PROTOCOL_VERSION {
+            self.reject("tick state", &"another protocol");
             return None;
         }
         match ts.command() {
             Some(TickCommand::Stop) => Some(Wake::Stop),
             Some(TickCommand::Tick) => {
-                if after.is_none_or(|t| ts.tick > t) && (!*have_new || ts.tick > buf.tick) {
+                let after_last = after.is_none_or(|t| ts.tick > t);
+                if after_last && (!*have_new || ts.tick > buf.tick) {
                     buf.clone_from(&ts);
+                    buf.head.secret = self.secret.0;
+                    self.digests.borrow_mut().copy_from_slice(open.digests);
                     *have_new = true;
+                } else if !after_last {
+                    // Authentic but not after the last tick taken: a replay.
+                    self.reject("tick state", &"not after the last tick");
                 }
                 None
             }
@@ -253,12 +318,9 @@ impl ZenohAgent {
                 self.reject("plan entry", &e);
                 continue;
             }
-            if !self.secret.matches(&entry.secret) {
-                self.reject("plan entry", &"wrong secret");
-                continue;
-            }
+            // Authenticated when used (its digest in the next tick state); newest per key.
             if let Some(slot) = plans.get_mut(plan_key(entry.robot, entry.tick) as usize)
-                && (slot.protocol != PROTOCOL_VERSION || slot.tick <= entry.tick)
+                && (slot.protocol != messages::PROTOCOL_VERSION || slot.tick <= entry.tick)
             {
                 *slot = entry;
             }
@@ -318,16 +380,41 @@ impl AgentTransport for ZenohAgent {
         let Some(value) = plans.get(plan_key(robot, tick) as usize) else {
             return false;
         };
-        value.copy_plan_of(robot, tick, &self.secret, (t, m), out)
+        // The plan the coordinator put is the one whose digest the current (authenticated)
+        // tick state carries; its public encoding is reproduced exactly by encoding what was
+        // decoded.
+        let want = {
+            let digests = self.digests.borrow();
+            let at = robot as usize * messages::auth::DIGEST_LEN;
+            let mut d = NO_PLAN;
+            match digests.get(at..at + messages::auth::DIGEST_LEN) {
+                Some(s) => d.copy_from_slice(s),
+                None => return false,
+            }
+            d
+        };
+        if want == NO_PLAN || value.tick != tick || value.robot != robot {
+            return false;
+        }
+        let mut bytes = self.bytes.borrow_mut();
+        value.encode_public(&mut bytes);
+        if plan_digest(self.auth.run(), &bytes) != want {
+            drop(bytes);
+            self.reject("plan entry", &"digest differs from the tick state's");
+            return false;
+        }
+        let mut authentic = *value;
+        authentic.secret = self.secret.0;
+        authentic.copy_plan_of(robot, tick, &self.secret, (t, m), out)
     }
 
     fn send_control(&self, msg_in: &ControlMsg) -> Result<()> {
         let mut msg = self.outgoing.borrow_mut();
         msg.clone_from(msg_in);
-        msg.secret = self.secret.0;
         msg.rejected_inputs = self.rejected.get();
         let mut bytes = self.bytes.borrow_mut();
-        msg.encode(&mut bytes);
+        msg.encode_public(&mut bytes);
+        self.auth.seal_control(&mut bytes);
         self.control_pub
             .put(&bytes[..])
             .wait()

@@ -192,10 +192,15 @@ pub struct RunArgs {
     /// address) for agents on other hosts.
     #[arg(long, value_name = "ENDPOINT", help_heading = "Transport")]
     pub listen: Option<String>,
-    /// Start no agents: write agent-secret and agent-commands.txt into the run directory and
-    /// wait for the N agents to connect (started by hand, ssh or a launcher).
+    /// Start no agents: write each robot's credentials (credentials/robot-NNN.txt, owner-only)
+    /// and agent-commands.txt into the run directory and wait for the N agents to connect
+    /// (started by hand, ssh or a launcher).
     #[arg(long, help_heading = "Transport")]
     pub remote_agents: bool,
+    /// Zenoh over plain TCP instead of mutual TLS (messages stay authenticated, but anyone on
+    /// the network reads them and can connect); --listen then takes tcp/HOST:PORT.
+    #[arg(long, help_heading = "Transport")]
+    pub insecure: bool,
     /// How long all agents together may take to report ready, s [default: 60]; the error
     /// names the missing robots.
     #[arg(long, value_name = "SECONDS", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Transport")]
@@ -243,6 +248,7 @@ impl RunArgs {
                 kind: self.transport,
                 listen: self.listen.clone(),
                 remote_agents: self.remote_agents,
+                insecure: self.insecure,
                 startup_timeout: self.startup_timeout.map(std::time::Duration::from_secs),
             },
         }
@@ -290,6 +296,7 @@ impl RunArgs {
             ("fail-on-collision", self.fail_on_collision),
             ("force", self.force),
             ("remote-agents", self.remote_agents),
+            ("insecure", self.insecure),
         ] {
             if on {
                 a.push(format!("--{name}").into());
@@ -369,6 +376,7 @@ mod tests {
         args.transport = TransportKind::Zenoh;
         args.listen = Some("tcp/0.0.0.0:7448".into());
         args.remote_agents = true;
+        args.insecure = true;
         args.startup_timeout = Some(90);
         for a in [RunArgs::new("t.toml".into()), args] {
             let argv = std::iter::once(OsString::from("coordinator")).chain(a.to_argv());

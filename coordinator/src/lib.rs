@@ -26,6 +26,7 @@
 //! `lab` crate, which also holds the `coordinator` binary's command line. The wire protocol,
 //! the tick sequence and the determinism rule are documented in the `messages` crate.
 
+pub mod acl;
 pub mod capacity;
 pub mod children;
 pub mod cleanup;
@@ -35,6 +36,7 @@ pub mod ipc;
 mod lockstep;
 pub mod metrics;
 pub mod outdir;
+pub mod pki;
 pub mod progress;
 pub mod realtime;
 pub mod run;

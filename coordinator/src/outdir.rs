@@ -17,7 +17,7 @@ use std::fs::{File, TryLockError};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use runlog::files::{AGENT_LOG_DIR, FIGURES_DIR, LOCK_FILE, is_run_file};
+use runlog::files::{AGENT_LOG_DIR, CREDENTIALS_DIR, FIGURES_DIR, LOCK_FILE, is_run_file};
 
 /// How many numbered alternatives of the default directory are tried.
 const MAX_SUFFIX: u32 = 10_000;
@@ -136,7 +136,7 @@ fn claim_explicit(dir: &Path, force: bool) -> Result<OutDir> {
     })
 }
 
-/// Entries of `dir` (files, and the files of its sub-directories `agents/` and `figures/`
+/// Entries of `dir` (files, and the files of its sub-directories `agents/`, `figures/` and `credentials/`
 /// one level down; other sub-directories as entries of their own), relative paths.
 fn walk(root: &Path, rel: &Path, out: &mut Vec<(PathBuf, bool)>) -> std::io::Result<()> {
     for e in std::fs::read_dir(root.join(rel))? {
@@ -144,12 +144,14 @@ fn walk(root: &Path, rel: &Path, out: &mut Vec<(PathBuf, bool)>) -> std::io::Res
         let r = rel.join(e.file_name());
         let is_dir = e.file_type()?.is_dir();
         let known_dir = rel.as_os_str().is_empty()
-            && (r == Path::new(AGENT_LOG_DIR) || r == Path::new(FIGURES_DIR));
+            && [AGENT_LOG_DIR, FIGURES_DIR, CREDENTIALS_DIR]
+                .iter()
+                .any(|d| r == Path::new(d));
         if is_dir && known_dir {
             let before = out.len();
             walk(root, &r, out)?;
             if out.len() == before {
-                // An empty agents/ or figures/ directory is ours to keep.
+                // An empty agents/, figures/ or credentials/ directory is ours to keep.
                 continue;
             }
         } else {

@@ -102,10 +102,11 @@ pub fn agent_binary(explicit: Option<&Path>) -> Result<PathBuf> {
 fn validate_transport(t: &TransportOptions, faults: &FaultInjection) -> Result<()> {
     if t.kind != TransportKind::Zenoh {
         ensure!(
-            t.listen.is_none() && !t.remote_agents,
-            "--listen and --remote-agents need --transport zenoh"
+            t.listen.is_none() && !t.remote_agents && !t.insecure,
+            "--listen, --remote-agents and --insecure need --transport zenoh"
         );
     }
+    t.validate_listen().map_err(anyhow::Error::msg)?;
     ensure!(
         !t.remote_agents
             || (faults.kill_agent.is_none()
@@ -301,17 +302,49 @@ fn open_session(
         fault_log: FaultLog::default(),
         killed_at: None,
         transport: opts.transport.clone(),
+        agent_tls: Vec::new(),
     };
     session.ports = Some(match (link, opts.transport.kind) {
         (Some(link), _) => CoordinatorPorts::over(link, n, secret),
         (None, TransportKind::Shm) => CoordinatorPorts::create(run_id, &cfg, n, secret)?,
         (None, TransportKind::Zenoh) => {
-            let link = crate::zenoh::ZenohLink::create(run_id, opts.transport.listen(), n)?;
-            tracing::info!(listen = opts.transport.listen(), zid = %link.zid(), "Zenoh router open");
+            let link = open_zenoh(opts, run_id, secret, n, &mut session.agent_tls)?;
             CoordinatorPorts::over(Box::new(link), n, secret)
         }
     });
     Ok(session)
+}
+
+/// The Zenoh router of the run: its keys and, unless `--insecure`, the run's certificates
+/// (the agents' identities go into `agent_tls`).
+fn open_zenoh(
+    opts: &RunOptions,
+    run_id: &RunId,
+    secret: RunSecret,
+    n: usize,
+    agent_tls: &mut Vec<messages::auth::TlsIdentity>,
+) -> Result<crate::zenoh::ZenohLink> {
+    let listen = opts.transport.listen();
+    let tls = if opts.transport.insecure {
+        tracing::warn!(
+            listen,
+            "--insecure: plain TCP; anyone who can reach {listen} reads every state, plan and control and can connect (messages stay authenticated)"
+        );
+        None
+    } else {
+        let pki =
+            crate::pki::RunPki::create(run_id, n).context("creating the run's certificates")?;
+        *agent_tls = pki.agents;
+        Some(pki.coordinator)
+    };
+    let security = crate::zenoh::LinkSecurity {
+        secret,
+        keys: messages::auth::RunKeys::new(&secret, run_id, n),
+        tls,
+    };
+    let link = crate::zenoh::ZenohLink::create(run_id, listen, n, security)?;
+    tracing::info!(listen, zid = %link.zid(), "Zenoh router open");
+    Ok(link)
 }
 
 /// Creates `log.bin` and `timings.bin` with their headers.

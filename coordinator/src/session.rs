@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
+use messages::auth::{Credentials, TlsIdentity, robot_key};
 use messages::{ControlKind, ControlMsg, PROTOCOL_VERSION, RunId, RunSecret};
-use runlog::files::{COMMANDS_FILE, LAUNCH_FILE, SECRET_FILE};
+use runlog::files::{COMMANDS_FILE, CREDENTIALS_DIR, LAUNCH_FILE, credentials_file};
 use runlog::{FaultKind, FaultLog, MAX_CONTROL_MAGNITUDE, RejectKind};
 
 use crate::children::Agents;
@@ -93,6 +94,8 @@ pub struct Session {
     pub killed_at: Option<(u32, Instant)>,
     /// The transport and where the agents run.
     pub transport: TransportOptions,
+    /// Over Zenoh with TLS: robot `j`'s TLS identity at index `j` (else empty).
+    pub agent_tls: Vec<TlsIdentity>,
 }
 
 impl Session {
@@ -161,13 +164,11 @@ impl Session {
     ) -> Result<()> {
         let n = self.live.len();
         let parent = std::process::id().to_string();
-        // The secret and the tick publisher's id, on each agent's stdin.
-        let stdin = format!(
-            "{} {:032x}\n",
-            secret.to_hex(),
-            self.ports()?.tick_publisher_id()
-        );
-        let zenoh_args: Vec<OsString> = match self.transport.kind {
+        let publisher = self.ports()?.tick_publisher_id();
+        let credentials: Vec<Credentials> = (0..n as u32)
+            .map(|robot| self.credentials(run_id, secret, robot, publisher))
+            .collect();
+        let mut zenoh_args: Vec<OsString> = match self.transport.kind {
             TransportKind::Shm => Vec::new(),
             TransportKind::Zenoh => vec![
                 "--transport".into(),
@@ -176,18 +177,20 @@ impl Session {
                 crate::zenoh::local_connect_endpoint(self.transport.listen()).into(),
             ],
         };
+        if self.transport.insecure {
+            zenoh_args.push("--insecure".into());
+        }
         if self.transport.remote_agents {
             let run_dir = scenario_file.parent().unwrap_or(Path::new("."));
             write_remote_launch(
                 run_dir,
                 run_id,
                 scenario_file,
-                secret,
-                self.transport.listen(),
-                n,
+                &credentials,
+                &self.transport,
             )?;
         } else {
-            for robot in 0..n as u32 {
+            for (robot, creds) in (0..n as u32).zip(&credentials) {
                 let args: Vec<OsString> = vec![
                     "--run-id".into(),
                     run_id.as_str().into(),
@@ -206,11 +209,36 @@ impl Session {
                 .chain(self.faults.agent_args(robot))
                 .collect();
                 let stderr = agent_logs.join(runlog::files::agent_log(robot));
+                let stdin = creds.to_text();
                 self.agents
                     .spawn(robot, agent_bin, &args, &stderr, Some(stdin.as_bytes()))?;
             }
         }
         self.wait_ready()
+    }
+
+    /// What agent `robot` is handed (its stdin, or its credentials file): over shared memory
+    /// the run secret and the tick publisher's id; over Zenoh its robot key (never the
+    /// secret) and, with TLS, its certificate and key.
+    fn credentials(
+        &self,
+        run_id: &RunId,
+        secret: &RunSecret,
+        robot: u32,
+        publisher: u128,
+    ) -> Credentials {
+        match self.transport.kind {
+            TransportKind::Shm => Credentials {
+                key: *secret,
+                publisher: Some(publisher),
+                tls: None,
+            },
+            TransportKind::Zenoh => Credentials {
+                key: robot_key(secret, run_id, robot),
+                publisher: None,
+                tls: self.agent_tls.get(robot as usize).cloned(),
+            },
+        }
     }
 
     /// Waits until every agent reported ready (the startup handshake; an agent process
@@ -262,8 +290,9 @@ fn robot_list(robots: &[u32]) -> String {
 }
 
 /// What a launcher (`coordinator launch`) needs to start the agents of a `--remote-agents`
-/// run: written into the run directory as [`runlog::files::LAUNCH_FILE`] last, after the scenario copy and
-/// the secret file, so that its presence means the run waits for its agents.
+/// run: written into the run directory as [`runlog::files::LAUNCH_FILE`] last, after the
+/// scenario copy and the credentials, so that its presence means the run waits for its
+/// agents.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RemoteLaunch {
@@ -273,46 +302,83 @@ pub struct RemoteLaunch {
     pub robots: u32,
     /// The wire protocol version the coordinator speaks (`agent --protocol`).
     pub protocol: u32,
-    /// Zenoh endpoint the coordinator listens on, as reachable from this machine.
+    /// Zenoh endpoint the coordinator listens on, as reachable from this machine
+    /// (`tls/...`, or `tcp/...` with `insecure`).
     pub connect: String,
+    /// Plain TCP (`coordinator run --insecure`): the agents need `agent --insecure`.
+    pub insecure: bool,
     /// The run's scenario copy (`agent --scenario` on this machine).
-    pub scenario: std::path::PathBuf,
-    /// The owner-only secret file (`agent --secret-file` on this machine).
-    pub secret_file: std::path::PathBuf,
+    pub scenario: PathBuf,
+    /// The owner-only directory of the per-robot credentials: robot `j`'s is
+    /// [`runlog::files::credentials_file`]`(j)` in it (`agent --secret-file`, or its stdin).
+    pub credentials: PathBuf,
 }
 
-/// For agents started elsewhere: writes the run's secret into `<run dir>/agent-secret`
-/// (owner-only, created with mode 0600 so it is never readable by others, not even
-/// briefly) and one command line per robot into `<run dir>/agent-commands.txt`, and says so
-/// on stderr. A launcher copies `scenario.toml` and `agent-secret` to each host (e.g. with
-/// scp) and runs the robot's line there; `HOST` in the lines is this machine's address.
+impl RemoteLaunch {
+    /// Robot `robot`'s credentials file.
+    pub fn credentials_of(&self, robot: u32) -> PathBuf {
+        self.credentials.join(credentials_file(robot))
+    }
+}
+
+/// Creates `<run dir>/credentials/` owner-only (mode 0700; an existing one must be a
+/// directory, not a link, and is made owner-only) and robot `j`'s credentials in it (mode
+/// 0600 from creation, `O_NOFOLLOW`, never readable by others, not even briefly).
+fn write_credentials(run_dir: &Path, credentials: &[Credentials]) -> Result<PathBuf> {
+    use std::io::Write as _;
+    use std::os::unix::fs::{DirBuilderExt as _, OpenOptionsExt as _, PermissionsExt as _};
+    let dir = run_dir.join(CREDENTIALS_DIR);
+    match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            runlog::output::ensure_dir(&dir).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+            std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
+                .map_err(|e| anyhow!("making {} owner-only: {e}", dir.display()))?;
+        }
+        Err(e) => bail!("creating {}: {e}", dir.display()),
+    }
+    for (robot, creds) in credentials.iter().enumerate() {
+        let path = dir.join(credentials_file(robot as u32));
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| anyhow!("creating {}: {e}", path.display()))?;
+        f.write_all(creds.to_text().as_bytes())
+            .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+    }
+    Ok(dir)
+}
+
+/// For agents started elsewhere: writes each robot's credentials (its key and TLS identity,
+/// never the run secret) into `<run dir>/credentials/` and one command line per robot into
+/// `<run dir>/agent-commands.txt`, and says so on stderr. A launcher copies `scenario.toml`
+/// and robot `j`'s credentials to its host (e.g. with scp, or on the agent's stdin as
+/// `coordinator launch` does) and runs the robot's line there; `HOST` in the lines is this
+/// machine's address.
 fn write_remote_launch(
     run_dir: &Path,
     run_id: &RunId,
     scenario_file: &Path,
-    secret: &RunSecret,
-    listen: &str,
-    n: usize,
+    credentials: &[Credentials],
+    transport: &TransportOptions,
 ) -> Result<()> {
-    use std::io::Write as _;
-    use std::os::unix::fs::OpenOptionsExt as _;
-    let secret_path = run_dir.join(SECRET_FILE);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(&secret_path)
-        .map_err(|e| anyhow!("creating {}: {e}", secret_path.display()))?;
-    writeln!(f, "{}", secret.to_hex())
-        .map_err(|e| anyhow!("writing {}: {e}", secret_path.display()))?;
-    let connect = crate::zenoh::local_connect_endpoint(listen);
-    let lines: String = (0..n)
+    let n = credentials.len();
+    let dir = write_credentials(run_dir, credentials)?;
+    let connect = crate::zenoh::local_connect_endpoint(transport.listen());
+    let insecure = if transport.insecure {
+        " --insecure"
+    } else {
+        ""
+    };
+    let lines: String = (0..n as u32)
         .map(|robot| {
             format!(
-                "agent --transport zenoh --connect {connect} --run {run_id} --robot {robot} --protocol {PROTOCOL_VERSION} --scenario {} --secret-file {}\n",
+                "agent --transport zenoh --connect {connect}{insecure} --run {run_id} --robot {robot} --protocol {PROTOCOL_VERSION} --scenario {} --secret-file {}\n",
                 scenario_file.display(),
-                secret_path.display()
+                dir.join(credentials_file(robot)).display()
             )
         })
         .collect();
@@ -324,11 +390,12 @@ fn write_remote_launch(
         robots: u32::try_from(n).map_err(|_| anyhow!("{n} robots"))?,
         protocol: PROTOCOL_VERSION,
         connect,
+        insecure: transport.insecure,
         // Absolute, so that a launcher started from any directory finds them.
         scenario: std::fs::canonicalize(scenario_file)
             .map_err(|e| anyhow!("resolving {}: {e}", scenario_file.display()))?,
-        secret_file: std::fs::canonicalize(&secret_path)
-            .map_err(|e| anyhow!("resolving {}: {e}", secret_path.display()))?,
+        credentials: std::fs::canonicalize(&dir)
+            .map_err(|e| anyhow!("resolving {}: {e}", dir.display()))?,
     };
     let launch_path = run_dir.join(LAUNCH_FILE);
     let json = serde_json::to_string_pretty(&launch)?;
@@ -345,11 +412,12 @@ fn write_remote_launch(
         )
     })?;
     eprintln!(
-        "waiting for {n} agents of run {run_id} on {listen}: start them with `coordinator launch --hosts HOSTS.toml {}`, or by hand with the lines of {} (on another host, copy {} and {} there and replace the address by this host's)",
+        "waiting for {n} agents of run {run_id} on {}: start them with `coordinator launch --hosts HOSTS.toml {}`, or by hand with the lines of {} (on another host, copy {} and the robot's file of {} there and replace the address by this host's)",
+        transport.listen(),
         run_dir.display(),
         commands.display(),
         scenario_file.display(),
-        secret_path.display()
+        dir.display()
     );
     Ok(())
 }

@@ -113,6 +113,9 @@ pub struct TransportOptions {
     /// How long all agents together may take to report ready ([`crate::session::STARTUP_TIMEOUT`]
     /// when `None`).
     pub startup_timeout: Option<Duration>,
+    /// Zenoh: plain TCP instead of mutual TLS (`--insecure`; payloads stay authenticated,
+    /// but anyone on the network reads every state, plan and control, and may connect).
+    pub insecure: bool,
 }
 
 impl TransportOptions {
@@ -130,8 +133,34 @@ impl TransportOptions {
         if self.kind == TransportKind::Zenoh && self.listen.is_none() {
             let probe = std::net::TcpListener::bind((DEFAULT_LISTEN_HOST, 0))?;
             let port = probe.local_addr()?.port();
-            self.listen = Some(format!("tcp/{DEFAULT_LISTEN_HOST}:{port}"));
+            self.listen = Some(format!("{}/{DEFAULT_LISTEN_HOST}:{port}", self.scheme()));
         }
         Ok(())
+    }
+
+    /// The Zenoh link protocol of the run: `tls`, or `tcp` with `--insecure`.
+    pub fn scheme(&self) -> &'static str {
+        if self.insecure { "tcp" } else { "tls" }
+    }
+
+    /// Checks that `--listen` uses the run's link protocol (a `tcp/` endpoint without
+    /// `--insecure` would silently drop the encryption the user did not opt out of).
+    pub fn validate_listen(&self) -> Result<(), String> {
+        let Some(listen) = &self.listen else {
+            return Ok(());
+        };
+        let scheme = listen.split_once('/').map_or("", |(s, _)| s);
+        match (scheme, self.insecure) {
+            ("tls", false) | ("tcp", true) => Ok(()),
+            ("tcp", false) => Err(format!(
+                "--listen {listen}: plain TCP carries every state, plan and control in the clear and lets anyone connect; use tls/HOST:PORT (mutual TLS with this run's own certificates, the default) or add --insecure"
+            )),
+            ("tls", true) => Err(format!(
+                "--listen {listen}: --insecure runs plain TCP; use tcp/HOST:PORT, or drop --insecure"
+            )),
+            _ => Err(format!(
+                "--listen {listen}: expected tls/HOST:PORT (or tcp/HOST:PORT with --insecure)"
+            )),
+        }
     }
 }

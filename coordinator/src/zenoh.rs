@@ -9,10 +9,16 @@
 //! checked on receipt); publishers are reliable with `CongestionControl::Block` and all
 //! traffic has one priority, so each link keeps the order in which it was sent.
 //!
-//! Provenance: the run's secret, as over shared memory. Zenoh's stable API does not name a
-//! message's publisher, so the sender id bound at startup is the per-robot key a control
-//! came on (`.../control/<robot>`); a control whose payload names another robot than its key
-//! is rejected as coming from an unknown publisher.
+//! Security (see [`messages::auth`] and [`crate::pki`]): mutual TLS with the run's own CAs
+//! (plain TCP only with `--insecure`), so only holders of one of this run's robot
+//! certificates can open a session; and every payload authenticated under per-robot keys,
+//! with the secret field zero: no key is ever on the wire. A control verified under robot
+//! `j`'s key is marked as of this run (the secret is set locally) and passes the same
+//! provenance checks as over shared memory; one that does not verify keeps a zero secret and
+//! is rejected as such. Zenoh's stable API does not name a message's publisher, so the
+//! sender id bound at startup is the per-robot key a control came on
+//! (`.../control/<robot>`); a control whose payload names another robot than its key is
+//! rejected as coming from an unknown publisher.
 //!
 //! Liveness: each agent holds a liveliness token (`.../alive/agent/<robot>`); when it goes
 //! away (the agent exited, or its host or network vanished and the session timed out) the
@@ -22,8 +28,11 @@
 use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
+use messages::auth::{NO_PLAN, PlanDigest, RunKeys, TlsIdentity, TlsRole, plan_digest};
 use messages::wire::Wire;
-use messages::{ControlMsg, PlanEntry, RunId, TickState, Topic, zenoh_alive_key, zenoh_key};
+use messages::{
+    ControlMsg, PlanEntry, RunId, RunSecret, TickState, Topic, zenoh_alive_key, zenoh_key,
+};
 use zenoh::Wait;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::liveliness::LivelinessToken;
@@ -49,6 +58,50 @@ pub fn local_connect_endpoint(listen: &str) -> String {
         .replace("/[::]:", "/[::1]:")
 }
 
+/// How long a connection may take from accept to an open session, ms (Zenoh's default is
+/// 10,000): a held connection that never completes its handshake is dropped after this.
+const ACCEPT_TIMEOUT_MS: u64 = 3_000;
+/// Sessions beyond the run's agents the router admits (tools, a reconnect in progress).
+const SPARE_SESSIONS: usize = 16;
+
+/// How the link authenticates.
+pub struct LinkSecurity {
+    /// The run secret (set on controls that verify, for the provenance checks above the link).
+    pub secret: RunSecret,
+    /// Every robot's key.
+    pub keys: RunKeys,
+    /// The coordinator's TLS identity; `None` with `--insecure` (plain TCP).
+    pub tls: Option<TlsIdentity>,
+}
+
+impl std::fmt::Debug for LinkSecurity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LinkSecurity")
+            .field("tls", &self.tls.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The router's configuration (JSON5): the listen endpoint, no scouting, the handshake and
+/// session limits, and mutual TLS with access control ([`crate::acl`]) unless insecure.
+fn router_config(run: &RunId, listen: &str, n: usize, tls: Option<&TlsIdentity>) -> String {
+    let (tls, acl) = tls.map_or((String::new(), String::new()), |t| {
+        (
+            format!(", tls: {}", t.zenoh_tls_json(TlsRole::Listen)),
+            format!("access_control: {},", crate::acl::access_control(run, n)),
+        )
+    });
+    let sessions = n + SPARE_SESSIONS;
+    format!(
+        r#"{{ mode: "router", {acl}
+             listen: {{ endpoints: [{listen:?}] }},
+             scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+             transport: {{
+               unicast: {{ accept_timeout: {ACCEPT_TIMEOUT_MS}, max_sessions: {sessions} }},
+               link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }}{tls} }} }} }}"#
+    )
+}
+
 /// The coordinator's Zenoh session and ports.
 pub struct ZenohLink {
     tick_pub: Publisher<'static>,
@@ -71,6 +124,9 @@ pub struct ZenohLink {
     /// Agents whose token has been seen (so a drop of it means they are gone).
     seen: Vec<bool>,
     gone: Vec<u32>,
+    security: LinkSecurity,
+    /// The digest of each robot's plan put since the last tick state (carried by the next).
+    digests: Vec<PlanDigest>,
 }
 
 impl std::fmt::Debug for ZenohLink {
@@ -84,13 +140,8 @@ impl std::fmt::Debug for ZenohLink {
 impl ZenohLink {
     /// Opens the router session on `listen` and declares the ports of run `run` for `n`
     /// robots.
-    pub fn create(run: &RunId, listen: &str, n: usize) -> Result<Self> {
-        let json = format!(
-            r#"{{ mode: "router",
-                 listen: {{ endpoints: [{listen:?}] }},
-                 scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-                 transport: {{ link: {{ tx: {{ queue: {{ size: {{ data: 16 }} }} }} }} }} }}"#
-        );
+    pub fn create(run: &RunId, listen: &str, n: usize, security: LinkSecurity) -> Result<Self> {
+        let json = router_config(run, listen, n, security.tls.as_ref());
         let cfg = zenoh::Config::from_json5(&json)
             .map_err(|e| anyhow!("--listen {listen}: not a usable Zenoh endpoint: {e}"))?;
         let session = zenoh::open(cfg).wait().map_err(|e| {
@@ -149,6 +200,8 @@ impl ZenohLink {
             scratch: Box::new(ControlMsg::zeroed()),
             seen: vec![false; n],
             gone: Vec::new(),
+            security,
+            digests: vec![NO_PLAN; n],
         })
     }
 
@@ -168,7 +221,16 @@ impl ZenohLink {
             return;
         };
         let bytes = sample.payload().to_bytes();
-        match ControlMsg::decode_into(&bytes, &mut self.scratch) {
+        // A control that does not verify under its key's robot is decoded without its tag and
+        // keeps the zero secret of the wire: rejected above as without the run's secret.
+        let (body, authentic) = match self.security.keys.open_control(robot, &bytes) {
+            Ok(body) => (body, true),
+            Err(_) => (
+                &bytes[..bytes.len().saturating_sub(messages::auth::TAG_LEN)],
+                false,
+            ),
+        };
+        match ControlMsg::decode_into(body, &mut self.scratch) {
             // At most N - 1 players (no robot selects itself), as over shared memory.
             Ok(()) if self.scratch.selected.len() >= self.seen.len().max(1) => {
                 tracing::debug!(
@@ -178,6 +240,11 @@ impl ZenohLink {
                 f(Incoming::Undecodable);
             }
             Ok(()) => {
+                self.scratch.secret = if authentic {
+                    self.security.secret.0
+                } else {
+                    [0; 2]
+                };
                 // A payload naming another robot than its key gets an id no ready message
                 // of that robot bound: rejected as an unknown publisher.
                 let origin = if self.scratch.robot == robot {
@@ -222,7 +289,9 @@ impl CoordinatorLink for ZenohLink {
     fn publish_tick(&mut self, ts: &TickState) -> Result<usize> {
         // The count of agents reached is the count of live tokens: bring it up to date.
         self.poll_liveliness();
-        ts.encode(&mut self.bytes);
+        ts.encode_public(&mut self.bytes);
+        self.security.keys.seal_tick(&mut self.bytes, &self.digests);
+        self.digests.fill(NO_PLAN);
         self.tick_pub
             .put(&self.bytes[..])
             .wait()
@@ -266,7 +335,8 @@ impl CoordinatorLink for ZenohLink {
                 self.plan_pubs.len()
             );
         };
-        entry.encode(&mut self.bytes);
+        entry.encode_public(&mut self.bytes);
+        self.digests[entry.robot as usize] = plan_digest(self.security.keys.run(), &self.bytes);
         publisher
             .put(&self.bytes[..])
             .wait()

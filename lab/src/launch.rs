@@ -315,6 +315,7 @@ fn host_steps(h: &HostPlan, launch: &RemoteLaunch) -> Vec<Step> {
         ]
         .iter()
         .map(|s| (*s).to_owned())
+        .chain(launch.insecure.then(|| "--insecure".to_owned()))
         .collect();
         let argv = match &h.reach {
             Reach::Local => agent,
@@ -322,7 +323,7 @@ fn host_steps(h: &HostPlan, launch: &RemoteLaunch) -> Vec<Step> {
         };
         steps.push(Step {
             argv,
-            stdin: launch.secret_file.clone(),
+            stdin: launch.credentials_of(robot),
             robot: Some(robot),
         });
     }
@@ -471,9 +472,10 @@ mod tests {
             run: "r1".into(),
             robots: n,
             protocol: 5,
-            connect: "tcp/127.0.0.1:7447".into(),
+            connect: "tls/127.0.0.1:7447".into(),
+            insecure: false,
             scenario: "/runs/x/scenario.toml".into(),
-            secret_file: "/runs/x/agent-secret".into(),
+            credentials: "/runs/x/credentials".into(),
         }
     }
 
@@ -532,7 +534,7 @@ mod tests {
     #[test]
     fn commands_quote_for_the_remote_shell_and_keep_the_secret_off_the_command_line() {
         let plans = plan(
-            "[[host]]\nname = \"b\"\nssh = \"u@h\"\nworkdir = \"/tmp/my dir\"\nconnect = \"tcp/10.0.0.1:7447\"\nrobots = [0, 1]\n",
+            "[[host]]\nname = \"b\"\nssh = \"u@h\"\nworkdir = \"/tmp/my dir\"\nconnect = \"tls/10.0.0.1:7447\"\nrobots = [0, 1]\n",
             2,
         )
         .expect("valid");
@@ -552,9 +554,22 @@ mod tests {
         let last = steps[2].argv.last().expect("command");
         assert_eq!(
             last,
-            "agent --transport zenoh --connect tcp/10.0.0.1:7447 --run r1 --robot 1 --protocol 5 --scenario '/tmp/my dir/scenario.toml' --secret-stdin"
+            "agent --transport zenoh --connect tls/10.0.0.1:7447 --run r1 --robot 1 --protocol 5 --scenario '/tmp/my dir/scenario.toml' --secret-stdin"
         );
-        assert_eq!(steps[2].stdin, PathBuf::from("/runs/x/agent-secret"));
+        // Each robot gets its own credentials, never another's.
+        assert_eq!(
+            steps[2].stdin,
+            PathBuf::from("/runs/x/credentials/robot-001.txt")
+        );
+        assert_eq!(
+            steps[1].stdin,
+            PathBuf::from("/runs/x/credentials/robot-000.txt")
+        );
+        let mut plain = launch(2);
+        plain.insecure = true;
+        let steps = host_steps(&plans[0], &plain);
+        let last = steps[2].argv.last().expect("command");
+        assert!(last.ends_with("--secret-stdin --insecure"), "{last}");
         assert_eq!(quote("it's"), r"'it'\''s'");
     }
 }

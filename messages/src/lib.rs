@@ -108,6 +108,7 @@
 //! before it publishes tick `k`, from one session and with one priority, so each agent's
 //! link delivers them before the tick: when it sees tick `k`, they are in its queue.
 
+pub mod auth;
 pub mod clock;
 mod control;
 pub mod logging;

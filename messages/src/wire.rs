@@ -87,6 +87,16 @@ pub trait Wire: Sized {
     fn encode(&self, out: &mut Vec<u8>);
     /// Decodes `bytes` (header and body) into `self`, overwriting every field.
     fn decode_into(bytes: &[u8], into: &mut Self) -> Result<(), WireError>;
+    /// Where the 16 bytes of the run secret start in the body.
+    const SECRET_AT: usize;
+
+    /// [`Wire::encode`] with the secret field zeroed: what goes over a network, where the
+    /// payload is authenticated by [`crate::auth`] instead, so that no key ever travels.
+    fn encode_public(&self, out: &mut Vec<u8>) {
+        self.encode(out);
+        let at = HEADER_LEN + Self::SECRET_AT;
+        out[at..at + 16].fill(0);
+    }
 }
 
 fn header(out: &mut Vec<u8>, kind: WireKind) {
@@ -189,6 +199,7 @@ pub const TICK_PER_ROBOT: usize = 4 + 4 + 8 * (MAX_STATE + MAX_CONTROL);
 
 impl Wire for TickState {
     const KIND: WireKind = WireKind::TickState;
+    const SECRET_AT: usize = 4 + 4 + 8 + 4 * 4;
 
     /// Encodes the header and every entry of [`TickState::robots`]; `n_robots` on the wire
     /// is the number of entries (the sender's header field is not trusted to agree).
@@ -261,6 +272,7 @@ const PLAN_LEN: usize = 4 + 4 + 8 + 4 + 4 + 16 + 8 * MAX_CONTROL * MAX_HORIZON;
 
 impl Wire for PlanEntry {
     const KIND: WireKind = WireKind::Plan;
+    const SECRET_AT: usize = 4 + 4 + 8 + 4 + 4;
 
     fn encode(&self, out: &mut Vec<u8>) {
         header(out, Self::KIND);
@@ -310,6 +322,7 @@ pub const CONTROL_PER_PLAYER: usize = 4 + 8;
 
 impl Wire for ControlMsg {
     const KIND: WireKind = WireKind::Control;
+    const SECRET_AT: usize = 4 * 4 + 8;
 
     /// Encodes the header and every entry of [`ControlMsg::selected`]; `n_selected` on the
     /// wire is the number of entries.
@@ -549,6 +562,45 @@ mod tests {
         assert!(pp.is_plan_of(5, u64::MAX, &crate::RunSecret([3, 4])));
         assert_eq!((pp.plan[0][3], pp.plan[39][1]), (4.0, -0.5));
         Ok(())
+    }
+
+    /// Decodes the public encoding of `msg` and checks that exactly the secret changed (to
+    /// zero): every other byte equals the full encoding's.
+    fn public_differs_only_in_the_secret<T: Wire + Clone>(
+        msg: &T,
+        set_secret: impl Fn(&mut T),
+    ) -> Result<(), WireError> {
+        let (mut full, mut public) = (Vec::new(), Vec::new());
+        msg.encode(&mut full);
+        msg.encode_public(&mut public);
+        let at = HEADER_LEN + T::SECRET_AT;
+        assert_ne!(full[at..at + 16], [0; 16], "the test message has a secret");
+        assert_eq!(public[at..at + 16], [0; 16]);
+        assert_eq!(
+            (&full[..at], &full[at + 16..]),
+            (&public[..at], &public[at + 16..])
+        );
+        // And the offset is the secret field's: setting the secret to zero gives the public
+        // encoding.
+        let mut zeroed = msg.clone();
+        set_secret(&mut zeroed);
+        let mut again = Vec::new();
+        zeroed.encode(&mut again);
+        assert_eq!(again, public);
+        let mut back = zeroed.clone();
+        T::decode_into(&public, &mut back)?;
+        assert!(same(&zeroed, &back));
+        Ok(())
+    }
+
+    #[test]
+    fn public_encodings_carry_no_secret() -> Result<(), WireError> {
+        public_differs_only_in_the_secret(&tick_state(3), |t| t.head.secret = [0; 2])?;
+        let mut c = control(2);
+        c.secret = [u64::MAX, 3];
+        public_differs_only_in_the_secret(&c, |c| c.secret = [0; 2])?;
+        let p = PlanEntry::from_control(&c, &crate::RunSecret([3, 4]));
+        public_differs_only_in_the_secret(&p, |p| p.secret = [0; 2])
     }
 
     #[test]

@@ -19,8 +19,6 @@ pub const SUMMARY_FILE: &str = "summary.json";
 pub const SCENARIO_FILE: &str = "scenario.toml";
 /// The lock file a run holds for its whole life.
 pub const LOCK_FILE: &str = ".lock";
-/// The secret file a `--remote-agents` run writes (owner-only).
-pub const SECRET_FILE: &str = "agent-secret";
 /// One agent command line per robot (`--remote-agents`).
 pub const COMMANDS_FILE: &str = "agent-commands.txt";
 /// The machine-readable launch description of a `--remote-agents` run.
@@ -40,6 +38,9 @@ pub const EXPORT_STEM: &str = "trajectories";
 /// The extensions of `coordinator export`'s formats.
 pub const EXPORT_EXTENSIONS: &[&str] = &["csv", "jsonl", "mcap"];
 
+/// The owner-only sub-directory of a `--remote-agents` run's per-robot credentials
+/// ([`credentials_file`]): robot `j`'s key and TLS identity, for `agent --secret-file`.
+pub const CREDENTIALS_DIR: &str = "credentials";
 /// The sub-directory of the agents' stderr logs ([`agent_log`], [`copy_log`]).
 pub const AGENT_LOG_DIR: &str = "agents";
 /// The figure directory (`coordinator plot`'s default, of a run and of a sweep).
@@ -65,7 +66,6 @@ pub const RUN_FILES: &[&str] = &[
     "trajectories.csv",
     "trajectories.jsonl",
     "trajectories.mcap",
-    SECRET_FILE,
     COMMANDS_FILE,
     LAUNCH_FILE,
 ];
@@ -94,6 +94,11 @@ pub fn agent_log(robot: u32) -> String {
     format!("agent-{robot:03}.log")
 }
 
+/// Robot `robot`'s credentials file, inside [`CREDENTIALS_DIR`] (owner-only).
+pub fn credentials_file(robot: u32) -> String {
+    format!("robot-{robot:03}.txt")
+}
+
 /// The log of `coordinator launch`'s scenario copy to `host`, inside [`AGENT_LOG_DIR`].
 pub fn copy_log(host: &str) -> String {
     format!("copy-{host}.log")
@@ -105,11 +110,19 @@ pub fn is_run_file(rel: &Path) -> bool {
     match parts.as_slice() {
         [name] => RUN_FILES.contains(name),
         [dir, name] if *dir == AGENT_LOG_DIR => is_agent_log(name) || is_copy_log(name),
+        [dir, name] if *dir == CREDENTIALS_DIR => is_credentials_file(name),
         [dir, name] if *dir == FIGURES_DIR => RUN_FIGURE_SUFFIXES
             .iter()
             .any(|s| name.ends_with(s) && name.len() > s.len()),
         _ => false,
     }
+}
+
+/// `robot-NNN.txt` (three or more digits).
+fn is_credentials_file(name: &str) -> bool {
+    name.strip_prefix("robot-")
+        .and_then(|s| s.strip_suffix(".txt"))
+        .is_some_and(|d| d.len() >= 3 && d.bytes().all(|b| b.is_ascii_digit()))
 }
 
 /// `agent-NNN.log` (three or more digits).
@@ -138,7 +151,6 @@ mod tests {
             SUMMARY_FILE,
             SCENARIO_FILE,
             LOCK_FILE,
-            SECRET_FILE,
             COMMANDS_FILE,
             LAUNCH_FILE,
             LATENCY_CSV,
@@ -157,6 +169,7 @@ mod tests {
         names.push(format!("{AGENT_LOG_DIR}/{}", agent_log(7)));
         names.push(format!("{AGENT_LOG_DIR}/{}", agent_log(1234)));
         names.push(format!("{AGENT_LOG_DIR}/{}", copy_log("host-a")));
+        names.push(format!("{CREDENTIALS_DIR}/{}", credentials_file(3)));
         for suffix in [SNAPSHOTS_SUFFIX, ANIMATION_SUFFIX] {
             for ext in ["svg", "png", "gif"] {
                 let name = format!("{FIGURES_DIR}/grid3x3-cbf-p2-s1{suffix}.{ext}");
@@ -183,6 +196,8 @@ mod tests {
             "agents/notes.log",
             "agents/agent-1.log",
             "agents/copy-.log",
+            "credentials/robot-1.txt",
+            "credentials/agent-001.log",
             "figures/mine.png",
             "figures/-snapshots.png",
             "sub/log.bin",

@@ -6,6 +6,8 @@
 //! tests of their own). Every process a test starts is owned by a [`ProcessGuard`] that kills
 //! and reaps it, and every agent it spawned, even when the test fails.
 
+pub mod remote;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};

@@ -13,31 +13,19 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, ensure};
+use localgames_tests::remote::{
+    agent_commands, endpoint, free_port, start_agent, start_remote_run,
+};
 use localgames_tests::{
-    CoordinatorRun, ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir, wait_dead,
+    ProcessGuard, binary, exclusive, short_grid3x3, start_run, temp_dir, wait_dead,
 };
 use runlog::faults::FaultKind;
 use runlog::{AgentStatus, EndReason, RunLog};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 
-/// A TCP port on loopback that was free a moment ago.
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-    Ok(l.local_addr()?.port())
-}
-
 fn listen() -> Result<String> {
-    Ok(format!("tcp/127.0.0.1:{}", free_port()?))
-}
-
-/// Starts a `--remote-agents` run of `scenario` over Zenoh, listening on a free loopback
-/// port, with `extra` options after those.
-fn start_remote_run(scenario: &Path, out: &Path, extra: &[&str]) -> Result<CoordinatorRun> {
-    let ep = listen()?;
-    let mut args = vec!["--transport", "zenoh", "--listen", &ep, "--remote-agents"];
-    args.extend_from_slice(extra);
-    start_run(scenario, out, &args)
+    endpoint("tls")
 }
 
 #[test]
@@ -85,41 +73,6 @@ fn zenoh_run_is_byte_identical_to_the_shared_memory_run() -> Result<()> {
     Ok(())
 }
 
-/// Waits for `agent-commands.txt` of a `--remote-agents` run and returns its lines.
-fn agent_commands(out: &Path) -> Result<Vec<Vec<String>>> {
-    let path = out.join("agent-commands.txt");
-    let start = Instant::now();
-    loop {
-        if let Ok(text) = std::fs::read_to_string(&path)
-            && text.ends_with('\n')
-        {
-            return Ok(text
-                .lines()
-                .map(|l| l.split_whitespace().map(str::to_owned).collect())
-                .collect());
-        }
-        ensure!(
-            start.elapsed() < TIMEOUT,
-            "{} did not appear",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Starts the agent of one line of `agent-commands.txt` (its first word is `agent`), stderr
-/// into `log`.
-fn start_agent(line: &[String], log: &Path) -> Result<ProcessGuard> {
-    let child = Command::new(binary("agent")?)
-        .args(&line[1..])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(log)?)
-        .spawn()
-        .context("spawning an agent")?;
-    Ok(ProcessGuard::new(child))
-}
-
 fn start_host(
     lines: &[Vec<String>],
     robots: std::ops::Range<usize>,
@@ -138,11 +91,27 @@ fn agents_of_a_vanished_host_are_handled_like_dead_agents() -> Result<()> {
     let run = start_remote_run(&scenario, &dir.join("run"), &[])?;
     let lines = agent_commands(&run.out)?;
     ensure!(lines.len() == 9, "{lines:?}");
-    // The secret file is owner-only.
-    let mode = std::os::unix::fs::PermissionsExt::mode(
-        &std::fs::metadata(run.out.join("agent-secret"))?.permissions(),
+    // The credentials are owner-only: the directory and each robot's file.
+    let creds = run.out.join("credentials");
+    let mode = |p: &Path| -> Result<u32> {
+        Ok(std::os::unix::fs::PermissionsExt::mode(
+            &std::fs::symlink_metadata(p)?.permissions(),
+        ))
+    };
+    ensure!(
+        mode(&creds)? & 0o077 == 0,
+        "credentials/ mode {:o}",
+        mode(&creds)?
     );
-    ensure!(mode & 0o077 == 0, "agent-secret mode {mode:o}");
+    for r in 0..9 {
+        let f = creds.join(format!("robot-{r:03}.txt"));
+        ensure!(
+            mode(&f)? & 0o077 == 0,
+            "{} mode {:o}",
+            f.display(),
+            mode(&f)?
+        );
+    }
     // Two "hosts": robots 0..5 and 5..9, started apart from the coordinator.
     let mut host_a = start_host(&lines, 0..5, &dir)?;
     let mut host_b = start_host(&lines, 5..9, &dir)?;
@@ -238,6 +207,7 @@ fn an_agent_without_a_coordinator_gives_up_with_a_clear_error() -> Result<()> {
     let out = Command::new(binary("agent")?)
         .args(["--transport", "zenoh", "--connect"])
         .arg(format!("tcp/127.0.0.1:{port}"))
+        .arg("--insecure")
         .args(["--run", "nobody-here", "--robot", "0", "--protocol"])
         .arg(messages::PROTOCOL_VERSION.to_string())
         .arg("--scenario")
@@ -373,7 +343,7 @@ fn agents_in_another_network_namespace_with_a_private_dev_shm() -> Result<()> {
             "--remote-agents",
         ])
         .arg("--listen")
-        .arg(format!("tcp/{}:7447", NetnsPair::ADDR_A))
+        .arg(format!("tls/{}:7447", NetnsPair::ADDR_A))
         .arg("--out")
         .arg(&out)
         .stdin(Stdio::null())
@@ -385,7 +355,7 @@ fn agents_in_another_network_namespace_with_a_private_dev_shm() -> Result<()> {
     ensure!(
         lines
             .iter()
-            .all(|l| l.contains(&format!("tcp/{}:7447", NetnsPair::ADDR_A))),
+            .all(|l| l.contains(&format!("tls/{}:7447", NetnsPair::ADDR_A))),
         "{lines:?}"
     );
     // All nine agents in namespace b, in a mount namespace of their own whose /dev/shm is an
@@ -442,11 +412,11 @@ fn a_secret_file_others_can_read_is_refused_and_zenoh_options_need_zenoh() -> Re
     use std::os::unix::fs::PermissionsExt as _;
     let dir = temp_dir("zenoh-bad-input")?;
     let scenario = short_grid3x3(&dir, None)?;
-    let secret = dir.join("agent-secret");
+    let secret = dir.join("robot-000.txt");
     std::fs::write(&secret, format!("{}\n", "ab".repeat(16)))?;
     std::fs::set_permissions(&secret, std::fs::Permissions::from_mode(0o644))?;
     let out = Command::new(binary("agent")?)
-        .args(["--transport", "zenoh", "--connect", "tcp/127.0.0.1:9"])
+        .args(["--transport", "zenoh", "--connect", "tls/127.0.0.1:9"])
         .args(["--run", "r", "--robot", "0", "--protocol"])
         .arg(messages::PROTOCOL_VERSION.to_string())
         .arg("--scenario")
@@ -471,7 +441,7 @@ fn a_secret_file_others_can_read_is_refused_and_zenoh_options_need_zenoh() -> Re
     let stderr = String::from_utf8_lossy(&out.stderr);
     ensure!(
         out.status.code() == Some(1)
-            && stderr.contains("--listen and --remote-agents need --transport zenoh"),
+            && stderr.contains("--listen, --remote-agents and --insecure need --transport zenoh"),
         "{}: {stderr}",
         out.status
     );
@@ -511,9 +481,16 @@ fn launch_starts_the_agents_of_a_remote_run_on_the_hosts_of_a_hosts_file() -> Re
     let dry = launch(&["--dry-run"])?;
     let text = String::from_utf8_lossy(&dry.stdout);
     ensure!(dry.status.success(), "{}: {text}", dry.status);
-    let secret = std::fs::read_to_string(run.out.join("agent-secret"))?;
+    // Each agent reads its own credentials file on its stdin; no key is on a command line.
+    let creds = std::fs::read_to_string(run.out.join("credentials").join("robot-004.txt"))?;
+    let key = creds
+        .split_whitespace()
+        .next()
+        .context("empty credentials")?;
     ensure!(
-        text.matches("--secret-stdin").count() == 9 && !text.contains(secret.trim()),
+        text.matches("--secret-stdin").count() == 9
+            && !text.contains(key)
+            && text.contains("credentials/robot-004.txt"),
         "dry run: {text}"
     );
     ensure!(!remote.exists(), "a dry run copied the scenario");
@@ -561,7 +538,7 @@ fn a_port_in_use_leaves_no_run_directory_behind() -> Result<()> {
     let dir = temp_dir("zenoh-port-in-use")?;
     let scenario = short_grid3x3(&dir, Some(3))?;
     let taken = std::net::TcpListener::bind("127.0.0.1:0")?;
-    let ep = format!("tcp/127.0.0.1:{}", taken.local_addr()?.port());
+    let ep = format!("tls/127.0.0.1:{}", taken.local_addr()?.port());
     let out = dir.join("run");
     let out_s = out.to_str().context("path")?;
     let scenario_s = scenario.to_str().context("path")?;
@@ -610,7 +587,7 @@ fn a_default_zenoh_run_has_its_own_port() -> Result<()> {
         .context("no --connect")?
         .clone();
     ensure!(
-        connect.starts_with("tcp/127.0.0.1:") && !connect.ends_with(":7447"),
+        connect.starts_with("tls/127.0.0.1:") && !connect.ends_with(":7447"),
         "{connect}"
     );
     let guards: Vec<ProcessGuard> = lines
