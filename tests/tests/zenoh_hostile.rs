@@ -7,7 +7,8 @@
 //!   the shared-memory run of the same seed;
 //! - by default (mutual TLS with the run's own certificates): a client over plain TCP, over
 //!   TLS without a certificate, or with a certificate of another CA cannot open a session,
-//!   and 300 held TCP connections do not keep the run's agents out.
+//!   and 600 held TCP connections do not keep the run's agents out; a process with one
+//!   robot's certificate that floods every key changes nothing.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -272,16 +273,16 @@ fn only_holders_of_the_runs_certificates_can_connect() -> Result<()> {
             "{what}: a session opened"
         );
     }
-    // 300 held connections that never complete a handshake do not keep the agents out.
+    // 600 held connections that never complete a handshake do not keep the agents out.
     let port = endpoint.rsplit(':').next().context("no port")?;
-    let held: Vec<std::net::TcpStream> = (0..300)
+    let held: Vec<std::net::TcpStream> = (0..600)
         .map(|_| std::net::TcpStream::connect(format!("127.0.0.1:{port}")))
         .collect::<std::io::Result<_>>()?;
     let start = Instant::now();
     let agents = start_agents(&lines, &dir)?;
     let finished = run.finish(TIMEOUT)?;
     eprintln!(
-        "run with 300 held connections finished {:.1} s after its agents started",
+        "run with 600 held connections finished {:.1} s after its agents started",
         start.elapsed().as_secs_f64()
     );
     drop((agents, held));
@@ -298,8 +299,9 @@ fn only_holders_of_the_runs_certificates_can_connect() -> Result<()> {
 }
 
 /// A process holding robot 1's certificate (a compromised agent) may only put robot 1's
-/// controls: its tick states, plans and robot 0's controls are dropped by the router's access
-/// control before anyone sees them, and it receives no one's controls.
+/// controls: its flood of tick states, plans, other robots' controls and liveliness puts is
+/// dropped by the router's access control before anyone sees it, and it receives no one's
+/// controls; the run's log is byte-identical to the shared-memory run's.
 #[test]
 fn a_robots_certificate_puts_only_that_robots_controls() -> Result<()> {
     use base64::Engine as _;
@@ -307,6 +309,11 @@ fn a_robots_certificate_puts_only_that_robots_controls() -> Result<()> {
     let dir = temp_dir("zenoh-acl")?;
     let scenario = short_grid3x3(&dir, None)?;
     let shm = start_run(&scenario, &dir.join("shm"), &["--seed", "2"])?.finish(TIMEOUT)?;
+    // The same run without the insider (for the flood's cost, printed).
+    let clean = start_remote_run(&scenario, &dir.join("clean"), &["--seed", "2"])?;
+    let clean_agents = start_agents(&agent_commands(&clean.out)?, &dir)?;
+    let clean = clean.finish(TIMEOUT)?.summary()?;
+    drop(clean_agents);
     let run = start_remote_run(&scenario, &dir.join("run"), &["--seed", "2"])?;
     let lines = agent_commands(&run.out)?;
     let endpoint = option(&lines[0], "--connect").context("no --connect")?;
@@ -350,30 +357,42 @@ fn a_robots_certificate_puts_only_that_robots_controls() -> Result<()> {
     let done = Arc::new(AtomicBool::new(false));
     let forger = {
         let (done, sniffed) = (done.clone(), sniffed.clone());
-        std::thread::spawn(move || -> Result<()> {
+        std::thread::spawn(move || -> Result<u64> {
             let put = |key: &str, bytes: Vec<u8>| insider.put(key, bytes).wait().map_err(zerr);
+            let mut puts = 0;
+            // A flood on every key of the run, about one round a millisecond.
             while !done.load(Ordering::Relaxed) {
                 if let Some(((tick_key, first), _)) = sniffed_on(&sniffed, "/tick") {
                     let base = tick_key.trim_end_matches("/tick").to_owned();
                     put(&tick_key, first.clone())?;
-                    put(&format!("{base}/plans/0"), first.clone())?;
-                    put(&format!("{base}/control/0"), b"forged".to_vec())?;
-                    // Its own key is allowed: this one reaches the coordinator.
-                    put(&format!("{base}/control/1"), b"forged".to_vec())?;
+                    for r in 0..9 {
+                        put(&format!("{base}/plans/{r}"), first.clone())?;
+                        put(&format!("{base}/control/{r}"), b"forged".to_vec())?;
+                    }
+                    put(&format!("{base}/alive/coordinator"), b"forged".to_vec())?;
+                    puts += 20;
                 }
-                std::thread::sleep(Duration::from_millis(40));
+                std::thread::sleep(Duration::from_millis(1));
             }
-            Ok(())
+            Ok(puts)
         })
     };
     let finished = run.finish(TIMEOUT);
     done.store(true, Ordering::Relaxed);
-    forger
+    let puts = forger
         .join()
         .map_err(|_| anyhow!("the forger panicked"))??;
     let finished = finished?;
     drop(agents);
     let summary = finished.summary()?;
+    eprintln!(
+        "flooded run: {puts} foreign puts, tick round trip median {:.2} ms, wall {:.2} s (without the insider: {:.2} ms, {:.2} s)",
+        summary.tick_round_trip.median_ms,
+        summary.wall_time_s,
+        clean.tick_round_trip.median_ms,
+        clean.wall_time_s
+    );
+    ensure!(puts > 100, "only {puts} puts");
     let rejected = &summary.rejected_messages;
     ensure!(
         summary.end_reason == EndReason::AllReached && summary.goals_reached == 9,

@@ -634,6 +634,10 @@ pub struct BenchTransportArgs {
     /// Transports to measure at every N, comma separated (shm, zenoh).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "shm")]
     pub transports: Vec<coordinator::transport::TransportKind>,
+    /// Zenoh over plain TCP instead of mutual TLS (as `coordinator run --insecure`), to
+    /// measure what TLS costs.
+    #[arg(long)]
+    pub insecure: bool,
     /// Output directory.
     #[arg(long, default_value = "runs/bench-transport")]
     pub out: PathBuf,
@@ -683,6 +687,7 @@ pub fn main_bench_transport(args: &BenchTransportArgs) -> Result<()> {
         robots: args.robots.clone(),
         ticks: args.ticks,
         transports: args.transports.clone(),
+        insecure: args.insecure,
         out: args.out.clone(),
         run: args.run.clone(),
     })?;

@@ -26,6 +26,8 @@ pub struct BenchOptions {
     pub ticks: u64,
     /// Transports, each measured at every N.
     pub transports: Vec<TransportKind>,
+    /// Zenoh over plain TCP (`--insecure`) instead of mutual TLS.
+    pub insecure: bool,
     /// Output directory.
     pub out: PathBuf,
     /// Options of every run.
@@ -37,7 +39,7 @@ pub struct BenchOptions {
 pub struct BenchRow {
     /// Robots.
     pub robots: usize,
-    /// The transport (`shm`, `zenoh`).
+    /// The transport (`shm`, `zenoh` over mutual TLS, `zenoh-tcp` with `--insecure`).
     pub link: String,
     /// Ticks.
     pub ticks: u64,
@@ -174,9 +176,14 @@ pub fn bench(opts: &BenchOptions) -> Result<Vec<BenchRow>> {
 
 /// One run of the generated scenario `file` (`n` robots) over transport `kind`, and its row.
 fn bench_one(opts: &BenchOptions, n: usize, kind: TransportKind, file: &Path) -> Result<BenchRow> {
+    let insecure = opts.insecure && kind == TransportKind::Zenoh;
     let listen = match kind {
         TransportKind::Shm => None,
-        TransportKind::Zenoh => Some(format!("tcp/127.0.0.1:{}", free_local_port()?)),
+        TransportKind::Zenoh => Some(format!(
+            "{}/127.0.0.1:{}",
+            if insecure { "tcp" } else { "tls" },
+            free_local_port()?
+        )),
     };
     let outcome = run(&RunOptions {
         scenario: file.to_path_buf(),
@@ -194,6 +201,7 @@ fn bench_one(opts: &BenchOptions, n: usize, kind: TransportKind, file: &Path) ->
         transport: TransportOptions {
             kind,
             listen,
+            insecure,
             ..TransportOptions::default()
         },
         ..Default::default()
@@ -205,7 +213,11 @@ fn bench_one(opts: &BenchOptions, n: usize, kind: TransportKind, file: &Path) ->
     let phase = |name: &str| profile.phase(name).unwrap_or_default();
     Ok(BenchRow {
         robots: n,
-        link: kind.name().to_owned(),
+        link: if insecure {
+            "zenoh-tcp".to_owned()
+        } else {
+            kind.name().to_owned()
+        },
         ticks: outcome.summary.ticks,
         agent: AgentCost {
             compute_cpu: phase("compute_cpu"),
@@ -278,7 +290,7 @@ pub fn table(rows: &[BenchRow]) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "  {:>5}{:>7}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
+        "  {:>5}{:>10}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
         "N",
         "link",
         "ticks",
@@ -296,7 +308,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         let x = &r.transport;
         let _ = writeln!(
             t,
-            "  {:>5}{:>7}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
+            "  {:>5}{:>10}{:>7}{:>11}{:>11}{:>11}{:>11}{:>9}{:>11}{:>11}{:>11}{:>11}",
             r.robots,
             r.link,
             r.ticks,
@@ -313,7 +325,7 @@ pub fn table(rows: &[BenchRow]) -> String {
     }
     let _ = writeln!(
         t,
-        "  {:>5}{:>7}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+        "  {:>5}{:>10}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
         "CPU",
         "link",
         "comp med",
@@ -331,7 +343,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         let (a, c) = (&r.agent, &r.cpu_per_tick);
         let _ = writeln!(
             t,
-            "  {:>5}{:>7}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+            "  {:>5}{:>10}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
             r.robots,
             r.link,
             fmt_us(a.compute_cpu.median_us),
