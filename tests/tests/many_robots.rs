@@ -15,11 +15,6 @@ const TIMEOUT: Duration = Duration::from_secs(240);
 const N: usize = 150;
 const TICKS: usize = 4;
 
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-    Ok(l.local_addr()?.port())
-}
-
 /// Checks one run of the 150-robot scenario: every robot of every tick got its own control
 /// (none missed), selected two players (ids beyond 128 among them) and, after tick 0,
 /// warm-started them from their plans (which come through blackboard keys up to 2N).
@@ -93,7 +88,7 @@ fn a_run_of_150_robots_works_over_shared_memory_and_zenoh() -> Result<()> {
     check(&RunLog::read(&shm.out)?, "shared memory")?;
     shm.assert_no_leftovers()?;
 
-    let ep = format!("tcp/127.0.0.1:{}", free_port()?);
+    let ep = localgames_tests::remote::endpoint("tls")?;
     let mut zargs = args.to_vec();
     zargs.extend(["--transport", "zenoh", "--listen", &ep]);
     let zen = start_run(&scenario, &dir.join("zenoh"), &zargs)?.finish(TIMEOUT)?;
