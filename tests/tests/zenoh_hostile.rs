@@ -136,6 +136,58 @@ fn check_no_key_on_the_wire(sniffed: &Sniffed, run_dir: &Path, n: u32) -> Result
     Ok(())
 }
 
+/// Records every sample on `key` that `session` receives into `into`.
+fn sniff(
+    session: &zenoh::Session,
+    key: String,
+    into: &Sniffed,
+) -> Result<zenoh::pubsub::Subscriber<()>> {
+    let sink = into.clone();
+    session
+        .declare_subscriber(key)
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes().to_vec();
+            sink.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((s.key_expr().as_str().to_owned(), bytes));
+        })
+        .wait()
+        .map_err(zerr)
+}
+
+/// Starts the agents of `lines` (once the router knows the attacker's subscriptions), runs
+/// `attack` (one round, returns its count) every `pause` until the run ends, and returns the
+/// finished run and the summed counts.
+fn attacked_run(
+    run: localgames_tests::CoordinatorRun,
+    lines: &[Vec<String>],
+    dir: &Path,
+    pause: Duration,
+    mut attack: impl FnMut() -> Result<u64> + Send + 'static,
+) -> Result<(localgames_tests::FinishedRun, u64)> {
+    std::thread::sleep(Duration::from_millis(300));
+    let agents = start_agents(lines, dir)?;
+    let done = Arc::new(AtomicBool::new(false));
+    let attacker = {
+        let done = done.clone();
+        std::thread::spawn(move || -> Result<u64> {
+            let mut count = 0;
+            while !done.load(Ordering::Relaxed) {
+                count += attack()?;
+                std::thread::sleep(pause);
+            }
+            Ok(count)
+        })
+    };
+    let finished = run.finish(TIMEOUT);
+    done.store(true, Ordering::Relaxed);
+    let count = attacker
+        .join()
+        .map_err(|_| anyhow!("the attacker panicked"))??;
+    drop(agents);
+    Ok((finished?, count))
+}
+
 #[test]
 fn a_sniffer_finds_no_key_and_what_it_forges_changes_nothing() -> Result<()> {
     let _lock = exclusive();
@@ -147,39 +199,12 @@ fn a_sniffer_finds_no_key_and_what_it_forges_changes_nothing() -> Result<()> {
     let endpoint = option(&lines[0], "--connect").context("no --connect")?;
     let spy = foreign_session(endpoint, "")?;
     let sniffed: Sniffed = Arc::default();
-    let sink = sniffed.clone();
-    let _sub = spy
-        .declare_subscriber("localgames/**")
-        .callback(move |s| {
-            let bytes = s.payload().to_bytes().to_vec();
-            sink.lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push((s.key_expr().as_str().to_owned(), bytes));
-        })
-        .wait()
-        .map_err(zerr)?;
-    // Let the router learn the subscription before the first tick.
-    std::thread::sleep(Duration::from_millis(300));
-    let agents = start_agents(&lines, &dir)?;
-    let done = Arc::new(AtomicBool::new(false));
-    let forger = {
-        let (done, sniffed) = (done.clone(), sniffed.clone());
-        std::thread::spawn(move || -> Result<u64> {
-            let mut forged = 0;
-            while !done.load(Ordering::Relaxed) {
-                forged += forge_round(&spy, &sniffed)?;
-                std::thread::sleep(Duration::from_millis(40));
-            }
-            Ok(forged)
-        })
-    };
-    let finished = run.finish(TIMEOUT);
-    done.store(true, Ordering::Relaxed);
-    let forged = forger
-        .join()
-        .map_err(|_| anyhow!("the forger panicked"))??;
-    let finished = finished?;
-    drop(agents);
+    let _sub = sniff(&spy, "localgames/**".to_owned(), &sniffed)?;
+    let spied = sniffed.clone();
+    let (finished, forged) =
+        attacked_run(run, &lines, &dir, Duration::from_millis(40), move || {
+            forge_round(&spy, &spied)
+        })?;
     let summary = finished.summary()?;
     ensure!(
         summary.end_reason == EndReason::AllReached && summary.goals_reached == 9,
@@ -336,54 +361,27 @@ fn a_robots_certificate_puts_only_that_robots_controls() -> Result<()> {
     let run_id = option(&lines[0], "--run").context("no --run")?;
     let base = format!("localgames/v{}/{run_id}", messages::PROTOCOL_VERSION);
     let sniffed: Sniffed = Arc::default();
-    let mut subs = Vec::new();
-    for key in [format!("{base}/tick"), format!("{base}/control/*")] {
-        let sink = sniffed.clone();
-        subs.push(
-            insider
-                .declare_subscriber(key)
-                .callback(move |s| {
-                    let bytes = s.payload().to_bytes().to_vec();
-                    sink.lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .push((s.key_expr().as_str().to_owned(), bytes));
-                })
-                .wait()
-                .map_err(zerr)?,
-        );
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    let agents = start_agents(&lines, &dir)?;
-    let done = Arc::new(AtomicBool::new(false));
-    let forger = {
-        let (done, sniffed) = (done.clone(), sniffed.clone());
-        std::thread::spawn(move || -> Result<u64> {
-            let put = |key: &str, bytes: Vec<u8>| insider.put(key, bytes).wait().map_err(zerr);
-            let mut puts = 0;
-            // A flood on every key of the run, about one round a millisecond.
-            while !done.load(Ordering::Relaxed) {
-                if let Some(((tick_key, first), _)) = sniffed_on(&sniffed, "/tick") {
-                    let base = tick_key.trim_end_matches("/tick").to_owned();
-                    put(&tick_key, first.clone())?;
-                    for r in 0..9 {
-                        put(&format!("{base}/plans/{r}"), first.clone())?;
-                        put(&format!("{base}/control/{r}"), b"forged".to_vec())?;
-                    }
-                    put(&format!("{base}/alive/coordinator"), b"forged".to_vec())?;
-                    puts += 20;
-                }
-                std::thread::sleep(Duration::from_millis(1));
-            }
-            Ok(puts)
-        })
+    let _subs = [format!("{base}/tick"), format!("{base}/control/*")]
+        .map(|key| sniff(&insider, key, &sniffed))
+        .into_iter()
+        .collect::<Result<Vec<_>>>()?;
+    let spied = sniffed.clone();
+    // A flood on every key of the run, about one round a millisecond.
+    let flood = move || -> Result<u64> {
+        let put = |key: &str, bytes: Vec<u8>| insider.put(key, bytes).wait().map_err(zerr);
+        let Some(((tick_key, first), _)) = sniffed_on(&spied, "/tick") else {
+            return Ok(0);
+        };
+        let base = tick_key.trim_end_matches("/tick").to_owned();
+        put(&tick_key, first.clone())?;
+        for r in 0..9 {
+            put(&format!("{base}/plans/{r}"), first.clone())?;
+            put(&format!("{base}/control/{r}"), b"forged".to_vec())?;
+        }
+        put(&format!("{base}/alive/coordinator"), b"forged".to_vec())?;
+        Ok(20)
     };
-    let finished = run.finish(TIMEOUT);
-    done.store(true, Ordering::Relaxed);
-    let puts = forger
-        .join()
-        .map_err(|_| anyhow!("the forger panicked"))??;
-    let finished = finished?;
-    drop(agents);
+    let (finished, puts) = attacked_run(run, &lines, &dir, Duration::from_millis(1), flood)?;
     let summary = finished.summary()?;
     eprintln!(
         "flooded run: {puts} foreign puts, tick round trip median {:.2} ms, wall {:.2} s (without the insider: {:.2} ms, {:.2} s)",
