@@ -23,7 +23,9 @@ pub struct Seat {
     pub n_robots: usize,
     /// The coordinator's pid, when it is this process's parent (`--parent-pid`).
     pub parent_pid: Option<u32>,
-    /// The run secret that every message of the run carries.
+    /// The key from this agent's credentials: over shared memory the run secret, which every
+    /// message of the run carries; over Zenoh this robot's own key
+    /// ([`messages::auth::robot_key`]), which authenticates its messages and is never sent.
     pub secret: RunSecret,
 }
 

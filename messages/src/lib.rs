@@ -42,9 +42,11 @@
 //!    coordinator waits for N of them and binds each robot to the publisher its ready
 //!    message came from (`Sample::origin()`).
 //!
-//! **Provenance.** Every message carries the run's secret; a message without it, of another
-//! protocol version, or (a control) from another publisher than its robot's bound one is
-//! discarded and counted, never applied and never fatal. Agents take tick states only from
+//! **Provenance.** Every message carries the run's secret (over shared memory; over Zenoh the
+//! secret field is zero and [`auth`] authenticates each payload under per-robot keys
+//! instead); a message without it, of another protocol version, or (a control) from another
+//! publisher than its robot's bound one is discarded and counted, never applied and never
+//! fatal. Agents take tick states only from
 //! the coordinator's tick publisher, whose id the coordinator writes into their stdin after
 //! the secret (`<secret hex> <publisher id hex>`).
 //! 2. **Tick `k`.** The coordinator publishes a [`TickState`] (command
