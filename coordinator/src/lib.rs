@@ -34,6 +34,7 @@ pub mod faults;
 pub mod ipc;
 mod lockstep;
 pub mod metrics;
+pub mod observer;
 pub mod outdir;
 pub mod progress;
 pub mod realtime;
@@ -44,7 +45,8 @@ pub mod sim;
 pub mod transport;
 pub mod zenoh;
 
-pub use run::{RunOptions, RunOutcome, run};
+pub use observer::TickObserver;
+pub use run::{RunOptions, RunOutcome, run, run_observed};
 
 /// Exit code of a run ended by SIGINT/SIGTERM (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;

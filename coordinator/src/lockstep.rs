@@ -20,6 +20,7 @@ use scenario::Scenario;
 
 use crate::ipc::Collected;
 use crate::metrics::{CommsMetrics, ContinuousMetrics, SafetyMetrics};
+use crate::observer::TickObserver;
 use crate::progress::Progress;
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
@@ -47,14 +48,16 @@ pub(crate) struct SimResult {
 
 /// The lockstep tick loop: runs until every robot is at its goal, the tick limit, an
 /// interrupt, or an error that ends the run (which is then in [`SimResult::error`]).
-pub(crate) fn simulate(
+pub(crate) fn simulate<'o>(
     sc: &Scenario,
     session: &mut Session,
     writer: &mut LogWriter,
     progress: &Progress,
     realtime: bool,
+    observer: Option<&'o mut dyn TickObserver>,
 ) -> Result<SimResult> {
     let mut run = Lockstep::new(sc, session, writer, progress, realtime);
+    run.observer = observer;
     let mut tick: u64 = 0;
     let reason = loop {
         if let Some(reason) = run.end_before(tick)? {
@@ -106,7 +109,7 @@ struct Tally {
 }
 
 /// The loop's state across ticks.
-struct Lockstep<'a> {
+struct Lockstep<'a, 'o> {
     sc: &'a Scenario,
     session: &'a mut Session,
     writer: &'a mut LogWriter,
@@ -123,9 +126,11 @@ struct Lockstep<'a> {
     n: usize,
     nx: usize,
     error: Option<String>,
+    /// Sees every record right after it is logged (`coordinator run --live`).
+    observer: Option<&'o mut dyn TickObserver>,
 }
 
-impl<'a> Lockstep<'a> {
+impl<'a, 'o> Lockstep<'a, 'o> {
     fn new(
         sc: &'a Scenario,
         session: &'a mut Session,
@@ -165,6 +170,7 @@ impl<'a> Lockstep<'a> {
             n,
             nx,
             error: None,
+            observer: None,
         }
     }
 
@@ -327,6 +333,9 @@ impl<'a> Lockstep<'a> {
             "writing the run log (the run was stopped; log.bin is readable up to the last complete tick)",
         )?;
         tracing::debug!(phase = "log", "tick record written");
+        if let Some(o) = self.observer.as_deref_mut() {
+            o.tick(&step.record);
+        }
         if let (Some(c), Some(b)) = (&mut self.clock, published.boundary) {
             c.end_tick(b, self.slots.iter().filter(|s| s.is_none()).count() as u64);
         }
@@ -363,15 +372,17 @@ impl<'a> Lockstep<'a> {
             self.update_reached(ticks);
         }
         let t = self.tally;
-        self.writer
-            .end(&EndRecord {
-                ticks,
-                final_states: self.sim.states().to_vec(),
-                reached: t.reached.clone(),
-                first_reached: t.first_reached.clone(),
-                reason,
-            })
-            .context("closing the run log")?;
+        let end = EndRecord {
+            ticks,
+            final_states: self.sim.states().to_vec(),
+            reached: t.reached.clone(),
+            first_reached: t.first_reached.clone(),
+            reason,
+        };
+        self.writer.end(&end).context("closing the run log")?;
+        if let Some(o) = self.observer.as_deref_mut() {
+            o.end(&end);
+        }
         Ok(SimResult {
             ticks,
             reason,

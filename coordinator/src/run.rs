@@ -24,6 +24,7 @@ use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::CoordinatorPorts;
 use crate::lockstep::{SimResult, simulate};
+use crate::observer::TickObserver;
 use crate::outdir::{self, OutDir};
 use crate::session::Session;
 use crate::transport::{CoordinatorLink, TransportKind, TransportOptions};
@@ -188,16 +189,26 @@ pub struct AgentLaunch<'a> {
 
 /// Runs one scenario end to end (see the crate documentation).
 pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
-    run_with(opts, None)
+    run_with(opts, None, None)
+}
+
+/// [`run`] with an observer that sees every record as it is logged (a live viewer; see
+/// [`TickObserver`]); the run and its files are the same as without it.
+pub fn run_observed(opts: &RunOptions, observer: &mut dyn TickObserver) -> Result<RunOutcome> {
+    run_with(opts, None, Some(observer))
 }
 
 /// Runs one scenario end to end with agents this coordinator does not spawn (see
 /// [`InProcessAgents`]); `opts.transport` and `opts.agent_bin` are not used.
 pub fn run_in_process(opts: &RunOptions, agents: InProcessAgents<'_>) -> Result<RunOutcome> {
-    run_with(opts, Some(agents))
+    run_with(opts, Some(agents), None)
 }
 
-fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Result<RunOutcome> {
+fn run_with(
+    opts: &RunOptions,
+    in_process: Option<InProcessAgents<'_>>,
+    mut observer: Option<&mut dyn TickObserver>,
+) -> Result<RunOutcome> {
     let mut opts = opts.clone();
     opts.transport
         .per_run_port()
@@ -239,7 +250,10 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
     let mut session = open_session(opts, &scenario, &run_id, secret, link)?;
     let claimed = prepare_out_dir(opts, &scenario)?;
     let out_dir = claimed.path.clone();
-    let mut writer = create_log(&out_dir, &scenario, &run_id)?;
+    let (mut writer, header) = create_log(&out_dir, &scenario, &run_id)?;
+    if let Some(o) = observer.as_deref_mut() {
+        o.start(&header);
+    }
     let scenario_file = out_dir.join(SCENARIO_FILE);
     match (start, agent_bin) {
         (Some(start), _) => {
@@ -267,6 +281,7 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
         &mut writer,
         &progress,
         opts.realtime,
+        observer,
     )?;
     progress.finish();
     finish_run(&scenario, sim, session, &run_id, wall, out_dir)
@@ -314,8 +329,12 @@ fn open_session(
     Ok(session)
 }
 
-/// Creates `log.bin` and `timings.bin` with their headers.
-fn create_log(out_dir: &Path, scenario: &Scenario, run_id: &RunId) -> Result<LogWriter> {
+/// Creates `log.bin` and `timings.bin` with their headers; also returns the log's header.
+fn create_log(
+    out_dir: &Path,
+    scenario: &Scenario,
+    run_id: &RunId,
+) -> Result<(LogWriter, LogHeader)> {
     let model = scenario.model();
     let n = scenario.n_robots();
     let header = LogHeader {
@@ -333,7 +352,8 @@ fn create_log(out_dir: &Path, scenario: &Scenario, run_id: &RunId) -> Result<Log
         n_robots: n,
         run_id: run_id.to_string(),
     };
-    Ok(LogWriter::create(out_dir, &header, &timing_header)?)
+    let writer = LogWriter::create(out_dir, &header, &timing_header)?;
+    Ok((writer, header))
 }
 
 /// After the tick loop: the message counters, the teardown of the session (stop, reap,

@@ -2,7 +2,9 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use std::net::SocketAddr;
+
+use clap::{Args, Parser, Subcommand};
 use coordinator::cli::RunArgs;
 use coordinator::{EXIT_COLLISION, EXIT_INTERRUPTED, EXIT_NO_AGENT, EXIT_NON_FINITE};
 
@@ -19,7 +21,7 @@ pub struct Cli {
 #[derive(Debug, Clone, Subcommand)]
 pub enum Command {
     /// Run one scenario: spawn one agent process per robot and simulate in lockstep.
-    Run(RunArgs),
+    Run(LabRunArgs),
     /// Run every (method, p, seed) of an experiment, resumable; results.csv, summary.csv, figures.
     Sweep(crate::sweep::SweepArgs),
     /// Draw the figures of a run or sweep directory from its saved data (nothing is rerun).
@@ -31,12 +33,26 @@ pub enum Command {
     /// Write a run's (or a sweep's) trajectories, controls, statuses and selections as CSV,
     /// JSON lines or MCAP (opens in Foxglove).
     Export(crate::export::ExportArgs),
+    /// Serve a recorded run to Foxglove over its WebSocket protocol at real-time pace.
+    Replay(crate::viz::live::ReplayArgs),
     /// Start the agents of a `run --transport zenoh --remote-agents` run on the hosts of a
     /// hosts file (ssh, an exec prefix, or this machine), or print the commands (--dry-run).
     Launch(crate::launch::LaunchArgs),
     /// Write a scenario of a standard family (grid, circle, box, streams) with the shipped
     /// settings of its model.
     Generate(crate::generate::GenerateArgs),
+}
+
+/// `coordinator run`: the runtime's options and the live view.
+#[derive(Debug, Clone, Args)]
+pub struct LabRunArgs {
+    /// The run's options.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Serve the run live to Foxglove over its WebSocket protocol on ADDR [default:
+    /// 127.0.0.1:8765] (the same channels as `export --format mcap`; log.bin is unchanged).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::viz::live::DEFAULT_ADDR)]
+    pub live: Option<SocketAddr>,
 }
 
 /// The coordinator's `main`: parses the command line, runs, prints, maps the exit.
@@ -57,18 +73,33 @@ pub fn main_entry() -> ExitCode {
         Command::Profile(args) => exit_of(crate::profile::main_profile(&args)),
         Command::BenchTransport(args) => exit_of(crate::profile::main_bench_transport(&args)),
         Command::Export(args) => exit_of(crate::export::main_export(&args)),
+        Command::Replay(args) => exit_of(crate::viz::live::main_replay(&args)),
         Command::Launch(args) => exit_of(crate::launch::main_launch(&args)),
         Command::Generate(args) => exit_of(crate::generate::main_generate(&args)),
     }
 }
 
-fn main_run(args: &RunArgs) -> ExitCode {
+/// The run, observed by the live view with `--live`.
+fn run_maybe_live(args: &LabRunArgs) -> anyhow::Result<coordinator::RunOutcome> {
+    let opts = args.run.options();
+    let Some(addr) = args.live else {
+        return coordinator::run(&opts);
+    };
+    let server = crate::viz::live::LiveServer::start(addr, "localgames run")?;
+    let mut observer = crate::viz::live::LiveObserver::new(server);
+    let outcome = coordinator::run_observed(&opts, &mut observer);
+    observer.finish();
+    outcome
+}
+
+fn main_run(lab_args: &LabRunArgs) -> ExitCode {
+    let args = &lab_args.run;
     // First of all: a signal from now on ends the run cleanly (exit 130), even during startup.
     if let Err(e) = coordinator::signals::install() {
         eprintln!("coordinator: error: {e}");
         return ExitCode::FAILURE;
     }
-    match coordinator::run(&args.options()) {
+    match run_maybe_live(lab_args) {
         Ok(outcome) => {
             print!("{}", outcome.summary.table(&outcome.out_dir));
             if args.profile

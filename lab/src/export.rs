@@ -15,17 +15,16 @@
 //! control trajectory of the tick (`[]` when none was logged). A sweep export prefixes each
 //! record with the run's `method`, `p` and `seed`.
 //!
-//! MCAP: per robot a channel `/robot<i>/pose` with the JSON schema `foxglove.PoseInFrame`
-//! (position; `z = 0` for planar models; orientation from the quadrotor's ZYX Euler angles,
-//! identity for planar models; frame `world`) and a channel `/robot<i>/status` with this
-//! crate's JSON schema `localgames.AgentTick` (the whole record). `log_time` and
-//! `publish_time` are the simulated time in nanoseconds. A sweep's topics are prefixed with
-//! the run directory name (`/cbf-p2-s1/robot0/pose`).
+//! MCAP: written by the Foxglove SDK with Foxglove's own message types ([`crate::viz`]):
+//! `/scene` (`foxglove.SceneUpdate`: bodies, repulsion discs, ids, goals, trails, plans,
+//! selected players), `/tf` (`foxglove.FrameTransforms`), `/robot<i>/status` (plottable
+//! status, residual, iterations, filter activity) and `/log` (`foxglove.Log`); message times
+//! are the simulated time in nanoseconds. A sweep's runs follow one another in time on the
+//! same topics ([`crate::viz::mcap`]).
 //!
 //! Nothing here changes a run directory except the one output file, written to a temporary
 //! name first and renamed into place.
 
-use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -58,7 +57,7 @@ pub enum Format {
     Csv,
     /// One JSON object per line.
     Jsonl,
-    /// MCAP with JSON messages (Foxglove schemas for the poses).
+    /// MCAP with Foxglove's message types (scene, transforms, status, log).
     Mcap,
 }
 
@@ -128,8 +127,8 @@ pub fn main_export(args: &ExportArgs) -> Result<()> {
 struct Source {
     /// Directory (for messages).
     dir: PathBuf,
-    /// The run's topic prefix in a sweep MCAP (`""` for a single run).
-    topic_prefix: String,
+    /// The run's name in the MCAP's `/log` (its directory name).
+    name: String,
     /// `(method, p, seed)` in a sweep export.
     run: Option<(String, usize, u64)>,
 }
@@ -140,7 +139,10 @@ pub fn export(args: &ExportArgs) -> Result<(PathBuf, u64)> {
     let sources = if dir.join(runlog::LOG_FILE).is_file() {
         vec![Source {
             dir: dir.clone(),
-            topic_prefix: String::new(),
+            name: dir.file_name().map_or_else(
+                || dir.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            ),
             run: None,
         }]
     } else if tables::is_sweep_dir(dir) {
@@ -227,7 +229,7 @@ fn sweep_sources(dir: &Path) -> Result<Vec<Source>> {
         .into_iter()
         .map(|(spec, name, path)| Source {
             dir: path,
-            topic_prefix: format!("/{name}"),
+            name,
             run: Some((spec.method.to_string(), spec.players, spec.seed)),
         })
         .collect())
@@ -413,187 +415,20 @@ impl Record<'_> {
         o.insert("plan".into(), Value::Array(plan));
         o
     }
-
-    /// The `foxglove.PoseInFrame` message of this record.
-    fn pose(&self) -> Value {
-        let s = self.row.state;
-        let (position, q) = self.model.model(NAMES_DT).pose(s);
-        let (sec, nsec) = split_ns(time_ns(self.time()));
-        json!({
-            "timestamp": { "sec": sec, "nsec": nsec },
-            "frame_id": "world",
-            "pose": {
-                "position": { "x": json_float(position[0]), "y": json_float(position[1]), "z": json_float(position[2]) },
-                "orientation": { "x": q[0], "y": q[1], "z": q[2], "w": q[3] },
-            }
-        })
-    }
 }
 
-/// Simulated time in nanoseconds (0 for a negative or non-finite time).
-fn time_ns(t: f64) -> u64 {
-    if t.is_finite() && t > 0.0 {
-        (t * 1e9).round() as u64
-    } else {
-        0
-    }
-}
-
-fn split_ns(ns: u64) -> (u64, u64) {
-    (ns / 1_000_000_000, ns % 1_000_000_000)
-}
-
-/// Schema name of the pose channels.
-pub const POSE_SCHEMA: &str = "foxglove.PoseInFrame";
-/// Schema name of the status channels.
-pub const STATUS_SCHEMA: &str = "localgames.AgentTick";
-
-/// The JSON schema of `foxglove.PoseInFrame` (as in the foxglove-sdk's `jsonschema`).
-fn pose_schema() -> Value {
-    let num = || json!({ "type": "number" });
-    json!({
-        "title": POSE_SCHEMA,
-        "description": "A timestamped pose for an object or reference frame in 3D space",
-        "type": "object",
-        "properties": {
-            "timestamp": {
-                "type": "object",
-                "title": "time",
-                "properties": {
-                    "sec": { "type": "integer", "minimum": 0 },
-                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999_999_999 }
-                },
-                "description": "Timestamp of pose"
-            },
-            "frame_id": { "type": "string", "description": "Frame of reference for pose position and orientation" },
-            "pose": {
-                "title": "foxglove.Pose",
-                "type": "object",
-                "description": "Pose in 3D space",
-                "properties": {
-                    "position": {
-                        "title": "foxglove.Vector3", "type": "object",
-                        "properties": { "x": num(), "y": num(), "z": num() }
-                    },
-                    "orientation": {
-                        "title": "foxglove.Quaternion", "type": "object",
-                        "properties": { "x": num(), "y": num(), "z": num(), "w": num() }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// The JSON schema of the status channels: the export record of a model.
-fn status_schema(model: ModelKind, sweep: bool) -> Value {
-    let mut props = Map::new();
-    if sweep {
-        props.insert("method".into(), json!({ "type": "string" }));
-        props.insert("p".into(), json!({ "type": "integer" }));
-        props.insert("seed".into(), json!({ "type": "integer" }));
-    }
-    props.insert("tick".into(), json!({ "type": "integer" }));
-    props.insert(
-        "time".into(),
-        json!({ "type": "number", "description": "simulated time, s" }),
-    );
-    props.insert("robot".into(), json!({ "type": "integer" }));
-    for n in state_names(model).iter().chain(control_names(model)) {
-        props.insert((*n).into(), json!({ "type": ["number", "null"] }));
-    }
-    props.insert(
-        "status".into(),
-        json!({ "type": "string", "description": "solver status of the applied control" }),
-    );
-    props.insert("iterations".into(), json!({ "type": "integer" }));
-    props.insert("residual".into(), json!({ "type": ["number", "null"] }));
-    props.insert(
-        "selected".into(),
-        json!({ "type": "array", "items": { "type": "integer" }, "description": "selected players, most significant first" }),
-    );
-    props.insert(
-        "filter".into(),
-        json!({ "type": "string", "description": "safety filter: off, unchanged, modified or infeasible (QP infeasible: braked toward the barriers)" }),
-    );
-    props.insert(
-        "filter_change".into(),
-        json!({ "type": ["number", "null"], "description": "norm of the filter's change of the control" }),
-    );
-    props.insert(
-        "clipped".into(),
-        json!({ "type": "boolean", "description": "control clipped to the [limits]" }),
-    );
-    for n in goal_names(model) {
-        props.insert((*n).into(), json!({ "type": "number" }));
-    }
-    props.insert(
-        "plan".into(),
-        json!({ "type": "array", "items": { "type": ["number", "null"] }, "description": "the agent's planned controls u_k..u_{k+T-1}, step-major" }),
-    );
-    json!({
-        "title": STATUS_SCHEMA,
-        "description": format!("one robot's tick of a localgames run ({} model)", model.name()),
-        "type": "object",
-        "properties": props
-    })
-}
-
-fn write_mcap<W: Write + std::io::Seek>(sources: &[Source], w: W) -> Result<u64> {
-    let mut writer = mcap::Writer::new(w).context("starting the MCAP file")?;
-    let pose_schema = serde_json::to_vec(&pose_schema())?;
-    let pose_sid = writer.add_schema(POSE_SCHEMA, "jsonschema", &pose_schema)?;
-    let sweep = sources.iter().any(|s| s.run.is_some());
-    let mut status_sids: BTreeMap<&'static str, u16> = BTreeMap::new();
+/// The MCAP of `sources` ([`crate::viz::mcap`]): one run, or a sweep's runs one after
+/// another; returns the number of (tick, robot) records.
+fn write_mcap<W: Write + std::io::Seek + Send + 'static>(sources: &[Source], w: W) -> Result<u64> {
+    let mut mcap = crate::viz::mcap::McapExport::create(w)?;
     let mut count = 0u64;
     for src in sources {
         let l = load(src)?;
-        let status_sid = match status_sids.get(l.model.name()) {
-            Some(&id) => id,
-            None => {
-                let schema = serde_json::to_vec(&status_schema(l.model, sweep))?;
-                let id = writer.add_schema(STATUS_SCHEMA, "jsonschema", &schema)?;
-                status_sids.insert(l.model.name(), id);
-                id
-            }
-        };
-        let robots = l.log.header.n_robots;
-        let mut channels = Vec::with_capacity(robots);
-        for r in 0..robots {
-            let pose = writer.add_channel(
-                pose_sid,
-                &format!("{}/robot{r}/pose", src.topic_prefix),
-                "json",
-                &BTreeMap::new(),
-            )?;
-            let status = writer.add_channel(
-                status_sid,
-                &format!("{}/robot{r}/status", src.topic_prefix),
-                "json",
-                &BTreeMap::new(),
-            )?;
-            channels.push((pose, status));
-        }
-        for rec in records(&l, src) {
-            let t = time_ns(rec.time());
-            let seq = u32::try_from(rec.row.tick).unwrap_or(u32::MAX);
-            let (pose, status) = channels[rec.row.robot];
-            for (channel_id, msg) in [(pose, rec.pose()), (status, Value::Object(rec.json()))] {
-                writer.write_to_known_channel(
-                    &mcap::records::MessageHeader {
-                        channel_id,
-                        sequence: seq,
-                        log_time: t,
-                        publish_time: t,
-                    },
-                    &serde_json::to_vec(&msg)?,
-                )?;
-            }
-            count += 1;
-        }
+        count += mcap
+            .add_run(&src.name, &l.log)
+            .with_context(|| format!("{}", src.dir.display()))?;
     }
-    writer.finish().context("finishing the MCAP file")?;
-    writer.into_inner().flush()?;
+    mcap.finish()?;
     Ok(count)
 }
 
@@ -672,8 +507,9 @@ mod tests {
 
     #[test]
     fn time_in_nanoseconds() {
+        use crate::viz::mcap::time_ns;
         assert_eq!(time_ns(0.1 * 3.0), 300_000_000);
         assert_eq!(time_ns(f64::NAN), 0);
-        assert_eq!(split_ns(1_500_000_000), (1, 500_000_000));
+        assert_eq!(time_ns(-1.0), 0);
     }
 }

@@ -8,6 +8,8 @@
 //! - [`plot`]: figures of sweeps and runs, the animated GIF (plotters, gif);
 //! - [`profile`]: latency profiles of runs, solve time versus p, the transport benchmark;
 //! - [`export`]: trajectories as CSV, JSON lines or MCAP (Foxglove);
+//! - [`viz`]: runs in Foxglove (the official SDK): the scene of a tick, the MCAP writer of
+//!   the export, the live WebSocket view of `run --live` and `replay`;
 //! - [`generate`]: scenario files of the standard families (grid, circle, box, streams) with
 //!   the shipped settings of their model;
 //! - [`launch`]: starts (or prints) the agents of a `--remote-agents` run on the hosts of a
@@ -15,7 +17,7 @@
 //!
 //! The `coordinator` binary is this crate's: its [`cli`] dispatches `run` to the runtime
 //! (`coordinator::run`) and every other subcommand here, so that the runtime library links no
-//! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`; `export -> tables`;
+//! plotting. Module arrows: `sweep -> tables, plot`; `plot -> tables`; `profile -> coordinator`; `export -> tables, viz`;
 //! `generate -> scenario` (nothing else of the workspace);
 //! `cli -> everything`; nothing points back.
 
@@ -27,5 +29,6 @@ pub mod plot;
 pub mod profile;
 pub mod sweep;
 pub mod tables;
+pub mod viz;
 
 pub use cli::main_entry;

@@ -16,6 +16,7 @@ use runlog::{AgentStatus, RunLog, Summary};
 
 pub mod foreign;
 pub mod inproc;
+pub mod live;
 
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.

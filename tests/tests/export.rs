@@ -1,5 +1,6 @@
 //! `coordinator export` end to end: a short 3x3 run and a tiny quadrotor run exported as CSV,
-//! JSON lines and MCAP (read back with `mcap::MessageStream`), errors naming the file, and
+//! JSON lines and MCAP (read back with `mcap::MessageStream`, the Foxglove messages decoded
+//! and compared with `log.bin`), errors naming the file, and
 //! the README's pandas snippet (run with `python3` where pandas and matplotlib are
 //! importable; otherwise a standard-library check of the same columns, with a skip message).
 
@@ -9,7 +10,10 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
-use lab::export::{POSE_SCHEMA, STATUS_SCHEMA, columns, control_names, state_names};
+use foxglove::Decode;
+use foxglove::messages::{FrameTransforms, SceneUpdate};
+use lab::export::{columns, control_names, state_names};
+use lab::viz::{LOG_TOPIC, SCENE_TOPIC, TF_TOPIC, status_topic};
 use localgames_tests::{
     exclusive, run_coordinator, scenario_variant, short_grid3x3, skip_unless_ci, start_run,
     temp_dir, workspace_root,
@@ -38,56 +42,155 @@ fn export(dir: &Path, run: &Path, format: &str) -> Result<()> {
     Ok(())
 }
 
-/// Messages per topic kind (`pose`, `status`) and per topic of an MCAP file, checking the
-/// schemas and that `log_time` is the simulated time of the message's tick.
-fn read_mcap(path: &Path, dt: f64) -> Result<(BTreeMap<String, usize>, BTreeMap<String, usize>)> {
+/// An MCAP file read back: messages per topic, and the decoded scene and transforms.
+struct Mcap {
+    topics: BTreeMap<String, usize>,
+    scenes: Vec<(u64, SceneUpdate)>,
+    transforms: Vec<(u64, FrameTransforms)>,
+}
+
+/// Reads an MCAP of the export, checking every channel's encoding and schema name (the
+/// official `foxglove.*` names for the scene, transforms and log).
+fn read_mcap(path: &Path) -> Result<Mcap> {
     let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
-    let mut kinds = BTreeMap::new();
-    let mut topics = BTreeMap::new();
+    let mut m = Mcap {
+        topics: BTreeMap::new(),
+        scenes: Vec::new(),
+        transforms: Vec::new(),
+    };
     for msg in mcap::MessageStream::new(&bytes)? {
         let msg = msg?;
         let topic = msg.channel.topic.clone();
-        let kind = topic.rsplit('/').next().unwrap_or_default().to_string();
         let schema = msg
             .channel
             .schema
             .as_ref()
             .context("a channel without schema")?;
-        ensure!(schema.encoding == "jsonschema", "{}", schema.encoding);
-        ensure!(msg.channel.message_encoding == "json");
-        let v: serde_json::Value = serde_json::from_slice(&msg.data)?;
-        match kind.as_str() {
-            "pose" => {
-                ensure!(schema.name == POSE_SCHEMA, "{}", schema.name);
-                let q = &v["pose"]["orientation"];
-                let norm: f64 = ["x", "y", "z", "w"]
-                    .iter()
-                    .map(|k| q[k].as_f64().unwrap_or(f64::NAN).powi(2))
-                    .sum();
-                ensure!(
-                    (norm - 1.0).abs() < 1e-9,
-                    "orientation not a unit quaternion: {v}"
-                );
-                ensure!(v["pose"]["position"]["z"].is_number(), "{v}");
-                ensure!(v["frame_id"] == "world", "{v}");
-            }
-            "status" => {
-                ensure!(schema.name == STATUS_SCHEMA, "{}", schema.name);
-                let tick = v["tick"].as_u64().context("tick")?;
-                let want = (tick as f64 * dt * 1e9).round() as u64;
-                ensure!(
-                    msg.log_time == want,
-                    "log_time {} for tick {tick}",
-                    msg.log_time
-                );
-                ensure!(v["status"].is_string() && v["selected"].is_array(), "{v}");
-            }
-            other => anyhow::bail!("unexpected topic kind {other} ({topic})"),
+        ensure!(
+            schema.encoding == "protobuf",
+            "{topic}: {}",
+            schema.encoding
+        );
+        ensure!(msg.channel.message_encoding == "protobuf", "{topic}");
+        let want = match topic.as_str() {
+            SCENE_TOPIC => "foxglove.SceneUpdate",
+            TF_TOPIC => "foxglove.FrameTransforms",
+            LOG_TOPIC => "foxglove.Log",
+            t if t.starts_with("/robot") && t.ends_with("/status") => "RobotStatus",
+            t => anyhow::bail!("unexpected topic {t}"),
+        };
+        ensure!(
+            schema.name == want || (want == "RobotStatus" && schema.name.ends_with(want)),
+            "{topic}: schema {}",
+            schema.name
+        );
+        match topic.as_str() {
+            SCENE_TOPIC => m
+                .scenes
+                .push((msg.log_time, SceneUpdate::decode(&msg.data[..])?)),
+            TF_TOPIC => m
+                .transforms
+                .push((msg.log_time, FrameTransforms::decode(&msg.data[..])?)),
+            _ => {}
         }
-        *kinds.entry(kind).or_insert(0) += 1;
-        *topics.entry(topic).or_insert(0) += 1;
+        *m.topics.entry(topic).or_insert(0) += 1;
     }
-    Ok((kinds, topics))
+    Ok(m)
+}
+
+/// Robot `i`'s body position in a scene update (`None` when the entity is missing).
+fn body_position(scene: &SceneUpdate, i: usize) -> Option<[f64; 3]> {
+    let e = scene
+        .entities
+        .iter()
+        .find(|e| e.id == format!("robot{i}"))?;
+    let pose = match (e.spheres.first(), e.cylinders.first()) {
+        (Some(s), _) => s.pose?,
+        (None, Some(c)) => c.pose?,
+        _ => return None,
+    };
+    let p = pose.position?;
+    Some([p.x, p.y, p.z])
+}
+
+/// Every robot of every tick (and of the final state) is in the scene and the transforms
+/// at its logged position, stamped with the simulated time; plans are drawn from the robot
+/// with `T + 1` points, selections as one segment per selected player.
+fn check_scene(m: &Mcap, log: &runlog::RunLog, planar: bool) -> Result<()> {
+    let end = log.end.as_ref().context("no end record")?;
+    let robots = log.header.n_robots;
+    let (nx, dt) = (log.header.state_dim, log.header.dt);
+    // The first scene update clears the scene; then one per tick and the final state.
+    ensure!(
+        m.scenes.len() == log.ticks.len() + 2,
+        "{} scenes",
+        m.scenes.len()
+    );
+    ensure!(m.scenes[0].1.deletions.len() == 1 && m.scenes[0].1.entities.is_empty());
+    ensure!(m.transforms.len() == log.ticks.len() + 1);
+    let states = log
+        .ticks
+        .iter()
+        .map(|t| (t.tick, t.states.as_slice(), Some(&t.agents)))
+        .chain(std::iter::once((
+            end.ticks,
+            end.final_states.as_slice(),
+            None,
+        )));
+    for (k, (tick, x, agents)) in states.enumerate() {
+        let (t_scene, scene) = &m.scenes[k + 1];
+        let (t_tf, tf) = &m.transforms[k];
+        let want_t = (tick as f64 * dt * 1e9).round() as u64;
+        ensure!(
+            *t_scene == want_t && *t_tf == want_t,
+            "tick {tick}: {t_scene} {t_tf}"
+        );
+        ensure!(scene.entities.len() == robots && tf.transforms.len() == robots);
+        for i in 0..robots {
+            let p = body_position(scene, i).with_context(|| format!("tick {tick}: robot {i}"))?;
+            let (bx, by) = (x[i * nx], x[i * nx + 1]);
+            ensure!(
+                p[0] == bx && p[1] == by,
+                "tick {tick} robot {i}: {p:?} vs {bx} {by}"
+            );
+            if !planar {
+                ensure!(p[2] == x[i * nx + 2], "tick {tick} robot {i}: z {}", p[2]);
+            }
+            let t = &tf.transforms[i];
+            let tr = t.translation.context("no translation")?;
+            ensure!(t.child_frame_id == format!("robot{i}") && t.parent_frame_id == "world");
+            ensure!(tr.x == bx && tr.y == by, "tick {tick} robot {i}: tf {tr:?}");
+            let Some(agents) = agents else { continue };
+            let e = &scene.entities[i];
+            let a = &agents[i];
+            let m_dim = log.header.control_dim;
+            let steps = a.plan.len() / m_dim;
+            let plan = e
+                .lines
+                .iter()
+                .filter(|l| l.color.is_some())
+                .find(|l| l.r#type == 0);
+            let plan = plan.context("no plan line")?;
+            ensure!(
+                plan.points.len() == if steps > 0 { steps + 1 } else { 0 },
+                "tick {tick} robot {i}: {} plan points for {steps} steps",
+                plan.points.len()
+            );
+            if let Some(first) = plan.points.first() {
+                ensure!(first.x == bx && first.y == by, "the plan starts elsewhere");
+            }
+            let sel = e
+                .lines
+                .iter()
+                .find(|l| l.r#type == 2)
+                .context("no selection lines")?;
+            ensure!(
+                sel.points.len() == 2 * a.selected.len(),
+                "tick {tick} robot {i}"
+            );
+        }
+    }
+    Ok(())
 }
 
 #[test]
@@ -212,13 +315,32 @@ fn a_run_exports_as_csv_jsonl_and_mcap() -> Result<()> {
         );
     }
 
-    // MCAP: a pose and a status channel per robot, one message per tick on each.
-    let (kinds, topics) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
-    ensure!(kinds.get("pose") == Some(&records), "{kinds:?}");
-    ensure!(kinds.get("status") == Some(&records), "{kinds:?}");
-    ensure!(topics.len() == 2 * robots, "{topics:?}");
-    ensure!(topics.values().all(|&c| c == ticks + 1), "{topics:?}");
-    ensure!(topics.contains_key("/robot8/pose"), "{topics:?}");
+    // MCAP: the scene, the transforms, the log and a status channel per robot (one message
+    // per tick), every robot at its logged position on every tick.
+    let m = read_mcap(&run.join("trajectories.mcap"))?;
+    ensure!(m.topics.len() == 3 + robots, "{:?}", m.topics);
+    for i in 0..robots {
+        ensure!(
+            m.topics.get(&status_topic(i)) == Some(&ticks),
+            "{:?}",
+            m.topics
+        );
+    }
+    ensure!(
+        m.topics.get(LOG_TOPIC).is_some_and(|&c| c >= 2),
+        "{:?}",
+        m.topics
+    );
+    check_scene(&m, &log, true)?;
+    let with_plans = log
+        .ticks
+        .iter()
+        .flat_map(|t| &t.agents)
+        .filter(|a| !a.plan.is_empty());
+    ensure!(
+        with_plans.count() > 0,
+        "no plan in the log: the plan lines went untested"
+    );
 
     // --out, and errors that name the file and the reason.
     let custom = dir.join("custom.csv");
@@ -380,8 +502,23 @@ fn a_quadrotor_run_exports_its_twelve_states_and_orientation() -> Result<()> {
     // Two robots: a record per tick and the final state of each.
     let records = 2 * (log.ticks.len() + 1);
     ensure!(text.lines().count() == 1 + records);
-    let (kinds, _) = read_mcap(&run.join("trajectories.mcap"), log.header.dt)?;
-    ensure!(kinds.get("pose") == Some(&records), "{kinds:?}");
+    let m = read_mcap(&run.join("trajectories.mcap"))?;
+    check_scene(&m, &log, false)?;
+    // Spheres in 3-D, and the robots' frames carry the quadrotor's orientation.
+    let scene = &m.scenes[1].1;
+    ensure!(
+        scene
+            .entities
+            .iter()
+            .all(|e| e.spheres.len() == 2 && e.cylinders.is_empty())
+    );
+    for (_, tf) in &m.transforms {
+        for t in &tf.transforms {
+            let q = t.rotation.context("no rotation")?;
+            let norm = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
+            ensure!((norm - 1.0).abs() < 1e-9, "not a unit quaternion: {q:?}");
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

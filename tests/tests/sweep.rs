@@ -208,7 +208,9 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
         runs.contains(&("cbf".into(), "2".into(), "3".into())),
         "{runs:?}"
     );
-    // ... and as one MCAP file, the topics prefixed with the run.
+    // ... and as one MCAP file: the runs one after another on the same topics, each
+    // starting with a scene update that clears the previous run, at least a second after its
+    // end (so they never play on top of each other).
     let (code, stdout, stderr) = coordinator(
         &dir,
         "export-sweep-mcap",
@@ -217,18 +219,48 @@ fn sweep_tables_resume_and_figures() -> Result<()> {
     ensure!(code == Some(0), "export failed: {stdout}\n{stderr}");
     let bytes = std::fs::read(sweep.join("trajectories.mcap"))?;
     let mut topics = std::collections::BTreeSet::new();
-    let mut messages = 0;
+    let (mut clears, mut scenes, mut last_t) = (Vec::new(), 0usize, None::<u64>);
     for m in mcap::MessageStream::new(&bytes)? {
-        topics.insert(m?.channel.topic.clone());
-        messages += 1;
+        let m = m?;
+        topics.insert(m.channel.topic.clone());
+        if m.channel.topic != lab::viz::SCENE_TOPIC {
+            continue;
+        }
+        let scene = <foxglove::messages::SceneUpdate as foxglove::Decode>::decode(&m.data[..])?;
+        if !scene.deletions.is_empty() {
+            if let Some(t) = last_t {
+                ensure!(
+                    m.log_time >= t + 1_000_000_000,
+                    "a run starts {} ns after the previous",
+                    m.log_time - t
+                );
+            }
+            clears.push(m.log_time);
+        } else {
+            ensure!(
+                scene.entities.len() == 9,
+                "{} entities",
+                scene.entities.len()
+            );
+        }
+        ensure!(
+            last_t.is_none_or(|t| m.log_time >= t),
+            "time goes back at {}",
+            m.log_time
+        );
+        last_t = Some(m.log_time);
+        scenes += 1;
     }
+    ensure!(clears.len() == 12 && clears[0] == 0, "{clears:?}");
+    // Per run: the clear, one update per tick and the final state (expected counts
+    // (tick, robot) records of 9 robots, the final state included).
     ensure!(
-        messages == 2 * expected,
-        "{messages} messages, expected {}",
-        2 * expected
+        scenes == 12 + expected / 9,
+        "{scenes} scene updates, expected {}",
+        12 + expected / 9
     );
-    ensure!(topics.len() == 12 * 9 * 2, "{} topics", topics.len());
-    ensure!(topics.contains("/cbf-p2-s3/robot8/status"), "{topics:?}");
+    ensure!(topics.len() == 3 + 9, "{topics:?}");
+    ensure!(topics.contains("/robot8/status"), "{topics:?}");
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
