@@ -13,6 +13,7 @@ use anyhow::{Context, Result, ensure};
 use foxglove::Decode;
 use foxglove::messages::{FrameTransforms, SceneUpdate};
 use lab::export::{columns, control_names, state_names};
+use lab::viz::scene::{LINE_PLAN, LINE_SELECTED};
 use lab::viz::{LOG_TOPIC, SCENE_TOPIC, TF_TOPIC, status_topic};
 use localgames_tests::{
     exclusive, run_coordinator, scenario_variant, short_grid3x3, skip_unless_ci, start_run,
@@ -165,12 +166,8 @@ fn check_scene(m: &Mcap, log: &runlog::RunLog, planar: bool) -> Result<()> {
             let a = &agents[i];
             let m_dim = log.header.control_dim;
             let steps = a.plan.len() / m_dim;
-            let plan = e
-                .lines
-                .iter()
-                .filter(|l| l.color.is_some())
-                .find(|l| l.r#type == 0);
-            let plan = plan.context("no plan line")?;
+            let plan = e.lines.get(LINE_PLAN).context("no plan line")?;
+            ensure!(plan.r#type == 0, "the plan is not a line strip");
             ensure!(
                 plan.points.len() == if steps > 0 { steps + 1 } else { 0 },
                 "tick {tick} robot {i}: {} plan points for {steps} steps",
@@ -179,11 +176,8 @@ fn check_scene(m: &Mcap, log: &runlog::RunLog, planar: bool) -> Result<()> {
             if let Some(first) = plan.points.first() {
                 ensure!(first.x == bx && first.y == by, "the plan starts elsewhere");
             }
-            let sel = e
-                .lines
-                .iter()
-                .find(|l| l.r#type == 2)
-                .context("no selection lines")?;
+            let sel = e.lines.get(LINE_SELECTED).context("no selection lines")?;
+            ensure!(sel.r#type == 2, "the selections are not a line list");
             ensure!(
                 sel.points.len() == 2 * a.selected.len(),
                 "tick {tick} robot {i}"

@@ -49,7 +49,8 @@ fn a_live_run_serves_the_scene_and_leaves_the_log_unchanged() -> Result<()> {
     let _g = exclusive();
     let dir = temp_dir("live")?;
     let scenario = endless(&dir)?;
-    let args = ["--max-ticks", "300", "--seed", "3"];
+    // Long enough (a few seconds) for the client to connect while the run goes.
+    let args = ["--max-ticks", "2000", "--seed", "3"];
     let live = dir.join("live");
     let mut live_args = args.to_vec();
     live_args.extend(["--live", "127.0.0.1:0"]);
@@ -57,6 +58,8 @@ fn a_live_run_serves_the_scene_and_leaves_the_log_unchanged() -> Result<()> {
     let addr = wait_for_address(&live.with_extension("stderr"), TIMEOUT)?;
     let mut client = connect_retrying(&addr, Duration::from_secs(20))?;
     let scene_id = client.wait_for_channel(SCENE_TOPIC)?;
+    // The channels are advertised as they are made; the last robot's status is the last.
+    client.wait_for_channel("/robot8/status")?;
     let info = client.server_info.clone().context("serverInfo")?;
     ensure!(info["name"] == "localgames run", "{info}");
     ensure!(

@@ -32,7 +32,17 @@ use runlog::{AgentRecord, AgentStatus, EndRecord, FilterRecord, LogHeader, TickR
 use scenario::Scenario;
 
 /// How many past positions a robot's trail shows.
-pub const TRAIL_TICKS: usize = 60;
+pub const TRAIL_TICKS: usize = 20;
+
+/// In how many strips of decreasing opacity the trail fades.
+pub const TRAIL_STEPS: usize = 4;
+
+/// Index in a robot entity's `lines` of its plan (a line strip, no points without a plan);
+/// [`LINE_SELECTED`] is its lines to the selected players (a line list), and the trail's
+/// strips follow.
+pub const LINE_PLAN: usize = 0;
+/// See [`LINE_PLAN`].
+pub const LINE_SELECTED: usize = 1;
 
 /// The frame every entity is drawn in.
 pub const WORLD_FRAME: &str = "world";
@@ -194,10 +204,9 @@ impl SceneBuilder {
         for i in 0..self.n {
             let a = &rec.agents[i];
             self.push_trail(i, &positions[i]);
-            let mut e = self.entity(i, &rec.states, time_ns);
-            e.lines.push(self.plan_line(i, &rec.states, a));
-            e.lines.push(selected_lines(i, &positions, &a.selected));
-            entities.push(e);
+            let plan = self.plan_line(i, &rec.states, a);
+            let selected = selected_lines(i, &positions, &a.selected);
+            entities.push(self.entity(i, &rec.states, time_ns, [plan, selected]));
             status.push(self.status(i, rec.tick, a, &positions[i]));
             if let Some(l) = self.status_change(i, rec.tick, a, time_ns) {
                 logs.push(l);
@@ -221,7 +230,11 @@ impl SceneBuilder {
         for i in 0..self.n {
             let p = self.position(&end.final_states, i);
             self.push_trail(i, &p);
-            entities.push(self.entity(i, &end.final_states, time_ns));
+            let none = [
+                self.plan_line(i, &end.final_states, &runlog::AFTER_END),
+                selected_lines(i, &[], &[]),
+            ];
+            entities.push(self.entity(i, &end.final_states, time_ns, none));
         }
         let reached = end.reached.iter().filter(|&&r| r).count();
         let msg = format!(
@@ -257,8 +270,15 @@ impl SceneBuilder {
         }
     }
 
-    /// Robot `i`'s body, repulsion disc, label, goal and trail.
-    fn entity(&self, i: usize, states: &[f64], time_ns: u64) -> SceneEntity {
+    /// Robot `i`'s body, repulsion disc, label, goal, and its lines: `plan_selected` (see
+    /// [`LINE_PLAN`]) and the trail.
+    fn entity(
+        &self,
+        i: usize,
+        states: &[f64],
+        time_ns: u64,
+        plan_selected: [LinePrimitive; 2],
+    ) -> SceneEntity {
         let (pos, q) = self.model.pose(&states[i * self.nx..(i + 1) * self.nx]);
         let (rc, r) = (self.collision, self.repulsion);
         let body = pose(pos, q);
@@ -304,22 +324,30 @@ impl SceneBuilder {
             size: Some(vec3(0.5 * rc, 0.5 * rc, 0.5 * rc)),
             color: Some(color(i, 0.6)),
         });
-        e.lines.push(self.trail_line(i));
+        e.lines.extend(plan_selected);
+        self.trail_lines(i, &mut e.lines);
         e
     }
 
-    fn trail_line(&self, i: usize) -> LinePrimitive {
-        let t = &self.trails[i];
-        let k = t.len().max(1) as f64;
-        LinePrimitive {
-            r#type: line_primitive::Type::LineStrip as i32,
-            thickness: 2.0,
-            scale_invariant: true,
-            points: t.iter().copied().collect(),
-            colors: (0..t.len())
-                .map(|j| color(i, 0.05 + 0.75 * (j + 1) as f64 / k))
-                .collect(),
-            ..Default::default()
+    /// The trail in [`TRAIL_STEPS`] strips, older ones fainter (a few colours instead of one
+    /// per point keeps the messages small: the MCAP is not compressed).
+    fn trail_lines(&self, i: usize, lines: &mut Vec<LinePrimitive>) {
+        let points = &self.trails[i];
+        let per = (TRAIL_TICKS / TRAIL_STEPS).max(1);
+        let (mut end, mut age) = (points.len().saturating_sub(1), 0);
+        while end > 0 {
+            let start = end.saturating_sub(per);
+            lines.push(LinePrimitive {
+                r#type: line_primitive::Type::LineStrip as i32,
+                thickness: 2.0,
+                scale_invariant: true,
+                // Each strip begins where the older one ends: the trail is continuous.
+                points: points.range(start..=end).copied().collect(),
+                color: Some(color(i, 0.8 * (1.0 - age as f64 / TRAIL_STEPS as f64))),
+                ..Default::default()
+            });
+            end = start;
+            age += 1;
         }
     }
 
