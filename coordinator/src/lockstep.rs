@@ -48,13 +48,13 @@ pub(crate) struct SimResult {
 
 /// The lockstep tick loop: runs until every robot is at its goal, the tick limit, an
 /// interrupt, or an error that ends the run (which is then in [`SimResult::error`]).
-pub(crate) fn simulate<'o>(
+pub(crate) fn simulate(
     sc: &Scenario,
     session: &mut Session,
     writer: &mut LogWriter,
     progress: &Progress,
     realtime: bool,
-    observer: Option<&'o mut dyn TickObserver>,
+    observer: Option<&mut dyn TickObserver>,
 ) -> Result<SimResult> {
     let mut run = Lockstep::new(sc, session, writer, progress, realtime);
     run.observer = observer;
