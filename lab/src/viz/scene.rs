@@ -539,3 +539,108 @@ fn to_point(p: [f64; 3]) -> Point3 {
         z: p[2],
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> LogHeader {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3.toml");
+        let sc = Scenario::load(&path).map(Scenario::resolve);
+        let sc = sc.unwrap_or_else(|e| panic!("{e}"));
+        let m = sc.model();
+        LogHeader {
+            format_version: runlog::FORMAT_VERSION,
+            protocol_version: 0,
+            scenario_toml: sc.to_toml().unwrap_or_else(|e| panic!("{e}")),
+            n_robots: sc.n_robots(),
+            state_dim: m.state_dim(),
+            control_dim: m.control_dim(),
+            pos_dim: m.pos_dim(),
+            dt: sc.dynamics.dt,
+        }
+    }
+
+    fn record(
+        h: &LogHeader,
+        tick: u64,
+        x: f64,
+        status: AgentStatus,
+        plan_steps: usize,
+    ) -> TickRecord {
+        let n = h.n_robots;
+        let mut states = vec![0.0; n * h.state_dim];
+        for i in 0..n {
+            states[i * h.state_dim] = x + i as f64;
+        }
+        let mut a = AgentRecord::unsolved(status);
+        a.plan = vec![0.5; plan_steps * h.control_dim];
+        a.selected = vec![1, 2];
+        TickRecord {
+            tick,
+            states,
+            controls: vec![0.0; n * h.control_dim],
+            agents: vec![a; n],
+            inert: vec![false; n],
+        }
+    }
+
+    #[test]
+    fn a_tick_draws_every_robot_with_its_plan_selection_and_trail() -> Result<()> {
+        let h = header();
+        let mut b = SceneBuilder::new(&h)?;
+        let f = b.tick(&record(&h, 0, 1.0, AgentStatus::Converged, 10), 7);
+        assert_eq!(f.scene.entities.len(), 9);
+        assert_eq!(f.transforms.transforms.len(), 9);
+        assert_eq!(f.status.len(), 9);
+        // Converged on the first tick: nothing to say.
+        assert!(f.logs.is_empty(), "{:?}", f.logs);
+        let e = &f.scene.entities[3];
+        assert_eq!(e.id, "robot3");
+        let body = e.cylinders[0].pose.and_then(|p| p.position);
+        assert_eq!(body.map(|p| p.x), Some(4.0));
+        let plan = &e.lines[LINE_PLAN];
+        assert_eq!(plan.points.len(), 11);
+        assert_eq!(plan.points[0].x, 4.0);
+        // A constant positive control moves the double integrator forward.
+        assert!(plan.points[10].x > plan.points[1].x);
+        assert_eq!(e.lines[LINE_SELECTED].points.len(), 4);
+        // The repulsion disc has radius R.
+        let r = e.cylinders[1].size.map(|s| s.x);
+        assert_eq!(r, Some(2.0 * b.repulsion));
+        Ok(())
+    }
+
+    #[test]
+    fn trails_are_capped_and_continuous_and_status_changes_are_logged() -> Result<()> {
+        let h = header();
+        let mut b = SceneBuilder::new(&h)?;
+        let mut last = None;
+        for k in 0..(3 * TRAIL_TICKS as u64) {
+            let status = if k == 5 {
+                AgentStatus::Fallback
+            } else {
+                AgentStatus::Converged
+            };
+            let f = b.tick(&record(&h, k, k as f64, status, 0), k);
+            let logs = f.logs.len();
+            assert_eq!(logs, if k == 5 || k == 6 { 9 } else { 0 }, "tick {k}");
+            last = Some(f);
+        }
+        let f = last.unwrap_or_else(|| panic!("no frame"));
+        let trail = &f.scene.entities[0].lines[LINE_SELECTED + 1..];
+        assert_eq!(trail.len(), TRAIL_STEPS);
+        let points: usize = trail.iter().map(|l| l.points.len() - 1).sum();
+        assert_eq!(points + 1, TRAIL_TICKS);
+        for w in trail.windows(2) {
+            // Newest first; each strip starts where the older one ends.
+            assert_eq!(w[0].points.first(), w[1].points.last());
+            assert!(w[0].color.map(|c| c.a) > w[1].color.map(|c| c.a));
+        }
+        // No plan logged: an empty plan line.
+        assert!(f.scene.entities[0].lines[LINE_PLAN].points.is_empty());
+        assert_eq!(status_code(AgentStatus::Converged), 0);
+        Ok(())
+    }
+}
