@@ -72,13 +72,4 @@ impl Channels {
         self.scene.log_with_time(scene, time_ns);
         self.log.log_with_time(line, time_ns);
     }
-
-    /// Whether any sink (a connected client) subscribes to one of the channels: the live
-    /// server skips building frames nobody receives.
-    pub fn has_sinks(&self) -> bool {
-        self.scene.has_sinks()
-            || self.tf.has_sinks()
-            || self.log.has_sinks()
-            || self.status.iter().any(Channel::has_sinks)
-    }
 }
