@@ -73,10 +73,42 @@ impl FirstSubscriber {
     }
 }
 
+/// The nice value of the live view's threads (the frame builder and the server's runtime):
+/// on a machine whose cores the agents keep busy, the scheduler runs them when the run
+/// leaves time, so a viewer slows the run as little as it can.
+pub const LIVE_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`LIVE_NICE`] (on Linux a nice value is a
+/// thread's); best effort: the view works the same without.
+#[allow(unsafe_code)]
+fn lower_priority() {
+    // SAFETY: gettid and setpriority take and return plain integers; no memory is shared.
+    let ok = unsafe {
+        let tid = libc::gettid();
+        libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, LIVE_NICE) == 0
+    };
+    if !ok {
+        tracing::debug!("live view: could not lower the thread priority");
+    }
+}
+
+/// The server's tokio runtime: one worker thread (and any blocking threads) at
+/// [`LIVE_NICE`].
+fn low_priority_runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("live-server")
+        .on_thread_start(lower_priority)
+        .enable_all()
+        .build()
+        .context("starting the live view's runtime")
+}
+
 /// A running Foxglove WebSocket server with its own context.
 pub struct LiveServer {
     ctx: Arc<Context>,
     handle: WebSocketServerHandle,
+    runtime: tokio::runtime::Runtime,
     first: Arc<FirstSubscriber>,
     /// Where it listens (the port the system chose for port 0).
     pub addr: SocketAddr,
@@ -87,11 +119,13 @@ impl LiveServer {
     pub fn start(addr: SocketAddr, name: &str) -> Result<Self> {
         let ctx = Context::new();
         let first = Arc::new(FirstSubscriber::default());
+        let runtime = low_priority_runtime()?;
         let handle = WebSocketServer::new()
             .name(name)
             .bind(addr.ip().to_string(), addr.port())
             .context(&ctx)
             .listener(first.clone())
+            .tokio_runtime(runtime.handle())
             .start_blocking()
             .with_context(|| format!("cannot serve the live view on {addr}"))?;
         let addr = SocketAddr::new(addr.ip(), handle.port());
@@ -101,6 +135,7 @@ impl LiveServer {
         Ok(Self {
             ctx,
             handle,
+            runtime,
             first,
             addr,
         })
@@ -118,8 +153,13 @@ impl LiveServer {
 
     /// Stops the server (clients are disconnected).
     pub fn stop(self) {
-        // The runtime's shutdown of the client tasks is not waited for: the process is done.
-        drop(self.handle.stop());
+        let shutdown = self.handle.stop();
+        // A moment for the close frames; then the runtime and its tasks go.
+        // (The timer is made inside the runtime: it needs its time driver.)
+        let _ = self.runtime.block_on(async {
+            tokio::time::timeout(Duration::from_secs(1), shutdown.wait()).await
+        });
+        self.runtime.shutdown_timeout(Duration::from_millis(100));
     }
 }
 
@@ -148,7 +188,10 @@ impl LiveObserver {
         let ctx = server.ctx.clone();
         let worker = std::thread::Builder::new()
             .name("live-view".into())
-            .spawn(move || live_worker(&ctx, &rx))
+            .spawn(move || {
+                lower_priority();
+                live_worker(&ctx, &rx);
+            })
             .ok();
         Self {
             server,
