@@ -35,6 +35,7 @@ pub mod faults;
 pub mod ipc;
 mod lockstep;
 pub mod metrics;
+pub mod observer;
 pub mod outdir;
 pub mod pki;
 pub mod progress;
@@ -46,7 +47,8 @@ pub mod sim;
 pub mod transport;
 pub mod zenoh;
 
-pub use run::{RunOptions, RunOutcome, run};
+pub use observer::TickObserver;
+pub use run::{RunOptions, RunOutcome, run, run_observed};
 
 /// Exit code of a run ended by SIGINT/SIGTERM (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;
