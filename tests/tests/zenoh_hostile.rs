@@ -336,9 +336,12 @@ fn a_robots_certificate_puts_only_that_robots_controls() -> Result<()> {
     let shm = start_run(&scenario, &dir.join("shm"), &["--seed", "2"])?.finish(TIMEOUT)?;
     // The same run without the insider (for the flood's cost, printed).
     let clean = start_remote_run(&scenario, &dir.join("clean"), &["--seed", "2"])?;
-    let clean_agents = start_agents(&agent_commands(&clean.out)?, &dir)?;
-    let clean = clean.finish(TIMEOUT)?.summary()?;
-    drop(clean_agents);
+    let clean_lines = agent_commands(&clean.out)?;
+    let clean = attacked_run(clean, &clean_lines, &dir, Duration::from_millis(1), || {
+        Ok(0)
+    })?
+    .0
+    .summary()?;
     let run = start_remote_run(&scenario, &dir.join("run"), &["--seed", "2"])?;
     let lines = agent_commands(&run.out)?;
     let endpoint = option(&lines[0], "--connect").context("no --connect")?;
