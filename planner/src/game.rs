@@ -6,7 +6,14 @@
 //! J_i = sum_{k=1}^{T-1} [(x_k^i - x_f^i)' Q_i (x_k^i - x_f^i)] + (x_T^i - x_f^i)' Qf_i (x_T^i - x_f^i)
 //!     + sum_{k=0}^{T-1} u_k^i' R_i u_k^i
 //!     + sum_{k=1}^{T} sum_{j != i} mu/2 max(0, R - ||p_k^i - p_k^j||)^2
+//!     + sum_{k=1}^{T} sum_{o}      mu_o/2 max(0, R_o - d_o(p_k^i))^2
 //! ```
+//!
+//! The last term is the static obstacles' (issue 27): `d_o` is the signed distance of the
+//! position to obstacle `o` ([`crate::obstacle`]), `mu_o` and `R_o` their own weight and
+//! radius ([`ObstacleParams`]). It has the shape of the robot-robot term but depends on the
+//! player's own state alone, so it is one more own term: the game stays an exact potential
+//! game (module `solver`), obstacles are never players and never selected.
 //!
 //! `Q`, `Qf` and `R` are diagonal (given as vectors); `Qf` is the terminal term.
 //!
@@ -20,6 +27,7 @@
 
 use crate::dynamics::Dynamics;
 use crate::error::{PlannerError, check_finite, check_len};
+use crate::obstacle::{Obstacle, Proximity};
 
 /// One player's objective: goal state and diagonal weights.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,6 +88,59 @@ pub struct GameParams {
     /// (augmented Lagrangian on `||v||^2 - v_max^2`, convex in the state). `None` (off) by
     /// default.
     pub speed_limit: Option<f64>,
+    /// The static obstacles of every player's cost (none by default).
+    pub obstacles: ObstacleParams,
+}
+
+/// The static obstacles of a game and their terms: the penalty `mu_o/2 max(0, R_o - d)^2` of
+/// each player's position (module docs) and an optional hard clearance `d >= clearance`
+/// (augmented Lagrangian). The scenario's defaults are documented at `scenario::CostConfig`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ObstacleParams {
+    /// The obstacles (empty: no obstacle term at all).
+    pub list: Vec<Obstacle>,
+    /// Weight `mu_o` (>= 0).
+    pub mu: f64,
+    /// Radius `R_o` (> 0 when there are obstacles), metres: the penalty is active below this
+    /// distance to the obstacle's surface.
+    pub radius: f64,
+    /// Optional hard clearance, metres: `d_o(p_k^i) >= clearance` at every planned step.
+    pub clearance: Option<f64>,
+}
+
+impl ObstacleParams {
+    /// Checks signs and finiteness (the shapes are the scenario's to validate).
+    pub fn validate(&self) -> Result<(), PlannerError> {
+        if self.list.is_empty() {
+            return Ok(());
+        }
+        if !(self.mu.is_finite() && self.mu >= 0.0) {
+            return Err(PlannerError::InvalidParameter {
+                what: "ObstacleParams::mu",
+                reason: format!("must be finite and >= 0, got {}", self.mu),
+            });
+        }
+        if !(self.radius.is_finite() && self.radius > 0.0) {
+            return Err(PlannerError::InvalidParameter {
+                what: "ObstacleParams::radius",
+                reason: format!("must be finite and > 0, got {}", self.radius),
+            });
+        }
+        if let Some(c) = self.clearance
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(PlannerError::InvalidParameter {
+                what: "ObstacleParams::clearance",
+                reason: format!("must be finite and > 0, got {c}"),
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether the hard clearance constraint is part of the game.
+    pub fn is_constrained(&self) -> bool {
+        self.clearance.is_some() && !self.list.is_empty()
+    }
 }
 
 impl GameParams {
@@ -91,6 +152,7 @@ impl GameParams {
             control_bounds: None,
             min_separation: None,
             speed_limit: None,
+            obstacles: ObstacleParams::default(),
         }
     }
 
@@ -138,12 +200,15 @@ impl GameParams {
                 reason: format!("must be finite and > 0, got {v}"),
             });
         }
-        Ok(())
+        self.obstacles.validate()
     }
 
     /// Whether the game has hard constraints (handled by the augmented Lagrangian).
     pub fn is_constrained(&self) -> bool {
-        self.control_bounds.is_some() || self.min_separation.is_some() || self.speed_limit.is_some()
+        self.control_bounds.is_some()
+            || self.min_separation.is_some()
+            || self.speed_limit.is_some()
+            || self.obstacles.is_constrained()
     }
 }
 
@@ -210,6 +275,52 @@ pub fn collision_derivatives(
     true
 }
 
+/// Obstacle penalty `mu_o/2 max(0, R_o - d)^2` of a signed distance `d`.
+pub fn obstacle_penalty(mu: f64, radius: f64, d: f64) -> f64 {
+    if d >= radius {
+        0.0
+    } else {
+        0.5 * mu * (radius - d) * (radius - d)
+    }
+}
+
+/// Gradient (length `dim`) and Hessian (`dim x dim`, row-major) of the obstacle penalty with
+/// respect to the position, from the point's [`Proximity`]. Returns `false` (and writes zeros)
+/// outside the radius.
+///
+/// `grad = -mu_o (R_o - d) n`; the exact Hessian is `mu_o [n n' - (R_o - d) H_d]`, the
+/// Gauss-Newton one (`exact = false`) `mu_o n n'` (positive semidefinite; `H_d` is positive
+/// semidefinite outside a convex obstacle, so dropping it only removes negative curvature).
+pub fn obstacle_derivatives(
+    mu: f64,
+    radius: f64,
+    prox: &Proximity,
+    dim: usize,
+    grad: &mut [f64],
+    hess: &mut [f64],
+    exact: bool,
+) -> bool {
+    let gap = radius - prox.distance;
+    if gap <= 0.0 || mu == 0.0 {
+        grad[..dim].fill(0.0);
+        hess[..dim * dim].fill(0.0);
+        return false;
+    }
+    let n = &prox.normal;
+    for a in 0..dim {
+        grad[a] = -mu * gap * n[a];
+        for b in 0..dim {
+            let curv = if exact {
+                gap * prox.hessian[a * dim + b]
+            } else {
+                0.0
+            };
+            hess[a * dim + b] = mu * (n[a] * n[b] - curv);
+        }
+    }
+    true
+}
+
 /// Euclidean norm.
 pub fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
@@ -251,6 +362,10 @@ pub fn player_cost<D: Dynamics>(
                 d[a] = x[a] - y[a];
             }
             total += collision_penalty(params.mu, params.radius, &d[..pd]);
+        }
+        let obs = &params.obstacles;
+        for o in &obs.list {
+            total += obstacle_penalty(obs.mu, obs.radius, o.distance(&x[..pd]));
         }
     }
     for k in 0..t {

@@ -14,6 +14,9 @@
 //!   (Riccati-like) elimination of the Newton system so that a solve costs `O(T (N n)^3)`.
 //! - [`selection`]: the player-selection schemes of Sec. IV (nearest neighbour, cost evolution
 //!   eq. `costevo`, Jacobian and Hessian of eq. `colcos`, BF and CBF) plus the full game.
+//! - [`obstacle`]: static obstacles (discs, spheres, cylinders, walls, boxes) and their
+//!   signed distance, normal and Hessian: the one geometry of the game's obstacle term, the
+//!   filter's obstacle barrier and the coordinator's clearance metric.
 //! - [`filter`]: the optional safety filter: the minimal change of a control subject to the
 //!   pairwise high-order CBF constraints of Sec. IV-D against every nearby robot (a QP solved
 //!   with Clarabel), a speed barrier and the actuator limits.
@@ -27,6 +30,7 @@ pub mod error;
 pub mod filter;
 pub mod game;
 pub mod linalg;
+pub mod obstacle;
 pub mod selection;
 pub mod solver;
 
@@ -36,6 +40,7 @@ pub use dynamics::{
 };
 pub use error::PlannerError;
 pub use filter::{FilterOutcome, FilterParams, FilterReport, SafetyFilter};
-pub use game::{GameParams, PlayerCost};
+pub use game::{GameParams, ObstacleParams, PlayerCost};
+pub use obstacle::{Obstacle, Proximity};
 pub use selection::{Method, Observation, SelectionParams};
 pub use solver::{Curvature, Merit, Settings, SolveReport, SolveStatus, Solver};

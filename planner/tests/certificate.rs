@@ -468,3 +468,113 @@ fn the_certificate_refuses_a_pivot_below_its_margin_and_accepts_one_above() {
     assert_eq!(certificate_at_pivot(1e-10, 0.0).0, SecondOrder::Certified);
     assert_refused(-1e-10, 0.0);
 }
+
+/// Two robots swapping through a door (two wall segments, 1.2 m apart) with the obstacle
+/// terms in both costs: the solve ends on an equilibrium that the certificate, the dense
+/// finite-difference Hessians and the unilateral-deviation check all confirm (obstacles are
+/// own terms: the game stays a potential game).
+#[test]
+fn swap_through_a_door_ends_on_a_certified_equilibrium() {
+    let d = DoubleIntegrator::new(0.1);
+    let x0 = vec![-1.5, 0.1, 0.0, 0.0, 1.5, -0.05, 0.0, 0.0];
+    let costs = vec![di_cost([1.5, -0.1]), di_cost([-1.5, 0.05])];
+    let mut params = GameParams::new(1000.0, 0.6);
+    params.obstacles = planner::ObstacleParams {
+        list: vec![
+            planner::Obstacle::Wall {
+                from: vec![0.0, 0.6],
+                to: vec![0.0, 3.0],
+                thickness: 0.2,
+            },
+            planner::Obstacle::Wall {
+                from: vec![0.0, -0.6],
+                to: vec![0.0, -3.0],
+                thickness: 0.2,
+            },
+        ],
+        mu: 1000.0,
+        radius: 0.3,
+        clearance: None,
+    };
+    let mut solver = Solver::new(d, 2, T, Settings::default()).unwrap();
+    let mut u = vec![0.0; 2 * T * 2];
+    let problem = common::problem(&x0, &costs, &params);
+    let report = solver.solve(&problem, &mut u).unwrap();
+    assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+    // The walls matter here: some planned position is within their penalty radius.
+    let x = solver.states().to_vec();
+    let near = (0..2).any(|i| {
+        (1..=T).any(|k| {
+            let p = &x[(i * (T + 1) + k) * 4..][..2];
+            params.obstacles.list.iter().any(|o| o.distance(p) < 0.3)
+        })
+    });
+    assert!(near, "the door's walls are never within the penalty radius");
+    let mut dir = vec![0.0; u.len()];
+    let check = solver
+        .second_order_conditions(&problem, &u, &mut dir)
+        .unwrap();
+    assert_eq!(check, SecondOrder::Certified);
+    for i in 0..2 {
+        let h = dense_own_hessian(&mut solver, &problem, &u, i, 2);
+        let e = SymmetricEigen::new(h).eigenvalues.min();
+        assert!(e > 0.0, "player {i}: smallest eigenvalue {e}");
+    }
+    let worst = largest_unilateral_improvement(&d, &params, &costs, &x0, &u, 5);
+    assert!(
+        worst <= 1e-6,
+        "a player lowers its cost by {worst:.3e} (relative) by deviating alone"
+    );
+}
+
+/// Near a pillar the exact obstacle Hessian has negative curvature (`-mu_o (R_o - d) H_d`,
+/// tangent to the pillar): at random points the certificate agrees with the dense
+/// finite-difference Hessians, both ways.
+#[test]
+fn certificate_near_a_pillar_matches_dense_hessians() {
+    let d = DoubleIntegrator::new(0.1);
+    let costs = vec![di_cost([1.5, 0.0])];
+    let mut params = GameParams::new(1000.0, 0.6);
+    params.obstacles = planner::ObstacleParams {
+        list: vec![planner::Obstacle::Disc {
+            center: vec![0.0, 0.0],
+            radius: 0.05,
+        }],
+        mu: 4000.0,
+        radius: 0.5,
+        clearance: None,
+    };
+    let mut solver = Solver::new(d, 1, T, Settings::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (mut certified, mut indefinite) = (0, 0);
+    for trial in 0..12 {
+        // Approaching the pillar head-on (its tangent is the indefinite direction) or
+        // resting far from it.
+        let x0 = if trial % 3 == 0 {
+            vec![-3.0, 1.0, 0.0, 0.0]
+        } else {
+            vec![-0.3, 0.01 * trial as f64, 1.0, 0.0]
+        };
+        let problem = common::problem(&x0, &costs, &params);
+        let u: Vec<f64> = (0..T * 2)
+            .map(|_| 0.02 * rng.random_range(-1.0..1.0))
+            .collect();
+        let mut dir = vec![0.0; u.len()];
+        let check = solver
+            .second_order_conditions(&problem, &u, &mut dir)
+            .unwrap();
+        let h = dense_own_hessian(&mut solver, &problem, &u, 0, 2);
+        let e = SymmetricEigen::new(h).eigenvalues.min();
+        if check.is_certified() {
+            certified += 1;
+            assert!(e > -1e-6, "trial {trial}: certified but eigenvalue {e}");
+        } else {
+            indefinite += 1;
+            assert!(e < 1e-6, "trial {trial}: flagged but eigenvalue {e}");
+        }
+    }
+    assert!(
+        certified > 0 && indefinite > 0,
+        "both outcomes: {certified} certified, {indefinite} indefinite"
+    );
+}

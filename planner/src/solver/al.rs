@@ -1,5 +1,5 @@
 //! The augmented Lagrangian of the hard constraints (control bounds, minimum separation,
-//! speed limit):
+//! speed limit, obstacle clearance `c = clearance - d_o(p) <= 0`):
 //! `psi(c) = (max(0, nu + rho c)^2 - nu^2) / (2 rho)` in every involved player's cost, with the
 //! outer updates `nu <- max(0, nu + rho c)`, `rho <- growth * rho`.
 
@@ -17,6 +17,9 @@ pub(super) struct Multipliers {
     pub(super) sep: Vec<f64>,
     /// Speed limit `||v||^2 - v_max^2 <= 0`: `[(k - 1) * players + i]` for `k in 1..=T`.
     pub(super) speed: Vec<f64>,
+    /// Obstacle clearance: `[((k - 1) * players + i) * obstacles + o]` for `k in 1..=T`
+    /// (sized by each solve to its game's obstacle count).
+    pub(super) obstacle: Vec<f64>,
     pub(super) rho: f64,
 }
 
@@ -29,6 +32,7 @@ impl Multipliers {
             lower: vec![0.0; n_players * t * m],
             sep: vec![0.0; t * pairs],
             speed: vec![0.0; t * n_players],
+            obstacle: Vec::new(),
             rho: 0.0,
         }
     }
@@ -65,6 +69,17 @@ impl<D: Dynamics> Solver<D> {
                 for i in 0..np {
                     let v = speed2(&self.cur.x, i, k, t, n, vo, vl).sqrt();
                     worst = worst.max(v - vmax);
+                }
+            }
+        }
+        if let Some(clear) = problem.params.obstacles.clearance {
+            let obs = &problem.params.obstacles.list;
+            for k in 1..=t {
+                for i in 0..np {
+                    let p = &self.cur.x[(i * (t + 1) + k) * n..][..pd];
+                    for o in obs {
+                        worst = worst.max(clear - o.distance(p));
+                    }
                 }
             }
         }
@@ -109,6 +124,19 @@ impl<D: Dynamics> Solver<D> {
                     let c = speed2(&self.cur.x, i, k, t, n, vo, vl) - vmax * vmax;
                     let idx = (k - 1) * np + i;
                     self.al.speed[idx] = (self.al.speed[idx] + rho * c).max(0.0);
+                }
+            }
+        }
+        if let Some(clear) = problem.params.obstacles.clearance {
+            let obs = &problem.params.obstacles.list;
+            for k in 1..=t {
+                for i in 0..np {
+                    let p = &self.cur.x[(i * (t + 1) + k) * n..][..pd];
+                    for (o, shape) in obs.iter().enumerate() {
+                        let idx = ((k - 1) * np + i) * obs.len() + o;
+                        let c = clear - shape.distance(p);
+                        self.al.obstacle[idx] = (self.al.obstacle[idx] + rho * c).max(0.0);
+                    }
                 }
             }
         }

@@ -252,6 +252,20 @@ impl<D: Dynamics> Solver<D> {
                     pair += 1;
                 }
             }
+            // An obstacle term is not quadratic either (own terms: no coupling, but the
+            // player's reduced Hessian is no longer the LQ one).
+            let obs = &params.obstacles;
+            for i in 0..np {
+                let p = &self.cur.x[(i * (t + 1) + k) * n..][..pd];
+                for (o, shape) in obs.list.iter().enumerate() {
+                    let d = shape.distance(p);
+                    coupled[i] |= obs.mu > 0.0 && d < obs.radius;
+                    if let Some(clear) = obs.clearance {
+                        let nu = self.al.obstacle[((k - 1) * np + i) * obs.list.len() + o];
+                        coupled[i] |= nu + self.al.rho * (clear - d) > 0.0;
+                    }
+                }
+            }
         }
     }
 

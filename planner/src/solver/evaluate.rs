@@ -5,7 +5,10 @@ use super::al::{Multipliers, al_penalty};
 use super::geometry::speed2;
 use super::{Point, Problem};
 use crate::dynamics::Dynamics;
-use crate::game::{MIN_DIST, collision_derivatives, collision_penalty, rollout};
+use crate::game::{
+    MIN_DIST, collision_derivatives, collision_penalty, obstacle_derivatives, obstacle_penalty,
+    rollout,
+};
 
 /// Rolls out `pt.u` and evaluates the potential and, with `derivatives`, the Jacobians
 /// (nonlinear dynamics), costates and the stacked first-order conditions `G` with their norms.
@@ -118,6 +121,44 @@ impl<D: Dynamics> Game<'_, '_, D> {
                 if lin > 0.0 {
                     for a in 0..vl {
                         stage_grad[vb + a] += 2.0 * lin * x[vb + a];
+                    }
+                }
+            }
+        }
+        if !params.obstacles.list.is_empty() {
+            for i in 0..np {
+                self.obstacle_terms(i, k, x, out);
+            }
+        }
+    }
+
+    /// Player `i`'s obstacle terms at step `k` (own terms: its position alone): the penalty
+    /// `mu_o/2 max(0, R_o - d)^2` and the clearance's `psi(clearance - d)`.
+    #[inline]
+    fn obstacle_terms(&self, i: usize, k: usize, x: &[f64], out: &mut StageSums<'_>) {
+        let (dynamics, problem, al, t) = (self.dynamics, self.problem, self.al, self.t);
+        let n = dynamics.state_dim();
+        let pd = dynamics.pos_dim();
+        let np = problem.costs.len();
+        let obs = &problem.params.obstacles;
+        let base = (i * (t + 1) + k) * n;
+        let mut grad = [0.0; 3];
+        let mut h = [0.0; 9];
+        for (o, shape) in obs.list.iter().enumerate() {
+            let prox = shape.proximity(&x[base..base + pd]);
+            out.potential += obstacle_penalty(obs.mu, obs.radius, prox.distance);
+            if obstacle_derivatives(obs.mu, obs.radius, &prox, pd, &mut grad, &mut h, false) {
+                for a in 0..pd {
+                    out.grad[base + a] += grad[a];
+                }
+            }
+            if let Some(clear) = obs.clearance {
+                let nu = al.obstacle[((k - 1) * np + i) * obs.list.len() + o];
+                let lin = nu + al.rho * (clear - prox.distance);
+                out.potential += al_penalty(nu, lin, al.rho);
+                if lin > 0.0 {
+                    for a in 0..pd {
+                        out.grad[base + a] -= lin * prox.normal[a];
                     }
                 }
             }

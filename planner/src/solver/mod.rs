@@ -273,6 +273,13 @@ impl<D: Dynamics> Solver<D> {
             None => self.fixed.fill(false),
         }
         let constrained = problem.params.is_constrained();
+        // The obstacles' multipliers follow the game's obstacle count (which the agent's
+        // sensing radius changes); a new count starts them from zero.
+        let obstacle_len = self.horizon * self.n_players * problem.params.obstacles.list.len();
+        if self.al.obstacle.len() != obstacle_len {
+            self.al.obstacle.clear();
+            self.al.obstacle.resize(obstacle_len, 0.0);
+        }
         self.start_multipliers(constrained);
         self.cur.u.copy_from_slice(controls);
         self.full_step = false;
@@ -407,6 +414,7 @@ impl<D: Dynamics> Solver<D> {
         self.al.lower.fill(0.0);
         self.al.sep.fill(0.0);
         self.al.speed.fill(0.0);
+        self.al.obstacle.fill(0.0);
         self.al_warm = false;
     }
 
@@ -424,6 +432,10 @@ impl<D: Dynamics> Solver<D> {
             self.al.sep.copy_within(pairs.., 0);
         }
         self.al.speed.copy_within(np.., 0);
+        let per_step = self.al.obstacle.len() / t.max(1);
+        if per_step > 0 {
+            self.al.obstacle.copy_within(per_step.., 0);
+        }
     }
 
     /// Evaluates the stacked first-order conditions `G` (layout of the controls) at `controls`
@@ -673,6 +685,10 @@ fn without_hard_constraints(params: &GameParams) -> GameParams {
         control_bounds: None,
         min_separation: None,
         speed_limit: None,
+        obstacles: crate::game::ObstacleParams {
+            clearance: None,
+            ..params.obstacles.clone()
+        },
         ..params.clone()
     }
 }

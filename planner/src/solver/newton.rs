@@ -4,7 +4,7 @@
 use super::geometry::speed2;
 use super::{Curvature, Merit, Problem, Solver};
 use crate::dynamics::Dynamics;
-use crate::game::collision_derivatives;
+use crate::game::{collision_derivatives, obstacle_derivatives};
 use crate::linalg::{
     gemm_nt_acc, gemv_acc, lu_factor, lu_solve_right_t, lu_solve_vec, mul_block_cols,
     mul_block_rows_t,
@@ -145,6 +145,9 @@ impl<D: Dynamics> Solver<D> {
                 }
             }
             self.add_own_stage_hessians(problem, k);
+            if !problem.params.obstacles.list.is_empty() {
+                self.add_obstacle_hessians(problem, k, exact);
+            }
             self.add_pair_stage_hessians(problem, k, exact, joint);
         }
         self.build_control_hessians(problem);
@@ -199,6 +202,52 @@ impl<D: Dynamics> Solver<D> {
                             mk[(o + a, o + b)] += rho * 4.0 * v[a] * v[b];
                         }
                         mk[(o + a, o + a)] += 2.0 * lin;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds to each player's own block of `M_k` its obstacle terms: the penalty (exact or
+    /// Gauss-Newton Hessian) and the clearance's `psi(c)`, `c = clearance - d`:
+    /// `rho n n' - psi' H_d` (the curvature term only when `exact`: it is negative
+    /// semidefinite outside a convex obstacle).
+    #[inline]
+    fn add_obstacle_hessians(&mut self, problem: &Problem<'_>, k: usize, exact: bool) {
+        let (np, t, n) = (self.n_players, self.horizon, self.n);
+        let pd = self.dynamics.pos_dim();
+        let obs = &problem.params.obstacles;
+        let rho = self.al.rho;
+        let mut grad = [0.0; 3];
+        let mut h = [0.0; 9];
+        let mk = &mut self.hess[k];
+        for i in 0..np {
+            let base = (i * (t + 1) + k) * n;
+            for (o, shape) in obs.list.iter().enumerate() {
+                let prox = shape.proximity(&self.cur.x[base..base + pd]);
+                let mut active =
+                    obstacle_derivatives(obs.mu, obs.radius, &prox, pd, &mut grad, &mut h, exact);
+                if let Some(clear) = obs.clearance {
+                    let nu = self.al.obstacle[((k - 1) * np + i) * obs.list.len() + o];
+                    let lin = nu + rho * (clear - prox.distance);
+                    if lin > 0.0 {
+                        if !active {
+                            h.fill(0.0);
+                            active = true;
+                        }
+                        for a in 0..pd {
+                            for b in 0..pd {
+                                let curv = if exact { prox.hessian[a * pd + b] } else { 0.0 };
+                                h[a * pd + b] += rho * prox.normal[a] * prox.normal[b] - lin * curv;
+                            }
+                        }
+                    }
+                }
+                if active {
+                    for a in 0..pd {
+                        for b in 0..pd {
+                            mk[(i * n + a, i * n + b)] += h[a * pd + b];
+                        }
                     }
                 }
             }
