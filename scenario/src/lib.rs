@@ -267,6 +267,15 @@ pub struct Scenario {
     /// What an agent knows about the other robots (absent: global, as in the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comms: Option<CommsConfig>,
+    /// Static obstacles, `[[obstacles]]` tables (none by default, as in the paper): `kind =
+    /// "disc"` (2-D) / `"sphere"` (3-D) with `center` and `radius`; `"cylinder"` (3-D,
+    /// vertical, floor to ceiling) with `center = [x, y]` and `radius`; `"wall"` with `from`,
+    /// `to` (x, y) and `thickness`; `"box"` with `min` and `max` corners
+    /// ([`planner::obstacle`]). In every robot's game within `planning.obstacle_range`, in
+    /// the safety filter within `safety.sensing_radius`; starts and goals must be at least
+    /// `sim.collision_radius` from every obstacle.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<planner::Obstacle>,
 }
 
 /// Robots placed on a regular grid.
@@ -339,6 +348,15 @@ pub struct CostConfig {
     /// Repulsion radius `R`, metres: the collision cost is active below this distance, and
     /// the safety metric is the minimum pairwise distance divided by it.
     pub radius: f64,
+    /// Obstacle weight `mu_o` of the obstacle penalty `mu_o/2 max(0, R_o - d)^2` (`d` the
+    /// distance of a robot's centre to an obstacle's surface). Default: `mu`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_mu: Option<f64>,
+    /// Obstacle radius `R_o`, metres: the obstacle penalty is active below this distance to
+    /// the surface. Default: `radius / 2` (a wall does not move, so a robot keeps half the
+    /// distance it keeps from another robot, each of which keeps half).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_radius: Option<f64>,
 }
 
 /// Player selection and the local game.
@@ -363,6 +381,11 @@ pub struct PlanningConfig {
     /// is within this distance. Default: unlimited.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comm_radius: Option<f64>,
+    /// Obstacle range, metres: an agent's game has the obstacles whose surface is within
+    /// this distance of its current position (obstacles are never players and never
+    /// selected). Default: unlimited (every obstacle).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_range: Option<f64>,
 }
 
 fn default_method() -> PlanMethod {
@@ -386,6 +409,7 @@ impl Default for PlanningConfig {
             horizon: default_horizon(),
             kappa: default_kappa(),
             comm_radius: None,
+            obstacle_range: None,
         }
     }
 }
@@ -655,6 +679,7 @@ impl Scenario {
             .speed_limit()
             .filter(|_| self.limits.as_ref().is_some_and(|l| l.game_speed_limit));
         g.min_separation = self.limits.as_ref().and_then(|l| l.min_separation);
+        g.obstacles = self.obstacle_params();
         g
     }
 
@@ -695,77 +720,9 @@ pub fn grid_count(size: &[usize]) -> usize {
         .unwrap_or(usize::MAX)
 }
 
-/// What a file is, for an error message ("a FIFO (named pipe)", "a character device", ...):
-/// the one wording of the readers here and the writers of `runlog::output`.
-pub fn file_kind(ft: &std::fs::FileType) -> &'static str {
-    use std::os::unix::fs::FileTypeExt as _;
-    if ft.is_symlink() {
-        "a symbolic link"
-    } else if ft.is_dir() {
-        "a directory"
-    } else if ft.is_fifo() {
-        "a FIFO (named pipe)"
-    } else if ft.is_char_device() {
-        "a character device"
-    } else if ft.is_block_device() {
-        "a block device"
-    } else if ft.is_socket() {
-        "a socket"
-    } else if ft.is_file() {
-        "a regular file"
-    } else {
-        "an unknown kind of file"
-    }
-}
-
-/// Reads a configuration file (a scenario, `coordinator launch`'s hosts file; `what` names
-/// it in errors): a regular file of at most [`MAX_SCENARIO_BYTES`], read with that bound, so
-/// a FIFO, a device or a huge file is refused instead of hanging or exhausting memory.
-pub fn read_text_file(path: &Path, what: &str) -> Result<String, ScenarioError> {
-    use std::io::Read as _;
-    use std::os::unix::fs::OpenOptionsExt as _;
-    let io = |cause| ScenarioError::Io {
-        file: path.to_path_buf(),
-        cause,
-    };
-    let refuse = |reason: String| ScenarioError::File {
-        file: path.to_path_buf(),
-        reason,
-    };
-    // O_NONBLOCK: opening a FIFO for reading must not wait for a writer.
-    let file = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NONBLOCK)
-        .open(path)
-        .map_err(io)?;
-    let meta = file.metadata().map_err(io)?;
-    let ft = meta.file_type();
-    if !ft.is_file() {
-        let kind = file_kind(&ft);
-        return Err(refuse(format!("{kind}; a {what} must be a regular file")));
-    }
-    let limit = MAX_SCENARIO_BYTES;
-    if meta.len() > limit {
-        return Err(refuse(format!(
-            "{} bytes; a {what} may have at most {limit} bytes (1 MiB)",
-            meta.len()
-        )));
-    }
-    let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
-    file.take(limit + 1).read_to_end(&mut bytes).map_err(io)?;
-    if bytes.len() as u64 > limit {
-        return Err(refuse(format!(
-            "grew beyond {limit} bytes (1 MiB) while it was read"
-        )));
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        refuse(format!(
-            "not UTF-8 text (invalid byte at offset {})",
-            e.utf8_error().valid_up_to()
-        ))
-    })
-}
-
+mod file;
+pub use file::{file_kind, read_text_file};
+mod obstacles;
 mod validate;
 pub use validate::{
     MAX_COORDINATE, MAX_DEADLINE_MS, MAX_DISTANCE, MAX_DT, MAX_KAPPA, MAX_SOLVER_VALUE,

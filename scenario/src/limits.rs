@@ -43,6 +43,10 @@ pub struct LimitsConfig {
     /// every planned step). Off when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_separation: Option<f64>,
+    /// Hard obstacle clearance of the planner's game, m (the distance of every planned
+    /// position to every obstacle in the game at least this). Off when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_clearance: Option<f64>,
 }
 
 fn yes() -> bool {

@@ -126,7 +126,8 @@ impl Scenario {
         // After the tables above, so that a file with several errors reports the same one
         // as it always has.
         self.validate_deadline_max(file)?;
-        self.validate_positions(file)
+        self.validate_positions(file)?;
+        self.validate_obstacles(file)
     }
 
     /// `name`: 1-64 characters of A-Z, a-z, 0-9, '-', '_' (it names files and directories).

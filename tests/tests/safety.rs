@@ -112,6 +112,7 @@ fn limits(lo: f64, hi: f64, speed: Option<f64>) -> LimitsConfig {
         speed_max: speed,
         game_speed_limit: true,
         min_separation: None,
+        obstacle_clearance: None,
     }
 }
 

@@ -74,6 +74,7 @@ fn control_limits_reach_the_game() -> Result<(), Box<dyn std::error::Error>> {
         speed_max: None,
         game_speed_limit: true,
         min_separation: None,
+        obstacle_clearance: None,
     });
     let out = plan_once(&bounded, 0, &states)?;
     assert!(
@@ -97,6 +98,7 @@ fn a_pair_that_cannot_stop_apart_brakes_and_says_so() -> Result<(), Box<dyn std:
         speed_max: Some(1.5),
         game_speed_limit: true,
         min_separation: None,
+        obstacle_clearance: None,
     });
     s.safety = Some(scenario::SafetyConfig {
         filter: scenario::FilterKind::Cbf,

@@ -3,6 +3,7 @@
 
 use super::*;
 
+mod obstacles;
 mod parsing;
 mod resolution;
 mod tables;
