@@ -76,6 +76,19 @@ impl Scenario {
         for (i, o) in self.obstacles.iter().enumerate() {
             validate_shape(file, i, o, pd)?;
         }
+        if !self.obstacles.is_empty()
+            && self.filter_on()
+            && self.dynamics.model != crate::ModelKind::DoubleIntegrator
+        {
+            return Err(invalid(
+                file,
+                "safety.filter",
+                format!(
+                    "the {} model's backup-set filter has no obstacle rows yet (the braking barrier of the double integrator has); use filter = \"none\" with obstacles",
+                    self.dynamics.model.name()
+                ),
+            ));
+        }
         self.validate_obstacle_clearance(file)
     }
 

@@ -160,6 +160,13 @@ pub struct LocalPlanner {
     game_fixed: Vec<bool>,
     /// The right-hand rule for jams ([`crate::detour`]).
     detour: crate::detour::Detour,
+    /// Every obstacle of the scenario, and `planning.obstacle_range` (`None`: all are in
+    /// the game).
+    obstacles: Vec<planner::Obstacle>,
+    obstacle_range: Option<f64>,
+    /// The indices of the obstacles now in the game's `params`, and a buffer for the next.
+    sensed: Vec<usize>,
+    sensing: Vec<usize>,
     /// How close the ego's game lets it come to an inert robot: the filter's radius plus
     /// 1 cm, or the collision radius plus 10 cm without a filter.
     inert_keep: f64,
@@ -186,8 +193,13 @@ impl LocalPlanner {
         }
         let model = scenario.model();
         let costs: Vec<PlayerCost> = (0..n_robots).map(|i| scenario.player_cost(i)).collect();
-        let params = scenario.game_params();
+        let mut params = scenario.game_params();
         params.validate(model.control_dim())?;
+        let obstacle_range = scenario.planning.obstacle_range;
+        if obstacle_range.is_some() {
+            // Filled by `sense_obstacles` from the robot's position, tick by tick.
+            params.obstacles.list.clear();
+        }
         for c in &costs {
             c.validate(model.state_dim(), model.control_dim())?;
         }
@@ -199,7 +211,10 @@ impl LocalPlanner {
             .as_ref()
             .map_or(scenario.sim.collision_radius + 0.1, |f| f.radius + 0.01);
         let filter = match filter_params {
-            Some(params) => Some(SafetyFilter::new(model.clone(), params)?),
+            Some(params) => Some(
+                SafetyFilter::new(model.clone(), params)?
+                    .with_obstacles(scenario.obstacles.clone())?,
+            ),
             None => None,
         };
         Ok(Self {
@@ -232,6 +247,10 @@ impl LocalPlanner {
             rest_controls: Vec::new(),
             game_fixed: Vec::new(),
             detour: crate::detour::Detour::default(),
+            obstacles: scenario.obstacles.clone(),
+            obstacle_range,
+            sensed: Vec::new(),
+            sensing: Vec::new(),
             inert_keep,
             plan_origin: Vec::new(),
             retrack: false,
@@ -396,6 +415,33 @@ impl LocalPlanner {
                     *c += (*c - e) / dist * shift;
                 }
             }
+        }
+    }
+
+    /// The obstacles of the ego's game (every player's cost has them; they are never
+    /// players): those whose surface is within `planning.obstacle_range` of the ego's
+    /// position. When the set changes the solvers' multipliers restart, since theirs are per
+    /// obstacle.
+    fn sense_obstacles(&mut self) {
+        let Some(range) = self.obstacle_range else {
+            return;
+        };
+        let p = &self.x_me[..self.pd];
+        self.sensing.clear();
+        let obstacles = &self.obstacles;
+        self.sensing
+            .extend((0..obstacles.len()).filter(|&o| obstacles[o].distance(p) <= range));
+        if self.sensing == self.sensed {
+            return;
+        }
+        std::mem::swap(&mut self.sensing, &mut self.sensed);
+        self.params.obstacles.list.clear();
+        self.params
+            .obstacles
+            .list
+            .extend(self.sensed.iter().map(|&o| self.obstacles[o].clone()));
+        for solver in self.solvers.values_mut() {
+            solver.reset_multipliers();
         }
     }
 

@@ -168,6 +168,7 @@ impl LocalPlanner {
         if any_inert {
             self.shrink_inert_margins();
         }
+        self.sense_obstacles();
         self.apply_detour();
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);

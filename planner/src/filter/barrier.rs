@@ -187,6 +187,91 @@ pub(super) fn pair_row(
     }
 }
 
+/// The ego's row against a static convex obstacle (parent module, *Static obstacles*): the
+/// supporting half-plane at the obstacle point `q` with outward normal `n`, distance `d_o`.
+/// The obstacle never moves, so the ego takes the whole slack.
+pub(super) fn obstacle_row(
+    ego: &Robot,
+    n: [f64; 2],
+    q: [f64; 2],
+    d_o: f64,
+    params: &FilterParams,
+    dt: f64,
+) -> PairRow {
+    let alpha = params.braking();
+    let half = 0.5 * dt * dt;
+    let h = dot(n, [ego.p[0] - q[0], ego.p[1] - q[1]]) - d_o - phi(n, ego.v, alpha, dt);
+    let pi = [
+        ego.p[0] + ego.v[0] * dt + ego.brake[0] * half,
+        ego.p[1] + ego.v[1] * dt + ego.brake[1] * half,
+    ];
+    let wi = ego.next_velocity(&ego.brake, dt);
+    let phi_i = phi(n, wi, alpha, dt);
+    // h_n after a tick of braking: at least h (braking never decreases h_n).
+    let after = dot(n, [pi[0] - q[0], pi[1] - q[1]]) - d_o - phi_i;
+    let slack = (after - (1.0 - params.kappa * dt) * h).max(0.0);
+    let closing = (-dot(n, wi)).max(0.0);
+    let bound = if closing > 0.0 {
+        Bound::Closing((closing / norm(wi)).min(1.0))
+    } else {
+        Bound::Opening
+    };
+    PairRow {
+        m: n,
+        bound,
+        rhs: phi_i - half * dot(n, ego.brake) + slack,
+    }
+}
+
+/// The point of the ego's braking segment `[p, p + e]` nearest the convex obstacle `o` and
+/// the obstacle's outward normal there: a golden-section search of the signed distance
+/// along the segment (convex in the segment parameter, as the obstacle is convex). Any
+/// point of the segment gives a valid row (the half-plane at its closest obstacle point
+/// contains the obstacle); the nearest gives the tightest.
+pub(super) fn nearest_obstacle_point(
+    ego: &Robot,
+    o: &crate::obstacle::Obstacle,
+    params: &FilterParams,
+    dt: f64,
+) -> ([f64; 2], [f64; 2]) {
+    let e = ego.braking_reach(params.braking(), dt);
+    let at = |l: f64| [ego.p[0] + l * e[0], ego.p[1] + l * e[1]];
+    let (mut a, mut b) = (0.0_f64, 1.0_f64);
+    if dot(e, e) > 0.0 {
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+        let (mut fc, mut fd) = (o.distance(&at(c)), o.distance(&at(d)));
+        for _ in 0..GOLDEN_STEPS {
+            if fc <= fd {
+                b = d;
+                (d, fd) = (c, fc);
+                c = b - g * (b - a);
+                fc = o.distance(&at(c));
+            } else {
+                a = c;
+                (c, fc) = (d, fd);
+                d = a + g * (b - a);
+                fd = o.distance(&at(d));
+            }
+        }
+        // The end points too: the minimum of a convex function on [0, 1] may sit there.
+        for l in [0.0, 1.0] {
+            if o.distance(&at(l)) < o.distance(&at(0.5 * (a + b))) {
+                (a, b) = (l, l);
+            }
+        }
+    } else {
+        b = 0.0;
+    }
+    let y = at(0.5 * (a + b));
+    let prox = o.proximity(&y);
+    let q = prox.closest(&y);
+    ([prox.normal[0], prox.normal[1]], [q[0], q[1]])
+}
+
+/// Golden-section steps of [`nearest_obstacle_point`] (0.618^60: 3e-13 of the segment).
+const GOLDEN_STEPS: usize = 60;
+
 /// Whether `u` lies in the box, meets the speed limit and every row (exactly, to
 /// [`ROW_SLACK`]).
 pub(super) fn satisfies(

@@ -75,6 +75,35 @@
 //! that sense stale states (`[comms] mode = "broadcast"` with loss or delay) and robots whose
 //! control is not filtered (a foreign or malicious sender).
 //!
+//! # Static obstacles
+//! A convex obstacle `O` (module [`crate::obstacle`], set with
+//! [`SafetyFilter::with_obstacles`]) within the sensing radius gets one row of the same form,
+//! with the robot taking the whole responsibility (the obstacle never moves: it is a robot
+//! that always brakes, at rest, as an inert neighbour is). Its barrier is the distance of the
+//! robot's braking segment `S = [p, p + e]` to `O` less `D_o = D_s / 2` (a robot keeps from a
+//! wall half of what a pair keeps between them), `h_O = dist(S, O) - D_o`. With `y` the
+//! point of `S` nearest `O`, `q` the point of `O` nearest `y` and `n` the outward normal
+//! there, the half-plane `n'(z - q) <= 0` contains `O` (`O` is convex), so for every state
+//!
+//! `h_O(x) >= h_n(x) = n'(p - q) - D_o - Phi_n(v)`,  with equality at the current one.
+//!
+//! That is the pair's `h_n` against a robot at rest at `q` whose brake is zero, so the row
+//! is the pair row with share 1 (`G_j = 0`, the slack all the ego's), and the pair argument
+//! carries over word for word: braking keeps `h_n` from decreasing; the row asks `h_n(x+) >=
+//! (1 - kappa dt) h_O(x)`, and then `h_O(x+) >= h_n(x+)`, so `h_O >= 0` is invariant.
+//!
+//! **Never pushed into a wall, never infeasible.** The brake meets every row, the pairs' and
+//! the obstacles' alike, whatever the neighbours do, so the set is never empty; and every
+//! control of the set meets every obstacle row, so no robot-robot row can buy its share of
+//! a pair's margin with a wall's (a robot squeezed between a neighbour and a wall brakes). In
+//! continuous time the robot stays within `dt^2 (u_max/2 + alpha/8)` of its braking segment,
+//! so it keeps `D_o - dt^2 (u_max/2 + alpha/8)`, half the pairs' `guaranteed_clearance`, from
+//! every obstacle ([`FilterParams::guaranteed_obstacle_clearance`]); as for pairs, the sensing
+//! radius bounds from where an obstacle can be reached in a tick. The row's `n` comes from a
+//! golden-section search for `y` (module `barrier`): any point of `S` gives a valid row, the
+//! search only makes it the tightest. The quadrotor's and the unicycle's backup-set filter
+//! has no obstacle rows yet (the scenario refuses obstacles with it).
+//!
 //! The program minimizes `||u - u_game||^2` over that set (module `qp`); when the game's
 //! control already meets every exact row (the common case far from others) none is solved.
 
@@ -87,6 +116,7 @@ use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder};
 
 use crate::PlannerError;
 use crate::dynamics::{Dynamics, Model, RobotModel};
+use crate::obstacle::Obstacle;
 use barrier::{PairRow, Robot};
 
 /// Parameters of the filter; every field is required (the guarantee needs them all).
@@ -145,6 +175,19 @@ impl FilterParams {
     /// [`FilterParams::intra_tick_margin`].
     pub fn guaranteed_clearance(&self, model: &Model) -> f64 {
         self.radius - self.intra_tick_margin(model)
+    }
+
+    /// The distance `D_o = D_s / 2` of the obstacle barrier at the ticks (module docs,
+    /// *Static obstacles*).
+    pub fn obstacle_distance(&self) -> f64 {
+        0.5 * self.radius
+    }
+
+    /// The distance every robot keeps from every obstacle at every instant: `D_o` less the
+    /// motion of one robot within a tick, `dt^2 (u_max/2 + alpha/8)`, i.e. half of
+    /// [`FilterParams::guaranteed_clearance`].
+    pub fn guaranteed_obstacle_clearance(&self, model: &Model) -> f64 {
+        0.5 * self.guaranteed_clearance(model)
     }
 
     /// The smallest sensing radius for which a pair outside it cannot reach `h < 0` within a
@@ -256,6 +299,8 @@ pub struct SafetyFilter {
     rows: Vec<PairRow>,
     /// The quadrotor's backup-set filter (module `backup`), in place of the planar one.
     backup: Option<Box<backup::BackupFilter>>,
+    /// The static obstacles (module docs, *Static obstacles*).
+    obstacles: Vec<Obstacle>,
 }
 
 impl SafetyFilter {
@@ -283,7 +328,22 @@ impl SafetyFilter {
             settings,
             rows: Vec::new(),
             backup,
+            obstacles: Vec::new(),
         })
+    }
+
+    /// The filter with a row per static obstacle within the sensing radius (module docs,
+    /// *Static obstacles*). The braking barrier only: the backup-set filter (quadrotor,
+    /// unicycle) has no obstacle rows, so it refuses obstacles.
+    pub fn with_obstacles(mut self, obstacles: Vec<Obstacle>) -> Result<Self, PlannerError> {
+        if self.backup.is_some() && !obstacles.is_empty() {
+            return Err(PlannerError::InvalidParameter {
+                what: "SafetyFilter::with_obstacles",
+                reason: "the backup-set filter (quadrotor, unicycle) has no obstacle rows".into(),
+            });
+        }
+        self.obstacles = obstacles;
+        Ok(self)
     }
 
     /// The parameters.
@@ -393,6 +453,15 @@ impl SafetyFilter {
                 0.5
             };
             let row = barrier::pair_row(ego, &other, share, &self.params, dt);
+            self.rows.push(row);
+        }
+        let d_o = self.params.obstacle_distance();
+        for o in &self.obstacles {
+            if o.distance(&ego.p) > self.params.sensing_radius {
+                continue;
+            }
+            let (n, q) = barrier::nearest_obstacle_point(ego, o, &self.params, dt);
+            let row = barrier::obstacle_row(ego, n, q, d_o, &self.params, dt);
             self.rows.push(row);
         }
     }
