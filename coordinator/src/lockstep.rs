@@ -19,7 +19,9 @@ use runlog::{
 use scenario::Scenario;
 
 use crate::ipc::Collected;
-use crate::metrics::{CommsMetrics, ContinuousMetrics, SafetyMetrics};
+use crate::metrics::{
+    CommsMetrics, ContinuousMetrics, ObstacleMetrics, SafetyMetrics, StuckMetrics,
+};
 use crate::progress::Progress;
 use crate::realtime::RealtimeClock;
 use crate::session::{Session, collect_controls, record_fault};
@@ -33,6 +35,8 @@ pub(crate) struct SimResult {
     pub(crate) comms: Option<CommsMetrics>,
     pub(crate) reached: Vec<bool>,
     pub(crate) first_reached: Vec<Option<u64>>,
+    pub(crate) stuck: StuckMetrics,
+    pub(crate) obstacles: Option<ObstacleMetrics>,
     pub(crate) statuses: Vec<Vec<AgentStatus>>,
     pub(crate) latency_all: Samples,
     pub(crate) latency_agent: Vec<Samples>,
@@ -97,6 +101,7 @@ struct Tally {
     comms: Option<CommsMetrics>,
     reached: Vec<bool>,
     first_reached: Vec<Option<u64>>,
+    stuck: StuckMetrics,
     statuses: Vec<Vec<AgentStatus>>,
     latency_all: Samples,
     latency_agent: Vec<Samples>,
@@ -151,6 +156,7 @@ impl<'a> Lockstep<'a> {
                 comms: CommsMetrics::of(sc),
                 reached: vec![false; n],
                 first_reached: vec![None; n],
+                stuck: StuckMetrics::new(n, nx, pd, sc.dynamics.dt),
                 statuses: vec![Vec::new(); n],
                 latency_all: Samples::new(),
                 latency_agent: vec![Samples::new(); n],
@@ -185,6 +191,9 @@ impl<'a> Lockstep<'a> {
     /// Why the run ends before `tick` is published, if it does.
     fn end_before(&mut self, tick: u64) -> Result<Option<EndReason>> {
         self.update_reached(tick);
+        // Once per tick state (`finish` may update `reached` again for the same state).
+        let t = &mut self.tally;
+        t.stuck.observe(self.sim.states(), &t.reached);
         if self.tally.reached.iter().all(|&r| r) {
             return Ok(Some(EndReason::AllReached));
         }
@@ -379,6 +388,8 @@ impl<'a> Lockstep<'a> {
             comms: t.comms,
             reached: t.reached,
             first_reached: t.first_reached,
+            stuck: t.stuck,
+            obstacles: self.sim.obstacles().cloned(),
             statuses: t.statuses,
             latency_all: t.latency_all,
             latency_agent: t.latency_agent,

@@ -9,8 +9,21 @@
 //! `r(t)'r'(t)`, found by bisection on the cubic's monotone pieces. For the quadrotor the
 //! positions are checked at every integration substep and at a finer sampling of each substep
 //! ([`FINE_SAMPLES`] points, integrated with a step that many times shorter).
+//!
+//! Static obstacles are measured apart from the pairs ([`ObstacleMetrics`]): the clearance
+//! of a robot's centre to an obstacle's surface, and contacts (closer than half the
+//! collision radius: a robot is a disc of that radius, two of them collide at the collision
+//! radius). For the double integrator each tick's parabola is sampled at
+//! [`OBSTACLE_SAMPLES`] instants and the smallest sample refined by a golden-section search
+//! between its neighbours; robot-obstacle pairs that cannot come within reach in the tick
+//! are skipped by a bound. Robots that stop short of their goals are counted by
+//! [`StuckMetrics`].
 
 use std::collections::BTreeSet;
+
+pub use obstacles::{
+    OBSTACLE_SAMPLES, ObstacleMetrics, STUCK_DISTANCE, STUCK_WINDOW_S, StuckMetrics,
+};
 
 /// Pairwise distances over a run: the minimum (the paper's metric) and collisions.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,6 +81,8 @@ impl SafetyMetrics {
         }
     }
 }
+
+mod obstacles;
 
 /// Samples per integration substep of the sampled continuous-time check (quadrotor).
 pub const FINE_SAMPLES: u32 = 8;

@@ -460,6 +460,7 @@ fn summarize(
                 first_reached_tick: sim.first_reached[i],
                 latency: sim.latency_agent[i].stats(),
                 statuses: count_statuses(sim.statuses[i].iter().copied()),
+                longest_stuck_s: sim.stuck.longest_s[i],
             })
             .collect(),
         wall_time_s: wall.elapsed().as_secs_f64(),
@@ -491,6 +492,8 @@ fn summarize(
         filter: scenario.filter_on().then_some(sim.filter),
         compute_cpu: sim.compute_cpu.stats(),
         comms: sim.comms.as_ref().map(|c| c.summary(scenario)),
+        obstacles: sim.obstacles.as_ref().map(|o| o.summary()),
+        stuck: Some(sim.stuck.summary()),
     }
 }
 

@@ -37,7 +37,7 @@ use runlog::{
 };
 use scenario::Scenario;
 
-use crate::metrics::{ContinuousMetrics, FINE_SAMPLES};
+use crate::metrics::{ContinuousMetrics, FINE_SAMPLES, ObstacleMetrics};
 
 /// What arrived for one tick.
 #[derive(Debug, Clone, Copy)]
@@ -108,6 +108,8 @@ pub struct Simulator {
     /// Model with step `dt / (substeps * FINE_SAMPLES)` for the sampled continuous check.
     fine_model: Model,
     continuous: ContinuousMetrics,
+    /// Robot-obstacle clearance (scenarios with obstacles).
+    obstacles: Option<ObstacleMetrics>,
     clipped_total: u64,
     /// Scratch of the continuous-time check: positions, velocities, accelerations (`N * pd`).
     pos: Vec<f64>,
@@ -132,7 +134,12 @@ impl Simulator {
             .flat_map(|i| states[i * nx..i * nx + pd].to_vec())
             .collect();
         continuous.observe_positions(0, 0.0, &pos);
+        let mut obstacles = ObstacleMetrics::of(&sc.obstacles, pd, sc.sim.collision_radius);
+        if let Some(o) = &mut obstacles {
+            o.observe_positions(0, 0.0, &pos);
+        }
         Self {
+            obstacles,
             bounds: sc.control_bounds(),
             speed_max: sc.speed_limit(),
             dt: sc.dynamics.dt,
@@ -165,6 +172,11 @@ impl Simulator {
     /// True states, `N * n`, robot-major.
     pub fn states(&self) -> &[f64] {
         &self.states
+    }
+
+    /// The robot-obstacle metrics so far (scenarios with obstacles).
+    pub fn obstacles(&self) -> Option<&ObstacleMetrics> {
+        self.obstacles.as_ref()
     }
 
     /// The continuous-time safety metrics so far.
@@ -338,6 +350,9 @@ impl Simulator {
             }
             self.continuous
                 .observe_quadratic(tick, t0, self.dt, &self.pos, &self.vel, &self.acc);
+            if let Some(o) = &mut self.obstacles {
+                o.observe_quadratic(tick, t0, self.dt, &self.pos, &self.vel, &self.acc);
+            }
         } else {
             // Integrate copies with the finer step; sample after every fine step (the
             // substep ends included, up to the finer integration's accuracy).
@@ -354,6 +369,9 @@ impl Simulator {
                 }
                 self.continuous
                     .observe_positions(tick, t0 + h * f64::from(s), &self.pos);
+                if let Some(o) = &mut self.obstacles {
+                    o.observe_positions(tick, t0 + h * f64::from(s), &self.pos);
+                }
             }
         }
     }

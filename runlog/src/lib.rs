@@ -42,7 +42,8 @@ pub use stats::{LatencyStats, Quantiles, Samples};
 pub use status::{AgentStatus, ControlSource, FallbackCause};
 pub use summary::{
     AgentSummary, CommsSummary, ContinuousSummary, FilterSummary, MAX_CONTROL_MAGNITUDE,
-    RealtimeSummary, RejectCounts, RejectKind, Rejections, StatusCounts, Summary,
+    ObstacleSummary, RealtimeSummary, RejectCounts, RejectKind, Rejections, StatusCounts,
+    StuckSummary, Summary,
 };
 
 pub use files::{LOG_FILE, SUMMARY_FILE, TIMINGS_FILE};

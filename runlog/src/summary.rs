@@ -28,6 +28,10 @@ pub struct AgentSummary {
     pub latency: LatencyStats,
     /// Ticks per status.
     pub statuses: StatusCounts,
+    /// Its longest time stuck (not moving and not at its goal; [`StuckSummary`]), seconds;
+    /// 0 if never. Absent in summaries of older versions.
+    #[serde(default)]
+    pub longest_stuck_s: f64,
 }
 
 /// `summary.json`.
@@ -121,6 +125,56 @@ pub struct Summary {
     /// `[comms] mode = "broadcast"` only: what the channel did to the broadcasts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comms: Option<CommsSummary>,
+    /// Robot-obstacle clearance and contacts in continuous time (scenarios with
+    /// `[[obstacles]]` only; robot pairs are the fields above).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacles: Option<ObstacleSummary>,
+    /// Robots that stood short of their goals. Absent in summaries of older versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stuck: Option<StuckSummary>,
+}
+
+/// Robot-obstacle safety of a run (`summary.json` `obstacles`), in continuous time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObstacleSummary {
+    /// Number of obstacles.
+    pub obstacles: usize,
+    /// A robot touches an obstacle when its centre is closer than this to the surface
+    /// (half of `collision_radius`: the robot's own radius), m.
+    pub contact_distance: f64,
+    /// Smallest distance of a robot's centre to an obstacle's surface at any time, m.
+    pub min_clearance: f64,
+    /// The robot and the obstacle (`[[obstacles]]` index) at the minimum.
+    pub min_clearance_robot: u32,
+    /// See `min_clearance_robot`.
+    pub min_clearance_obstacle: u32,
+    /// Its time, seconds from the start.
+    pub min_clearance_time_s: f64,
+    /// Number of `(robot, obstacle)` pairs ever in contact.
+    pub contacts: usize,
+    /// Those pairs, `[robot, obstacle]`.
+    pub contact_pairs: Vec<[u32; 2]>,
+}
+
+/// Robots not moving and not at their goals (`summary.json` `stuck`): a robot is stuck at a
+/// tick when it is not at its goal and moved less than `distance_m` over the last
+/// `window_s`; an episode counts from the start of that window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StuckSummary {
+    /// The movement threshold, m.
+    pub distance_m: f64,
+    /// The window, s.
+    pub window_s: f64,
+    /// Robots ever stuck.
+    pub robots: usize,
+    /// Episodes over all robots.
+    pub episodes: u64,
+    /// Stuck robot-seconds (ticks stuck times `dt`, beyond each episode's first window).
+    pub total_s: f64,
+    /// The longest episode, s (0 if none), and its robot.
+    pub longest_s: f64,
+    /// See `longest_s`.
+    pub longest_robot: u32,
 }
 
 /// The broadcast channel of a run (`summary.json` `comms`), counted by the coordinator with
@@ -333,6 +387,29 @@ pub fn count_statuses(statuses: impl IntoIterator<Item = AgentStatus>) -> Status
 }
 
 impl Summary {
+    /// The obstacle and stuck lines (only for runs with obstacles or stuck robots).
+    fn write_obstacles(&self, t: &mut String) {
+        if let Some(o) = &self.obstacles {
+            let _ = writeln!(
+                t,
+                "  obstacle contacts         {} (robot, obstacle) pair(s) closer than {} m in continuous time; min clearance {:.3} m (robot {}, obstacle {}, t = {:.2} s)",
+                o.contacts,
+                o.contact_distance,
+                o.min_clearance,
+                o.min_clearance_robot,
+                o.min_clearance_obstacle,
+                o.min_clearance_time_s
+            );
+        }
+        if let Some(s) = self.stuck.as_ref().filter(|s| s.robots > 0) {
+            let _ = writeln!(
+                t,
+                "  stuck                     {} robot(s), {} episode(s), longest {:.1} s (robot {})",
+                s.robots, s.episodes, s.longest_s, s.longest_robot
+            );
+        }
+    }
+
     /// The table printed on stdout at the end of a run.
     pub fn table(&self, out_dir: &std::path::Path) -> String {
         let mut t = String::new();
@@ -388,6 +465,7 @@ impl Summary {
     /// Collisions and the minimum distance (continuous time when measured), the safety
     /// filter's and the limits' interventions.
     fn write_safety(&self, t: &mut String) {
+        self.write_obstacles(t);
         if let Some(c) = &self.continuous {
             let _ = writeln!(
                 t,

@@ -43,6 +43,8 @@ pub struct RunData {
     pub lo: [f64; 3],
     /// Upper corner of the bounding box.
     pub hi: [f64; 3],
+    /// The scenario's static obstacles, as outlines in the x-y plane (drawn in 2-D panels).
+    pub obstacles: Vec<Vec<(f64, f64)>>,
 }
 
 impl RunData {
@@ -99,6 +101,7 @@ impl RunData {
                 .collect(),
             lo,
             hi,
+            obstacles: sc.obstacles.iter().map(obstacle_outline).collect(),
         })
     }
 
@@ -195,6 +198,47 @@ pub const ROBOT_COLORS: [RGBColor; 27] = [
     RGBColor(0x00, 0xD0, 0x00),
 ];
 
+/// The fill of the static obstacles.
+const OBSTACLE: RGBColor = RGBColor(120, 120, 120);
+
+/// An obstacle's outline in the x-y plane (a 48-gon for round shapes, a capsule for a wall,
+/// the rectangle of a box's x-y extent).
+pub fn obstacle_outline(o: &planner::Obstacle) -> Vec<(f64, f64)> {
+    use planner::Obstacle;
+    use std::f64::consts::PI;
+    let arc = |c: (f64, f64), r: f64, from: f64, span: f64, k: usize| {
+        (0..=k).map(move |s| {
+            let a = from + span * s as f64 / k as f64;
+            (c.0 + r * a.cos(), c.1 + r * a.sin())
+        })
+    };
+    match o {
+        Obstacle::Disc { center, radius }
+        | Obstacle::Sphere { center, radius }
+        | Obstacle::Cylinder { center, radius } => {
+            arc((center[0], center[1]), *radius, 0.0, 2.0 * PI, 48).collect()
+        }
+        Obstacle::Wall {
+            from,
+            to,
+            thickness,
+        } => {
+            let (a, b) = ((from[0], from[1]), (to[0], to[1]));
+            let dir = (b.1 - a.1).atan2(b.0 - a.0);
+            let half = 0.5 * thickness;
+            arc(b, half, dir - 0.5 * PI, PI, 12)
+                .chain(arc(a, half, dir + 0.5 * PI, PI, 12))
+                .collect()
+        }
+        Obstacle::Box { min, max } => vec![
+            (min[0], min[1]),
+            (max[0], min[1]),
+            (max[0], max[1]),
+            (min[0], max[1]),
+        ],
+    }
+}
+
 /// Robot `j`'s colour when no ego is chosen.
 pub fn robot_color(j: usize) -> RGBColor {
     ROBOT_COLORS[j % ROBOT_COLORS.len()]
@@ -251,6 +295,13 @@ where
         .draw()
         .map_err(de)?;
     let grey = RGBColor(170, 170, 170);
+    chart
+        .draw_series(
+            d.obstacles
+                .iter()
+                .map(|o| Polygon::new(o.clone(), OBSTACLE.filled())),
+        )
+        .map_err(de)?;
     chart
         .draw_series(
             d.goals
@@ -542,6 +593,11 @@ mod tests {
             pos,
             lo: [0.0, -0.1, 0.0],
             hi: [1.0, 0.1, 0.0],
+            obstacles: vec![obstacle_outline(&planner::Obstacle::Wall {
+                from: vec![0.5, 0.3],
+                to: vec![0.5, 0.8],
+                thickness: 0.1,
+            })],
         }
     }
 
