@@ -17,6 +17,8 @@
 //! - [`obstacle`]: static obstacles (discs, spheres, cylinders, walls, boxes) and their
 //!   signed distance, normal and Hessian: the one geometry of the game's obstacle term, the
 //!   filter's obstacle barrier and the coordinator's clearance metric.
+//! - [`guidance`]: the shortest way around the static obstacles (a grid distance field per
+//!   goal), as a waypoint for the game goal while the straight line is blocked.
 //! - [`filter`]: the optional safety filter: the minimal change of a control subject to the
 //!   pairwise high-order CBF constraints of Sec. IV-D against every nearby robot (a QP solved
 //!   with Clarabel), a speed barrier and the actuator limits.
@@ -29,6 +31,7 @@ pub mod dynamics;
 pub mod error;
 pub mod filter;
 pub mod game;
+pub mod guidance;
 pub mod linalg;
 pub mod obstacle;
 pub mod selection;

@@ -167,6 +167,8 @@ pub struct LocalPlanner {
     /// The indices of the obstacles now in the game's `params`, and a buffer for the next.
     sensed: Vec<usize>,
     sensing: Vec<usize>,
+    /// Guidance around the obstacles (planar scenarios with obstacles).
+    guide: Option<guide::Guide>,
     /// How close the ego's game lets it come to an inert robot: the filter's radius plus
     /// 1 cm, or the collision radius plus 10 cm without a filter.
     inert_keep: f64,
@@ -251,6 +253,7 @@ impl LocalPlanner {
             obstacle_range,
             sensed: Vec::new(),
             sensing: Vec::new(),
+            guide: guide::Guide::of(scenario),
             inert_keep,
             plan_origin: Vec::new(),
             retrack: false,
@@ -445,12 +448,28 @@ impl LocalPlanner {
         }
     }
 
+    /// Guidance around the obstacles ([`guide`]): every player of the game whose straight
+    /// line home is blocked gets a waypoint as its game goal.
+    fn apply_guidance(&mut self) {
+        let Some(g) = &mut self.guide else {
+            return;
+        };
+        let n = self.n;
+        for (slot, &j) in self.ids.iter().enumerate() {
+            let x = &self.x0[slot * n..slot * n + 2];
+            if let Some(w) = g.waypoint(j, [x[0], x[1]]) {
+                self.game_costs[slot].goal[..2].copy_from_slice(&w);
+            }
+        }
+    }
+
     /// The right-hand rule: while the ego detours, its game goal is the detour waypoint.
     fn apply_detour(&mut self) {
         let pd = self.pd;
         let mut vel = [0.0; 3];
         self.model.velocity(&self.x_me, &mut vel[..pd]);
-        let goal = &self.costs[self.me].goal[..pd];
+        // The game goal: the real one, or the guidance's waypoint.
+        let goal = &self.game_costs[0].goal[..pd];
         if let Some(w) = self.detour.update(&self.x_me[..pd], &vel[..pd], goal) {
             self.game_costs[0].goal[..pd].copy_from_slice(&w[..pd]);
         }
@@ -545,6 +564,7 @@ pub fn judge_solve(
     ))
 }
 
+mod guide;
 mod step;
 
 #[cfg(test)]

@@ -169,6 +169,7 @@ impl LocalPlanner {
             self.shrink_inert_margins();
         }
         self.sense_obstacles();
+        self.apply_guidance();
         self.apply_detour();
         self.controls.clear();
         self.controls.resize(np * t * m, 0.0);
