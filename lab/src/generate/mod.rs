@@ -15,6 +15,7 @@
 //! arguments always write the same bytes.
 
 pub mod geometry;
+pub mod rooms;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -66,6 +67,12 @@ pub enum Family {
     RandomBox(BoxArgs),
     /// Two single-file streams crossing at right angles.
     Streams(StreamsArgs),
+    /// Two groups swap sides through one corridor in a wall (static obstacles).
+    Corridor(CorridorArgs),
+    /// One group crosses into the next room through one door (static obstacles).
+    Doorway(DoorwayArgs),
+    /// A ring swap in a closed room through seeded pillars (static obstacles).
+    Pillars(PillarsArgs),
 }
 
 /// The robot model of a generated scene (its shipped settings).
@@ -194,6 +201,77 @@ pub struct StreamsArgs {
     pub common: CommonArgs,
 }
 
+/// What every obstacle family has: the start jitter and the obstacle-free twin.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RoomArgs {
+    /// Seeded start offset of up to this many metres per coordinate.
+    #[arg(long, default_value_t = 0.02)]
+    pub jitter: f64,
+    /// The same robots without the obstacles (the time-to-goal reference of the scene).
+    #[arg(long)]
+    pub no_obstacles: bool,
+}
+
+/// `generate corridor`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CorridorArgs {
+    /// Robots each way (the scene has 2n).
+    #[arg(long = "n")]
+    pub n: usize,
+    /// Width of the corridor, m.
+    #[arg(long, default_value_t = 2.0)]
+    pub gap: f64,
+    /// Length of the corridor, m.
+    #[arg(long, default_value_t = 4.0)]
+    pub length: f64,
+    /// Jitter, obstacle-free twin.
+    #[command(flatten)]
+    pub room: RoomArgs,
+    /// Model, seed, name, output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `generate doorway`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DoorwayArgs {
+    /// Number of robots.
+    #[arg(long = "n")]
+    pub n: usize,
+    /// Width of the door, m.
+    #[arg(long, default_value_t = 1.5)]
+    pub door: f64,
+    /// Jitter, obstacle-free twin.
+    #[command(flatten)]
+    pub room: RoomArgs,
+    /// Model, seed, name, output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `generate pillars`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PillarsArgs {
+    /// Number of robots.
+    #[arg(long = "n")]
+    pub n: usize,
+    /// Side of the square room (inner faces of its walls), m.
+    #[arg(long, default_value_t = 10.0)]
+    pub room_side: f64,
+    /// Number of pillars (placed from the seed).
+    #[arg(long, default_value_t = 12)]
+    pub pillars: usize,
+    /// Radius of a pillar, m.
+    #[arg(long, default_value_t = 0.25)]
+    pub pillar_radius: f64,
+    /// Jitter, obstacle-free twin.
+    #[command(flatten)]
+    pub room: RoomArgs,
+    /// Model, seed, name, output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
 /// Robots per axis of a grid (`10x10`, `3x3x3`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct GridSize(pub Vec<usize>);
@@ -240,6 +318,8 @@ pub struct Scene {
     /// The longest start-to-goal distance of a robot, m (of a grid, whose permutation the
     /// run's seed draws: its largest possible value, the grid's diagonal).
     pub longest_move: f64,
+    /// The static obstacles (`[[obstacles]]`).
+    pub obstacles: Vec<planner::Obstacle>,
 }
 
 impl Family {
@@ -250,6 +330,9 @@ impl Family {
             Family::Circle(a) => &a.common,
             Family::RandomBox(a) => &a.common,
             Family::Streams(a) => &a.common,
+            Family::Corridor(a) => &a.common,
+            Family::Doorway(a) => &a.common,
+            Family::Pillars(a) => &a.common,
         }
     }
 
@@ -259,6 +342,9 @@ impl Family {
         let seed = self.common().seed;
         let (name, description, placement) = match self {
             Family::Grid(a) => return grid_scene(a),
+            Family::Corridor(_) | Family::Doorway(_) | Family::Pillars(_) => {
+                return self.room_scene();
+            }
             Family::Circle(a) => (
                 format!("circle{}", a.n),
                 format!(
@@ -303,6 +389,80 @@ impl Family {
             robots: placement.start.len(),
             longest_move: placement.longest_move(),
             layout: Layout::Robots(placement),
+            obstacles: Vec::new(),
+        })
+    }
+
+    /// The scenes with obstacles ([`rooms`]): planar double integrators only (the other
+    /// models' backup-set filter has no obstacle rows).
+    fn room_scene(&self) -> Result<Scene, GeometryError> {
+        let common = self.common();
+        let seed = common.seed;
+        if common.model != ModelArg::DoubleIntegrator {
+            return Err(GeometryError::Invalid {
+                option: "model",
+                reason: "the obstacle families are planar double-integrator scenes (the other \
+                         models' safety filter has no obstacle rows)"
+                    .into(),
+            });
+        }
+        let (name, description, (placement, obstacles), room) = match self {
+            Family::Corridor(a) => (
+                format!("corridor{}", a.n),
+                format!(
+                    "Corridor: 2 x {} robots swap sides through one corridor {} m wide and {} m \
+                     long in a closed room, jitter {} m, seed {seed}.",
+                    a.n, a.gap, a.length, a.room.jitter
+                ),
+                rooms::corridor(a.n, a.gap, a.length, a.room.jitter, seed)?,
+                &a.room,
+            ),
+            Family::Doorway(a) => (
+                format!("doorway{}", a.n),
+                format!(
+                    "Doorway: {} robots cross into the next room through one door {} m wide, \
+                     jitter {} m, seed {seed}.",
+                    a.n, a.door, a.room.jitter
+                ),
+                rooms::doorway(a.n, a.door, a.room.jitter, seed)?,
+                &a.room,
+            ),
+            Family::Pillars(a) => (
+                format!("pillars{}", a.n),
+                format!(
+                    "Pillars: {} robots on a square ring in a closed {} m room swap to the \
+                     opposite point through {} pillars of radius {} m (placed from the seed), \
+                     jitter {} m, seed {seed}.",
+                    a.n, a.room_side, a.pillars, a.pillar_radius, a.room.jitter
+                ),
+                rooms::pillars(
+                    a.n,
+                    a.room_side,
+                    a.pillars,
+                    a.pillar_radius,
+                    a.room.jitter,
+                    seed,
+                )?,
+                &a.room,
+            ),
+            _ => unreachable!("room_scene is called for the obstacle families"),
+        };
+        let (name, description, obstacles) = if room.no_obstacles {
+            (
+                format!("{name}_bare"),
+                format!("{description} Without its obstacles (the reference)."),
+                Vec::new(),
+            )
+        } else {
+            (name, description, obstacles)
+        };
+        Ok(Scene {
+            name,
+            description,
+            robots: placement.start.len(),
+            longest_move: placement.longest_move(),
+            layout: Layout::Robots(placement),
+            obstacles,
         })
     }
 }
@@ -352,6 +512,7 @@ fn grid_scene(a: &GridArgs) -> Result<Scene, GeometryError> {
         },
         robots,
         longest_move,
+        obstacles: Vec::new(),
     })
 }
 
@@ -488,8 +649,23 @@ pub fn render(family: &Family, command: &str) -> Result<String> {
     write_layout(&mut out, &scene.layout);
     out.push('\n');
     out.push_str(&body);
+    write_obstacles(&mut out, &scene.obstacles)?;
     check(&out, &name, scene.robots, common)?;
     Ok(out)
+}
+
+/// The `[[obstacles]]` tables (after the settings, so the settings' tables stay as they are).
+fn write_obstacles(out: &mut String, obstacles: &[planner::Obstacle]) -> Result<()> {
+    #[derive(serde::Serialize)]
+    struct Tables<'a> {
+        obstacles: &'a [planner::Obstacle],
+    }
+    if obstacles.is_empty() {
+        return Ok(());
+    }
+    out.push_str("\n# Static obstacles (issue 27): walls, boxes and pillars.\n");
+    out.push_str(&toml::to_string(&Tables { obstacles }).context("writing the obstacles")?);
+    Ok(())
 }
 
 /// Parses and validates the generated text as `coordinator run` will.

@@ -230,3 +230,70 @@ fn shell_command_quotes_what_a_shell_would_interpret() {
         r"coordinator generate circle --name 'a b' --out 'it'\''s.toml'"
     );
 }
+
+#[test]
+fn the_obstacle_families_render_valid_scenes_with_their_obstacles() -> Result<()> {
+    let cases: [(&[&str], usize, usize); 3] = [
+        (&["corridor", "--n", "10", "--gap", "2"], 20, 6),
+        (&["doorway", "--n", "20", "--door", "1.5"], 20, 6),
+        (&["pillars", "--n", "50", "--pillars", "12"], 50, 16),
+    ];
+    for (args, robots, obstacles) in cases {
+        let mut argv = args.to_vec();
+        argv.extend(["--out", "x.toml"]);
+        let text = render(&family(&argv)?, "cmd")?;
+        let s = parsed(&text)?;
+        assert_eq!(s.n_robots(), robots, "{args:?}");
+        assert_eq!(s.obstacles.len(), obstacles, "{args:?}");
+        // The settings are the shipped ones, untouched: the obstacle terms take their
+        // documented defaults.
+        assert_eq!(s.cost.obstacle_radius, None);
+        // The obstacle-free twin: the same robots, no obstacles.
+        argv.push("--no-obstacles");
+        let bare = parsed(&render(&family(&argv)?, "cmd")?)?;
+        assert!(bare.obstacles.is_empty());
+        assert_eq!(bare.robots, s.robots, "{args:?}");
+        assert_eq!(bare.name, format!("{}_bare", s.name));
+    }
+    // The door's width is the gap between its two wall segments.
+    let text = render(
+        &family(&["doorway", "--n", "5", "--door", "1.2", "--out", "x.toml"])?,
+        "cmd",
+    )?;
+    let s = parsed(&text)?;
+    let door: Vec<f64> = (-20..=20)
+        .map(|k| f64::from(k) * 0.01)
+        .filter(|&y| s.obstacles.iter().all(|o| o.distance(&[0.0, y]) > 0.0))
+        .collect();
+    assert!(
+        (door.len() as f64 * 0.01 - 1.2).abs() < 0.021,
+        "door {}",
+        door.len()
+    );
+    Ok(())
+}
+
+#[test]
+fn pillars_move_with_the_seed_and_other_models_are_refused() -> Result<()> {
+    let a = render(
+        &family(&["pillars", "--n", "20", "--seed", "1", "--out", "x.toml"])?,
+        "c",
+    )?;
+    let b = render(
+        &family(&["pillars", "--n", "20", "--seed", "2", "--out", "x.toml"])?,
+        "c",
+    )?;
+    assert_ne!(parsed(&a)?.obstacles, parsed(&b)?.obstacles);
+    let quad = family(&[
+        "corridor",
+        "--n",
+        "5",
+        "--model",
+        "quadrotor",
+        "--out",
+        "x.toml",
+    ])?;
+    let e = render(&quad, "c").unwrap_err().to_string();
+    assert!(e.contains("double-integrator"), "{e}");
+    Ok(())
+}
