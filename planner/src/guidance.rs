@@ -220,6 +220,7 @@ pub fn clear_line(obstacles: &[Obstacle], a: [f64; 2], b: [f64; 2], clearance: f
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // a failed unwrap is the test failure
 mod tests {
     use super::*;
 

@@ -238,6 +238,7 @@ fn cuboid(p: &[f64], min: &[f64], max: &[f64], dim: usize) -> Proximity {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // a failed unwrap is the test failure
 mod tests {
     use super::*;
 

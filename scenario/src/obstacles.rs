@@ -228,7 +228,7 @@ fn validate_shape(file: &Path, i: usize, o: &Obstacle, pd: usize) -> Result<(), 
         ));
     }
     if let Obstacle::Box { min, max } = o
-        && let Some(a) = (0..pd).find(|&a| !(min[a] < max[a]))
+        && let Some(a) = (0..pd).find(|&a| min[a] >= max[a])
     {
         return Err(invalid(
             file,

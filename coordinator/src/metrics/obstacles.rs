@@ -289,21 +289,22 @@ mod tests {
 
     #[test]
     fn a_robot_grazing_a_pillar_between_samples_is_found() {
-        // Passing a pillar at 1.5 m/s; the closest approach is between the tick's samples.
+        // Passing a pillar at 4 m/s; the closest approach (0.05 m, a contact) is mid-tick,
+        // both ends are 0.12 m clear.
         let pillar = vec![Obstacle::Disc {
             center: vec![0.0, 0.0],
             radius: 0.2,
         }];
-        let mut m = ObstacleMetrics::of(&pillar, 2, 0.2).unwrap();
-        let (p, v, a) = ([-0.071, 0.25], [1.5, 0.0], [0.0, 0.0]);
+        let mut m = ObstacleMetrics::of(&pillar, 2, 0.2).expect("a pillar");
+        let (p, v, a) = ([-0.2, 0.25], [4.0, 0.0], [0.0, 0.0]);
         m.observe_quadratic(0, 0.0, 0.1, &p, &v, &a);
         assert!((m.min_clearance - 0.05).abs() < 1e-9, "{}", m.min_clearance);
-        assert!((m.min_time_s - 0.071 / 1.5).abs() < 1e-6);
+        assert!((m.min_time_s - 0.05).abs() < 1e-6);
         assert!(m.contacts.contains(&(0, 0)));
         // The samples at the tick ends alone see no contact.
-        let mut ends = ObstacleMetrics::of(&pillar, 2, 0.2).unwrap();
+        let mut ends = ObstacleMetrics::of(&pillar, 2, 0.2).expect("a pillar");
         ends.observe_positions(0, 0.0, &p);
-        ends.observe_positions(0, 0.1, &[p[0] + 0.15, p[1]]);
+        ends.observe_positions(0, 0.1, &[p[0] + 0.4, p[1]]);
         assert!(ends.contacts.is_empty());
     }
 

@@ -293,7 +293,10 @@ fn pillars_move_with_the_seed_and_other_models_are_refused() -> Result<()> {
         "--out",
         "x.toml",
     ])?;
-    let e = render(&quad, "c").unwrap_err().to_string();
+    let Err(e) = render(&quad, "c") else {
+        bail!("a quadrotor corridor was rendered");
+    };
+    let e = e.to_string();
     assert!(e.contains("double-integrator"), "{e}");
     Ok(())
 }

@@ -1,6 +1,8 @@
 //! `[[obstacles]]`: parsing, the round trip through the resolved TOML, and validation (the
 //! obstacle index and field in every error).
 
+#![allow(clippy::unwrap_used)] // a failed unwrap is the test failure
+
 use super::*;
 
 /// MINIMAL (a 2x2 grid from the origin, spacing 1) with `extra` appended.
