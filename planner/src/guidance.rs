@@ -161,15 +161,24 @@ impl DistanceField {
     }
 
     /// The game goal position for a robot at `p` (module docs): `None` when the straight
-    /// line to the goal keeps the inflation distance from every obstacle (or no path is
-    /// known), else the farthest visible point of the descent within `reach` of path length.
+    /// line to the goal keeps the sight clearance from every obstacle (or no path is known),
+    /// else the farthest visible point of the descent within `reach` of path length. The
+    /// sight clearance is the inflation distance, or the robot's own distance to the nearest
+    /// obstacle when it is closer (a robot pressed against a wall still sees along it;
+    /// without this, nothing would be visible from there and it slid along the wall of a
+    /// doorway for the whole run).
     pub fn waypoint(&self, obstacles: &[Obstacle], p: [f64; 2], reach: f64) -> Option<[f64; 2]> {
-        if clear_line(obstacles, p, self.goal, self.inflate) {
+        let own = obstacles
+            .iter()
+            .map(|o| o.distance(&p))
+            .fold(f64::INFINITY, f64::min);
+        let sight = self.inflate.min(own - 1e-9);
+        if clear_line(obstacles, p, self.goal, sight) {
             return None;
         }
         let mut c = self.nearest_reachable(p)?;
         let mut travelled = 0.0;
-        let mut best = None;
+        let (mut best, mut first) = (None, None);
         while travelled < reach && self.dist[c] > 0.0 {
             let (cx, cy) = ((c % self.nx) as isize, (c / self.nx) as isize);
             let next = NEIGHBOURS
@@ -186,13 +195,13 @@ impl DistanceField {
             travelled += self.dist[c] - self.dist[next];
             c = next;
             let q = self.center(c);
-            if clear_line(obstacles, p, q, self.inflate) {
+            first = first.or(Some(q));
+            if clear_line(obstacles, p, q, sight) {
                 best = Some(q);
             }
         }
-        // Nothing of the descent in sight (the robot is pressed into a corner): its first
-        // cells, which are adjacent.
-        best.or_else(|| Some(self.center(c)))
+        // Nothing of the descent in sight (a robot in a corner): its first cell, next to it.
+        best.or(first)
     }
 }
 
@@ -252,6 +261,10 @@ mod tests {
         assert!(clear_line(&obs, [-3.0, 0.0], w, 0.3));
         // In sight of the goal: no waypoint.
         assert_eq!(f.waypoint(&obs, [1.0, -3.0], 2.0), None);
+        // Pressed against the wall (closer than the inflation) below the door: it still sees
+        // along the wall, and its waypoint is up toward the door's end, not through it.
+        let w = f.waypoint(&obs, [-0.22, 0.5], 2.0).unwrap();
+        assert!(w[1] > 1.0 && w[0] < -0.1, "waypoint {w:?} from the wall");
         // Following the waypoints gets there.
         let mut p = [-3.0, 0.0];
         for _ in 0..100 {

@@ -261,7 +261,7 @@ fn the_obstacle_families_render_valid_scenes_with_their_obstacles() -> Result<()
         "cmd",
     )?;
     let s = parsed(&text)?;
-    let door: Vec<f64> = (-20..=20)
+    let door: Vec<f64> = (-200..=200)
         .map(|k| f64::from(k) * 0.01)
         .filter(|&y| s.obstacles.iter().all(|o| o.distance(&[0.0, y]) > 0.0))
         .collect();
