@@ -13,11 +13,15 @@ fn the_shipped_corridor_is_crossed_safely_by_everyone() -> Result<()> {
     let _lock = exclusive();
     let dir = temp_dir("obstacles")?;
     let scenario = workspace_root().join("scenarios/corridor.toml");
-    let done = start_run(&scenario, &dir.join("corridor"), &[])?.finish(Duration::from_secs(600))?;
+    let done =
+        start_run(&scenario, &dir.join("corridor"), &[])?.finish(Duration::from_secs(600))?;
     let s = done.summary()?;
     let o = s.obstacles.context("no obstacles in summary.json")?;
     ensure!(o.obstacles == 6, "{o:?}");
-    ensure!(o.contacts == 0 && o.min_clearance >= o.contact_distance, "{o:?}");
+    ensure!(
+        o.contacts == 0 && o.min_clearance >= o.contact_distance,
+        "{o:?}"
+    );
     // The robots went close to the walls (or the check would not test them): the corridor
     // is 2 m wide for two lanes.
     ensure!(o.min_clearance < 0.5, "{o:?}");
@@ -40,7 +44,10 @@ fn a_scene_without_obstacles_reports_none_but_counts_stuck_robots() -> Result<()
     let s = done.summary()?;
     ensure!(s.obstacles.is_none(), "{:?}", s.obstacles);
     let stuck = s.stuck.context("no stuck counts")?;
-    ensure!(stuck.window_s == 2.0 && stuck.distance_m == 0.1, "{stuck:?}");
+    ensure!(
+        stuck.window_s == 2.0 && stuck.distance_m == 0.1,
+        "{stuck:?}"
+    );
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
