@@ -141,3 +141,20 @@ fn an_obstacle_that_swallows_the_arena_is_refused() {
         "covers the whole arena",
     );
 }
+
+#[test]
+fn obstacles_with_the_backup_set_filter_are_refused() {
+    // The quadrotor's filter has no obstacle rows: obstacles with it on are an error that
+    // says so; with the filter off they are accepted.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid3x3x3_safe.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let sphere = "\n[[obstacles]]\nkind = \"sphere\"\ncenter = [10.0, 10.0, 1.0]\nradius = 0.3\n";
+    assert_invalid(
+        &format!("{text}{sphere}"),
+        "safety.filter",
+        "no obstacle rows",
+    );
+    let off = text.replace("filter = \"cbf\"", "filter = \"none\"");
+    assert!(off != text, "the scene's filter line moved");
+    parse(&format!("{off}{sphere}")).unwrap();
+}
