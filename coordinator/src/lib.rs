@@ -26,6 +26,7 @@
 //! `lab` crate, which also holds the `coordinator` binary's command line. The wire protocol,
 //! the tick sequence and the determinism rule are documented in the `messages` crate.
 
+pub mod acl;
 pub mod capacity;
 pub mod children;
 pub mod cleanup;
@@ -34,7 +35,9 @@ pub mod faults;
 pub mod ipc;
 mod lockstep;
 pub mod metrics;
+pub mod observer;
 pub mod outdir;
+pub mod pki;
 pub mod progress;
 pub mod realtime;
 pub mod run;
@@ -44,7 +47,8 @@ pub mod sim;
 pub mod transport;
 pub mod zenoh;
 
-pub use run::{RunOptions, RunOutcome, run};
+pub use observer::TickObserver;
+pub use run::{RunOptions, RunOutcome, run, run_observed};
 
 /// Exit code of a run ended by SIGINT/SIGTERM (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;

@@ -24,6 +24,7 @@ use crate::cleanup;
 use crate::faults::FaultInjection;
 use crate::ipc::CoordinatorPorts;
 use crate::lockstep::{SimResult, simulate};
+use crate::observer::TickObserver;
 use crate::outdir::{self, OutDir};
 use crate::session::Session;
 use crate::transport::{CoordinatorLink, TransportKind, TransportOptions};
@@ -102,10 +103,11 @@ pub fn agent_binary(explicit: Option<&Path>) -> Result<PathBuf> {
 fn validate_transport(t: &TransportOptions, faults: &FaultInjection) -> Result<()> {
     if t.kind != TransportKind::Zenoh {
         ensure!(
-            t.listen.is_none() && !t.remote_agents,
-            "--listen and --remote-agents need --transport zenoh"
+            t.listen.is_none() && !t.remote_agents && !t.insecure,
+            "--listen, --remote-agents and --insecure need --transport zenoh"
         );
     }
+    t.validate_listen().map_err(anyhow::Error::msg)?;
     ensure!(
         !t.remote_agents
             || (faults.kill_agent.is_none()
@@ -188,16 +190,26 @@ pub struct AgentLaunch<'a> {
 
 /// Runs one scenario end to end (see the crate documentation).
 pub fn run(opts: &RunOptions) -> Result<RunOutcome> {
-    run_with(opts, None)
+    run_with(opts, None, None)
+}
+
+/// [`run`] with an observer that sees every record as it is logged (a live viewer; see
+/// [`TickObserver`]); the run and its files are the same as without it.
+pub fn run_observed(opts: &RunOptions, observer: &mut dyn TickObserver) -> Result<RunOutcome> {
+    run_with(opts, None, Some(observer))
 }
 
 /// Runs one scenario end to end with agents this coordinator does not spawn (see
 /// [`InProcessAgents`]); `opts.transport` and `opts.agent_bin` are not used.
 pub fn run_in_process(opts: &RunOptions, agents: InProcessAgents<'_>) -> Result<RunOutcome> {
-    run_with(opts, Some(agents))
+    run_with(opts, Some(agents), None)
 }
 
-fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Result<RunOutcome> {
+fn run_with(
+    opts: &RunOptions,
+    in_process: Option<InProcessAgents<'_>>,
+    mut observer: Option<&mut dyn TickObserver>,
+) -> Result<RunOutcome> {
     let mut opts = opts.clone();
     opts.transport
         .per_run_port()
@@ -239,7 +251,10 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
     let mut session = open_session(opts, &scenario, &run_id, secret, link)?;
     let claimed = prepare_out_dir(opts, &scenario)?;
     let out_dir = claimed.path.clone();
-    let mut writer = create_log(&out_dir, &scenario, &run_id)?;
+    let (mut writer, header) = create_log(&out_dir, &scenario, &run_id)?;
+    if let Some(o) = observer.as_deref_mut() {
+        o.start(&header);
+    }
     let scenario_file = out_dir.join(SCENARIO_FILE);
     match (start, agent_bin) {
         (Some(start), _) => {
@@ -267,6 +282,7 @@ fn run_with(opts: &RunOptions, in_process: Option<InProcessAgents<'_>>) -> Resul
         &mut writer,
         &progress,
         opts.realtime,
+        observer,
     )?;
     progress.finish();
     finish_run(&scenario, sim, session, &run_id, wall, out_dir)
@@ -301,21 +317,57 @@ fn open_session(
         fault_log: FaultLog::default(),
         killed_at: None,
         transport: opts.transport.clone(),
+        agent_tls: Vec::new(),
     };
     session.ports = Some(match (link, opts.transport.kind) {
         (Some(link), _) => CoordinatorPorts::over(link, n, secret),
         (None, TransportKind::Shm) => CoordinatorPorts::create(run_id, &cfg, n, secret)?,
         (None, TransportKind::Zenoh) => {
-            let link = crate::zenoh::ZenohLink::create(run_id, opts.transport.listen(), n)?;
-            tracing::info!(listen = opts.transport.listen(), zid = %link.zid(), "Zenoh router open");
+            let link = open_zenoh(opts, run_id, secret, n, &mut session.agent_tls)?;
             CoordinatorPorts::over(Box::new(link), n, secret)
         }
     });
     Ok(session)
 }
 
-/// Creates `log.bin` and `timings.bin` with their headers.
-fn create_log(out_dir: &Path, scenario: &Scenario, run_id: &RunId) -> Result<LogWriter> {
+/// The Zenoh router of the run: its keys and, unless `--insecure`, the run's certificates
+/// (the agents' identities go into `agent_tls`).
+fn open_zenoh(
+    opts: &RunOptions,
+    run_id: &RunId,
+    secret: RunSecret,
+    n: usize,
+    agent_tls: &mut Vec<messages::auth::TlsIdentity>,
+) -> Result<crate::zenoh::ZenohLink> {
+    let listen = opts.transport.listen();
+    let tls = if opts.transport.insecure {
+        tracing::warn!(
+            listen,
+            "--insecure: plain TCP; anyone who can reach {listen} reads every state, plan and control and can connect (messages stay authenticated)"
+        );
+        None
+    } else {
+        let pki =
+            crate::pki::RunPki::create(run_id, n).context("creating the run's certificates")?;
+        *agent_tls = pki.agents;
+        Some(pki.coordinator)
+    };
+    let security = crate::zenoh::LinkSecurity {
+        secret,
+        keys: messages::auth::RunKeys::new(&secret, run_id, n),
+        tls,
+    };
+    let link = crate::zenoh::ZenohLink::create(run_id, listen, n, security)?;
+    tracing::info!(listen, zid = %link.zid(), "Zenoh router open");
+    Ok(link)
+}
+
+/// Creates `log.bin` and `timings.bin` with their headers; also returns the log's header.
+fn create_log(
+    out_dir: &Path,
+    scenario: &Scenario,
+    run_id: &RunId,
+) -> Result<(LogWriter, LogHeader)> {
     let model = scenario.model();
     let n = scenario.n_robots();
     let header = LogHeader {
@@ -333,7 +385,8 @@ fn create_log(out_dir: &Path, scenario: &Scenario, run_id: &RunId) -> Result<Log
         n_robots: n,
         run_id: run_id.to_string(),
     };
-    Ok(LogWriter::create(out_dir, &header, &timing_header)?)
+    let writer = LogWriter::create(out_dir, &header, &timing_header)?;
+    Ok((writer, header))
 }
 
 /// After the tick loop: the message counters, the teardown of the session (stop, reap,

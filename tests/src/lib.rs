@@ -6,6 +6,8 @@
 //! tests of their own). Every process a test starts is owned by a [`ProcessGuard`] that kills
 //! and reaps it, and every agent it spawned, even when the test fails.
 
+pub mod remote;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -16,6 +18,7 @@ use runlog::{AgentStatus, RunLog, Summary};
 
 pub mod foreign;
 pub mod inproc;
+pub mod live;
 
 /// The directory holding the workspace's built binaries: the test executable lives in
 /// `<target>/<profile>/deps/`, the binaries in `<target>/<profile>/`.
