@@ -136,6 +136,9 @@ pub struct SceneBuilder {
     trails: Vec<VecDeque<Point3>>,
     last_status: Vec<Option<(AgentStatus, &'static str)>>,
     name: String,
+    obstacles: Vec<planner::Obstacle>,
+    /// Top of the obstacles drawn in 3-D: 2 m above the highest goal.
+    ceiling: f64,
 }
 
 impl SceneBuilder {
@@ -168,10 +171,12 @@ impl SceneBuilder {
             n,
             collision: sc.sim.collision_radius,
             repulsion: sc.cost.radius,
-            goals,
             trails: vec![VecDeque::with_capacity(TRAIL_TICKS + 1); n],
             last_status: vec![None; n],
             name: sc.name.clone(),
+            obstacles: sc.obstacles.clone(),
+            ceiling: goals.iter().map(|g| g[2]).fold(0.0, f64::max) + 2.0,
+            goals,
         })
     }
 
@@ -212,6 +217,7 @@ impl SceneBuilder {
                 logs.push(l);
             }
         }
+        entities.extend(self.obstacles_entity(time_ns));
         Frame {
             time_ns,
             scene: SceneUpdate {
@@ -241,6 +247,7 @@ impl SceneBuilder {
             "run ended after {} ticks ({:?}): {reached}/{} robots at their goals",
             end.ticks, end.reason, self.n
         );
+        entities.extend(self.obstacles_entity(time_ns));
         Frame {
             time_ns,
             scene: SceneUpdate {
@@ -251,6 +258,11 @@ impl SceneBuilder {
             status: Vec::new(),
             logs: vec![log_line(time_ns, log::Level::Info, msg)],
         }
+    }
+
+    /// The scenario's obstacles, in every frame: a live viewer that joins late sees them too.
+    fn obstacles_entity(&self, time_ns: u64) -> Option<SceneEntity> {
+        super::obstacles::entity(&self.obstacles, self.spatial, self.ceiling, time_ns)
     }
 
     fn position(&self, states: &[f64], i: usize) -> Point3 {
