@@ -217,17 +217,7 @@ impl SceneBuilder {
                 logs.push(l);
             }
         }
-        entities.extend(self.obstacles_entity(time_ns));
-        Frame {
-            time_ns,
-            scene: SceneUpdate {
-                deletions: Vec::new(),
-                entities,
-            },
-            transforms: self.transforms(&rec.states, time_ns),
-            status,
-            logs,
-        }
+        self.frame(time_ns, entities, &rec.states, status, logs)
     }
 
     /// The frame of the final states (no plans, no selections, no status).
@@ -247,6 +237,19 @@ impl SceneBuilder {
             "run ended after {} ticks ({:?}): {reached}/{} robots at their goals",
             end.ticks, end.reason, self.n
         );
+        let logs = vec![log_line(time_ns, log::Level::Info, msg)];
+        self.frame(time_ns, entities, &end.final_states, Vec::new(), logs)
+    }
+
+    /// A frame of the robots' `entities` and the obstacles at `states`.
+    fn frame(
+        &self,
+        time_ns: u64,
+        mut entities: Vec<SceneEntity>,
+        states: &[f64],
+        status: Vec<RobotStatus>,
+        logs: Vec<Log>,
+    ) -> Frame {
         entities.extend(self.obstacles_entity(time_ns));
         Frame {
             time_ns,
@@ -254,9 +257,9 @@ impl SceneBuilder {
                 deletions: Vec::new(),
                 entities,
             },
-            transforms: self.transforms(&end.final_states, time_ns),
-            status: Vec::new(),
-            logs: vec![log_line(time_ns, log::Level::Info, msg)],
+            transforms: self.transforms(states, time_ns),
+            status,
+            logs,
         }
     }
 

@@ -174,16 +174,22 @@ pub(super) fn pair_row(
     // h_n after a tick of braking by both: at least h (braking never decreases h_n).
     let after = dot(n, [pi[0] - pj[0], pi[1] - pj[1]]) - params.radius - phi_i - phi_j;
     let slack = (after - (1.0 - params.kappa * dt) * h).max(0.0);
-    let closing = (-dot(n, wi)).max(0.0);
-    let bound = if closing > 0.0 {
-        Bound::Closing((closing / norm(wi)).min(1.0))
-    } else {
-        Bound::Opening
-    };
+    let bound = closing_bound(n, wi);
     PairRow {
         m: n,
         bound,
         rhs: phi_i - half * dot(n, ego.brake) + share * slack,
+    }
+}
+
+/// Whether the ego's braking velocity `wi` closes on the half-plane of normal `n` (and how
+/// steeply: the cosine of the angle, at most 1) or opens from it.
+fn closing_bound(n: [f64; 2], wi: [f64; 2]) -> Bound {
+    let closing = (-dot(n, wi)).max(0.0);
+    if closing > 0.0 {
+        Bound::Closing((closing / norm(wi)).min(1.0))
+    } else {
+        Bound::Opening
     }
 }
 
@@ -210,12 +216,7 @@ pub(super) fn obstacle_row(
     // h_n after a tick of braking: at least h (braking never decreases h_n).
     let after = dot(n, [pi[0] - q[0], pi[1] - q[1]]) - d_o - phi_i;
     let slack = (after - (1.0 - params.kappa * dt) * h).max(0.0);
-    let closing = (-dot(n, wi)).max(0.0);
-    let bound = if closing > 0.0 {
-        Bound::Closing((closing / norm(wi)).min(1.0))
-    } else {
-        Bound::Opening
-    };
+    let bound = closing_bound(n, wi);
     PairRow {
         m: n,
         bound,
