@@ -20,6 +20,25 @@ pub const PILLAR_CLEARANCE: f64 = 0.6;
 /// Robots and obstacles of a scene.
 pub type Rooms = (Placement, Vec<Obstacle>);
 
+/// The rooms of `starts` jittered by `jitter` (seeded) going to `goals` exactly.
+fn placed(
+    starts: &[[f64; 2]],
+    goals: &[[f64; 2]],
+    jitter: f64,
+    seed: u64,
+    obstacles: Vec<Obstacle>,
+) -> Rooms {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let start = jittered(starts, jitter, &mut rng);
+    (
+        Placement {
+            start,
+            goal: exact(goals),
+        },
+        obstacles,
+    )
+}
+
 fn wall(a: [f64; 2], b: [f64; 2]) -> Obstacle {
     Obstacle::Wall {
         from: a.iter().map(|v| round(*v)).collect(),
@@ -112,15 +131,7 @@ pub fn corridor(
             max: hi.iter().map(|v| round(*v)).collect(),
         });
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let start = jittered(&starts, jitter, &mut rng);
-    Ok((
-        Placement {
-            start,
-            goal: exact(&goals),
-        },
-        obstacles,
-    ))
+    Ok(placed(&starts, &goals, jitter, seed, obstacles))
 }
 
 /// `doorway`: `n` robots cross from one room to the other through one door `door` wide in
@@ -140,15 +151,7 @@ pub fn doorway(n: usize, door: f64, jitter: f64, seed: u64) -> Result<Rooms, Geo
     let end = 0.5 * door + 0.5 * WALL;
     obstacles.push(wall([0.0, end], [0.0, hy]));
     obstacles.push(wall([0.0, -end], [0.0, -hy]));
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let start = jittered(&starts, jitter, &mut rng);
-    Ok((
-        Placement {
-            start,
-            goal: exact(&goals),
-        },
-        obstacles,
-    ))
+    Ok(placed(&starts, &goals, jitter, seed, obstacles))
 }
 
 /// `pillars`: `n` robots on a square ring 0.8 m inside the walls of a `room` x `room` room
