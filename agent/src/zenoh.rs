@@ -23,7 +23,7 @@ use std::cell::{Cell, RefCell};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
-use messages::auth::{NO_PLAN, RobotAuth, TlsIdentity, TlsRole, plan_digest};
+use messages::auth::{NO_PLAN, RobotAuth, TlsIdentity, TlsRole, digest_at, plan_digest};
 use messages::wire::Wire;
 use messages::{
     ControlMsg, PlanEntry, RunSecret, TickCommand, TickState, Topic, plan_key, plan_keys,
@@ -383,16 +383,7 @@ impl AgentTransport for ZenohAgent {
         // The plan the coordinator put is the one whose digest the current (authenticated)
         // tick state carries; its public encoding is reproduced exactly by encoding what was
         // decoded.
-        let want = {
-            let digests = self.digests.borrow();
-            let at = robot as usize * messages::auth::DIGEST_LEN;
-            let mut d = NO_PLAN;
-            match digests.get(at..at + messages::auth::DIGEST_LEN) {
-                Some(s) => d.copy_from_slice(s),
-                None => return false,
-            }
-            d
-        };
+        let want = digest_at(&self.digests.borrow(), robot);
         if want == NO_PLAN || value.tick != tick || value.robot != robot {
             return false;
         }

@@ -22,7 +22,8 @@
 //!   the one of the authenticated tick state (N tags per plan would be `N^2` per tick).
 //!
 //! Every input is length-prefixed, so no two messages of different kinds or runs hash alike;
-//! tags are compared in constant time (`ring::hmac::verify`). A replayed message is
+//! truncated tags are compared in constant time (`same_tag`: ring's own comparison is not
+//! public API, and `ring::hmac::verify` takes whole tags only). A replayed message is
 //! authentic, so the receivers also check its tick (agents take only ticks after the last
 //! one, the coordinator only controls of the tick it collects).
 
@@ -58,31 +59,18 @@ fn key(bytes: &[u8]) -> hmac::Key {
     hmac::Key::new(hmac::HMAC_SHA256, bytes)
 }
 
-fn secret_bytes(s: &RunSecret) -> [u8; 16] {
-    let mut b = [0u8; 16];
-    b[..8].copy_from_slice(&s.0[0].to_le_bytes());
-    b[8..].copy_from_slice(&s.0[1].to_le_bytes());
-    b
-}
-
-/// Feeds `parts` length-prefixed (u64 little-endian length, then the bytes).
-fn feed_hmac(ctx: &mut hmac::Context, parts: &[&[u8]]) {
+/// Feeds `parts` length-prefixed (u64 little-endian length, then the bytes) to `update`
+/// (an HMAC's or a digest's).
+fn feed(mut update: impl FnMut(&[u8]), parts: &[&[u8]]) {
     for p in parts {
-        ctx.update(&(p.len() as u64).to_le_bytes());
-        ctx.update(p);
-    }
-}
-
-fn feed_digest(ctx: &mut digest::Context, parts: &[&[u8]]) {
-    for p in parts {
-        ctx.update(&(p.len() as u64).to_le_bytes());
-        ctx.update(p);
+        update(&(p.len() as u64).to_le_bytes());
+        update(p);
     }
 }
 
 fn tag_of(key: &hmac::Key, parts: &[&[u8]]) -> [u8; TAG_LEN] {
     let mut ctx = hmac::Context::with_key(key);
-    feed_hmac(&mut ctx, parts);
+    feed(|b| ctx.update(b), parts);
     let full = ctx.sign();
     let mut t = [0u8; TAG_LEN];
     t.copy_from_slice(&full.as_ref()[..TAG_LEN]);
@@ -97,26 +85,23 @@ fn same_tag(a: &[u8], b: &[u8]) -> bool {
 /// Robot `robot`'s key in run `run` of secret `secret` (what agent `robot` is given instead
 /// of the secret on a network transport).
 pub fn robot_key(secret: &RunSecret, run: &RunId, robot: u32) -> RunSecret {
-    let t = tag_of(
-        &key(&secret_bytes(secret)),
+    RunSecret::from_le_bytes(tag_of(
+        &key(&secret.to_le_bytes()),
         &[
             b"localgames robot key",
             run.as_str().as_bytes(),
             &robot.to_le_bytes(),
         ],
-    );
-    let word = |i: usize| {
-        let mut w = [0u8; 8];
-        w.copy_from_slice(&t[i..i + 8]);
-        u64::from_le_bytes(w)
-    };
-    RunSecret([word(0), word(8)])
+    ))
 }
 
 /// The digest of a plan's encoding, as a tick state's table carries it.
 pub fn plan_digest(run: &RunId, encoding: &[u8]) -> PlanDigest {
     let mut ctx = digest::Context::new(&digest::SHA256);
-    feed_digest(&mut ctx, &[b"plan", run.as_str().as_bytes(), encoding]);
+    feed(
+        |b| ctx.update(b),
+        &[b"plan", run.as_str().as_bytes(), encoding],
+    );
     let mut d = [0u8; DIGEST_LEN];
     d.copy_from_slice(&ctx.finish().as_ref()[..DIGEST_LEN]);
     d
@@ -124,8 +109,8 @@ pub fn plan_digest(run: &RunId, encoding: &[u8]) -> PlanDigest {
 
 fn tick_digest(run: &RunId, encoding: &[u8], digests: &[u8]) -> digest::Digest {
     let mut ctx = digest::Context::new(&digest::SHA256);
-    feed_digest(
-        &mut ctx,
+    feed(
+        |b| ctx.update(b),
         &[b"tick", run.as_str().as_bytes(), encoding, digests],
     );
     ctx.finish()
@@ -150,7 +135,7 @@ impl RunKeys {
     /// The keys of robots `0..n` of run `run`.
     pub fn new(secret: &RunSecret, run: &RunId, n: usize) -> Self {
         let keys = (0..n as u32)
-            .map(|j| key(&secret_bytes(&robot_key(secret, run, j))))
+            .map(|j| key(&robot_key(secret, run, j).to_le_bytes()))
             .collect();
         Self {
             run: run.clone(),
@@ -224,7 +209,7 @@ impl RobotAuth {
         Self {
             run: run.clone(),
             robot,
-            key: key(&secret_bytes(robot_key)),
+            key: key(&robot_key.to_le_bytes()),
         }
     }
 
@@ -266,15 +251,18 @@ impl RobotAuth {
 impl OpenTick<'_> {
     /// Robot `r`'s plan digest in the table ([`NO_PLAN`] for a robot outside it).
     pub fn digest(&self, r: u32) -> PlanDigest {
-        let mut d = NO_PLAN;
-        if let Some(s) = self
-            .digests
-            .get(r as usize * DIGEST_LEN..(r as usize + 1) * DIGEST_LEN)
-        {
-            d.copy_from_slice(s);
-        }
-        d
+        digest_at(self.digests, r)
     }
+}
+
+/// Robot `r`'s plan digest in a tick state's table of digests ([`OpenTick::digests`]);
+/// [`NO_PLAN`] for a robot outside it.
+pub fn digest_at(digests: &[u8], r: u32) -> PlanDigest {
+    let mut d = NO_PLAN;
+    if let Some(s) = digests.get(r as usize * DIGEST_LEN..(r as usize + 1) * DIGEST_LEN) {
+        d.copy_from_slice(s);
+    }
+    d
 }
 
 /// What an agent is handed by its coordinator (stdin, or an owner-only file): one line with
@@ -519,7 +507,7 @@ mod tests {
         // state "sealed" by agent 1 (who knows only its own key).
         let forged = RunKeys {
             run: run(),
-            keys: vec![key(&secret_bytes(&robot_key(&s, &run(), 1))); n],
+            keys: vec![key(&robot_key(&s, &run(), 1).to_le_bytes()); n],
         };
         let mut fake = b"tick encoding".to_vec();
         forged.seal_tick(&mut fake, &digests);

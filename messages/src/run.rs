@@ -78,13 +78,25 @@ impl RunSecret {
     pub fn generate() -> Result<Self, MessagesError> {
         let mut bytes = [0u8; 16];
         getrandom::fill(&mut bytes).map_err(|e| MessagesError::Random(e.to_string()))?;
-        let (a, b) = bytes.split_at(8);
-        let word = |s: &[u8]| {
+        Ok(Self::from_le_bytes(bytes))
+    }
+
+    /// The secret of 16 bytes (two little-endian words).
+    pub fn from_le_bytes(bytes: [u8; 16]) -> Self {
+        let word = |i: usize| {
             let mut w = [0u8; 8];
-            w.copy_from_slice(s);
+            w.copy_from_slice(&bytes[i..i + 8]);
             u64::from_le_bytes(w)
         };
-        Ok(Self([word(a), word(b)]))
+        Self([word(0), word(8)])
+    }
+
+    /// The 16 bytes of [`RunSecret::from_le_bytes`] (a key's bytes).
+    pub fn to_le_bytes(&self) -> [u8; 16] {
+        let mut b = [0u8; 16];
+        b[..8].copy_from_slice(&self.0[0].to_le_bytes());
+        b[8..].copy_from_slice(&self.0[1].to_le_bytes());
+        b
     }
 
     /// 32 lower-case hex digits (what the coordinator writes into an agent's stdin).

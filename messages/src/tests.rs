@@ -54,6 +54,11 @@ fn secrets_are_random_and_round_trip_through_hex() -> Result<(), MessagesError> 
     assert!(RunSecret::from_hex("abc").is_err());
     assert!(RunSecret::from_hex(&"g".repeat(32)).is_err());
     assert_eq!(format!("{a:?}"), "RunSecret(..)");
+    assert_eq!(RunSecret::from_le_bytes(a.to_le_bytes()), a);
+    let mut bytes = [0u8; 16];
+    bytes[0] = 1;
+    bytes[8] = 2;
+    assert_eq!(RunSecret::from_le_bytes(bytes), RunSecret([1, 2]));
     Ok(())
 }
 

@@ -121,13 +121,11 @@ fn check_no_key_on_the_wire(sniffed: &Sniffed, run_dir: &Path, n: u32) -> Result
                 .join(runlog::files::credentials_file(r)),
         )?;
         let creds = messages::auth::Credentials::parse(&text)?;
-        let mut key = Vec::new();
-        key.extend_from_slice(&creds.key.0[0].to_le_bytes());
-        key.extend_from_slice(&creds.key.0[1].to_le_bytes());
+        let key = creds.key.to_le_bytes();
         let hex = creds.key.to_hex();
         for (k, bytes) in all.iter() {
             ensure!(
-                !bytes.windows(16).any(|w| w == key.as_slice())
+                !bytes.windows(16).any(|w| w == key)
                     && !bytes.windows(32).any(|w| w == hex.as_bytes()),
                 "robot {r}'s key is in a payload on {k}"
             );
