@@ -322,6 +322,25 @@ pub struct Scene {
     pub obstacles: Vec<planner::Obstacle>,
 }
 
+impl Scene {
+    /// A scene of explicit starts and goals (`[robots]`) among `obstacles`.
+    fn of_placement(
+        name: String,
+        description: String,
+        placement: Placement,
+        obstacles: Vec<planner::Obstacle>,
+    ) -> Self {
+        Scene {
+            name,
+            description,
+            robots: placement.start.len(),
+            longest_move: placement.longest_move(),
+            layout: Layout::Robots(placement),
+            obstacles,
+        }
+    }
+}
+
 impl Family {
     /// The options every family has.
     pub fn common(&self) -> &CommonArgs {
@@ -383,14 +402,12 @@ impl Family {
             ModelArg::DoubleIntegrator | ModelArg::Unicycle => placement,
             ModelArg::Quadrotor => placement.lifted(ALTITUDE),
         };
-        Ok(Scene {
+        Ok(Scene::of_placement(
             name,
             description,
-            robots: placement.start.len(),
-            longest_move: placement.longest_move(),
-            layout: Layout::Robots(placement),
-            obstacles: Vec::new(),
-        })
+            placement,
+            Vec::new(),
+        ))
     }
 
     /// The scenes with obstacles ([`rooms`]): planar double integrators only (the other
@@ -456,14 +473,7 @@ impl Family {
         } else {
             (name, description, obstacles)
         };
-        Ok(Scene {
-            name,
-            description,
-            robots: placement.start.len(),
-            longest_move: placement.longest_move(),
-            layout: Layout::Robots(placement),
-            obstacles,
-        })
+        Ok(Scene::of_placement(name, description, placement, obstacles))
     }
 }
 
